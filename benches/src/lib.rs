@@ -1,0 +1,1 @@
+//! Criterion benchmarks spanning the microfid crates; see `benches/`.

@@ -1,0 +1,19 @@
+//! Camera calibration for microfid: chessboard and marker-board targets, Zhang's closed form
+//! and Levenberg–Marquardt refinement of every parameter, with OpenCV's model flags and outputs.
+//!
+//! Pixels follow OpenCV (centre of the top-left pixel at (0, 0), x right, y down). The camera
+//! model is [`microfid_camera::CameraModel`] (pinhole + Brown–Conrady `k1, k2, p1, p2, k3`).
+//!
+//! - [`calibrate`] — the solver: per-view homographies, closed-form intrinsics, per-view poses,
+//!   then LM over intrinsics, distortion and poses (Schur complement over the pose blocks).
+
+mod error;
+mod homography;
+pub mod solver;
+pub mod zhang;
+
+pub use error::CalibError;
+pub use solver::{
+    CalibWarning, CalibrationFlags, CalibrationOptions, CalibrationResult, IntrinsicStdDevs,
+    StopReason, ViewPoints, calibrate,
+};

@@ -1,0 +1,139 @@
+//! Overlay pictures: each marker's outline, ID, origin and axes drawn on the frame.
+//!
+//! Colours follow the paper's Fig. 2: X green, Y red, Z blue. Digits are drawn with a small
+//! built-in bitmap font so that no font file is needed.
+
+use image::{Rgb, RgbImage};
+use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
+use microfid_detect::Detection;
+use nalgebra::Point2;
+
+/// Outline colour.
+const OUTLINE: Rgb<u8> = Rgb([255, 200, 0]);
+/// X axis colour (green, as in the paper).
+pub const X_AXIS: Rgb<u8> = Rgb([0, 220, 0]);
+/// Y axis colour (red, as in the paper).
+pub const Y_AXIS: Rgb<u8> = Rgb([230, 0, 0]);
+/// Z axis colour (blue, as in the paper).
+pub const Z_AXIS: Rgb<u8> = Rgb([40, 90, 255]);
+/// Label colour.
+const LABEL: Rgb<u8> = Rgb([0, 255, 255]);
+
+/// 3 × 5 bitmaps of the digits 0–9, one row per entry, bit 2 = left column.
+const DIGITS: [[u8; 5]; 10] = [
+    [0b111, 0b101, 0b101, 0b101, 0b111],
+    [0b010, 0b110, 0b010, 0b010, 0b111],
+    [0b111, 0b001, 0b111, 0b100, 0b111],
+    [0b111, 0b001, 0b111, 0b001, 0b111],
+    [0b101, 0b101, 0b111, 0b001, 0b001],
+    [0b111, 0b100, 0b111, 0b001, 0b111],
+    [0b111, 0b100, 0b111, 0b101, 0b111],
+    [0b111, 0b001, 0b010, 0b010, 0b010],
+    [0b111, 0b101, 0b111, 0b101, 0b111],
+    [0b111, 0b101, 0b111, 0b001, 0b111],
+];
+
+/// Draws a thick line segment (pixel coordinates, OpenCV convention).
+pub fn thick_line(img: &mut RgbImage, a: Point2<f64>, b: Point2<f64>, width: f64, colour: Rgb<u8>) {
+    let d = b - a;
+    let len = d.norm();
+    if !len.is_finite() || len < 1e-9 {
+        return;
+    }
+    let n = nalgebra::Vector2::new(-d.y, d.x) / len;
+    let half = (width / 2.0).max(0.0);
+    let steps = (width.ceil() as i32).max(1);
+    for k in 0..steps {
+        let off = if steps == 1 { 0.0 } else { -half + width * f64::from(k) / f64::from(steps - 1) };
+        let o = n * off;
+        draw_line_segment_mut(
+            img,
+            ((a.x + o.x) as f32, (a.y + o.y) as f32),
+            ((b.x + o.x) as f32, (b.y + o.y) as f32),
+            colour,
+        );
+    }
+}
+
+/// Draws `text` (digits only; other characters leave a gap) with its top-left at (x, y), each
+/// font pixel `scale` image pixels wide.
+pub fn draw_digits(img: &mut RgbImage, text: &str, x: i64, y: i64, scale: u32, colour: Rgb<u8>) {
+    let (w, h) = (i64::from(img.width()), i64::from(img.height()));
+    let s = i64::from(scale.max(1));
+    for (k, ch) in text.chars().enumerate() {
+        let Some(d) = ch.to_digit(10) else { continue };
+        let glyph = DIGITS[d as usize];
+        let gx = x + k as i64 * 4 * s;
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..3 {
+                if bits & (0b100 >> col) == 0 {
+                    continue;
+                }
+                for dy in 0..s {
+                    for dx in 0..s {
+                        let px = gx + col * s + dx;
+                        let py = y + row as i64 * s + dy;
+                        if (0..w).contains(&px) && (0..h).contains(&py) {
+                            img.put_pixel(px as u32, py as u32, colour);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Width in image pixels of `text` drawn by [`draw_digits`] at `scale`.
+pub fn digits_width(text: &str, scale: u32) -> i64 {
+    let n = text.chars().count() as i64;
+    (4 * n - 1).max(0) * i64::from(scale.max(1))
+}
+
+/// Draws one detection: outline, in-plane X (green) and Y (red) axes from the origin along the
+/// marker's edges (half the side long), a dot on the origin, and the ID at the centre.
+pub fn draw_detection(img: &mut RgbImage, det: &Detection) {
+    let side = det.side_px();
+    let width = (side / 40.0).clamp(1.0, 4.0);
+    for i in 0..4 {
+        thick_line(img, det.corners[i], det.corners[(i + 1) % 4], width, OUTLINE);
+    }
+    let origin = det.corners[0];
+    if let (Some(x_end), Some(y_end)) = (det.cell_to_image(3.0, 0.0), det.cell_to_image(0.0, 3.0)) {
+        thick_line(img, origin, x_end, width * 1.5, X_AXIS);
+        thick_line(img, origin, y_end, width * 1.5, Y_AXIS);
+    }
+    draw_filled_circle_mut(
+        img,
+        (origin.x.round() as i32, origin.y.round() as i32),
+        (width * 1.5).round() as i32 + 1,
+        Y_AXIS,
+    );
+    let label = det.id.to_string();
+    let scale = ((side / 30.0).round() as u32).clamp(1, 6);
+    let tw = digits_width(&label, scale);
+    draw_digits(
+        img,
+        &label,
+        det.center.x.round() as i64 - tw / 2,
+        det.center.y.round() as i64 - i64::from(5 * scale) / 2,
+        scale,
+        LABEL,
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn digits_are_drawn_inside_the_image_only() {
+        let mut img = RgbImage::new(20, 10);
+        draw_digits(&mut img, "18", 1, 1, 1, LABEL);
+        // '1' has its middle column lit on every row.
+        assert_eq!(*img.get_pixel(2, 1), LABEL);
+        assert_eq!(*img.get_pixel(2, 5), LABEL);
+        // Partly outside: no panic.
+        draw_digits(&mut img, "8888", 15, 7, 2, LABEL);
+        assert_eq!(digits_width("18", 1), 7);
+    }
+}

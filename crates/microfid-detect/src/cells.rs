@@ -1,0 +1,138 @@
+//! Unwarping a candidate to the 6 × 6 grid and reading each cell (paper section 3.3).
+//!
+//! The paper samples 2 × 2 pixels per cell; here every cell is averaged over its inner area
+//! (the central [`INNER_FRACTION`] of the cell on each axis, away from the blurred cell
+//! edges) with bilinear samples mapped through the candidate's homography, and the S/D decision
+//! uses a per-marker threshold between the two cell classes.
+
+use image::GrayImage;
+use microfid_subpix::bilinear;
+use nalgebra::{Matrix3, Vector3};
+
+/// Fraction of a cell's side, centred, that is averaged when reading the cell.
+pub const INNER_FRACTION: f64 = 0.6;
+
+/// Mean grey level of every cell of a candidate, in image order: `means[row][col]` where `col`
+/// runs along the candidate's first edge (corner 0 → corner 1) and `row` along its last edge
+/// (corner 0 → corner 3), both 0..6.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellMeans {
+    /// Mean grey level per cell, in grey levels (0..=255).
+    pub means: [[f64; 6]; 6],
+}
+
+/// The two-class reading of a candidate's cells.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellReading {
+    /// `true` where the cell is brighter than the marker's threshold, in the layout of
+    /// [`CellMeans::means`].
+    pub bright: [[bool; 6]; 6],
+    /// The per-marker threshold, in grey levels.
+    pub threshold: f64,
+    /// Mean of the bright class minus mean of the dark class, in grey levels.
+    pub contrast: f64,
+    /// Smallest |mean − threshold| over all cells relative to half the contrast, in [0, 1].
+    pub confidence: f64,
+}
+
+/// Averages every cell over its inner area.
+///
+/// `h` maps cell coordinates `(u, v, 1)` (0..=6 over the outer square, `u` along the first edge,
+/// `v` along the last) to homogeneous image pixels. `samples_per_axis` bilinear samples per
+/// cell and axis are taken (≥ 1). Returns `None` when a sample maps to infinity.
+pub fn sample_cells(image: &GrayImage, h: &Matrix3<f64>, samples_per_axis: usize) -> Option<CellMeans> {
+    let n = samples_per_axis.max(1);
+    let mut means = [[0.0; 6]; 6];
+    let step = INNER_FRACTION / n as f64;
+    let start = 0.5 - INNER_FRACTION / 2.0 + step / 2.0;
+    for (row, means_row) in means.iter_mut().enumerate() {
+        for (col, mean) in means_row.iter_mut().enumerate() {
+            let mut sum = 0.0;
+            for sy in 0..n {
+                let v = row as f64 + start + step * sy as f64;
+                for sx in 0..n {
+                    let u = col as f64 + start + step * sx as f64;
+                    let p = h * Vector3::new(u, v, 1.0);
+                    if p.z.abs() < 1e-12 {
+                        return None;
+                    }
+                    sum += bilinear(image, p.x / p.z, p.y / p.z);
+                }
+            }
+            *mean = sum / (n * n) as f64;
+        }
+    }
+    Some(CellMeans { means })
+}
+
+/// Splits the 36 cell means into a bright and a dark class with Otsu's criterion (the split of
+/// the sorted values that maximises the between-class variance) and places the threshold midway
+/// between the class means.
+pub fn classify(cells: &CellMeans) -> CellReading {
+    let mut values = [0.0f64; 36];
+    for (k, v) in cells.means.iter().flatten().enumerate() {
+        values[k] = *v;
+    }
+    values.sort_by(f64::total_cmp);
+    let total: f64 = values.iter().sum();
+    let mut best = (f64::NEG_INFINITY, 18usize);
+    let mut low_sum = 0.0;
+    for split in 1..36 {
+        low_sum += values[split - 1];
+        let n_low = split as f64;
+        let n_high = (36 - split) as f64;
+        let m_low = low_sum / n_low;
+        let m_high = (total - low_sum) / n_high;
+        let between = n_low * n_high * (m_high - m_low) * (m_high - m_low);
+        if between > best.0 {
+            best = (between, split);
+        }
+    }
+    let split = best.1;
+    let m_low = values[..split].iter().sum::<f64>() / split as f64;
+    let m_high = values[split..].iter().sum::<f64>() / (36 - split) as f64;
+    let threshold = 0.5 * (m_low + m_high);
+    let contrast = m_high - m_low;
+    let half = (0.5 * contrast).max(1e-9);
+    let mut bright = [[false; 6]; 6];
+    let mut confidence = 1.0f64;
+    for (row, bright_row) in bright.iter_mut().enumerate() {
+        for (col, b) in bright_row.iter_mut().enumerate() {
+            let v = cells.means[row][col];
+            *b = v > threshold;
+            confidence = confidence.min((v - threshold).abs() / half);
+        }
+    }
+    CellReading { bright, threshold, contrast, confidence: confidence.clamp(0.0, 1.0) }
+}
+
+/// How many bilinear samples per cell axis suit a cell of `cell_px` pixels: about one per pixel
+/// of the inner area, between 2 and 6.
+pub fn samples_for_cell(cell_px: f64) -> usize {
+    let n = (cell_px * INNER_FRACTION).round();
+    if n.is_finite() { (n as usize).clamp(2, 6) } else { 2 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_and_classifies_a_checker_of_cells() {
+        // 6 × 6 cells of 10 px: bright where (row + col) is even.
+        let img = GrayImage::from_fn(60, 60, |x, y| {
+            if ((x / 10) + (y / 10)) % 2 == 0 { image::Luma([200]) } else { image::Luma([40]) }
+        });
+        // Cell (u, v) -> pixel: the outer square spans pixel edges -0.5 .. 59.5.
+        let h = Matrix3::new(10.0, 0.0, -0.5, 0.0, 10.0, -0.5, 0.0, 0.0, 1.0);
+        let cells = sample_cells(&img, &h, 4).unwrap();
+        let reading = classify(&cells);
+        for row in 0..6 {
+            for col in 0..6 {
+                assert_eq!(reading.bright[row][col], (row + col) % 2 == 0);
+            }
+        }
+        assert!((reading.contrast - 160.0).abs() < 1e-9);
+        assert!((reading.confidence - 1.0).abs() < 1e-9);
+    }
+}

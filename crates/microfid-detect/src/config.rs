@@ -1,0 +1,168 @@
+//! Detector parameters, their defaults and their validation.
+
+use serde::{Deserialize, Serialize};
+
+use crate::DetectError;
+
+/// Which marker printings to look for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PolarityMode {
+    /// Both printings in one pass: the local mean is computed once and thresholded both ways.
+    #[default]
+    Auto,
+    /// Bright border on a dark ground only (gold on silicon).
+    Bright,
+    /// Dark border on a bright ground only (ink on paper).
+    Dark,
+}
+
+/// Smoothing applied before the adaptive threshold (the paper's `cvSmooth`).
+///
+/// Smoothing only shapes the binary image; corners are always refined on the unsmoothed
+/// grayscale image, so it costs no accuracy.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", tag = "kind")]
+pub enum Smoothing {
+    /// No smoothing (fastest; fine when noise σ is small next to the threshold constant).
+    #[default]
+    None,
+    /// Box filter of odd side `size` pixels.
+    Box {
+        /// Odd kernel side in pixels, ≥ 3.
+        size: u32,
+    },
+    /// Gaussian blur of standard deviation `sigma` pixels (kernel side `2·⌈3σ⌉ + 1`).
+    Gaussian {
+        /// Standard deviation in pixels, > 0.
+        sigma: f32,
+    },
+}
+
+/// Parameters of the [`Detector`](crate::Detector). `Default` gives values that work for
+/// markers of 14 px to several hundred px on 8-bit microscope frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DetectorConfig {
+    /// Which printings to look for.
+    pub polarity: PolarityMode,
+    /// Smoothing before the threshold.
+    pub smoothing: Smoothing,
+    /// Adaptive threshold neighbourhood: odd side in pixels, ≥ 3. The cost per pixel does not
+    /// depend on it. It should exceed a marker's cell on the image for the border ring to come
+    /// out whole.
+    pub threshold_block_size: u32,
+    /// How far (grey levels) a pixel must stand out from its local mean to count as marker
+    /// colour. Larger values reject more noise and texture; smaller ones find fainter markers.
+    pub threshold_offset: f64,
+    /// Polygon simplification tolerance as a fraction of the contour's perimeter.
+    pub polygon_epsilon_rate: f64,
+    /// Smallest outer side length, in pixels, of a marker worth decoding. The paper's lower
+    /// limit is 12 px (2 × 2 pixels per cell).
+    pub min_side_px: f64,
+    /// Largest perimeter of a candidate relative to the image's perimeter `2 (w + h)`.
+    pub max_perimeter_rate: f64,
+    /// Smallest distance of any candidate corner from the image border, in pixels.
+    pub min_border_distance_px: f64,
+    /// Largest relative difference between the contour's area and its quadrilateral's area
+    /// (the paper's "area compared with the fitted rectangle").
+    pub max_area_mismatch: f64,
+    /// Largest distance between the contour's centroid and the quadrilateral's diagonal
+    /// intersection, relative to the mean side length (the paper's "centre check").
+    pub max_center_offset: f64,
+    /// Refine corners to subpixel accuracy by fitting the four outer edges.
+    pub refine_corners: bool,
+    /// Smallest contrast, in grey levels, between the S and D cell means of a marker.
+    pub min_cell_contrast: f64,
+    /// Border cells allowed to have the wrong colour (0 = strict, as the spec's default).
+    pub border_tolerance: u8,
+    /// Image downsampling factor for the threshold and contour stages (1 = none, 2 = half
+    /// size). Corners are still refined on the full image. Speeds up large frames at the cost
+    /// of the smallest markers.
+    pub decimate: u32,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            polarity: PolarityMode::Auto,
+            smoothing: Smoothing::None,
+            threshold_block_size: 31,
+            threshold_offset: 7.0,
+            polygon_epsilon_rate: 0.05,
+            min_side_px: 12.0,
+            max_perimeter_rate: 1.0,
+            min_border_distance_px: 2.0,
+            max_area_mismatch: 0.2,
+            max_center_offset: 0.15,
+            refine_corners: true,
+            min_cell_contrast: 10.0,
+            border_tolerance: 0,
+            decimate: 1,
+        }
+    }
+}
+
+impl DetectorConfig {
+    /// Checks every parameter; the detector calls this in [`Detector::new`](crate::Detector::new).
+    pub fn validate(&self) -> Result<(), DetectError> {
+        let bad = |name: &'static str, reason: String| Err(DetectError::InvalidConfig { name, reason });
+        if self.threshold_block_size < 3 || self.threshold_block_size % 2 == 0 {
+            return bad(
+                "threshold_block_size",
+                format!("must be odd and ≥ 3, got {}", self.threshold_block_size),
+            );
+        }
+        match self.smoothing {
+            Smoothing::None => {}
+            Smoothing::Box { size } if size < 3 || size % 2 == 0 => {
+                return bad("smoothing", format!("box size must be odd and ≥ 3, got {size}"));
+            }
+            Smoothing::Gaussian { sigma } if !(sigma.is_finite() && sigma > 0.0 && sigma <= 20.0) => {
+                return bad("smoothing", format!("gaussian sigma must be in (0, 20], got {sigma}"));
+            }
+            _ => {}
+        }
+        let finite_in = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
+        if !finite_in(self.threshold_offset, 0.0, 255.0) {
+            return bad("threshold_offset", format!("must be in [0, 255], got {}", self.threshold_offset));
+        }
+        if !finite_in(self.polygon_epsilon_rate, 1e-4, 0.25) {
+            return bad(
+                "polygon_epsilon_rate",
+                format!("must be in [1e-4, 0.25], got {}", self.polygon_epsilon_rate),
+            );
+        }
+        if !finite_in(self.min_side_px, 4.0, 1e6) {
+            return bad("min_side_px", format!("must be ≥ 4 px, got {}", self.min_side_px));
+        }
+        if !finite_in(self.max_perimeter_rate, 0.01, 4.0) {
+            return bad(
+                "max_perimeter_rate",
+                format!("must be in [0.01, 4], got {}", self.max_perimeter_rate),
+            );
+        }
+        if !finite_in(self.min_border_distance_px, 0.0, 1e6) {
+            return bad(
+                "min_border_distance_px",
+                format!("must be ≥ 0, got {}", self.min_border_distance_px),
+            );
+        }
+        if !finite_in(self.max_area_mismatch, 0.0, 1.0) {
+            return bad("max_area_mismatch", format!("must be in [0, 1], got {}", self.max_area_mismatch));
+        }
+        if !finite_in(self.max_center_offset, 0.0, 1.0) {
+            return bad("max_center_offset", format!("must be in [0, 1], got {}", self.max_center_offset));
+        }
+        if !finite_in(self.min_cell_contrast, 0.0, 255.0) {
+            return bad("min_cell_contrast", format!("must be in [0, 255], got {}", self.min_cell_contrast));
+        }
+        if self.border_tolerance > 4 {
+            return bad("border_tolerance", format!("must be ≤ 4 cells, got {}", self.border_tolerance));
+        }
+        if !(1..=4).contains(&self.decimate) {
+            return bad("decimate", format!("must be 1..=4, got {}", self.decimate));
+        }
+        Ok(())
+    }
+}

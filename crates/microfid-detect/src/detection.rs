@@ -1,0 +1,64 @@
+//! What the detector reports for each marker.
+
+use nalgebra::{Matrix3, Point2};
+use serde::{Deserialize, Serialize};
+
+/// Which colour a marker's border has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Polarity {
+    /// A bright border on a dark ground (gold on silicon, the paper's case).
+    Bright,
+    /// A dark border on a bright ground (ink on paper).
+    Dark,
+}
+
+/// One decoded marker in an image.
+///
+/// All coordinates are pixels in OpenCV's convention: the centre of the top-left pixel is
+/// (0, 0), x to the right, y down.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    /// The marker's ID, 0..=2047 (`marker-spec.md`).
+    pub id: u16,
+    /// The four outer corners, origin first, then the images of (6,0), (6,6), (0,6) in cell
+    /// units: counter-clockwise seen face-on (`marker-spec.md`).
+    pub corners: [Point2<f64>; 4],
+    /// The image of the marker's centre, the point (3, 3) in cell units, through the
+    /// homography (not the mean of the corners, which is biased under perspective).
+    pub center: Point2<f64>,
+    /// The marker appears turned by `rotation × 90°` counter-clockwise on screen from upright
+    /// (0..=3, `marker-spec.md`).
+    pub rotation: u8,
+    /// How clearly the cells separated into S and D, in [0, 1]: the smallest distance of any
+    /// cell's mean from the marker's threshold, relative to half the S–D contrast. 1 means every
+    /// cell sits exactly on its class level; near 0 means at least one cell was marginal.
+    pub confidence: f64,
+    /// The border colour the marker was found with.
+    pub polarity: Polarity,
+    /// The homography that maps marker cell coordinates `(u, v, 1)` (u along X, v along Y,
+    /// both 0..=6 over the outer square) to homogeneous image pixels, normalised so that
+    /// `H[(2, 2)] = 1`.
+    pub homography: Matrix3<f64>,
+}
+
+impl Detection {
+    /// Maps a point in marker cell units (0..=6 on each axis) to image pixels.
+    ///
+    /// Returns `None` when the point maps to infinity (behind the homography's horizon).
+    pub fn cell_to_image(&self, u: f64, v: f64) -> Option<Point2<f64>> {
+        let p = self.homography * nalgebra::Vector3::new(u, v, 1.0);
+        if p.z.abs() < f64::EPSILON {
+            return None;
+        }
+        Some(Point2::new(p.x / p.z, p.y / p.z))
+    }
+
+    /// The mean side length of the marker on the image, in pixels.
+    pub fn side_px(&self) -> f64 {
+        (0..4)
+            .map(|i| (self.corners[(i + 1) % 4] - self.corners[i]).norm())
+            .sum::<f64>()
+            / 4.0
+    }
+}

@@ -1,0 +1,18 @@
+//! The microfid marker detector: the paper's section 3 in pure Rust.
+//!
+//! grayscale → (smoothing) → adaptive threshold → contour tracing → polygon simplification →
+//! quad candidates → subpixel edge refinement → unwarp to the 6 × 6 grid → decode.
+//!
+//! Pixel coordinates follow OpenCV: the centre of the top-left pixel is (0, 0), x to the right,
+//! y down. Corners are reported origin first, counter-clockwise seen face-on
+//! (`marker-spec.md`).
+
+pub mod cells;
+mod config;
+mod detection;
+mod error;
+pub mod quad;
+
+pub use config::{DetectorConfig, PolarityMode, Smoothing};
+pub use detection::{Detection, Polarity};
+pub use error::DetectError;

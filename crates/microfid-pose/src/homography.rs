@@ -1,0 +1,271 @@
+//! Plane-to-plane homographies by the normalised direct linear transform (DLT).
+//!
+//! A homography `H` maps `src` points to `dst` points: `(u, v, 1)ᵀ ∝ H (x, y, 1)ᵀ`. Every
+//! homography returned here is normalised so that `H[(2, 2)] = 1` (as OpenCV's
+//! `findHomography`), which is possible whenever the source origin does not map to infinity.
+
+use nalgebra::{DMatrix, Matrix3, Point2, SMatrix, SVector, Vector3};
+
+use crate::error::PoseError;
+
+/// Relative threshold, in Hartley-normalised coordinates (mean distance √2 from the centroid),
+/// below which points count as repeated and triangles as collinear.
+const DEGENERACY_EPS: f64 = 1e-9;
+
+/// Similarity transform that moves the centroid to the origin and scales the mean distance to
+/// √2 (Hartley's normalisation). Returns `T` and the transformed points.
+fn hartley(points: &[Point2<f64>]) -> Result<(Matrix3<f64>, Vec<Point2<f64>>), PoseError> {
+    let n = points.len() as f64;
+    let c = points.iter().fold(Vector3::zeros(), |acc, p| acc + p.coords.push(0.0)) / n;
+    let mean_dist =
+        points.iter().map(|p| ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt()).sum::<f64>() / n;
+    if !(mean_dist > 0.0 && mean_dist.is_finite()) {
+        return Err(PoseError::Degenerate { reason: "all points coincide" });
+    }
+    let s = std::f64::consts::SQRT_2 / mean_dist;
+    let t = Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0);
+    let pts = points.iter().map(|p| Point2::new(s * (p.x - c.x), s * (p.y - c.y))).collect();
+    Ok((t, pts))
+}
+
+/// Twice the signed area of the triangle `a, b, c`.
+fn cross3(a: &Point2<f64>, b: &Point2<f64>, c: &Point2<f64>) -> f64 {
+    (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x)
+}
+
+/// Rejects repeated and collinear configurations of Hartley-normalised points.
+fn check_configuration(points: &[Point2<f64>]) -> Result<(), PoseError> {
+    for (i, a) in points.iter().enumerate() {
+        for b in &points[i + 1..] {
+            if (a - b).norm() < DEGENERACY_EPS {
+                return Err(PoseError::Degenerate { reason: "repeated point" });
+            }
+        }
+    }
+    if points.len() == 4 {
+        // A homography from four points needs no three of them collinear.
+        for skip in 0..4 {
+            let tri: Vec<&Point2<f64>> =
+                points.iter().enumerate().filter(|(i, _)| *i != skip).map(|(_, p)| p).collect();
+            if cross3(tri[0], tri[1], tri[2]).abs() < DEGENERACY_EPS {
+                return Err(PoseError::Degenerate { reason: "three of four points are collinear" });
+            }
+        }
+    } else {
+        // All points on one line: the 2 × 2 scatter matrix (centroid at 0) is singular.
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for p in points {
+            sxx += p.x * p.x;
+            sxy += p.x * p.y;
+            syy += p.y * p.y;
+        }
+        let n = points.len() as f64;
+        let det = (sxx * syy - sxy * sxy) / (n * n);
+        if det < DEGENERACY_EPS {
+            return Err(PoseError::Degenerate { reason: "all points are collinear" });
+        }
+    }
+    Ok(())
+}
+
+/// Scales `h` so that `h[(2, 2)] = 1`.
+fn normalize(h: Matrix3<f64>) -> Result<Matrix3<f64>, PoseError> {
+    let scale = h[(2, 2)];
+    if scale.abs() <= 1e-14 * h.norm() || !scale.is_finite() {
+        return Err(PoseError::Degenerate { reason: "H[2][2] vanishes (origin maps to infinity)" });
+    }
+    let out = h / scale;
+    if out.iter().all(|v| v.is_finite()) {
+        Ok(out)
+    } else {
+        Err(PoseError::Degenerate { reason: "non-finite homography" })
+    }
+}
+
+/// Exact 4-point solve with `h33 = 1` on normalised coordinates (an 8 × 8 LU system).
+fn solve_four(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Option<Matrix3<f64>> {
+    let mut a = SMatrix::<f64, 8, 8>::zeros();
+    let mut b = SVector::<f64, 8>::zeros();
+    for (i, (s, d)) in src.iter().zip(dst).enumerate() {
+        let (x, y, u, v) = (s.x, s.y, d.x, d.y);
+        let r = 2 * i;
+        a.row_mut(r).copy_from_slice(&[x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y]);
+        a.row_mut(r + 1).copy_from_slice(&[0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y]);
+        b[r] = u;
+        b[r + 1] = v;
+    }
+    let h = a.lu().solve(&b)?;
+    Some(Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0))
+}
+
+/// Least-squares DLT: the right singular vector of the 2N × 9 system for the smallest
+/// singular value; rejects a rank-deficient system.
+fn solve_svd(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<Matrix3<f64>, PoseError> {
+    let n = src.len();
+    let rows = (2 * n).max(9);
+    let mut a = DMatrix::<f64>::zeros(rows, 9);
+    for (i, (s, d)) in src.iter().zip(dst).enumerate() {
+        let (x, y, u, v) = (s.x, s.y, d.x, d.y);
+        for (c, val) in [-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u].into_iter().enumerate() {
+            a[(2 * i, c)] = val;
+        }
+        for (c, val) in [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v].into_iter().enumerate() {
+            a[(2 * i + 1, c)] = val;
+        }
+    }
+    let svd = a.svd(false, true);
+    let v_t = svd.v_t.ok_or(PoseError::Degenerate { reason: "SVD failed" })?;
+    let sv = &svd.singular_values;
+    let mut order: Vec<usize> = (0..sv.len()).collect();
+    order.sort_by(|&i, &j| sv[i].total_cmp(&sv[j]));
+    let (smallest, second) = (order[0], order[1]);
+    if sv[second] <= 1e-10 * sv[order[sv.len() - 1]] {
+        return Err(PoseError::Degenerate { reason: "rank-deficient DLT system" });
+    }
+    let h = v_t.row(smallest);
+    Ok(Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]))
+}
+
+fn validate(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<(), PoseError> {
+    if src.len() != dst.len() {
+        return Err(PoseError::LengthMismatch { left: src.len(), right: dst.len() });
+    }
+    if src.len() < 4 {
+        return Err(PoseError::TooFewPoints { needed: 4, got: src.len() });
+    }
+    if !src.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
+        return Err(PoseError::NonFinite { what: "source points" });
+    }
+    if !dst.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
+        return Err(PoseError::NonFinite { what: "destination points" });
+    }
+    Ok(())
+}
+
+/// Homography mapping `src[i]` to `dst[i]` by the Hartley-normalised DLT.
+///
+/// Exactly four correspondences are solved exactly (8 × 8 linear system); more are solved in
+/// the algebraic least-squares sense (SVD of the 2N × 9 system). Points are in any consistent
+/// units (pixels, cell units, normalised image coordinates). The result is normalised so that
+/// `H[(2, 2)] = 1`.
+///
+/// For noise-free data this agrees with `cv::findHomography(src, dst, 0)`; for noisy data
+/// OpenCV additionally refines the geometric error, see [`refine_homography`].
+///
+/// # Errors
+/// [`PoseError::TooFewPoints`], [`PoseError::LengthMismatch`], [`PoseError::NonFinite`], and
+/// [`PoseError::Degenerate`] for repeated points, three collinear points among four, all points
+/// collinear, or a rank-deficient system.
+///
+/// ```
+/// use microfid_pose::{apply_homography, homography_dlt};
+/// use nalgebra::Point2;
+/// let src = [Point2::new(0.0, 0.0), Point2::new(6.0, 0.0), Point2::new(6.0, 6.0), Point2::new(0.0, 6.0)];
+/// let dst = [Point2::new(10.0, 20.0), Point2::new(70.0, 22.0), Point2::new(68.0, 80.0), Point2::new(9.0, 77.0)];
+/// let h = homography_dlt(&src, &dst).unwrap();
+/// let p = apply_homography(&h, &src[2]).unwrap();
+/// assert!((p - dst[2]).norm() < 1e-9);
+/// ```
+pub fn homography_dlt(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<Matrix3<f64>, PoseError> {
+    validate(src, dst)?;
+    let (t_src, n_src) = hartley(src)?;
+    let (t_dst, n_dst) = hartley(dst)?;
+    check_configuration(&n_src)?;
+    check_configuration(&n_dst)?;
+    let h_norm = if src.len() == 4 {
+        match solve_four(&n_src, &n_dst) {
+            Some(h) => h,
+            None => solve_svd(&n_src, &n_dst)?,
+        }
+    } else {
+        solve_svd(&n_src, &n_dst)?
+    };
+    let t_dst_inv = t_dst.try_inverse().ok_or(PoseError::Degenerate { reason: "normalisation" })?;
+    normalize(t_dst_inv * h_norm * t_src)
+}
+
+/// Maps a point through a homography. Errors when the point maps to infinity (`|w|` below
+/// 1e-14 relative to the other homogeneous coordinates) or on non-finite values.
+pub fn apply_homography(h: &Matrix3<f64>, p: &Point2<f64>) -> Result<Point2<f64>, PoseError> {
+    let q = h * Vector3::new(p.x, p.y, 1.0);
+    if !(q.z.abs() > 1e-14 * q.x.abs().max(q.y.abs()) && q.iter().all(|v| v.is_finite())) {
+        return Err(PoseError::Degenerate { reason: "point maps to infinity" });
+    }
+    Ok(Point2::new(q.x / q.z, q.y / q.z))
+}
+
+/// The inverse homography, normalised so that `H⁻¹[(2, 2)] = 1`.
+pub fn invert_homography(h: &Matrix3<f64>) -> Result<Matrix3<f64>, PoseError> {
+    if !h.iter().all(|v| v.is_finite()) {
+        return Err(PoseError::NonFinite { what: "homography" });
+    }
+    let inv = h.try_inverse().ok_or(PoseError::Degenerate { reason: "singular homography" })?;
+    normalize(inv)
+}
+
+/// Refines a homography by Gauss–Newton/Levenberg–Marquardt on the geometric error
+/// `Σ |dst_i − H(src_i)|²` (in `dst` units), as `cv::findHomography` does after its DLT.
+/// Returns the refined matrix with `H[(2, 2)] = 1`. `max_iterations` of 10 matches OpenCV.
+pub fn refine_homography(
+    h: &Matrix3<f64>,
+    src: &[Point2<f64>],
+    dst: &[Point2<f64>],
+    max_iterations: usize,
+) -> Result<Matrix3<f64>, PoseError> {
+    validate(src, dst)?;
+    let mut h = normalize(*h)?;
+    let cost_of = |h: &Matrix3<f64>| -> f64 {
+        src.iter()
+            .zip(dst)
+            .map(|(s, d)| apply_homography(h, s).map_or(f64::INFINITY, |p| (p - d).norm_squared()))
+            .sum()
+    };
+    let mut cost = cost_of(&h);
+    let mut lambda = 1e-3;
+    for _ in 0..max_iterations {
+        let mut jtj = SMatrix::<f64, 8, 8>::zeros();
+        let mut jtr = SVector::<f64, 8>::zeros();
+        for (s, d) in src.iter().zip(dst) {
+            let q = h * Vector3::new(s.x, s.y, 1.0);
+            let iw = 1.0 / q.z;
+            let (u, v) = (q.x * iw, q.y * iw);
+            let ju = SVector::<f64, 8>::from_column_slice(&[
+                s.x * iw, s.y * iw, iw, 0.0, 0.0, 0.0, -u * s.x * iw, -u * s.y * iw,
+            ]);
+            let jv = SVector::<f64, 8>::from_column_slice(&[
+                0.0, 0.0, 0.0, s.x * iw, s.y * iw, iw, -v * s.x * iw, -v * s.y * iw,
+            ]);
+            jtj += ju * ju.transpose() + jv * jv.transpose();
+            jtr += ju * (u - d.x) + jv * (v - d.y);
+        }
+        let mut improved = false;
+        while lambda < 1e12 {
+            let mut damped = jtj;
+            for i in 0..8 {
+                damped[(i, i)] *= 1.0 + lambda;
+            }
+            let Some(step) = damped.cholesky().map(|c| c.solve(&-jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let mut cand = h;
+            for i in 0..8 {
+                cand[(i / 3, i % 3)] += step[i];
+            }
+            let c = cost_of(&cand);
+            if c < cost {
+                let done = cost - c <= 1e-16 * cost;
+                h = cand;
+                cost = c;
+                lambda = (lambda / 10.0).max(1e-12);
+                improved = !done;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    Ok(h)
+}

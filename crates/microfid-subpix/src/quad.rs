@@ -1,0 +1,518 @@
+//! Edge-based refinement of a quadrilateral (a marker's outer square).
+//!
+//! For each of the four edges the image is sampled along many short profiles normal to the
+//! edge. On each profile the edge is located to a fraction of a pixel as the centroid of the
+//! derivative lobe of the expected polarity; the located points of an edge are fitted with a
+//! gradient-weighted total-least-squares line (with robust outlier rejection), and
+//! neighbouring lines are intersected to give the corners. The whole procedure is repeated
+//! with profiles centred on the refined edges, which removes the bias of profiles that were
+//! off-centre in the first pass.
+//!
+//! Only the straight middle part of every edge is used (a margin at each corner is skipped),
+//! so the rounding of the corner tips by blur does not pull the corners inwards, which is
+//! what limits corner-based methods on L-shaped corners.
+
+use image::GrayImage;
+use nalgebra::{Point2, Vector2};
+
+use crate::error::SubpixError;
+use crate::interp::bilinear;
+use crate::line::{Line, fit_line_tls};
+
+/// Smallest sine of the angle between neighbouring edge lines that still gives a corner.
+const MIN_CORNER_SIN: f64 = 1e-3;
+/// Residual (pixels) below which a sample is never rejected as an outlier.
+const OUTLIER_FLOOR_PX: f64 = 0.05;
+/// Smallest edge length (pixels) of a quad that can be refined.
+const MIN_EDGE_PX: f64 = 3.0;
+
+/// Which side of the quad's edges is bright.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Polarity {
+    /// The quad is brighter than its surroundings (e.g. a gold border on silicon).
+    BrightInside,
+    /// The quad is darker than its surroundings (e.g. ink on paper).
+    DarkInside,
+}
+
+/// Parameters of [`refine_quad`]. Lengths are in pixels.
+///
+/// Build them with [`QuadRefineParams::for_cell_size`] and adjust fields as needed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuadRefineParams {
+    /// Half length of each intensity profile along the edge normal, in pixels. It must cover
+    /// the blurred edge (a few blur sigmas plus the error of the input quad) but stay inside
+    /// the marker border (one cell wide) so interior cells do not enter the profile.
+    pub half_range: f64,
+    /// Sampling step along the normal, in pixels.
+    pub step: f64,
+    /// Distance between neighbouring profiles along the edge, in pixels.
+    pub spacing: f64,
+    /// Length skipped at each end of every edge, in pixels, so the profiles avoid the
+    /// corners.
+    pub corner_margin: f64,
+    /// Number of sample-fit-intersect passes (1..=10); later passes centre the profiles on
+    /// the previous pass's edges.
+    pub iterations: u32,
+    /// Fraction (0..1) of the derivative peak subtracted before taking the centroid; only
+    /// the contiguous lobe above it around the peak contributes.
+    pub lobe_fraction: f64,
+    /// Samples farther from the fitted line than this many robust sigmas (1.4826 · MAD) are
+    /// rejected (never closer than 0.05 px).
+    pub outlier_k: f64,
+    /// Minimum number of inlier samples per edge.
+    pub min_samples: usize,
+    /// Minimum peak derivative along a profile, in grey levels per pixel; weaker profiles
+    /// are dropped.
+    pub min_gradient: f64,
+    /// Largest allowed distance between an input and a refined corner, in pixels.
+    pub max_corner_shift: f64,
+    /// The polarity to look for, or `None` to decide from the image.
+    pub polarity: Option<Polarity>,
+}
+
+impl QuadRefineParams {
+    /// Parameters for a marker whose cells (and so whose border width) measure `cell_px`
+    /// pixels on the image: profile half range `0.75 · cell_px` (at least 1.5 px), step
+    /// 0.25 px, one profile per pixel, corner margin equal to the half range (at least 2 px),
+    /// two passes.
+    pub fn for_cell_size(cell_px: f64) -> Self {
+        let half_range = (0.75 * cell_px).max(1.5);
+        Self {
+            half_range,
+            step: 0.25,
+            spacing: 1.0,
+            corner_margin: half_range.max(2.0),
+            iterations: 2,
+            lobe_fraction: 0.2,
+            outlier_k: 3.0,
+            min_samples: 5,
+            min_gradient: 2.0,
+            max_corner_shift: 2.0 * half_range,
+            polarity: None,
+        }
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), SubpixError> {
+        let bad = |name: &'static str, reason: &str| {
+            Err(SubpixError::InvalidParameter { name, reason: reason.to_string() })
+        };
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(self.half_range) || self.half_range > 1000.0 {
+            return bad("half_range", "must be finite, > 0 and <= 1000 px");
+        }
+        if !pos(self.step) || self.step > self.half_range / 2.0 {
+            return bad("step", "must be > 0 and at most half_range / 2");
+        }
+        if !pos(self.spacing) {
+            return bad("spacing", "must be finite and > 0");
+        }
+        if !(self.corner_margin.is_finite() && self.corner_margin >= 0.0) {
+            return bad("corner_margin", "must be finite and >= 0");
+        }
+        if !(1..=10).contains(&self.iterations) {
+            return bad("iterations", "must be in 1..=10");
+        }
+        if !(0.0..1.0).contains(&self.lobe_fraction) {
+            return bad("lobe_fraction", "must be in [0, 1)");
+        }
+        if !pos(self.outlier_k) {
+            return bad("outlier_k", "must be finite and > 0");
+        }
+        if self.min_samples < 2 {
+            return bad("min_samples", "must be at least 2");
+        }
+        if !(self.min_gradient.is_finite() && self.min_gradient >= 0.0) {
+            return bad("min_gradient", "must be finite and >= 0");
+        }
+        if !pos(self.max_corner_shift) {
+            return bad("max_corner_shift", "must be finite and > 0");
+        }
+        Ok(())
+    }
+}
+
+/// The fitted line of one edge and how well the image supported it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgeFit {
+    /// The fitted edge line; its normal points out of the quad.
+    pub line: Line,
+    /// RMS perpendicular distance of the inlier samples from the line, in pixels.
+    pub rms_residual: f64,
+    /// Number of inlier samples used in the fit.
+    pub samples: usize,
+    /// Number of profiles that gave no edge or were rejected as outliers.
+    pub rejected: usize,
+    /// Mean step across the edge (inside minus outside for [`Polarity::BrightInside`], the
+    /// reverse for dark), in grey levels, measured at the profile ends.
+    pub contrast: f64,
+    /// Mean peak derivative across the edge, in grey levels per pixel (a sharpness measure).
+    pub gradient: f64,
+}
+
+/// The result of [`refine_quad`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefinedQuad {
+    /// Refined corners in the input order (pixels, OpenCV convention). Corner `i` is the
+    /// intersection of edges `i - 1` and `i`.
+    pub corners: [Point2<f64>; 4],
+    /// The fits of edges `i` (from corner `i` to corner `i + 1`) of the last pass.
+    pub edges: [EdgeFit; 4],
+    /// The polarity used.
+    pub polarity: Polarity,
+}
+
+impl RefinedQuad {
+    /// Largest per-edge RMS residual (pixels): a single number for rejecting poor quads.
+    pub fn max_rms_residual(&self) -> f64 {
+        self.edges.iter().map(|e| e.rms_residual).fold(0.0, f64::max)
+    }
+
+    /// Smallest per-edge contrast (grey levels).
+    pub fn min_contrast(&self) -> f64 {
+        self.edges.iter().map(|e| e.contrast).fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Refines the corners of a convex quadrilateral by fitting lines to its four edges.
+///
+/// * `quad`: the approximate corners (pixels, OpenCV convention), in either rotational
+///   order, e.g. from a polygon approximation of a contour; the edges must be within about
+///   `params.half_range` of the true ones.
+/// * `params`: see [`QuadRefineParams`]; `half_range` should be below the marker's border
+///   width (one cell) so that interior cells stay out of the profiles.
+///
+/// Works for both polarities and is the recommended refiner for marker corners (see the
+/// crate docs for measured accuracy).
+///
+/// Errors: [`SubpixError::NonFinite`], [`SubpixError::DegenerateQuad`] (not convex,
+/// self-intersecting, or edges shorter than 3 px), [`SubpixError::TooCloseToBorder`],
+/// [`SubpixError::TooFewEdgeSamples`], [`SubpixError::ParallelEdges`],
+/// [`SubpixError::Diverged`], [`SubpixError::InvalidParameter`].
+pub fn refine_quad(
+    image: &GrayImage,
+    quad: &[Point2<f64>; 4],
+    params: &QuadRefineParams,
+) -> Result<RefinedQuad, SubpixError> {
+    params.validate()?;
+    for (index, p) in quad.iter().enumerate() {
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            return Err(SubpixError::NonFinite { index, x: p.x, y: p.y });
+        }
+    }
+    let orientation = check_convex(quad)?;
+    let mut corners = *quad;
+    let mut polarity = params.polarity;
+    let mut last = None;
+    let mut profiles = EdgeProfiles::default();
+    for _ in 0..params.iterations {
+        let geometry = edge_geometry(&corners, orientation)?;
+        for (edge, g) in geometry.iter().enumerate() {
+            profiles.sample(image, edge, g, params)?;
+        }
+        let pol = *polarity.get_or_insert_with(|| profiles.polarity());
+        let fit = |edge: usize| profiles.fit(edge, &geometry[edge], pol, params);
+        let fits = [fit(0)?, fit(1)?, fit(2)?, fit(3)?];
+        let mut next = corners;
+        for (i, c) in next.iter_mut().enumerate() {
+            let prev = (i + 3) % 4;
+            *c = fits[prev]
+                .line
+                .intersect(&fits[i].line, MIN_CORNER_SIN)
+                .ok_or(SubpixError::ParallelEdges { first: prev, second: i })?;
+        }
+        for (corner, (n, q)) in next.iter().zip(quad).enumerate() {
+            let shift = (n - q).norm();
+            if !(shift <= params.max_corner_shift) {
+                return Err(SubpixError::Diverged {
+                    corner,
+                    shift,
+                    limit: params.max_corner_shift,
+                });
+            }
+        }
+        check_convex(&next)?;
+        corners = next;
+        last = Some((fits, pol));
+    }
+    let (edges, polarity) = last.ok_or(SubpixError::InvalidParameter {
+        name: "iterations",
+        reason: "must be at least 1".into(),
+    })?;
+    Ok(RefinedQuad { corners, edges, polarity })
+}
+
+/// Returns `+1.0` for a counter-clockwise quad in image coordinates (x right, y down: positive
+/// cross products), `-1.0` for clockwise; errors unless the quad is strictly convex and not
+/// tiny.
+fn check_convex(q: &[Point2<f64>; 4]) -> Result<f64, SubpixError> {
+    let mut sign = 0.0;
+    for i in 0..4 {
+        let a = q[i];
+        let b = q[(i + 1) % 4];
+        let c = q[(i + 2) % 4];
+        if (b - a).norm() < MIN_EDGE_PX {
+            return Err(SubpixError::DegenerateQuad { reason: "an edge is shorter than 3 px" });
+        }
+        let cross = (b - a).perp(&(c - b));
+        let s = cross.signum();
+        if cross.abs() < 1e-9 * (b - a).norm_squared().max(1.0) {
+            return Err(SubpixError::DegenerateQuad { reason: "three corners are collinear" });
+        }
+        if sign == 0.0 {
+            sign = s;
+        } else if s != sign {
+            return Err(SubpixError::DegenerateQuad {
+                reason: "not convex or self-intersecting",
+            });
+        }
+    }
+    Ok(sign)
+}
+
+/// One edge's frame: start point, unit direction, outward unit normal, length.
+#[derive(Debug, Clone, Copy)]
+struct EdgeGeometry {
+    start: Point2<f64>,
+    dir: Vector2<f64>,
+    normal: Vector2<f64>,
+    length: f64,
+}
+
+fn edge_geometry(q: &[Point2<f64>; 4], orientation: f64) -> Result<[EdgeGeometry; 4], SubpixError> {
+    let mut out = [EdgeGeometry {
+        start: q[0],
+        dir: Vector2::zeros(),
+        normal: Vector2::zeros(),
+        length: 0.0,
+    }; 4];
+    for (i, g) in out.iter_mut().enumerate() {
+        let a = q[i];
+        let d = q[(i + 1) % 4] - a;
+        let length = d.norm();
+        if !(length >= MIN_EDGE_PX) {
+            return Err(SubpixError::DegenerateQuad { reason: "an edge is shorter than 3 px" });
+        }
+        let dir = d / length;
+        // With positive cross products (x right, y down) the interior is to the right of the
+        // direction, i.e. along (-dir.y, dir.x); outward is the opposite.
+        let normal = Vector2::new(dir.y, -dir.x) * orientation;
+        *g = EdgeGeometry { start: a, dir, normal, length };
+    }
+    Ok(out)
+}
+
+/// Intensity profiles of the four edges of the current pass, reused between passes.
+#[derive(Debug, Default)]
+struct EdgeProfiles {
+    /// Per edge: the profile base points (on the current edge) and the values, `len` per
+    /// profile, stored contiguously.
+    bases: [Vec<Point2<f64>>; 4],
+    values: [Vec<f64>; 4],
+    len: usize,
+    step: f64,
+    half_range: f64,
+}
+
+impl EdgeProfiles {
+    fn sample(
+        &mut self,
+        image: &GrayImage,
+        edge: usize,
+        g: &EdgeGeometry,
+        params: &QuadRefineParams,
+    ) -> Result<(), SubpixError> {
+        let k = (2.0 * params.half_range / params.step).round().max(2.0) as usize;
+        self.len = k + 1;
+        self.step = 2.0 * params.half_range / k as f64;
+        self.half_range = params.half_range;
+        let usable = g.length - 2.0 * params.corner_margin;
+        let bases = &mut self.bases[edge];
+        let values = &mut self.values[edge];
+        bases.clear();
+        values.clear();
+        if usable < 0.0 {
+            return Ok(());
+        }
+        let count = (usable / params.spacing).floor() as usize + 1;
+        let first = 0.5 * (g.length - (count - 1) as f64 * params.spacing);
+        // The sampled region is a rectangle: its four corners inside the image mean every
+        // sample is.
+        let (w, h) = image.dimensions();
+        let (xmax, ymax) = (f64::from(w) - 1.0, f64::from(h) - 1.0);
+        let last = first + (count - 1) as f64 * params.spacing;
+        for s in [first, last] {
+            for t in [-params.half_range, params.half_range] {
+                let p = g.start + g.dir * s + g.normal * t;
+                if !(p.x >= 0.0 && p.y >= 0.0 && p.x <= xmax && p.y <= ymax) {
+                    return Err(SubpixError::TooCloseToBorder { edge });
+                }
+            }
+        }
+        for i in 0..count {
+            let base = g.start + g.dir * (first + i as f64 * params.spacing);
+            bases.push(base);
+            for j in 0..self.len {
+                let p = base + g.normal * (j as f64 * self.step - params.half_range);
+                values.push(bilinear(image, p.x, p.y));
+            }
+        }
+        Ok(())
+    }
+
+    /// Polarity from the sign of the total outward intensity change over all profiles.
+    fn polarity(&self) -> Polarity {
+        let mut total = 0.0;
+        for values in &self.values {
+            for prof in values.chunks_exact(self.len) {
+                total += prof[self.len - 1] - prof[0];
+            }
+        }
+        // Index 0 is innermost: brighter outside means a dark quad.
+        if total > 0.0 { Polarity::DarkInside } else { Polarity::BrightInside }
+    }
+
+    fn fit(
+        &self,
+        edge: usize,
+        g: &EdgeGeometry,
+        polarity: Polarity,
+        params: &QuadRefineParams,
+    ) -> Result<EdgeFit, SubpixError> {
+        // Outward derivative sign of the expected edge: bright inside means falling outwards.
+        let sign = match polarity {
+            Polarity::BrightInside => -1.0,
+            Polarity::DarkInside => 1.0,
+        };
+        let profiles = self.values[edge].chunks_exact(self.len);
+        let mut points = Vec::with_capacity(self.bases[edge].len());
+        let mut weights = Vec::with_capacity(points.capacity());
+        let mut contrasts = Vec::with_capacity(points.capacity());
+        let mut deriv = vec![0.0; self.len];
+        for (base, prof) in self.bases[edge].iter().zip(profiles) {
+            if let Some((t, peak)) = locate_edge(prof, sign, self.step, params, &mut deriv) {
+                let t = t - self.half_range;
+                points.push(base + g.normal * t);
+                weights.push(peak);
+                contrasts.push(sign * (prof[self.len - 1] - prof[0]));
+            }
+        }
+        let total = self.bases[edge].len();
+        let too_few = |found| SubpixError::TooFewEdgeSamples {
+            edge,
+            found,
+            needed: params.min_samples,
+        };
+        if points.len() < params.min_samples {
+            return Err(too_few(points.len()));
+        }
+        let mut mask = vec![true; points.len()];
+        let mut line = fit_line_tls(&points, &weights, &mask).ok_or(too_few(points.len()))?;
+        let mut abs_res = Vec::with_capacity(points.len());
+        for _ in 0..5 {
+            abs_res.clear();
+            abs_res.extend(
+                points
+                    .iter()
+                    .zip(&mask)
+                    .filter(|(_, m)| **m)
+                    .map(|(p, _)| line.signed_distance(p).abs()),
+            );
+            let sigma = 1.4826 * median(&mut abs_res);
+            let thr = (params.outlier_k * sigma).max(OUTLIER_FLOOR_PX);
+            let new_mask: Vec<bool> =
+                points.iter().map(|p| line.signed_distance(p).abs() <= thr).collect();
+            let inliers = new_mask.iter().filter(|m| **m).count();
+            if inliers < params.min_samples {
+                return Err(too_few(inliers));
+            }
+            if new_mask == mask {
+                break;
+            }
+            mask = new_mask;
+            line = fit_line_tls(&points, &weights, &mask).ok_or(too_few(inliers))?;
+        }
+        if line.normal.dot(&g.normal) < 0.0 {
+            line = line.flipped();
+        }
+        let mut n = 0usize;
+        let (mut ss, mut sc, mut sg) = (0.0, 0.0, 0.0);
+        for (((p, &m), &c), &w) in points.iter().zip(&mask).zip(&contrasts).zip(&weights) {
+            if m {
+                let d = line.signed_distance(p);
+                ss += d * d;
+                sc += c;
+                sg += w;
+                n += 1;
+            }
+        }
+        let nf = n as f64;
+        Ok(EdgeFit {
+            line,
+            rms_residual: (ss / nf).sqrt(),
+            samples: n,
+            rejected: total - n,
+            contrast: sc / nf,
+            gradient: sg / nf,
+        })
+    }
+}
+
+/// Locates the edge on one profile (values at `step` spacing, index 0 innermost).
+///
+/// Returns the position in pixels from the profile start and the peak derivative (grey levels
+/// per pixel), or `None` if the profile has no derivative lobe of the expected `sign` at
+/// least `params.min_gradient` high.
+fn locate_edge(
+    prof: &[f64],
+    sign: f64,
+    step: f64,
+    params: &QuadRefineParams,
+    deriv: &mut [f64],
+) -> Option<(f64, f64)> {
+    let n = prof.len();
+    let inv = sign / (2.0 * step);
+    let mut peak_k = 0;
+    let mut peak = f64::NEG_INFINITY;
+    for k in 1..n - 1 {
+        let d = (prof[k + 1] - prof[k - 1]) * inv;
+        deriv[k] = d;
+        if d > peak {
+            peak = d;
+            peak_k = k;
+        }
+    }
+    if !(peak >= params.min_gradient) || peak <= 0.0 {
+        return None;
+    }
+    let thr = params.lobe_fraction * peak;
+    let mut lo = peak_k;
+    while lo > 1 && deriv[lo - 1] > thr {
+        lo -= 1;
+    }
+    let mut hi = peak_k;
+    while hi < n - 2 && deriv[hi + 1] > thr {
+        hi += 1;
+    }
+    let (mut sw, mut st) = (0.0, 0.0);
+    for (k, &d) in deriv.iter().enumerate().take(hi + 1).skip(lo) {
+        let w = d - thr;
+        sw += w;
+        st += w * k as f64;
+    }
+    if !(sw > 0.0) {
+        return None;
+    }
+    Some((st / sw * step, peak))
+}
+
+/// Median of `v` (reorders it); 0 for an empty slice.
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    *m
+}

@@ -1,0 +1,311 @@
+//! Compiled scene primitives: every object becomes one or more planar primitives with a pose
+//! (plane → camera), a rectangular support and a piecewise-constant pattern made of
+//! axis-aligned rectangles in the plane.
+
+use microfid_camera::{Pose, frame};
+use microfid_codec::{Grid, encode};
+use nalgebra::{Matrix3, Vector3};
+
+use crate::error::Result;
+use crate::scene::{Material, Object, Placement, Scene};
+use crate::texture::Texture;
+
+/// An axis-aligned rectangle `[u0, u1] × [v0, v1]` in a primitive's plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Rect {
+    pub u0: f64,
+    pub v0: f64,
+    pub u1: f64,
+    pub v1: f64,
+}
+
+impl Rect {
+    fn new(u0: f64, v0: f64, u1: f64, v1: f64) -> Self {
+        Self { u0, v0, u1, v1 }
+    }
+
+    pub fn contains(&self, p: [f64; 2]) -> bool {
+        p[0] >= self.u0 && p[0] < self.u1 && p[1] >= self.v0 && p[1] < self.v1
+    }
+
+    pub fn overlaps(&self, o: &Rect) -> bool {
+        self.u0 < o.u1 && o.u0 < self.u1 && self.v0 < o.v1 && o.v0 < self.v1
+    }
+}
+
+/// One flat piece of a pattern: a rectangle of one level and material.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Piece {
+    pub rect: Rect,
+    pub level: f64,
+    pub material: Material,
+}
+
+/// What a primitive draws.
+#[derive(Debug, Clone)]
+pub(crate) enum Kind {
+    /// A marker: `grid` cells of side `cell`, a ground band of width `quiet` around.
+    Marker { grid: Grid, cell: f64, quiet: f64, metal: f64, ground: f64 },
+    /// A chessboard (see `ChessboardObject`).
+    Chess { cols: i64, rows: i64, square: f64, margin: f64, dark: f64, bright: f64 },
+    /// A flat rectangle `[0, w] × [0, h]`.
+    Rect { level: f64, material: Material },
+    /// The infinite background plane.
+    Background { level: f64 },
+}
+
+/// A planar primitive ready for ray casting.
+#[derive(Debug, Clone)]
+pub(crate) struct Prim {
+    /// Rotation plane → camera.
+    r: Matrix3<f64>,
+    /// Translation plane → camera.
+    t: Vector3<f64>,
+    /// Plane normal in the camera frame and `n · t`.
+    n: Vector3<f64>,
+    nt: f64,
+    pub kind: Kind,
+    /// Support in the plane; `None` for the infinite background.
+    pub support: Option<Rect>,
+    ground_tex: Texture,
+    metal_tex: Texture,
+    seed: u64,
+}
+
+/// Material label: 0 = ground (or dark), 1 = metal (or bright).
+pub(crate) type Label = u8;
+
+impl Prim {
+    fn new<F>(pose: &Pose<F, frame::Camera>, kind: Kind, support: Option<Rect>, scene: &Scene, seed: u64) -> Self {
+        let r = *pose.rotation().matrix();
+        let t = *pose.translation();
+        let n: Vector3<f64> = r.column(2).into();
+        Self {
+            r,
+            t,
+            n,
+            nt: n.dot(&t),
+            kind,
+            support,
+            ground_tex: scene.materials.ground,
+            metal_tex: scene.materials.metal,
+            seed,
+        }
+    }
+
+    /// Intersects the ray through ideal normalised coordinates `q` with the plane; returns the
+    /// plane coordinates `(u, v)` if the hit is in front of the camera.
+    #[inline]
+    pub fn intersect(&self, q: [f64; 2]) -> Option<[f64; 2]> {
+        let d = Vector3::new(q[0], q[1], 1.0);
+        let denom = self.n.dot(&d);
+        if denom.abs() < 1e-300 {
+            return None;
+        }
+        let lambda = self.nt / denom;
+        if !(lambda > 0.0 && lambda.is_finite()) {
+            return None;
+        }
+        let p = d * lambda - self.t;
+        let l = self.r.tr_mul(&p);
+        Some([l.x, l.y])
+    }
+
+    /// Maps plane coordinates to ideal normalised image coordinates (exact homography).
+    #[inline]
+    pub fn to_normalized(&self, uv: [f64; 2]) -> [f64; 2] {
+        let p = self.r.column(0) * uv[0] + self.r.column(1) * uv[1] + self.t;
+        [p.x / p.z, p.y / p.z]
+    }
+
+    /// Whether the plane point belongs to this primitive.
+    #[inline]
+    pub fn covers(&self, uv: [f64; 2]) -> bool {
+        self.support.is_none_or(|s| s.contains(uv))
+    }
+
+    /// The region at a covered plane point: material label, level and material.
+    pub fn region(&self, uv: [f64; 2]) -> (Label, f64, Material) {
+        match &self.kind {
+            Kind::Marker { grid, cell, metal, ground, .. } => {
+                let i = (uv[0] / cell).floor();
+                let j = (uv[1] / cell).floor();
+                if (0.0..6.0).contains(&i) && (0.0..6.0).contains(&j) && grid.get(i as usize, j as usize) {
+                    (1, *metal, Material::Metal)
+                } else {
+                    (0, *ground, Material::Ground)
+                }
+            }
+            Kind::Chess { cols, rows, square, dark, bright, .. } => {
+                let a = (uv[0] / square).floor();
+                let b = (uv[1] / square).floor();
+                let inside = a >= -1.0 && a < *cols as f64 && b >= -1.0 && b < *rows as f64;
+                if inside && ((a as i64) + (b as i64)).rem_euclid(2) == 0 {
+                    (0, *dark, Material::Ground)
+                } else {
+                    (1, *bright, Material::Metal)
+                }
+            }
+            Kind::Rect { level, material } => (0, *level, *material),
+            Kind::Background { level } => (0, *level, Material::Ground),
+        }
+    }
+
+    /// `level` modulated by the material's texture at plane point `uv`.
+    #[inline]
+    pub fn shade(&self, uv: [f64; 2], level: f64, material: Material) -> f64 {
+        let tex = match material {
+            Material::Ground => &self.ground_tex,
+            Material::Metal => &self.metal_tex,
+            Material::Plain => return level,
+        };
+        level * tex.factor(uv[0], uv[1], self.seed.wrapping_add(material as u64))
+    }
+
+    /// Appends to `out` the pattern pieces that overlap `bbox` (pieces tile the support).
+    pub fn pieces(&self, bbox: &Rect, out: &mut Vec<Piece>) {
+        let mut push = |rect: Rect, level: f64, material: Material| {
+            if rect.overlaps(bbox) {
+                out.push(Piece { rect, level, material });
+            }
+        };
+        match &self.kind {
+            Kind::Marker { grid, cell, quiet, metal, ground } => {
+                let s = 6.0 * cell;
+                let q = *quiet;
+                if q > 0.0 {
+                    push(Rect::new(-q, -q, s + q, 0.0), *ground, Material::Ground);
+                    push(Rect::new(-q, s, s + q, s + q), *ground, Material::Ground);
+                    push(Rect::new(-q, 0.0, 0.0, s), *ground, Material::Ground);
+                    push(Rect::new(s, 0.0, s + q, s), *ground, Material::Ground);
+                }
+                let (i0, i1) = cell_range(bbox.u0, bbox.u1, *cell, 0, 5);
+                let (j0, j1) = cell_range(bbox.v0, bbox.v1, *cell, 0, 5);
+                for j in j0..=j1 {
+                    for i in i0..=i1 {
+                        let r = Rect::new(
+                            i as f64 * cell,
+                            j as f64 * cell,
+                            (i + 1) as f64 * cell,
+                            (j + 1) as f64 * cell,
+                        );
+                        if grid.get(i as usize, j as usize) {
+                            push(r, *metal, Material::Metal);
+                        } else {
+                            push(r, *ground, Material::Ground);
+                        }
+                    }
+                }
+            }
+            Kind::Chess { cols, rows, square, margin, dark, bright } => {
+                let s = *square;
+                let (x0, x1) = (-s, *cols as f64 * s);
+                let (y0, y1) = (-s, *rows as f64 * s);
+                let m = margin * s;
+                if m > 0.0 {
+                    push(Rect::new(x0 - m, y0 - m, x1 + m, y0), *bright, Material::Metal);
+                    push(Rect::new(x0 - m, y1, x1 + m, y1 + m), *bright, Material::Metal);
+                    push(Rect::new(x0 - m, y0, x0, y1), *bright, Material::Metal);
+                    push(Rect::new(x1, y0, x1 + m, y1), *bright, Material::Metal);
+                }
+                let (a0, a1) = cell_range(bbox.u0, bbox.u1, s, -1, cols - 1);
+                let (b0, b1) = cell_range(bbox.v0, bbox.v1, s, -1, rows - 1);
+                for b in b0..=b1 {
+                    for a in a0..=a1 {
+                        let r = Rect::new(a as f64 * s, b as f64 * s, (a + 1) as f64 * s, (b + 1) as f64 * s);
+                        if (a + b).rem_euclid(2) == 0 {
+                            push(r, *dark, Material::Ground);
+                        } else {
+                            push(r, *bright, Material::Metal);
+                        }
+                    }
+                }
+            }
+            Kind::Rect { level, material } => {
+                if let Some(s) = self.support {
+                    push(s, *level, *material);
+                }
+            }
+            Kind::Background { level } => push(*bbox, *level, Material::Ground),
+        }
+    }
+}
+
+/// The range of cell indices (clamped to `lo..=hi`) whose cells of size `size` overlap
+/// `[a, b]`; empty ranges come out with start > end.
+fn cell_range(a: f64, b: f64, size: f64, lo: i64, hi: i64) -> (i64, i64) {
+    let start = ((a / size).floor().max(lo as f64 - 1.0)) as i64;
+    let end = ((b / size).floor().min(hi as f64 + 1.0)) as i64;
+    (start.max(lo), end.min(hi))
+}
+
+/// Compiles a validated scene into primitives, bottom (background) first.
+pub(crate) fn compile(scene: &Scene) -> Result<Vec<Prim>> {
+    let mut prims = Vec::new();
+    let cam = &scene.camera.model.intrinsics;
+    let bg_pose = scene
+        .background
+        .pose
+        .unwrap_or(Placement::facing([0.0, 0.0, cam.fx]))
+        .to_pose::<frame::World>([0.0, 0.0])?;
+    let mut bg = Prim::new(
+        &bg_pose,
+        Kind::Background { level: scene.background.level.unwrap_or(scene.levels.dark) },
+        None,
+        scene,
+        scene.texture_seed,
+    );
+    if let Some(t) = scene.background.texture {
+        bg.ground_tex = t;
+    }
+    prims.push(bg);
+    for (index, object) in scene.objects.iter().enumerate() {
+        let seed = scene.texture_seed.wrapping_add(0x1000 * (index as u64 + 1));
+        match object {
+            Object::Marker(m) => prims.push(marker_prim(scene, m, seed)?),
+            Object::Sheet(s) => {
+                for (k, m) in s.to_markers()?.iter().enumerate() {
+                    prims.push(marker_prim(scene, m, seed.wrapping_add(16 * k as u64))?);
+                }
+            }
+            Object::Chessboard(c) => {
+                let pose = c.board_pose()?;
+                let s = c.square;
+                let m = c.margin * s;
+                let support = Rect::new(
+                    -s - m,
+                    -s - m,
+                    f64::from(c.cols) * s + m,
+                    f64::from(c.rows) * s + m,
+                );
+                let kind = Kind::Chess {
+                    cols: i64::from(c.cols),
+                    rows: i64::from(c.rows),
+                    square: s,
+                    margin: c.margin,
+                    dark: scene.levels.dark,
+                    bright: scene.levels.bright,
+                };
+                prims.push(Prim::new(&pose, kind, Some(support), scene, seed));
+            }
+            Object::Rect(r) => {
+                let pose = r.rect_pose()?;
+                let kind = Kind::Rect { level: r.level, material: r.material };
+                let support = Rect::new(0.0, 0.0, r.width, r.height);
+                prims.push(Prim::new(&pose, kind, Some(support), scene, seed));
+            }
+        }
+    }
+    Ok(prims)
+}
+
+fn marker_prim(scene: &Scene, m: &crate::scene::MarkerObject, seed: u64) -> Result<Prim> {
+    let pose = m.marker_pose()?;
+    let grid = encode(m.id)?;
+    let cell = m.side / 6.0;
+    let quiet = m.quiet_zone * cell;
+    let (metal, ground) = scene.levels.metal_ground(m.polarity);
+    let kind = Kind::Marker { grid, cell, quiet, metal, ground };
+    let support = Rect::new(-quiet, -quiet, m.side + quiet, m.side + quiet);
+    Ok(Prim::new(&pose, kind, Some(support), scene, seed))
+}

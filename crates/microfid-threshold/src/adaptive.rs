@@ -1,0 +1,314 @@
+//! Adaptive threshold with OpenCV's `cv::adaptiveThreshold` semantics.
+//!
+//! For every pixel, the local mean `m` of a `block_size × block_size` neighbourhood
+//! (replicated border, OpenCV's `BORDER_REPLICATE | BORDER_ISOLATED`) is computed and rounded
+//! to 8 bits exactly as OpenCV does, then
+//!
+//! * `THRESH_BINARY`:     `dst = src - m > -ceil(C)  ? max_value : 0`
+//! * `THRESH_BINARY_INV`: `dst = src - m <= -floor(C) ? max_value : 0`
+//!
+//! (OpenCV's integer `idelta` and its 768-entry lookup table; for integer `C` the two types are
+//! complements). The mean is
+//!
+//! * [`AdaptiveMethod::Mean`] (`ADAPTIVE_THRESH_MEAN_C`): the 8-bit box filter, bit-exact with
+//!   OpenCV; cost per pixel independent of the block size (running sums). The fast default
+//!   for large blocks.
+//! * [`AdaptiveMethod::Gaussian`] (`ADAPTIVE_THRESH_GAUSSIAN_C`): OpenCV converts to `f32`,
+//!   runs `GaussianBlur(ksize = block_size, sigma = 0)` and rounds back to 8 bits; reproduced
+//!   with the same kernel and summation order. Cost grows linearly with the block size.
+
+use image::GrayImage;
+
+use crate::boxfilter::{BoxSums, Divider, effective_window};
+use crate::error::{check_not_empty, check_same_size};
+use crate::gaussian::GaussianMeanF32;
+use crate::{MAX_KERNEL_SIZE, ThresholdError};
+
+/// How the local threshold level is computed (OpenCV's `AdaptiveThresholdTypes`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum AdaptiveMethod {
+    /// `ADAPTIVE_THRESH_MEAN_C`: mean of the block (box filter).
+    Mean,
+    /// `ADAPTIVE_THRESH_GAUSSIAN_C`: Gaussian-weighted mean, sigma from the block size.
+    Gaussian,
+}
+
+/// Which side of the threshold becomes `max_value` (OpenCV's `THRESH_BINARY[_INV]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ThresholdType {
+    /// `THRESH_BINARY`: pixels brighter than `mean - C` become `max_value`.
+    Binary,
+    /// `THRESH_BINARY_INV`: pixels not brighter than `mean - C` become `max_value` (dark
+    /// markers on a bright background become white foreground).
+    BinaryInv,
+}
+
+/// Parameters of an adaptive threshold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdaptiveParams {
+    /// Local mean method.
+    pub method: AdaptiveMethod,
+    /// Binary or inverted binary output.
+    pub threshold_type: ThresholdType,
+    /// Side of the square neighbourhood in pixels: odd, `3..=MAX_KERNEL_SIZE`.
+    pub block_size: u32,
+    /// The constant `C` subtracted from the mean (8-bit grey levels; may be negative or
+    /// fractional; must be finite).
+    pub c: f64,
+    /// Value written for pixels that pass (OpenCV's `maxValue`, saturated to 8 bits).
+    pub max_value: u8,
+}
+
+impl Default for AdaptiveParams {
+    /// ArUco-style defaults for dark markers on a bright background: mean, inverted binary,
+    /// block 31, C = 7, max 255.
+    fn default() -> Self {
+        Self {
+            method: AdaptiveMethod::Mean,
+            threshold_type: ThresholdType::BinaryInv,
+            block_size: 31,
+            c: 7.0,
+            max_value: 255,
+        }
+    }
+}
+
+impl AdaptiveParams {
+    /// Mean-C parameters with `THRESH_BINARY` and max value 255.
+    pub fn mean(block_size: u32, c: f64) -> Self {
+        Self {
+            method: AdaptiveMethod::Mean,
+            threshold_type: ThresholdType::Binary,
+            block_size,
+            c,
+            max_value: 255,
+        }
+    }
+
+    /// Gaussian-C parameters with `THRESH_BINARY` and max value 255.
+    pub fn gaussian(block_size: u32, c: f64) -> Self {
+        Self {
+            method: AdaptiveMethod::Gaussian,
+            ..Self::mean(block_size, c)
+        }
+    }
+
+    /// The same parameters with another threshold type.
+    pub fn with_type(self, threshold_type: ThresholdType) -> Self {
+        Self {
+            threshold_type,
+            ..self
+        }
+    }
+
+    /// Checks the parameters.
+    ///
+    /// # Errors
+    /// [`ThresholdError::EvenBlockSize`], [`ThresholdError::BlockSizeTooSmall`],
+    /// [`ThresholdError::KernelTooLarge`], [`ThresholdError::NonFiniteC`].
+    pub fn validate(&self) -> Result<(), ThresholdError> {
+        if self.block_size % 2 == 0 {
+            return Err(ThresholdError::EvenBlockSize(self.block_size));
+        }
+        if self.block_size < 3 {
+            return Err(ThresholdError::BlockSizeTooSmall(self.block_size));
+        }
+        if self.block_size > MAX_KERNEL_SIZE {
+            return Err(ThresholdError::KernelTooLarge {
+                size: self.block_size,
+                max: MAX_KERNEL_SIZE,
+            });
+        }
+        if !self.c.is_finite() {
+            return Err(ThresholdError::NonFiniteC(self.c));
+        }
+        Ok(())
+    }
+
+    /// OpenCV's integer offset: `ceil(C)` for binary, `floor(C)` for inverted binary,
+    /// clamped to ±1024 (beyond ±510 the result no longer changes).
+    pub fn idelta(&self) -> i32 {
+        let d = match self.threshold_type {
+            ThresholdType::Binary => self.c.ceil(),
+            ThresholdType::BinaryInv => self.c.floor(),
+        };
+        d.clamp(-1024.0, 1024.0) as i32
+    }
+
+    /// OpenCV's lookup table: entry `src - mean + 255` (0..=510) is the output value.
+    pub fn lookup_table(&self) -> [u8; 511] {
+        let idelta = self.idelta();
+        let mut tab = [0_u8; 511];
+        for (i, t) in tab.iter_mut().enumerate() {
+            let diff = i as i32 - 255;
+            let pass = match self.threshold_type {
+                ThresholdType::Binary => diff > -idelta,
+                ThresholdType::BinaryInv => diff <= -idelta,
+            };
+            *t = if pass { self.max_value } else { 0 };
+        }
+        tab
+    }
+}
+
+/// The mean engine of a method.
+#[derive(Debug, Clone)]
+enum Engine {
+    Mean(BoxSums),
+    Gaussian(GaussianMeanF32),
+}
+
+/// A reusable adaptive threshold owning all scratch memory.
+///
+/// After the first frame of a given size, [`AdaptiveThreshold::apply_into`] does not
+/// allocate (buffers are reused; a size change re-sizes them once).
+///
+/// ```
+/// use image::GrayImage;
+/// use microfid_threshold::{AdaptiveParams, AdaptiveThreshold};
+///
+/// let frame = GrayImage::from_fn(64, 48, |x, y| image::Luma([((x * 4 + y) % 256) as u8]));
+/// let mut thr = AdaptiveThreshold::new(AdaptiveParams::mean(11, 2.5))?;
+/// let mut mask = GrayImage::new(64, 48);
+/// thr.apply_into(&frame, &mut mask)?;
+/// assert!(mask.pixels().all(|p| p[0] == 0 || p[0] == 255));
+/// # Ok::<(), microfid_threshold::ThresholdError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct AdaptiveThreshold {
+    params: AdaptiveParams,
+    tab: [u8; 511],
+    parallel: bool,
+    engine: Engine,
+}
+
+impl AdaptiveThreshold {
+    /// Validates `params` and prepares kernels and lookup table.
+    ///
+    /// # Errors
+    /// As [`AdaptiveParams::validate`].
+    pub fn new(params: AdaptiveParams) -> Result<Self, ThresholdError> {
+        params.validate()?;
+        let engine = match params.method {
+            AdaptiveMethod::Mean => Engine::Mean(BoxSums::default()),
+            AdaptiveMethod::Gaussian => Engine::Gaussian(GaussianMeanF32::new(params.block_size)?),
+        };
+        Ok(Self {
+            params,
+            tab: params.lookup_table(),
+            parallel: true,
+            engine,
+        })
+    }
+
+    /// The parameters in use.
+    pub fn params(&self) -> &AdaptiveParams {
+        &self.params
+    }
+
+    /// Enables or disables rayon band parallelism (default on; no effect without the
+    /// `rayon` feature). Results are identical either way.
+    pub fn with_parallel(mut self, parallel: bool) -> Self {
+        self.parallel = parallel;
+        self
+    }
+
+    /// Sets parallelism in place (see [`AdaptiveThreshold::with_parallel`]).
+    pub fn set_parallel(&mut self, parallel: bool) {
+        self.parallel = parallel;
+    }
+
+    /// Thresholds `src` into `dst` (same dimensions).
+    ///
+    /// # Errors
+    /// [`ThresholdError::EmptyImage`], [`ThresholdError::SizeMismatch`].
+    pub fn apply_into(&mut self, src: &GrayImage, dst: &mut GrayImage) -> Result<(), ThresholdError> {
+        self.run(src, dst, true)
+    }
+
+    /// Thresholds `src` into a new image.
+    ///
+    /// # Errors
+    /// [`ThresholdError::EmptyImage`].
+    pub fn apply(&mut self, src: &GrayImage) -> Result<GrayImage, ThresholdError> {
+        let mut dst = GrayImage::new(src.width(), src.height());
+        self.apply_into(src, &mut dst)?;
+        Ok(dst)
+    }
+
+    /// Writes the 8-bit local mean the threshold compares against (before `C`) into `dst`:
+    /// OpenCV's `boxFilter` output for [`AdaptiveMethod::Mean`], the rounded `f32` Gaussian
+    /// for [`AdaptiveMethod::Gaussian`]. Useful for diagnostics.
+    ///
+    /// # Errors
+    /// [`ThresholdError::EmptyImage`], [`ThresholdError::SizeMismatch`].
+    pub fn local_mean_into(
+        &mut self,
+        src: &GrayImage,
+        dst: &mut GrayImage,
+    ) -> Result<(), ThresholdError> {
+        self.run(src, dst, false)
+    }
+
+    fn run(&mut self, src: &GrayImage, dst: &mut GrayImage, threshold: bool) -> Result<(), ThresholdError> {
+        check_not_empty(src.width(), src.height())?;
+        check_same_size(src.dimensions(), dst.dimensions())?;
+        let w = src.width() as usize;
+        let src_raw: &[u8] = src.as_raw();
+        let tab = &self.tab;
+        let out: &mut [u8] = dst;
+        let parallel = self.parallel;
+        match &mut self.engine {
+            Engine::Mean(sums) => {
+                let b = self.params.block_size;
+                let (kx, ky) = effective_window(src.width(), src.height(), b, b);
+                let div = Divider::new(kx * ky);
+                sums.run(src, kx, ky, out, parallel, |y, s, out_row| {
+                    let src_row = &src_raw[y * w..(y + 1) * w];
+                    if threshold {
+                        for ((o, &v), &sum) in out_row.iter_mut().zip(src_row).zip(s) {
+                            let m = div.apply(sum);
+                            *o = tab[usize::from(v) + 255 - usize::from(m)];
+                        }
+                    } else {
+                        for (o, &sum) in out_row.iter_mut().zip(s) {
+                            *o = div.apply(sum);
+                        }
+                    }
+                });
+            }
+            Engine::Gaussian(g) => {
+                g.run(src, out, parallel, |y, row| {
+                    if threshold {
+                        let src_row = &src_raw[y * w..(y + 1) * w];
+                        for (o, &v) in row.iter_mut().zip(src_row) {
+                            *o = tab[usize::from(v) + 255 - usize::from(*o)];
+                        }
+                    }
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Adaptive threshold of an 8-bit image into a new image (see [`AdaptiveThreshold`]).
+///
+/// # Errors
+/// As [`AdaptiveParams::validate`] and [`AdaptiveThreshold::apply`].
+pub fn adaptive_threshold(src: &GrayImage, params: &AdaptiveParams) -> Result<GrayImage, ThresholdError> {
+    AdaptiveThreshold::new(*params)?.apply(src)
+}
+
+/// Adaptive threshold into a caller-provided image of the same size (allocates only scratch;
+/// use [`AdaptiveThreshold`] to reuse scratch across frames).
+///
+/// # Errors
+/// As [`AdaptiveParams::validate`] and [`AdaptiveThreshold::apply_into`].
+pub fn adaptive_threshold_into(
+    src: &GrayImage,
+    params: &AdaptiveParams,
+    dst: &mut GrayImage,
+) -> Result<(), ThresholdError> {
+    AdaptiveThreshold::new(*params)?.apply_into(src, dst)
+}

@@ -1,0 +1,369 @@
+//! Normalised box (mean) filter with OpenCV's 8-bit rounding.
+//!
+//! Equivalent to `cv::boxFilter(src, dst, CV_8U, Size(kx, ky), Point(-1, -1), true,
+//! BORDER_REPLICATE | BORDER_ISOLATED)`, bit-exact:
+//!
+//! * window sums are exact integers over the replicated border;
+//! * for `kx * ky <= 256` OpenCV divides with a fixed-point reciprocal,
+//!   `((sum + dd) * ds) >> 23` (`ds ≈ 2²³ / (kx·ky)`, `dd ≈ (kx·ky) / 2`), reproduced here;
+//! * for larger windows it multiplies by the `f32` reciprocal and rounds half to even
+//!   (its SIMD path; equal to exact rounding for windows up to ~101 × 101);
+//! * a 1-row (1-column) image uses a window height (width) of 1, like OpenCV.
+//!
+//! Cost per pixel does not depend on the window: horizontal running sums, then vertical
+//! running sums over bands of at least `2 * ky` rows (each band initialises its column
+//! sums once, ≤ 50 % extra on the vertical pass).
+
+use image::GrayImage;
+
+use crate::error::{check_not_empty, check_same_size};
+use crate::kernel::check_ksize;
+use crate::par::{BAND_ROWS, band_count_with, clamp_index, for_each_band, resize_scratch};
+use crate::ThresholdError;
+
+/// How a window sum becomes the 8-bit mean (OpenCV's `ColumnSum<…, uchar>` rounding).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Divider {
+    /// 1 × 1 window: the sum is the value.
+    One,
+    /// `((s + dd) * ds) >> 23`, OpenCV's rule for windows of at most 256 pixels.
+    Fixed { ds: u32, dd: u32 },
+    /// `round_half_even(f32(s) * f32(1 / d))`, OpenCV's rule for larger windows.
+    Float { scale: f32 },
+}
+
+impl Divider {
+    /// The divider for a window of `area` pixels.
+    pub(crate) fn new(area: u32) -> Self {
+        if area <= 1 {
+            Divider::One
+        } else if area <= 256 {
+            const SHIFT: u32 = 23;
+            let scalef = f64::from(1_u32 << SHIFT) / f64::from(area);
+            let mut ds = scalef.floor() as u32;
+            let frac = scalef - f64::from(ds);
+            let mut dd = area / 2;
+            if frac < 0.5 {
+                dd += 1;
+            } else {
+                ds += 1;
+            }
+            Divider::Fixed { ds, dd }
+        } else {
+            Divider::Float {
+                scale: (1.0 / f64::from(area)) as f32,
+            }
+        }
+    }
+
+    /// The 8-bit mean of a window sum.
+    #[inline(always)]
+    pub(crate) fn apply(self, s: u32) -> u8 {
+        match self {
+            Divider::One => s.min(255) as u8,
+            Divider::Fixed { ds, dd } => (((s + dd) * ds) >> 23).min(255) as u8,
+            Divider::Float { scale } => (s as f32 * scale).round_ties_even().clamp(0.0, 255.0) as u8,
+        }
+    }
+}
+
+/// Effective window after OpenCV's 1-row / 1-column rule.
+pub(crate) fn effective_window(width: u32, height: u32, kx: u32, ky: u32) -> (u32, u32) {
+    (
+        if width == 1 { 1 } else { kx },
+        if height == 1 { 1 } else { ky },
+    )
+}
+
+/// Scratch memory of the running-sum engine, reused across calls.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct BoxSums {
+    /// Horizontal window sums, one `u32` per pixel.
+    rows: Vec<u32>,
+    /// Per-band column accumulators (`width` per band).
+    acc: Vec<u32>,
+    /// Zero-sized per-band tokens for the horizontal pass (never allocates).
+    unit: Vec<()>,
+}
+
+impl BoxSums {
+    /// Computes the `kx × ky` window sums of `src` and hands every output row to
+    /// `finish(y, sums, out_row)`, where `out` holds `width` elements per row.
+    ///
+    /// `kx`, `ky` must be odd (validated by callers).
+    pub(crate) fn run<F>(
+        &mut self,
+        src: &GrayImage,
+        kx: u32,
+        ky: u32,
+        out: &mut [u8],
+        parallel: bool,
+        finish: F,
+    ) where
+        F: Fn(usize, &[u32], &mut [u8]) + Sync + Send,
+    {
+        let w = src.width() as usize;
+        let h = src.height() as usize;
+        let rx = (kx / 2) as isize;
+        let ry = (ky / 2) as isize;
+        let src_raw: &[u8] = src.as_raw();
+
+        // Horizontal running sums.
+        resize_scratch(&mut self.rows, w * h);
+        resize_scratch(&mut self.unit, band_count_with(h, BAND_ROWS));
+        for_each_band(
+            &mut self.rows,
+            w,
+            BAND_ROWS,
+            &mut self.unit,
+            0,
+            parallel,
+            |y0, band, _| {
+                for (dy, out_row) in band.chunks_mut(w).enumerate() {
+                    let y = y0 + dy;
+                    row_sums(&src_raw[y * w..(y + 1) * w], rx, out_row);
+                }
+            },
+        );
+
+        // Vertical running sums over bands tall enough to amortise their initialisation.
+        let band_rows = BAND_ROWS.max(2 * ky as usize);
+        let bands = band_count_with(h, band_rows);
+        resize_scratch(&mut self.acc, bands * w);
+        let rows: &[u32] = &self.rows;
+        for_each_band(
+            out,
+            w,
+            band_rows,
+            &mut self.acc,
+            w,
+            parallel,
+            |y0, band, acc| {
+                acc.fill(0);
+                for j in -ry..=ry {
+                    let yy = clamp_index(y0 as isize + j, h);
+                    for (a, &v) in acc.iter_mut().zip(&rows[yy * w..(yy + 1) * w]) {
+                        *a += v;
+                    }
+                }
+                for (dy, out_row) in band.chunks_mut(w).enumerate() {
+                    let y = y0 + dy;
+                    finish(y, acc, out_row);
+                    if y + 1 < h {
+                        let add = clamp_index(y as isize + ry + 1, h);
+                        let sub = clamp_index(y as isize - ry, h);
+                        let add_row = &rows[add * w..(add + 1) * w];
+                        let sub_row = &rows[sub * w..(sub + 1) * w];
+                        for ((a, &p), &m) in acc.iter_mut().zip(add_row).zip(sub_row) {
+                            *a = *a + p - m;
+                        }
+                    }
+                }
+            },
+        );
+    }
+}
+
+/// Horizontal window sums of one row (`2 * r + 1` taps, replicated border).
+fn row_sums(src: &[u8], r: isize, out: &mut [u32]) {
+    let w = src.len();
+    let mut s: u32 = 0;
+    for i in -r..=r {
+        s += u32::from(src[clamp_index(i, w)]);
+    }
+    for (x, o) in out.iter_mut().enumerate() {
+        *o = s;
+        let xi = x as isize;
+        s = s + u32::from(src[clamp_index(xi + r + 1, w)]) - u32::from(src[clamp_index(xi - r, w)]);
+    }
+}
+
+/// A reusable normalised box filter (`cv::boxFilter` on 8-bit images, replicated border).
+///
+/// Owns its scratch buffers: after the first frame of a given size, [`BoxFilter::apply_into`]
+/// does not allocate.
+#[derive(Debug, Clone)]
+pub struct BoxFilter {
+    kx: u32,
+    ky: u32,
+    parallel: bool,
+    sums: BoxSums,
+}
+
+impl BoxFilter {
+    /// A `kx × ky` box filter (both odd, `1..=MAX_KERNEL_SIZE`; width × height in pixels).
+    ///
+    /// # Errors
+    /// [`ThresholdError::InvalidKernelSize`] for even/zero sizes,
+    /// [`ThresholdError::KernelTooLarge`].
+    pub fn new(kx: u32, ky: u32) -> Result<Self, ThresholdError> {
+        check_ksize(kx)?;
+        check_ksize(ky)?;
+        Ok(Self {
+            kx,
+            ky,
+            parallel: true,
+            sums: BoxSums::default(),
+        })
+    }
+
+    /// Enables or disables rayon band parallelism (default on; no effect without the
+    /// `rayon` feature). Results are identical either way.
+    pub fn with_parallel(mut self, parallel: bool) -> Self {
+        self.parallel = parallel;
+        self
+    }
+
+    /// Filters `src` into `dst` (same dimensions).
+    ///
+    /// # Errors
+    /// [`ThresholdError::EmptyImage`], [`ThresholdError::SizeMismatch`].
+    pub fn apply_into(&mut self, src: &GrayImage, dst: &mut GrayImage) -> Result<(), ThresholdError> {
+        check_not_empty(src.width(), src.height())?;
+        check_same_size(src.dimensions(), dst.dimensions())?;
+        let (kx, ky) = effective_window(src.width(), src.height(), self.kx, self.ky);
+        let div = Divider::new(kx * ky);
+        let out: &mut [u8] = dst;
+        self.sums.run(src, kx, ky, out, self.parallel, |_, sums, out_row| {
+            for (o, &s) in out_row.iter_mut().zip(sums) {
+                *o = div.apply(s);
+            }
+        });
+        Ok(())
+    }
+
+    /// Filters `src` into a new image.
+    ///
+    /// # Errors
+    /// [`ThresholdError::EmptyImage`].
+    pub fn apply(&mut self, src: &GrayImage) -> Result<GrayImage, ThresholdError> {
+        let mut dst = GrayImage::new(src.width(), src.height());
+        self.apply_into(src, &mut dst)?;
+        Ok(dst)
+    }
+}
+
+/// Normalised `kx × ky` box filter of an 8-bit image, bit-exact with
+/// `cv::boxFilter(src, CV_8U, Size(kx, ky), Point(-1,-1), true, BORDER_REPLICATE)`.
+///
+/// # Errors
+/// As [`BoxFilter::new`] and [`BoxFilter::apply`].
+pub fn box_filter(src: &GrayImage, kx: u32, ky: u32) -> Result<GrayImage, ThresholdError> {
+    BoxFilter::new(kx, ky)?.apply(src)
+}
+
+/// [`box_filter`] into a caller-provided image of the same size (allocates only scratch).
+///
+/// # Errors
+/// As [`BoxFilter::new`] and [`BoxFilter::apply_into`].
+pub fn box_filter_into(
+    src: &GrayImage,
+    kx: u32,
+    ky: u32,
+    dst: &mut GrayImage,
+) -> Result<(), ThresholdError> {
+    BoxFilter::new(kx, ky)?.apply_into(src, dst)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute-force reference: exact window sum over the replicated border.
+    fn window_sum(src: &GrayImage, x: i64, y: i64, kx: u32, ky: u32) -> u32 {
+        let (w, h) = (src.width() as i64, src.height() as i64);
+        let (rx, ry) = ((kx / 2) as i64, (ky / 2) as i64);
+        let mut s = 0;
+        for j in -ry..=ry {
+            for i in -rx..=rx {
+                let xx = (x + i).clamp(0, w - 1) as u32;
+                let yy = (y + j).clamp(0, h - 1) as u32;
+                s += u32::from(src.get_pixel(xx, yy)[0]);
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn fixed_point_division_equals_exact_rounding_for_odd_windows() {
+        // OpenCV's reciprocal trick is exact rounding for every odd area <= 256 we can use.
+        for kx in (1..=15).step_by(2) {
+            for ky in (1..=15).step_by(2) {
+                let d = kx * ky;
+                if d > 256 {
+                    continue;
+                }
+                let div = Divider::new(d);
+                for s in 0..=255 * d {
+                    let exact = ((2 * s + d) / (2 * d)) as u8;
+                    assert_eq!(div.apply(s), exact, "d={d} s={s}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn float_division_equals_exact_rounding_up_to_101() {
+        for k in (17..=101).step_by(12) {
+            let d = k * k;
+            let div = Divider::new(d);
+            for s in (0..=255 * d).step_by(7) {
+                let exact = ((2 * u64::from(s) + u64::from(d)) / (2 * u64::from(d))) as u8;
+                assert_eq!(div.apply(s), exact, "d={d} s={s}");
+            }
+        }
+    }
+
+    #[test]
+    fn matches_brute_force_on_small_images() {
+        let img = GrayImage::from_fn(13, 9, |x, y| image::Luma([((x * 37 + y * 91 + x * y) % 256) as u8]));
+        for (kx, ky) in [(1, 1), (3, 3), (5, 3), (3, 7), (17, 17), (31, 1)] {
+            let out = box_filter(&img, kx, ky).unwrap();
+            let div = Divider::new(kx * ky);
+            for y in 0..img.height() {
+                for x in 0..img.width() {
+                    let s = window_sum(&img, x.into(), y.into(), kx, ky);
+                    assert_eq!(out.get_pixel(x, y)[0], div.apply(s), "k={kx}x{ky} at ({x},{y})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn hand_checked_3x3() {
+        // 3x3 image, centre 90, others 0: every 3x3 window (replicated) contains the centre once
+        // except none — the centre pixel's window sum is 90 -> 10.
+        let mut img = GrayImage::new(3, 3);
+        img.put_pixel(1, 1, image::Luma([90]));
+        let out = box_filter(&img, 3, 3).unwrap();
+        assert_eq!(out.get_pixel(1, 1)[0], 10);
+        // Corner (0,0): window rows {0,0,1} x cols {0,0,1}: centre counted once -> 10.
+        assert_eq!(out.get_pixel(0, 0)[0], 10);
+        // Edge (1,0): rows {0,0,1} x cols {0,1,2}: centre once -> 10.
+        assert_eq!(out.get_pixel(1, 0)[0], 10);
+    }
+
+    #[test]
+    fn one_row_image_uses_window_height_one() {
+        let img = GrayImage::from_raw(4, 1, vec![0, 10, 20, 31]).unwrap();
+        let out = box_filter(&img, 3, 3).unwrap();
+        // Window (3 x 1): x=3 -> (20 + 31 + 31) / 3 = 27.33 -> 27.
+        assert_eq!(out.as_raw(), &vec![3, 10, 20, 27]);
+    }
+
+    #[test]
+    fn errors() {
+        assert!(matches!(BoxFilter::new(4, 3), Err(ThresholdError::InvalidKernelSize(4))));
+        assert!(matches!(BoxFilter::new(3, 0), Err(ThresholdError::InvalidKernelSize(0))));
+        let img = GrayImage::new(4, 4);
+        let mut dst = GrayImage::new(4, 5);
+        assert!(matches!(
+            box_filter_into(&img, 3, 3, &mut dst),
+            Err(ThresholdError::SizeMismatch { .. })
+        ));
+        assert!(matches!(
+            box_filter(&GrayImage::new(0, 3), 3, 3),
+            Err(ThresholdError::EmptyImage { .. })
+        ));
+    }
+}

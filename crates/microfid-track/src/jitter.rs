@@ -1,0 +1,277 @@
+//! The stability (jitter) test of the paper's section 4.3: how much static markers seem to
+//! move.
+//!
+//! For every marker: the standard deviation of its centre over time. For `k = 1 … N`: the
+//! standard deviation of the centre *averaged over k markers* (the paper's Fig. 9: averaging
+//! several markers reduces the jitter). And the overlapping Allan deviation against averaging
+//! time, which separates white noise (falls as `1/√τ`) from drift (rises).
+//!
+//! Deviations are given per axis (`sigma_x`, `sigma_y`) and as `sigma`, the per-axis RMS
+//! `√((σx² + σy²) / 2)`, comparable with a one-dimensional sensor's standard deviation; the
+//! radial RMS deviation is `√2 · sigma`. Units are pixels, and the unit of `scale` × pixels
+//! when a scale is known.
+
+use std::collections::BTreeMap;
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use crate::stats::{AllanPoint, mean, overlapping_allan, std_dev};
+
+/// Standard deviations of a 2-D position series.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    /// Number of positions.
+    pub samples: usize,
+    /// Mean position, pixels.
+    pub mean: [f64; 2],
+    /// Standard deviation of x, pixels.
+    pub sigma_x: f64,
+    /// Standard deviation of y, pixels.
+    pub sigma_y: f64,
+    /// Per-axis RMS `√((σx² + σy²) / 2)`, pixels.
+    pub sigma: f64,
+}
+
+impl Spread {
+    /// The spread of `points`, or `None` with fewer than two.
+    pub fn of(points: &[Point2<f64>]) -> Option<Self> {
+        let xs: Vec<f64> = points.iter().map(|p| p.x).collect();
+        let ys: Vec<f64> = points.iter().map(|p| p.y).collect();
+        let (sx, sy) = (std_dev(&xs)?, std_dev(&ys)?);
+        Some(Self {
+            samples: points.len(),
+            mean: [mean(&xs)?, mean(&ys)?],
+            sigma_x: sx,
+            sigma_y: sy,
+            sigma: ((sx * sx + sy * sy) / 2.0).sqrt(),
+        })
+    }
+}
+
+/// The jitter of one marker.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MarkerJitter {
+    /// The marker's ID.
+    pub id: u16,
+    /// Its spread over the frames it was seen in.
+    pub spread: Spread,
+    /// Allan deviation of x, pixels.
+    pub allan_x: Vec<AllanPoint>,
+    /// Allan deviation of y, pixels.
+    pub allan_y: Vec<AllanPoint>,
+}
+
+/// The jitter of the position averaged over `count` markers.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CountJitter {
+    /// How many markers are averaged.
+    pub count: usize,
+    /// How many subsets of `count` markers were evaluated.
+    pub subsets: usize,
+    /// Mean over the subsets of the per-axis RMS `sigma`, pixels.
+    pub sigma: f64,
+    /// Smallest subset `sigma`, pixels.
+    pub sigma_min: f64,
+    /// Largest subset `sigma`, pixels.
+    pub sigma_max: f64,
+}
+
+/// The complete stability report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JitterReport {
+    /// Frames analysed.
+    pub frames: usize,
+    /// Sample interval `τ0` of the Allan curves: seconds, or 1 (frame) without times.
+    pub tau0: f64,
+    /// Per marker, in ID order.
+    pub markers: Vec<MarkerJitter>,
+    /// Against the number of averaged markers, `count = 1 … N`.
+    pub by_count: Vec<CountJitter>,
+    /// Allan deviation (per-axis RMS of x and y) of the position averaged over all markers,
+    /// in frames where all are seen; pixels.
+    pub allan_all: Vec<AllanPoint>,
+}
+
+/// Largest number of marker subsets evaluated per count.
+pub const MAX_SUBSETS: usize = 256;
+
+/// Analyses a static sequence: `frames[i]` holds the centres (pixels) of the markers seen in
+/// frame `i`; `tau0` is the frame interval (seconds, or 1.0 for frames).
+///
+/// Frames in which a marker is missing are skipped for that marker (and for the subsets that
+/// contain it); the Allan curves treat the remaining frames as evenly spaced.
+pub fn analyze(frames: &[BTreeMap<u16, Point2<f64>>], tau0: f64) -> JitterReport {
+    let mut series: BTreeMap<u16, Vec<Point2<f64>>> = BTreeMap::new();
+    for f in frames {
+        for (&id, &p) in f {
+            series.entry(id).or_default().push(p);
+        }
+    }
+    let markers: Vec<MarkerJitter> = series
+        .iter()
+        .filter_map(|(&id, pts)| {
+            let spread = Spread::of(pts)?;
+            let xs: Vec<f64> = pts.iter().map(|p| p.x).collect();
+            let ys: Vec<f64> = pts.iter().map(|p| p.y).collect();
+            Some(MarkerJitter {
+                id,
+                spread,
+                allan_x: overlapping_allan(&xs, tau0),
+                allan_y: overlapping_allan(&ys, tau0),
+            })
+        })
+        .collect();
+    let ids: Vec<u16> = markers.iter().map(|m| m.id).collect();
+    let by_count = (1..=ids.len())
+        .filter_map(|k| {
+            let sigmas: Vec<f64> = subsets(&ids, k, MAX_SUBSETS)
+                .iter()
+                .filter_map(|s| Spread::of(&averaged(frames, s)).map(|sp| sp.sigma))
+                .collect();
+            let n = sigmas.len();
+            (n > 0).then(|| CountJitter {
+                count: k,
+                subsets: n,
+                sigma: sigmas.iter().sum::<f64>() / n as f64,
+                sigma_min: sigmas.iter().copied().fold(f64::INFINITY, f64::min),
+                sigma_max: sigmas.iter().copied().fold(0.0, f64::max),
+            })
+        })
+        .collect();
+    let all = averaged(frames, &ids);
+    let ax = overlapping_allan(&all.iter().map(|p| p.x).collect::<Vec<_>>(), tau0);
+    let ay = overlapping_allan(&all.iter().map(|p| p.y).collect::<Vec<_>>(), tau0);
+    let allan_all = ax
+        .iter()
+        .zip(&ay)
+        .map(|(x, y)| AllanPoint {
+            deviation: ((x.deviation.powi(2) + y.deviation.powi(2)) / 2.0).sqrt(),
+            ..*x
+        })
+        .collect();
+    JitterReport { frames: frames.len(), tau0, markers, by_count, allan_all }
+}
+
+/// The mean centre of the markers `ids` in each frame where all of them are seen.
+pub fn averaged(frames: &[BTreeMap<u16, Point2<f64>>], ids: &[u16]) -> Vec<Point2<f64>> {
+    if ids.is_empty() {
+        return Vec::new();
+    }
+    frames
+        .iter()
+        .filter_map(|f| {
+            let pts: Option<Vec<_>> = ids.iter().map(|id| f.get(id)).collect();
+            let pts = pts?;
+            let sum = pts.iter().fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords);
+            Some(Point2::from(sum / pts.len() as f64))
+        })
+        .collect()
+}
+
+/// Up to `cap` subsets of `k` elements of `ids`, in lexicographic order, thinned evenly when
+/// there are more.
+fn subsets(ids: &[u16], k: usize, cap: usize) -> Vec<Vec<u16>> {
+    fn rec(ids: &[u16], k: usize, start: usize, cur: &mut Vec<u16>, out: &mut Vec<Vec<u16>>) {
+        if cur.len() == k {
+            out.push(cur.clone());
+            return;
+        }
+        if out.len() > 100_000 {
+            return;
+        }
+        for i in start..ids.len() {
+            cur.push(ids[i]);
+            rec(ids, k, i + 1, cur, out);
+            cur.pop();
+        }
+    }
+    let mut all = Vec::new();
+    rec(ids, k, 0, &mut Vec::new(), &mut all);
+    if all.len() <= cap {
+        return all;
+    }
+    let step = all.len() as f64 / cap as f64;
+    (0..cap).filter_map(|i| all.get((i as f64 * step) as usize).cloned()).collect()
+}
+
+/// The estimated frame interval: the median difference of consecutive known times (seconds),
+/// or `None` when fewer than two times are known or they do not increase.
+pub fn frame_interval(times: &[Option<f64>]) -> Option<f64> {
+    let t: Vec<f64> = times.iter().flatten().copied().collect();
+    let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
+    if d.is_empty() {
+        return None;
+    }
+    d.sort_by(f64::total_cmp);
+    Some(d[d.len() / 2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic unit-variance noise.
+    fn noise(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            // Sum of 12 uniforms − 6: approximately N(0, 1).
+            (0..12)
+                .map(|_| {
+                    s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    (s >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .sum::<f64>()
+                - 6.0
+        }
+    }
+
+    #[test]
+    fn averaging_independent_markers_divides_sigma_by_sqrt_k() {
+        let mut n = noise(7);
+        let sigma = 0.05;
+        let frames: Vec<BTreeMap<u16, Point2<f64>>> = (0..4000)
+            .map(|_| {
+                (0..4u16)
+                    .map(|id| {
+                        let base = f64::from(id) * 100.0;
+                        (id, Point2::new(base + sigma * n(), 50.0 + sigma * n()))
+                    })
+                    .collect()
+            })
+            .collect();
+        let r = analyze(&frames, 0.1);
+        assert_eq!(r.markers.len(), 4);
+        for m in &r.markers {
+            assert!((m.spread.sigma / sigma - 1.0).abs() < 0.06, "{:?}", m.spread);
+            assert!((m.allan_x[0].deviation / sigma - 1.0).abs() < 0.08);
+        }
+        assert_eq!(r.by_count.len(), 4);
+        assert_eq!(r.by_count[1].subsets, 6);
+        for c in &r.by_count {
+            let expected = sigma / (c.count as f64).sqrt();
+            assert!((c.sigma / expected - 1.0).abs() < 0.06, "{c:?}");
+        }
+        assert!((r.allan_all[0].tau - 0.1).abs() < 1e-12);
+        assert!((r.allan_all[0].deviation / (sigma / 2.0) - 1.0).abs() < 0.08);
+    }
+
+    #[test]
+    fn missing_frames_are_skipped_and_intervals_estimated() {
+        let mut frames = vec![BTreeMap::new(); 5];
+        for (i, f) in frames.iter_mut().enumerate() {
+            f.insert(1, Point2::new(i as f64, 0.0));
+            if i % 2 == 0 {
+                f.insert(2, Point2::new(10.0, 0.0));
+            }
+        }
+        let r = analyze(&frames, 1.0);
+        assert_eq!(r.markers[0].spread.samples, 5);
+        assert_eq!(r.markers[1].spread.samples, 3);
+        assert_eq!(r.markers[1].spread.sigma, 0.0);
+        assert_eq!(averaged(&frames, &[1, 2]).len(), 3);
+        assert_eq!(frame_interval(&[Some(0.0), None, Some(0.5), Some(1.0), Some(1.6)]), Some(0.5));
+        assert_eq!(frame_interval(&[Some(1.0)]), None);
+        assert_eq!(subsets(&[1, 2, 3, 4, 5], 2, 4).len(), 4);
+    }
+}

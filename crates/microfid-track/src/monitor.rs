@@ -1,0 +1,224 @@
+//! Monitoring many markers relative to a reference marker (the paper's section 5).
+//!
+//! Every marker's position and rotation are expressed in the reference marker's own frame
+//! (`marker-spec.md`: origin at its origin corner, X and Y along its edges, cell units 0..6
+//! over the marker, Z out of the face), so the result does not depend on where the microscope
+//! looks or how it is turned. In-plane, the reference marker's image corners tell the map
+//! between its plane and the image: either its full homography (exact under perspective) or
+//! the affine fit of its four corners (exact under a microscope's weak perspective, and much
+//! less noisy far from the reference, since a homography's perspective terms estimated from one
+//! small marker grow quadratically with distance).
+
+use microfid_detect::Detection;
+use nalgebra::{Point2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Affine2;
+use crate::tracker::TrackEvent;
+
+/// The cell-unit corners of every marker, origin first, counter-clockwise seen face-on.
+pub const CELL_CORNERS: [(f64, f64); 4] = [(0.0, 0.0), (6.0, 0.0), (6.0, 6.0), (0.0, 6.0)];
+
+/// How the image is mapped back into the reference marker's plane.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InPlaneModel {
+    /// The reference marker's homography.
+    Homography,
+    /// The affine fit of the reference marker's four corners (default).
+    #[default]
+    Affine,
+}
+
+/// Image → reference-marker-plane map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlaneMap {
+    /// Inverse homography (image pixels → cell units).
+    Homography(nalgebra::Matrix3<f64>),
+    /// Inverse affine map.
+    Affine(Affine2),
+}
+
+impl PlaneMap {
+    /// The map for `reference`, or `None` when its corners are degenerate.
+    pub fn new(reference: &Detection, model: InPlaneModel) -> Option<Self> {
+        match model {
+            InPlaneModel::Homography => reference.homography.try_inverse().map(Self::Homography),
+            InPlaneModel::Affine => {
+                let cells = CELL_CORNERS.map(|(u, v)| Point2::new(u, v));
+                Affine2::fit_affine(&cells, &reference.corners)
+                    .ok()
+                    .and_then(|a| a.inverse())
+                    .map(Self::Affine)
+            }
+        }
+    }
+
+    /// Maps an image point into the reference plane (cell units).
+    pub fn apply(&self, p: &Point2<f64>) -> Option<Point2<f64>> {
+        match self {
+            Self::Affine(a) => Some(a.apply(p)),
+            Self::Homography(h) => {
+                let q = h * nalgebra::Vector3::new(p.x, p.y, 1.0);
+                (q.z.abs() > f64::EPSILON).then(|| Point2::new(q.x / q.z, q.y / q.z))
+            }
+        }
+    }
+}
+
+/// One marker's in-plane position and rotation relative to the reference marker.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelativeInPlane {
+    /// The marker's ID.
+    pub id: u16,
+    /// The marker's centre in the reference marker's frame, cell units (the reference's own
+    /// centre is (3, 3)).
+    pub position_cells: [f64; 2],
+    /// The same in physical units (`marker_size / 6` per cell), when the marker size is known.
+    pub position: Option<[f64; 2]>,
+    /// The angle of the marker's X axis in the reference frame, degrees counter-clockwise seen
+    /// face-on, in (−180, 180].
+    pub rotation_deg: f64,
+    /// The marker's centre on the image, pixels.
+    pub image_center: [f64; 2],
+}
+
+/// Expresses `marker` in the frame of the reference marker (map from [`PlaneMap::new`]).
+/// `marker_size` is the outer side of the markers in physical units, if known.
+pub fn relative_in_plane(
+    map: &PlaneMap,
+    marker: &Detection,
+    marker_size: Option<f64>,
+) -> Option<RelativeInPlane> {
+    let c = map.apply(&marker.center)?;
+    let k: Vec<Point2<f64>> = marker.corners.iter().map(|p| map.apply(p)).collect::<Option<_>>()?;
+    // The X direction from the two X edges plus the two Y edges turned 90° clockwise (the
+    // plane frame is right-handed, so Y is X turned counter-clockwise).
+    let cw = |v: Vector2<f64>| Vector2::new(v.y, -v.x);
+    let x = (k[1] - k[0]) + (k[2] - k[3]) + cw(k[3] - k[0]) + cw(k[2] - k[1]);
+    let mut rotation_deg = x.y.atan2(x.x).to_degrees();
+    if rotation_deg <= -180.0 {
+        rotation_deg += 360.0;
+    }
+    Some(RelativeInPlane {
+        id: marker.id,
+        position_cells: [c.x, c.y],
+        position: marker_size.map(|s| [c.x * s / 6.0, c.y * s / 6.0]),
+        rotation_deg,
+        image_center: [marker.center.x, marker.center.y],
+    })
+}
+
+/// One monitoring message: everything known about one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MonitorRecord {
+    /// Frame index in the sequence (0-based).
+    pub index: usize,
+    /// Frame name (file name, or `stdin#N`).
+    pub frame: String,
+    /// Frame time, seconds (see `sequence` for the precedence of time sources).
+    pub time: Option<f64>,
+    /// The reference marker's ID.
+    pub reference: u16,
+    /// Whether the reference marker was seen (otherwise `markers` is empty).
+    pub reference_seen: bool,
+    /// Unit of `position` (`cells` without a marker size).
+    pub unit: String,
+    /// Every other marker seen, relative to the reference.
+    pub markers: Vec<RelativeInPlane>,
+    /// IDs seen in the frame, the reference included.
+    pub markers_seen: Vec<u16>,
+    /// Track events of this frame.
+    pub events: Vec<TrackEvent>,
+}
+
+/// Builds a frame's record from its detections.
+pub fn monitor_record(
+    index: usize,
+    frame: String,
+    time: Option<f64>,
+    reference: u16,
+    detections: &[Detection],
+    model: InPlaneModel,
+    marker_size: Option<(f64, String)>,
+    events: Vec<TrackEvent>,
+) -> MonitorRecord {
+    let map = detections.iter().find(|d| d.id == reference).and_then(|r| PlaneMap::new(r, model));
+    let size = marker_size.as_ref().map(|(s, _)| *s);
+    let markers = map
+        .as_ref()
+        .map(|m| {
+            detections
+                .iter()
+                .filter(|d| d.id != reference)
+                .filter_map(|d| relative_in_plane(m, d, size))
+                .collect()
+        })
+        .unwrap_or_default();
+    MonitorRecord {
+        index,
+        frame,
+        time,
+        reference,
+        reference_seen: map.is_some(),
+        unit: marker_size.map_or_else(|| "cells".to_owned(), |(_, u)| u),
+        markers,
+        markers_seen: detections.iter().map(|d| d.id).collect(),
+        events,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tracker::tests::detection;
+    use nalgebra::Matrix3;
+
+    /// Turns a detection by `deg` counter-clockwise on screen about its centre.
+    fn turned(d: &Detection, deg: f64) -> Detection {
+        let (s, c) = deg.to_radians().sin_cos();
+        // Counter-clockwise on screen (y down) is the matrix [c s; −s c].
+        let r = nalgebra::Matrix2::new(c, s, -s, c);
+        let t = d.center.coords - r * d.center.coords;
+        let h = Matrix3::new(r[(0, 0)], r[(0, 1)], t.x, r[(1, 0)], r[(1, 1)], t.y, 0.0, 0.0, 1.0);
+        Detection {
+            corners: d.corners.map(|p| Point2::from(r * p.coords + t)),
+            homography: h * d.homography,
+            ..d.clone()
+        }
+    }
+
+    #[test]
+    fn positions_and_rotations_in_the_reference_frame() {
+        // Reference 1: origin (100, 300), 60 px side → 10 px per cell, Y up on screen.
+        let r = detection(1, 100.0, 300.0, 60.0);
+        let m = turned(&detection(16, 200.0, 200.0, 60.0), 30.0);
+        for model in [InPlaneModel::Affine, InPlaneModel::Homography] {
+            let map = PlaneMap::new(&r, model).unwrap();
+            let rel = relative_in_plane(&map, &m, Some(30.0)).unwrap();
+            // m's centre (230, 170) is 13 cells right and 13 cells up of r's origin.
+            assert!((rel.position_cells[0] - 13.0).abs() < 1e-9, "{rel:?}");
+            assert!((rel.position_cells[1] - 13.0).abs() < 1e-9);
+            assert!((rel.position.unwrap()[0] - 65.0).abs() < 1e-9);
+            assert!((rel.rotation_deg - 30.0).abs() < 1e-9, "{}", rel.rotation_deg);
+        }
+        let own = relative_in_plane(&PlaneMap::new(&r, InPlaneModel::Affine).unwrap(), &r, None)
+            .unwrap();
+        assert!((own.position_cells[0] - 3.0).abs() < 1e-12 && own.rotation_deg.abs() < 1e-9);
+        let upside = turned(&m, 150.0);
+        let map = PlaneMap::new(&r, InPlaneModel::Affine).unwrap();
+        assert!((relative_in_plane(&map, &upside, None).unwrap().rotation_deg - 180.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn record_without_reference_is_empty() {
+        let dets = vec![detection(16, 10.0, 100.0, 60.0), detection(1, 200.0, 100.0, 60.0)];
+        let rec = monitor_record(3, "f".into(), Some(0.3), 1, &dets, InPlaneModel::Affine, None, vec![]);
+        assert!(rec.reference_seen);
+        assert_eq!(rec.markers.len(), 1);
+        assert_eq!(rec.unit, "cells");
+        let rec = monitor_record(3, "f".into(), None, 5, &dets, InPlaneModel::Affine, None, vec![]);
+        assert!(!rec.reference_seen && rec.markers.is_empty());
+        assert_eq!(rec.markers_seen, vec![16, 1]);
+    }
+}

@@ -1,0 +1,472 @@
+//! Tracks: each marker ID followed from frame to frame, searched near where it was last.
+//!
+//! The [`Tracker`] predicts every visible marker's box in the next frame (last corners moved by
+//! the last centre velocity, grown by a margin), runs the detector only inside those boxes, and
+//! falls back to the whole frame when an expected marker is not found there, when a marker is
+//! lost, or every `full_frame_interval` frames (to pick up newcomers). It reports when markers
+//! are first acquired, dropped and reacquired.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use image::GrayImage;
+use microfid_detect::Detection;
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, TrackError};
+
+/// An axis-aligned search box in pixels: columns `x .. x + width`, rows `y .. y + height`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SearchRegion {
+    /// First column.
+    pub x: u32,
+    /// First row.
+    pub y: u32,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+}
+
+impl SearchRegion {
+    /// The box covering `[x0, x1] × [y0, y1]` (pixel coordinates, OpenCV convention), clipped
+    /// to a `width × height` image; `None` when nothing is left.
+    pub fn covering(x0: f64, y0: f64, x1: f64, y1: f64, width: u32, height: u32) -> Option<Self> {
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+            return None;
+        }
+        let clip = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as u32;
+        let (ax, ay) = (clip(x0.floor(), width), clip(y0.floor(), height));
+        let (bx, by) = (clip(x1.ceil() + 1.0, width), clip(y1.ceil() + 1.0, height));
+        (bx > ax && by > ay).then_some(Self { x: ax, y: ay, width: bx - ax, height: by - ay })
+    }
+
+    /// Whether two boxes overlap.
+    pub fn overlaps(&self, o: &Self) -> bool {
+        self.x < o.x + o.width
+            && o.x < self.x + self.width
+            && self.y < o.y + o.height
+            && o.y < self.y + self.height
+    }
+
+    /// The smallest box containing both.
+    pub fn union(&self, o: &Self) -> Self {
+        let x = self.x.min(o.x);
+        let y = self.y.min(o.y);
+        let x1 = (self.x + self.width).max(o.x + o.width);
+        let y1 = (self.y + self.height).max(o.y + o.height);
+        Self { x, y, width: x1 - x, height: y1 - y }
+    }
+
+    /// Area in pixels.
+    pub fn area(&self) -> u64 {
+        u64::from(self.width) * u64::from(self.height)
+    }
+}
+
+/// What the tracker needs from a marker detector. Implemented for
+/// [`microfid_detect::Detector`]; tests use scripted detectors.
+pub trait MarkerDetector {
+    /// Every marker in the whole image.
+    fn detect_full(&mut self, image: &GrayImage) -> Vec<Detection>;
+    /// Markers inside `region` only, with coordinates in the full image.
+    fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection>;
+}
+
+/// Tracker parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackerConfig {
+    /// Search margin around a predicted marker box, as a fraction of the marker's side.
+    pub margin_factor: f64,
+    /// Smallest search margin, pixels.
+    pub min_margin_px: f64,
+    /// Search the whole frame at least every this many frames (to find new markers); 0 means
+    /// only when a marker is missing.
+    pub full_frame_interval: usize,
+    /// While a marker is lost, search the whole frame every this many frames (1 = every frame).
+    pub reacquire_interval: usize,
+    /// Use the windowed search at all (false: every frame is searched whole).
+    pub windowed: bool,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            margin_factor: 0.75,
+            min_margin_px: 12.0,
+            full_frame_interval: 30,
+            reacquire_interval: 1,
+            windowed: true,
+        }
+    }
+}
+
+impl TrackerConfig {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.margin_factor.is_finite() && self.margin_factor >= 0.0) {
+            return Err(TrackError::InvalidParameter {
+                name: "margin_factor",
+                message: format!("{} must be finite and ≥ 0", self.margin_factor),
+            });
+        }
+        if !(self.min_margin_px.is_finite() && self.min_margin_px >= 0.0) {
+            return Err(TrackError::InvalidParameter {
+                name: "min_margin_px",
+                message: format!("{} must be finite and ≥ 0", self.min_margin_px),
+            });
+        }
+        if self.reacquire_interval == 0 {
+            return Err(TrackError::InvalidParameter {
+                name: "reacquire_interval",
+                message: "must be at least 1".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What happened to a marker's track in a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum EventKind {
+    /// Seen for the first time.
+    Acquired,
+    /// Seen in the previous frame, missing in this one.
+    Dropped,
+    /// Seen again after `missed_frames` frames without it.
+    Reacquired {
+        /// How many frames the marker was missing.
+        missed_frames: usize,
+    },
+}
+
+/// A track event: marker `id` in frame `frame`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrackEvent {
+    /// Index of the frame in the sequence (0-based).
+    pub frame: usize,
+    /// The marker's ID.
+    pub id: u16,
+    /// What happened.
+    #[serde(flatten)]
+    pub kind: EventKind,
+}
+
+/// Turns the sets of IDs seen frame after frame into acquired/dropped/reacquired events.
+#[derive(Debug, Clone, Default)]
+pub struct EventLog {
+    /// For every ID ever seen: the last frame it was seen in.
+    last_seen: BTreeMap<u16, usize>,
+    visible: BTreeSet<u16>,
+}
+
+impl EventLog {
+    /// Records the IDs seen in frame `frame` (frames must come in increasing order) and
+    /// returns that frame's events, in ID order.
+    pub fn update(&mut self, frame: usize, seen: &BTreeSet<u16>) -> Vec<TrackEvent> {
+        let mut events = Vec::new();
+        for &id in self.visible.difference(seen) {
+            events.push(TrackEvent { frame, id, kind: EventKind::Dropped });
+        }
+        for &id in seen.difference(&self.visible) {
+            let kind = match self.last_seen.get(&id) {
+                None => EventKind::Acquired,
+                Some(&last) => {
+                    EventKind::Reacquired { missed_frames: frame.saturating_sub(last + 1) }
+                }
+            };
+            events.push(TrackEvent { frame, id, kind });
+        }
+        for &id in seen {
+            self.last_seen.insert(id, frame);
+        }
+        self.visible = seen.clone();
+        events.sort_by_key(|e| e.id);
+        events
+    }
+
+    /// IDs that have been seen at some time but are not visible now.
+    pub fn lost(&self) -> impl Iterator<Item = u16> + '_ {
+        self.last_seen.keys().copied().filter(|id| !self.visible.contains(id))
+    }
+}
+
+/// One marker's track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    /// The last detection of the marker.
+    pub last: Detection,
+    /// The frame of the last detection.
+    pub last_frame: usize,
+    /// Centre velocity between its last two consecutive detections, pixels per frame.
+    pub velocity: Vector2<f64>,
+}
+
+/// The outcome of tracking one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackedFrame {
+    /// Index of the frame in the sequence.
+    pub index: usize,
+    /// One detection per ID (the most confident when an ID was found twice), in ID order.
+    pub detections: Vec<Detection>,
+    /// Track events of this frame.
+    pub events: Vec<TrackEvent>,
+    /// Whether the whole frame was searched (rather than only the predicted boxes).
+    pub full_search: bool,
+}
+
+/// Follows markers over a sequence with windowed search.
+#[derive(Debug)]
+pub struct Tracker<D> {
+    detector: D,
+    config: TrackerConfig,
+    tracks: BTreeMap<u16, Track>,
+    log: EventLog,
+    next_index: usize,
+    last_full: Option<usize>,
+}
+
+impl<D: MarkerDetector> Tracker<D> {
+    /// A tracker that owns `detector`.
+    pub fn new(detector: D, config: TrackerConfig) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            detector,
+            config,
+            tracks: BTreeMap::new(),
+            log: EventLog::default(),
+            next_index: 0,
+            last_full: None,
+        })
+    }
+
+    /// The current tracks, by ID.
+    pub fn tracks(&self) -> &BTreeMap<u16, Track> {
+        &self.tracks
+    }
+
+    /// The detector (e.g. to change its configuration).
+    pub fn detector_mut(&mut self) -> &mut D {
+        &mut self.detector
+    }
+
+    /// Tracks the next frame of the sequence.
+    pub fn process(&mut self, image: &GrayImage) -> TrackedFrame {
+        let index = self.next_index;
+        self.next_index += 1;
+        let expected: Vec<u16> = self
+            .tracks
+            .iter()
+            .filter(|(_, t)| t.last_frame + 1 == index)
+            .map(|(&id, _)| id)
+            .collect();
+        let any_lost = self.log.lost().next().is_some();
+        let since_full = self.last_full.map_or(usize::MAX, |f| index - f);
+        let mut full = !self.config.windowed
+            || expected.is_empty()
+            || (self.config.full_frame_interval > 0 && since_full >= self.config.full_frame_interval)
+            || (any_lost && since_full >= self.config.reacquire_interval);
+        let mut found = Vec::new();
+        if !full {
+            for region in self.regions(&expected, image.width(), image.height()) {
+                found.extend(self.detector.detect_region(image, region));
+            }
+            let ids: BTreeSet<u16> = found.iter().map(|d| d.id).collect();
+            if expected.iter().any(|id| !ids.contains(id)) {
+                full = true;
+            }
+        }
+        if full {
+            found = self.detector.detect_full(image);
+            self.last_full = Some(index);
+        }
+        let detections = best_per_id(found);
+        for d in &detections {
+            let velocity = match self.tracks.get(&d.id) {
+                Some(t) if t.last_frame + 1 == index => d.center - t.last.center,
+                _ => Vector2::zeros(),
+            };
+            self.tracks
+                .insert(d.id, Track { last: d.clone(), last_frame: index, velocity });
+        }
+        let seen: BTreeSet<u16> = detections.iter().map(|d| d.id).collect();
+        let events = self.log.update(index, &seen);
+        TrackedFrame { index, detections, events, full_search: full }
+    }
+
+    /// The predicted search boxes of `ids`, merged where they overlap.
+    fn regions(&self, ids: &[u16], width: u32, height: u32) -> Vec<SearchRegion> {
+        let mut boxes: Vec<SearchRegion> = ids
+            .iter()
+            .filter_map(|id| self.tracks.get(id))
+            .filter_map(|t| {
+                let v = t.velocity;
+                let margin =
+                    (t.last.side_px() * self.config.margin_factor).max(self.config.min_margin_px);
+                let xs = t.last.corners.iter().map(|c| c.x + v.x);
+                let ys = t.last.corners.iter().map(|c| c.y + v.y);
+                let (x0, x1) = xs.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+                let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), y| (a.min(y), b.max(y)));
+                SearchRegion::covering(
+                    x0 - margin,
+                    y0 - margin,
+                    x1 + margin,
+                    y1 + margin,
+                    width,
+                    height,
+                )
+            })
+            .collect();
+        // Merge overlapping boxes so that no marker is searched (and found) twice.
+        let mut merged = true;
+        while merged {
+            merged = false;
+            'outer: for i in 0..boxes.len() {
+                for j in i + 1..boxes.len() {
+                    if boxes[i].overlaps(&boxes[j]) {
+                        boxes[i] = boxes[i].union(&boxes[j]);
+                        boxes.swap_remove(j);
+                        merged = true;
+                        break 'outer;
+                    }
+                }
+            }
+        }
+        boxes
+    }
+}
+
+/// Keeps one detection per ID — the most confident — sorted by ID.
+pub fn best_per_id(detections: Vec<Detection>) -> Vec<Detection> {
+    let mut best: BTreeMap<u16, Detection> = BTreeMap::new();
+    for d in detections {
+        match best.get(&d.id) {
+            Some(b) if b.confidence >= d.confidence => {}
+            _ => {
+                best.insert(d.id, d);
+            }
+        }
+    }
+    best.into_values().collect()
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use microfid_detect::Polarity;
+    use nalgebra::{Matrix3, Point2};
+
+    /// An exact axis-aligned detection: marker `id` with its origin at `(x, y)` (bottom-left on
+    /// screen), side `side` px, face-on and upright (cell v up = image y down).
+    pub(crate) fn detection(id: u16, x: f64, y: f64, side: f64) -> Detection {
+        let c = side / 6.0;
+        let homography = Matrix3::new(c, 0.0, x, 0.0, -c, y, 0.0, 0.0, 1.0);
+        let at = |u: f64, v: f64| Point2::new(x + c * u, y - c * v);
+        Detection {
+            id,
+            corners: [at(0.0, 0.0), at(6.0, 0.0), at(6.0, 6.0), at(0.0, 6.0)],
+            center: at(3.0, 3.0),
+            rotation: 0,
+            confidence: 1.0,
+            polarity: Polarity::Bright,
+            homography,
+        }
+    }
+
+    /// A scripted detector: frame `i` contains `scenes[i]`; records every call.
+    pub(crate) struct Scripted {
+        pub scenes: Vec<Vec<Detection>>,
+        pub frame: usize,
+        pub calls: Vec<(usize, Option<SearchRegion>)>,
+    }
+
+    impl Scripted {
+        fn inside(d: &Detection, r: &SearchRegion) -> bool {
+            d.corners.iter().all(|c| {
+                c.x >= f64::from(r.x)
+                    && c.y >= f64::from(r.y)
+                    && c.x <= f64::from(r.x + r.width)
+                    && c.y <= f64::from(r.y + r.height)
+            })
+        }
+    }
+
+    impl MarkerDetector for Scripted {
+        fn detect_full(&mut self, image: &GrayImage) -> Vec<Detection> {
+            let f = image.get_pixel(0, 0).0[0] as usize;
+            self.calls.push((f, None));
+            self.scenes[f].clone()
+        }
+        fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
+            let f = image.get_pixel(0, 0).0[0] as usize;
+            self.calls.push((f, Some(region)));
+            self.scenes[f].iter().filter(|d| Self::inside(d, &region)).cloned().collect()
+        }
+    }
+
+    /// A 400 × 300 frame whose first pixel holds its index (for the scripted detector).
+    pub(crate) fn frame(i: usize) -> GrayImage {
+        let mut img = GrayImage::new(400, 300);
+        img.put_pixel(0, 0, image::Luma([i as u8]));
+        img
+    }
+
+    #[test]
+    fn windowed_search_follows_motion_and_reports_events() {
+        // Marker 1 moves 5 px per frame; marker 2 disappears in frames 2–3.
+        let scenes: Vec<Vec<Detection>> = (0..6)
+            .map(|i| {
+                let mut s = vec![detection(1, 50.0 + 5.0 * i as f64, 100.0, 30.0)];
+                if !(2..4).contains(&i) {
+                    s.push(detection(2, 250.0, 200.0, 30.0));
+                }
+                s
+            })
+            .collect();
+        let det = Scripted { scenes, frame: 0, calls: Vec::new() };
+        let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
+        let out: Vec<TrackedFrame> = (0..6).map(|i| tracker.process(&frame(i))).collect();
+        assert!(out[0].full_search);
+        assert!(!out[1].full_search, "both markers found in their boxes");
+        assert_eq!(out[1].detections.len(), 2);
+        assert!(out[2].full_search, "marker 2 missing → whole frame");
+        assert_eq!(
+            out[0].events,
+            vec![
+                TrackEvent { frame: 0, id: 1, kind: EventKind::Acquired },
+                TrackEvent { frame: 0, id: 2, kind: EventKind::Acquired }
+            ]
+        );
+        assert_eq!(out[2].events, vec![TrackEvent { frame: 2, id: 2, kind: EventKind::Dropped }]);
+        assert!(out[3].events.is_empty());
+        assert_eq!(
+            out[4].events,
+            vec![TrackEvent { frame: 4, id: 2, kind: EventKind::Reacquired { missed_frames: 2 } }]
+        );
+        assert!(!out[5].full_search);
+        // The region searched in frame 5 for marker 1 is centred on the predicted position.
+        let calls = &tracker.detector_mut().calls;
+        let r = calls.iter().find(|(f, r)| *f == 5 && r.is_some()).unwrap().1.unwrap();
+        let cx = f64::from(r.x) + f64::from(r.width) / 2.0;
+        assert!((cx - (50.0 + 25.0 + 15.0)).abs() < 2.0, "box centre {cx}");
+        let c = tracker.tracks()[&1].velocity;
+        assert!((c.x - 5.0).abs() < 1e-12 && c.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn regions_are_clipped_and_merged() {
+        assert_eq!(SearchRegion::covering(-5.0, -5.0, 3.2, 2.0, 10, 10).unwrap().x, 0);
+        assert!(SearchRegion::covering(20.0, 20.0, 30.0, 30.0, 10, 10).is_none());
+        assert!(SearchRegion::covering(f64::NAN, 0.0, 1.0, 1.0, 10, 10).is_none());
+        let scenes = vec![vec![detection(1, 50.0, 100.0, 30.0), detection(2, 60.0, 110.0, 30.0)]; 2];
+        let det = Scripted { scenes, frame: 0, calls: Vec::new() };
+        let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
+        tracker.process(&frame(0));
+        let f1 = tracker.process(&frame(1));
+        assert_eq!(f1.detections.len(), 2, "found once each despite overlapping boxes");
+        let regions = tracker.detector_mut().calls.iter().filter(|c| c.1.is_some()).count();
+        assert_eq!(regions, 1);
+        assert!(Tracker::new(tracker.detector, TrackerConfig { reacquire_interval: 0, ..Default::default() }).is_err());
+    }
+}

@@ -1,0 +1,216 @@
+#!/usr/bin/env python3
+"""OpenCV reference outputs for microfid-contour (run by hand, never by CI).
+
+Usage (from the repository root):
+
+    /work/cvenv/bin/python tools/opencv_ref/contour.py
+
+Writes binary test images (8-bit PNG, 0 = background, 255 = foreground) to
+``testdata/contour/<name>.png`` and, for each image, OpenCV's results to
+``testdata/opencv/contour/<name>.json``:
+
+* ``find``: ``cv2.findContours`` for every retrieval mode (EXTERNAL, LIST, CCOMP, TREE) and both
+  approximation methods (NONE, SIMPLE): the contours as flat ``[x0, y0, x1, y1, ...]`` lists in
+  OpenCV's output order, and the hierarchy rows ``[next, previous, first_child, parent]``.
+* ``approx``: ``cv2.approxPolyDP`` applied to every contour of (LIST, NONE), closed and open,
+  for fixed epsilons and for ``0.02 * cv2.arcLength(c, True)``; each entry records the epsilon
+  actually used so the Rust test does not depend on the arc length being bit-identical.
+* ``perimeter``: ``cv2.arcLength(c, True)`` and ``cv2.contourArea(c, oriented=True)`` of every
+  (LIST, NONE) contour, for the helper functions.
+
+The Rust test (``crates/microfid-contour/tests/opencv_parity.rs``) reads the PNGs and JSON files;
+it never needs Python or OpenCV.
+"""
+
+import json
+import os
+
+import cv2
+import numpy as np
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+IMG_DIR = os.path.join(ROOT, "testdata", "contour")
+OUT_DIR = os.path.join(ROOT, "testdata", "opencv", "contour")
+
+MODES = {
+    "EXTERNAL": cv2.RETR_EXTERNAL,
+    "LIST": cv2.RETR_LIST,
+    "CCOMP": cv2.RETR_CCOMP,
+    "TREE": cv2.RETR_TREE,
+}
+METHODS = {"NONE": cv2.CHAIN_APPROX_NONE, "SIMPLE": cv2.CHAIN_APPROX_SIMPLE}
+FIXED_EPS = [1.0, 2.5]
+REL_EPS = 0.02
+
+
+def tiny_images():
+    """Hand-made small cases (also covered by hand-checked Rust unit tests)."""
+    imgs = {}
+    a = np.zeros((5, 5), np.uint8)
+    a[2, 2] = 255
+    imgs["single_pixel"] = a
+
+    a = np.zeros((5, 9), np.uint8)
+    a[2, 1:8] = 255
+    imgs["hline"] = a
+
+    a = np.zeros((9, 5), np.uint8)
+    a[1:8, 2] = 255
+    imgs["vline"] = a
+
+    a = np.zeros((8, 8), np.uint8)
+    for i in range(1, 7):
+        a[i, i] = 255
+    imgs["diagonal"] = a
+
+    a = np.zeros((10, 10), np.uint8)
+    a[2:8, 2:8] = 255
+    imgs["square"] = a
+
+    a = np.zeros((12, 12), np.uint8)
+    a[2:10, 2:10] = 255
+    a[4:8, 4:8] = 0
+    imgs["ring"] = a
+
+    # Nested squares and rings: outer ring, inner ring, solid centre, plus a separate blob.
+    a = np.zeros((40, 48), np.uint8)
+    a[2:38, 2:38] = 255
+    a[5:35, 5:35] = 0
+    a[8:32, 8:32] = 255
+    a[11:29, 11:29] = 0
+    a[14:26, 14:26] = 255
+    a[17:23, 17:23] = 0
+    a[19:21, 19:21] = 255
+    a[10:20, 40:46] = 255
+    a[30:33, 40:46] = 255
+    a[31, 42] = 0
+    imgs["nested"] = a
+
+    # Foreground touching every image border, including corners and a full-width row.
+    a = np.zeros((16, 20), np.uint8)
+    a[0:4, 0:5] = 255
+    a[0, 10:20] = 255
+    a[6:12, 16:20] = 255
+    a[8:10, 18:20] = 0
+    a[13:16, 0:3] = 255
+    a[15, 0:20] = 255
+    a[5:9, 0] = 255
+    imgs["border"] = a
+
+    a = np.full((6, 7), 255, np.uint8)
+    imgs["full"] = a
+
+    a = np.full((9, 9), 255, np.uint8)
+    a[3:6, 3:6] = 0
+    imgs["full_with_hole"] = a
+
+    # Diagonal (8-connected) pixels and checkerboards.
+    a = np.zeros((10, 10), np.uint8)
+    a[1::2, 1::2] = 255
+    a[2::2, 2::2] = 255
+    imgs["checker"] = a
+
+    # Thick ring whose left side is one pixel wide (EXTERNAL corner case).
+    a = np.zeros((12, 14), np.uint8)
+    a[2:10, 2:12] = 255
+    a[4:8, 3:8] = 0
+    imgs["thin_left_ring"] = a
+    return imgs
+
+
+def random_blobs(seed, h, w, sigma, thresh):
+    rng = np.random.default_rng(seed)
+    noise = rng.random((h, w)).astype(np.float32)
+    blurred = cv2.GaussianBlur(noise, (0, 0), sigma)
+    blurred = (blurred - blurred.min()) / max(1e-9, blurred.max() - blurred.min())
+    return np.where(blurred > thresh, 255, 0).astype(np.uint8)
+
+
+def photo(file="left01.jpg", block=15, c=7, y0=120, x0=160):
+    src = os.path.join("/work/shared/datasets/opencv-left", file)
+    gray = cv2.imread(src, cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise SystemExit(f"cannot read {src}")
+    binary = cv2.adaptiveThreshold(
+        gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, block, c
+    )
+    # A 320 x 240 crop of the chessboard keeps the committed JSON small (< 2 MB in total) while
+    # still producing several hundred contours (more than OpenCV's 7-bit label range).
+    return np.ascontiguousarray(binary[y0 : y0 + 240, x0 : x0 + 320])
+
+
+def flat(c):
+    return [int(v) for v in c.reshape(-1)]
+
+
+def reference(name, img):
+    cv2.imwrite(os.path.join(IMG_DIR, name + ".png"), img)
+    back = cv2.imread(os.path.join(IMG_DIR, name + ".png"), cv2.IMREAD_UNCHANGED)
+    assert np.array_equal(back, img)
+    out = {
+        "opencv_version": cv2.__version__,
+        "image": f"testdata/contour/{name}.png",
+        "width": int(img.shape[1]),
+        "height": int(img.shape[0]),
+        "find": [],
+        "approx": [],
+        "perimeter": [],
+    }
+    for mname, mode in MODES.items():
+        for aname, method in METHODS.items():
+            contours, hierarchy = cv2.findContours(img.copy(), mode, method)
+            h = [] if hierarchy is None else hierarchy.reshape(-1, 4).tolist()
+            out["find"].append(
+                {
+                    "mode": mname,
+                    "method": aname,
+                    "contours": [flat(c) for c in contours],
+                    "hierarchy": h,
+                }
+            )
+    contours, _ = cv2.findContours(img.copy(), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    for c in contours:
+        out["perimeter"].append(
+            [float(cv2.arcLength(c, True)), float(cv2.contourArea(c, oriented=True))]
+        )
+    for closed in (True, False):
+        for eps in FIXED_EPS + ["rel"]:
+            results = []
+            epsilons = []
+            for c in contours:
+                e = REL_EPS * cv2.arcLength(c, True) if eps == "rel" else eps
+                epsilons.append(float(e))
+                results.append(flat(cv2.approxPolyDP(c, e, closed)))
+            out["approx"].append(
+                {
+                    "source": "LIST/NONE",
+                    "closed": closed,
+                    "epsilon_kind": "rel0.02" if eps == "rel" else "fixed",
+                    "epsilons": epsilons,
+                    "results": results,
+                }
+            )
+    path = os.path.join(OUT_DIR, name + ".json")
+    with open(path, "w") as f:
+        json.dump(out, f, separators=(",", ":"))
+    n = len(contours)
+    print(f"{name}: {img.shape[1]}x{img.shape[0]}, {n} contours, {os.path.getsize(path)} bytes")
+
+
+def main():
+    os.makedirs(IMG_DIR, exist_ok=True)
+    os.makedirs(OUT_DIR, exist_ok=True)
+    imgs = tiny_images()
+    imgs["blobs_a"] = random_blobs(1, 48, 64, 2.0, 0.55)
+    imgs["blobs_b"] = random_blobs(2, 60, 80, 1.2, 0.5)
+    imgs["blobs_c"] = random_blobs(3, 120, 160, 3.0, 0.45)
+    imgs["noise"] = random_blobs(4, 40, 50, 0.01, 0.5)
+    imgs["photo"] = photo()
+    # Fine threshold on another view: many small contours (label wrap-around in TREE/CCOMP).
+    imgs["photo_fine"] = photo("left02.jpg", 5, 2, 0, 0)
+    for name, img in imgs.items():
+        reference(name, img)
+
+
+if __name__ == "__main__":
+    main()
