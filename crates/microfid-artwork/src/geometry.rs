@@ -399,7 +399,13 @@ mod tests {
                 cells[(h - 1 - r) * w + x] = ch == '#';
             }
         }
-        Piece { x0: 0, y0: 0, w, h, cells }
+        Piece {
+            x0: 0,
+            y0: 0,
+            w,
+            h,
+            cells,
+        }
     }
 
     fn area(l: &IndexLoop) -> f64 {
@@ -433,6 +439,9 @@ mod tests {
         let p = piece(&["#..", "#..", "###"]);
         assert_eq!(p.defect_row(), None);
         let loops = p.loops();
-        assert_eq!(loops, vec![vec![(3, 0), (3, 1), (1, 1), (1, 3), (0, 3), (0, 0)]]);
+        assert_eq!(
+            loops,
+            vec![vec![(3, 0), (3, 1), (1, 1), (1, 3), (0, 3), (0, 0)]]
+        );
     }
 }

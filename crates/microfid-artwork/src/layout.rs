@@ -328,7 +328,10 @@ impl Layout {
     pub fn validate(&self) -> Result<(), ArtworkError> {
         let bad = |s: String| Err(ArtworkError::InvalidLayout(s));
         if self.format != LAYOUT_FORMAT {
-            return bad(format!("format is {:?}, expected {LAYOUT_FORMAT:?}", self.format));
+            return bad(format!(
+                "format is {:?}, expected {LAYOUT_FORMAT:?}",
+                self.format
+            ));
         }
         if self.version != LAYOUT_VERSION {
             return bad(format!("unsupported version {}", self.version));
@@ -339,7 +342,10 @@ impl Layout {
         }
         let tol = c * REL_TOL;
         if (self.marker_size - 6.0 * c).abs() > tol {
-            return bad(format!("marker_size {} is not 6 × cell_size", self.marker_size));
+            return bad(format!(
+                "marker_size {} is not 6 × cell_size",
+                self.marker_size
+            ));
         }
         if (self.quiet_zone - f64::from(self.quiet_zone_cells) * c).abs() > tol {
             return bad("quiet_zone is not quiet_zone_cells × cell_size".into());
@@ -361,9 +367,11 @@ impl Layout {
             if !(x.is_finite() && y.is_finite()) {
                 return bad(format!("marker {} has a non-finite origin", m.id));
             }
-            if (m.center[0] - x - s / 2.0).abs() > tol || (m.center[1] - y - s / 2.0).abs() > tol
-            {
-                return bad(format!("marker {}: center is not origin + marker_size / 2", m.id));
+            if (m.center[0] - x - s / 2.0).abs() > tol || (m.center[1] - y - s / 2.0).abs() > tol {
+                return bad(format!(
+                    "marker {}: center is not origin + marker_size / 2",
+                    m.id
+                ));
             }
             if x < -tol || y < -tol || x + s > w + tol || y + s > h + tol {
                 return bad(format!("marker {} lies outside the sheet", m.id));
@@ -421,10 +429,8 @@ impl Layout {
     ///
     /// [`ArtworkError::Json`] (only for non-finite numbers, which a valid layout has not).
     pub fn to_json_string(&self) -> Result<String, ArtworkError> {
-        serde_json::to_string_pretty(self).map_err(|source| ArtworkError::Json {
-            path: None,
-            source,
-        })
+        serde_json::to_string_pretty(self)
+            .map_err(|source| ArtworkError::Json { path: None, source })
     }
 
     /// Parses and validates a `LAYOUT.json` document.
@@ -434,8 +440,8 @@ impl Layout {
     /// [`ArtworkError::Json`] for malformed JSON, [`ArtworkError::InvalidLayout`] as in
     /// [`Layout::validate`].
     pub fn from_json_str(json: &str) -> Result<Self, ArtworkError> {
-        let layout: Self =
-            serde_json::from_str(json).map_err(|source| ArtworkError::Json { path: None, source })?;
+        let layout: Self = serde_json::from_str(json)
+            .map_err(|source| ArtworkError::Json { path: None, source })?;
         layout.validate()?;
         Ok(layout)
     }
@@ -494,14 +500,26 @@ mod tests {
         assert_eq!(parse_id_list("0-3").unwrap(), vec![0, 1, 2, 3]);
         assert_eq!(parse_id_list("1,16,0").unwrap(), vec![1, 16, 0]);
         assert_eq!(parse_id_list(" 5 , 0-2 ").unwrap(), vec![5, 0, 1, 2]);
-        assert!(matches!(parse_id_list("3-1"), Err(ArtworkError::IdList { .. })));
-        assert!(matches!(parse_id_list("1,,2"), Err(ArtworkError::IdList { .. })));
-        assert!(matches!(parse_id_list("x"), Err(ArtworkError::IdList { .. })));
+        assert!(matches!(
+            parse_id_list("3-1"),
+            Err(ArtworkError::IdList { .. })
+        ));
+        assert!(matches!(
+            parse_id_list("1,,2"),
+            Err(ArtworkError::IdList { .. })
+        ));
+        assert!(matches!(
+            parse_id_list("x"),
+            Err(ArtworkError::IdList { .. })
+        ));
         assert!(matches!(
             parse_id_list("2048"),
             Err(ArtworkError::IdOutOfRange { id: 2048 })
         ));
-        assert!(matches!(parse_id_list("1,0-2"), Err(ArtworkError::DuplicateId { id: 1 })));
+        assert!(matches!(
+            parse_id_list("1,0-2"),
+            Err(ArtworkError::DuplicateId { id: 1 })
+        ));
     }
 
     #[test]
@@ -515,8 +533,19 @@ mod tests {
         assert_eq!(l.marker(12).unwrap().origin, [5.0, 5.0]);
         assert_eq!(l.marker_center(12).unwrap(), [20.0, 20.0, 0.0]);
         let c = l.marker_corners(11).unwrap();
-        assert_eq!(c, [[55.0, 55.0, 0.0], [85.0, 55.0, 0.0], [85.0, 85.0, 0.0], [55.0, 85.0, 0.0]]);
-        assert!(matches!(l.marker_corners(3), Err(ArtworkError::UnknownMarker { id: 3 })));
+        assert_eq!(
+            c,
+            [
+                [55.0, 55.0, 0.0],
+                [85.0, 55.0, 0.0],
+                [85.0, 85.0, 0.0],
+                [55.0, 85.0, 0.0]
+            ]
+        );
+        assert!(matches!(
+            l.marker_corners(3),
+            Err(ArtworkError::UnknownMarker { id: 3 })
+        ));
         l.validate().unwrap();
     }
 
@@ -529,7 +558,10 @@ mod tests {
         assert!(Layout::sheet(&[1, 2], 2, Some(34.0), &s).is_err()); // < 30 + 5
         assert!(Layout::sheet(&[1, 2], 2, Some(35.0), &s).is_ok());
         assert!(Layout::sheet(&[2048], 1, None, &s).is_err());
-        let bad = MarkerStyle { cell_size: -1.0, ..s };
+        let bad = MarkerStyle {
+            cell_size: -1.0,
+            ..s
+        };
         assert!(Layout::single(1, &bad).is_err());
     }
 
@@ -544,10 +576,16 @@ mod tests {
         let mut broken = l.clone();
         broken.markers[1].origin = broken.markers[0].origin;
         broken.markers[1].center = broken.markers[0].center;
-        assert!(matches!(broken.validate(), Err(ArtworkError::InvalidLayout(_))));
+        assert!(matches!(
+            broken.validate(),
+            Err(ArtworkError::InvalidLayout(_))
+        ));
         let mut broken = l.clone();
         broken.marker_size = 31.0;
         assert!(broken.validate().is_err());
-        assert!(matches!(Layout::from_json_str("{"), Err(ArtworkError::Json { .. })));
+        assert!(matches!(
+            Layout::from_json_str("{"),
+            Err(ArtworkError::Json { .. })
+        ));
     }
 }

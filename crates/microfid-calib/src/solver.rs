@@ -715,7 +715,7 @@ fn covariance(n: &Normal) -> (DMatrix<f64>, Vec<[f64; 6]>) {
         .zip(&n.w)
         .map(|(inv, wi)| {
             let b = inv * wi.transpose();
-            let full = inv + b.transpose() * &s_inv * &b;
+            let full = inv + &b * &s_inv * b.transpose();
             std::array::from_fn(|k| full[(k, k)])
         })
         .collect();

@@ -7,21 +7,25 @@ use crate::{Point, Rect};
 /// if `closed`; `cv2.arcLength(points, closed)`.
 ///
 /// Like OpenCV, each segment length is computed in `f32` (`sqrtf(dx² + dy²)`) and summed in
-/// `f64`, so the result is bit-identical to OpenCV's for contours of realistic size.
+/// `f64` in OpenCV's order, so the result is bit-identical to OpenCV's.
 #[must_use]
 pub fn arc_length(points: &[Point], closed: bool) -> f64 {
     let n = points.len();
     if n < 2 {
         return 0.0;
     }
-    let seg = |a: Point, b: Point| {
+    let sq = |a: Point, b: Point| {
         let dx = (b.x as f32) - (a.x as f32);
         let dy = (b.y as f32) - (a.y as f32);
-        f64::from((dx * dx + dy * dy).sqrt())
+        dx * dx + dy * dy
     };
-    let mut total: f64 = points.windows(2).map(|w| seg(w[0], w[1])).sum();
-    if closed {
-        total += seg(points[n - 1], points[0]);
+    // OpenCV walks the segments from (last → first) when closed, else from (first → first);
+    // the summation order matters in the last bit, so it is reproduced.
+    let mut total = 0.0f64;
+    let mut prev = if closed { points[n - 1] } else { points[0] };
+    for &p in points {
+        total += f64::from(sq(prev, p).sqrt());
+        prev = p;
     }
     total
 }

@@ -40,7 +40,11 @@ pub struct CellReading {
 /// `h` maps cell coordinates `(u, v, 1)` (0..=6 over the outer square, `u` along the first edge,
 /// `v` along the last) to homogeneous image pixels. `samples_per_axis` bilinear samples per
 /// cell and axis are taken (≥ 1). Returns `None` when a sample maps to infinity.
-pub fn sample_cells(image: &GrayImage, h: &Matrix3<f64>, samples_per_axis: usize) -> Option<CellMeans> {
+pub fn sample_cells(
+    image: &GrayImage,
+    h: &Matrix3<f64>,
+    samples_per_axis: usize,
+) -> Option<CellMeans> {
     let n = samples_per_axis.max(1);
     let mut means = [[0.0; 6]; 6];
     let step = INNER_FRACTION / n as f64;
@@ -103,14 +107,23 @@ pub fn classify(cells: &CellMeans) -> CellReading {
             confidence = confidence.min((v - threshold).abs() / half);
         }
     }
-    CellReading { bright, threshold, contrast, confidence: confidence.clamp(0.0, 1.0) }
+    CellReading {
+        bright,
+        threshold,
+        contrast,
+        confidence: confidence.clamp(0.0, 1.0),
+    }
 }
 
 /// How many bilinear samples per cell axis suit a cell of `cell_px` pixels: about one per pixel
 /// of the inner area, between 2 and 6.
 pub fn samples_for_cell(cell_px: f64) -> usize {
     let n = (cell_px * INNER_FRACTION).round();
-    if n.is_finite() { (n as usize).clamp(2, 6) } else { 2 }
+    if n.is_finite() {
+        (n as usize).clamp(2, 6)
+    } else {
+        2
+    }
 }
 
 #[cfg(test)]
@@ -121,7 +134,11 @@ mod tests {
     fn samples_and_classifies_a_checker_of_cells() {
         // 6 × 6 cells of 10 px: bright where (row + col) is even.
         let img = GrayImage::from_fn(60, 60, |x, y| {
-            if ((x / 10) + (y / 10)) % 2 == 0 { image::Luma([200]) } else { image::Luma([40]) }
+            if ((x / 10) + (y / 10)) % 2 == 0 {
+                image::Luma([200])
+            } else {
+                image::Luma([40])
+            }
         });
         // Cell (u, v) -> pixel: the outer square spans pixel edges -0.5 .. 59.5.
         let h = Matrix3::new(10.0, 0.0, -0.5, 0.0, 10.0, -0.5, 0.0, 0.0, 1.0);

@@ -106,7 +106,8 @@ impl Default for DetectorConfig {
 impl DetectorConfig {
     /// Checks every parameter; the detector calls this in [`Detector::new`](crate::Detector::new).
     pub fn validate(&self) -> Result<(), DetectError> {
-        let bad = |name: &'static str, reason: String| Err(DetectError::InvalidConfig { name, reason });
+        let bad =
+            |name: &'static str, reason: String| Err(DetectError::InvalidConfig { name, reason });
         if self.threshold_block_size < 3 || self.threshold_block_size % 2 == 0 {
             return bad(
                 "threshold_block_size",
@@ -116,16 +117,27 @@ impl DetectorConfig {
         match self.smoothing {
             Smoothing::None => {}
             Smoothing::Box { size } if size < 3 || size % 2 == 0 => {
-                return bad("smoothing", format!("box size must be odd and ≥ 3, got {size}"));
+                return bad(
+                    "smoothing",
+                    format!("box size must be odd and ≥ 3, got {size}"),
+                );
             }
-            Smoothing::Gaussian { sigma } if !(sigma.is_finite() && sigma > 0.0 && sigma <= 20.0) => {
-                return bad("smoothing", format!("gaussian sigma must be in (0, 20], got {sigma}"));
+            Smoothing::Gaussian { sigma }
+                if !(sigma.is_finite() && sigma > 0.0 && sigma <= 20.0) =>
+            {
+                return bad(
+                    "smoothing",
+                    format!("gaussian sigma must be in (0, 20], got {sigma}"),
+                );
             }
             _ => {}
         }
         let finite_in = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
         if !finite_in(self.threshold_offset, 0.0, 255.0) {
-            return bad("threshold_offset", format!("must be in [0, 255], got {}", self.threshold_offset));
+            return bad(
+                "threshold_offset",
+                format!("must be in [0, 255], got {}", self.threshold_offset),
+            );
         }
         if !finite_in(self.polygon_epsilon_rate, 1e-4, 0.25) {
             return bad(
@@ -134,7 +146,10 @@ impl DetectorConfig {
             );
         }
         if !finite_in(self.min_side_px, 4.0, 1e6) {
-            return bad("min_side_px", format!("must be ≥ 4 px, got {}", self.min_side_px));
+            return bad(
+                "min_side_px",
+                format!("must be ≥ 4 px, got {}", self.min_side_px),
+            );
         }
         if !finite_in(self.max_perimeter_rate, 0.01, 4.0) {
             return bad(
@@ -149,16 +164,28 @@ impl DetectorConfig {
             );
         }
         if !finite_in(self.max_area_mismatch, 0.0, 1.0) {
-            return bad("max_area_mismatch", format!("must be in [0, 1], got {}", self.max_area_mismatch));
+            return bad(
+                "max_area_mismatch",
+                format!("must be in [0, 1], got {}", self.max_area_mismatch),
+            );
         }
         if !finite_in(self.max_center_offset, 0.0, 1.0) {
-            return bad("max_center_offset", format!("must be in [0, 1], got {}", self.max_center_offset));
+            return bad(
+                "max_center_offset",
+                format!("must be in [0, 1], got {}", self.max_center_offset),
+            );
         }
         if !finite_in(self.min_cell_contrast, 0.0, 255.0) {
-            return bad("min_cell_contrast", format!("must be in [0, 255], got {}", self.min_cell_contrast));
+            return bad(
+                "min_cell_contrast",
+                format!("must be in [0, 255], got {}", self.min_cell_contrast),
+            );
         }
         if self.border_tolerance > 4 {
-            return bad("border_tolerance", format!("must be ≤ 4 cells, got {}", self.border_tolerance));
+            return bad(
+                "border_tolerance",
+                format!("must be ≤ 4 cells, got {}", self.border_tolerance),
+            );
         }
         if !(1..=4).contains(&self.decimate) {
             return bad("decimate", format!("must be 1..=4, got {}", self.decimate));

@@ -10,8 +10,11 @@
 pub mod cells;
 mod config;
 mod detection;
+mod detector;
 mod error;
 pub mod quad;
+
+pub use detector::{Detector, FrameStats, Region};
 
 pub use config::{DetectorConfig, PolarityMode, Smoothing};
 pub use detection::{Detection, Polarity};

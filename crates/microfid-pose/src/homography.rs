@@ -16,15 +16,26 @@ const DEGENERACY_EPS: f64 = 1e-9;
 /// √2 (Hartley's normalisation). Returns `T` and the transformed points.
 fn hartley(points: &[Point2<f64>]) -> Result<(Matrix3<f64>, Vec<Point2<f64>>), PoseError> {
     let n = points.len() as f64;
-    let c = points.iter().fold(Vector3::zeros(), |acc, p| acc + p.coords.push(0.0)) / n;
-    let mean_dist =
-        points.iter().map(|p| ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt()).sum::<f64>() / n;
+    let c = points
+        .iter()
+        .fold(Vector3::zeros(), |acc, p| acc + p.coords.push(0.0))
+        / n;
+    let mean_dist = points
+        .iter()
+        .map(|p| ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt())
+        .sum::<f64>()
+        / n;
     if !(mean_dist > 0.0 && mean_dist.is_finite()) {
-        return Err(PoseError::Degenerate { reason: "all points coincide" });
+        return Err(PoseError::Degenerate {
+            reason: "all points coincide",
+        });
     }
     let s = std::f64::consts::SQRT_2 / mean_dist;
     let t = Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0);
-    let pts = points.iter().map(|p| Point2::new(s * (p.x - c.x), s * (p.y - c.y))).collect();
+    let pts = points
+        .iter()
+        .map(|p| Point2::new(s * (p.x - c.x), s * (p.y - c.y)))
+        .collect();
     Ok((t, pts))
 }
 
@@ -38,17 +49,25 @@ fn check_configuration(points: &[Point2<f64>]) -> Result<(), PoseError> {
     for (i, a) in points.iter().enumerate() {
         for b in &points[i + 1..] {
             if (a - b).norm() < DEGENERACY_EPS {
-                return Err(PoseError::Degenerate { reason: "repeated point" });
+                return Err(PoseError::Degenerate {
+                    reason: "repeated point",
+                });
             }
         }
     }
     if points.len() == 4 {
         // A homography from four points needs no three of them collinear.
         for skip in 0..4 {
-            let tri: Vec<&Point2<f64>> =
-                points.iter().enumerate().filter(|(i, _)| *i != skip).map(|(_, p)| p).collect();
+            let tri: Vec<&Point2<f64>> = points
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != skip)
+                .map(|(_, p)| p)
+                .collect();
             if cross3(tri[0], tri[1], tri[2]).abs() < DEGENERACY_EPS {
-                return Err(PoseError::Degenerate { reason: "three of four points are collinear" });
+                return Err(PoseError::Degenerate {
+                    reason: "three of four points are collinear",
+                });
             }
         }
     } else {
@@ -62,7 +81,9 @@ fn check_configuration(points: &[Point2<f64>]) -> Result<(), PoseError> {
         let n = points.len() as f64;
         let det = (sxx * syy - sxy * sxy) / (n * n);
         if det < DEGENERACY_EPS {
-            return Err(PoseError::Degenerate { reason: "all points are collinear" });
+            return Err(PoseError::Degenerate {
+                reason: "all points are collinear",
+            });
         }
     }
     Ok(())
@@ -72,13 +93,17 @@ fn check_configuration(points: &[Point2<f64>]) -> Result<(), PoseError> {
 fn normalize(h: Matrix3<f64>) -> Result<Matrix3<f64>, PoseError> {
     let scale = h[(2, 2)];
     if scale.abs() <= 1e-14 * h.norm() || !scale.is_finite() {
-        return Err(PoseError::Degenerate { reason: "H[2][2] vanishes (origin maps to infinity)" });
+        return Err(PoseError::Degenerate {
+            reason: "H[2][2] vanishes (origin maps to infinity)",
+        });
     }
     let out = h / scale;
     if out.iter().all(|v| v.is_finite()) {
         Ok(out)
     } else {
-        Err(PoseError::Degenerate { reason: "non-finite homography" })
+        Err(PoseError::Degenerate {
+            reason: "non-finite homography",
+        })
     }
 }
 
@@ -89,13 +114,17 @@ fn solve_four(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Option<Matrix3<f64>> 
     for (i, (s, d)) in src.iter().zip(dst).enumerate() {
         let (x, y, u, v) = (s.x, s.y, d.x, d.y);
         let r = 2 * i;
-        a.row_mut(r).copy_from_slice(&[x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y]);
-        a.row_mut(r + 1).copy_from_slice(&[0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y]);
+        a.row_mut(r)
+            .copy_from_slice(&[x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y]);
+        a.row_mut(r + 1)
+            .copy_from_slice(&[0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y]);
         b[r] = u;
         b[r + 1] = v;
     }
     let h = a.lu().solve(&b)?;
-    Some(Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0))
+    Some(Matrix3::new(
+        h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0,
+    ))
 }
 
 /// Least-squares DLT: the right singular vector of the 2N × 9 system for the smallest
@@ -106,38 +135,60 @@ fn solve_svd(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<Matrix3<f64>, P
     let mut a = DMatrix::<f64>::zeros(rows, 9);
     for (i, (s, d)) in src.iter().zip(dst).enumerate() {
         let (x, y, u, v) = (s.x, s.y, d.x, d.y);
-        for (c, val) in [-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u].into_iter().enumerate() {
+        for (c, val) in [-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u]
+            .into_iter()
+            .enumerate()
+        {
             a[(2 * i, c)] = val;
         }
-        for (c, val) in [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v].into_iter().enumerate() {
+        for (c, val) in [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]
+            .into_iter()
+            .enumerate()
+        {
             a[(2 * i + 1, c)] = val;
         }
     }
     let svd = a.svd(false, true);
-    let v_t = svd.v_t.ok_or(PoseError::Degenerate { reason: "SVD failed" })?;
+    let v_t = svd.v_t.ok_or(PoseError::Degenerate {
+        reason: "SVD failed",
+    })?;
     let sv = &svd.singular_values;
     let mut order: Vec<usize> = (0..sv.len()).collect();
     order.sort_by(|&i, &j| sv[i].total_cmp(&sv[j]));
     let (smallest, second) = (order[0], order[1]);
     if sv[second] <= 1e-10 * sv[order[sv.len() - 1]] {
-        return Err(PoseError::Degenerate { reason: "rank-deficient DLT system" });
+        return Err(PoseError::Degenerate {
+            reason: "rank-deficient DLT system",
+        });
     }
     let h = v_t.row(smallest);
-    Ok(Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]))
+    Ok(Matrix3::new(
+        h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8],
+    ))
 }
 
 fn validate(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<(), PoseError> {
     if src.len() != dst.len() {
-        return Err(PoseError::LengthMismatch { left: src.len(), right: dst.len() });
+        return Err(PoseError::LengthMismatch {
+            left: src.len(),
+            right: dst.len(),
+        });
     }
     if src.len() < 4 {
-        return Err(PoseError::TooFewPoints { needed: 4, got: src.len() });
+        return Err(PoseError::TooFewPoints {
+            needed: 4,
+            got: src.len(),
+        });
     }
     if !src.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
-        return Err(PoseError::NonFinite { what: "source points" });
+        return Err(PoseError::NonFinite {
+            what: "source points",
+        });
     }
     if !dst.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
-        return Err(PoseError::NonFinite { what: "destination points" });
+        return Err(PoseError::NonFinite {
+            what: "destination points",
+        });
     }
     Ok(())
 }
@@ -180,7 +231,9 @@ pub fn homography_dlt(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<Matrix
     } else {
         solve_svd(&n_src, &n_dst)?
     };
-    let t_dst_inv = t_dst.try_inverse().ok_or(PoseError::Degenerate { reason: "normalisation" })?;
+    let t_dst_inv = t_dst.try_inverse().ok_or(PoseError::Degenerate {
+        reason: "normalisation",
+    })?;
     normalize(t_dst_inv * h_norm * t_src)
 }
 
@@ -189,7 +242,9 @@ pub fn homography_dlt(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<Matrix
 pub fn apply_homography(h: &Matrix3<f64>, p: &Point2<f64>) -> Result<Point2<f64>, PoseError> {
     let q = h * Vector3::new(p.x, p.y, 1.0);
     if !(q.z.abs() > 1e-14 * q.x.abs().max(q.y.abs()) && q.iter().all(|v| v.is_finite())) {
-        return Err(PoseError::Degenerate { reason: "point maps to infinity" });
+        return Err(PoseError::Degenerate {
+            reason: "point maps to infinity",
+        });
     }
     Ok(Point2::new(q.x / q.z, q.y / q.z))
 }
@@ -199,7 +254,9 @@ pub fn invert_homography(h: &Matrix3<f64>) -> Result<Matrix3<f64>, PoseError> {
     if !h.iter().all(|v| v.is_finite()) {
         return Err(PoseError::NonFinite { what: "homography" });
     }
-    let inv = h.try_inverse().ok_or(PoseError::Degenerate { reason: "singular homography" })?;
+    let inv = h.try_inverse().ok_or(PoseError::Degenerate {
+        reason: "singular homography",
+    })?;
     normalize(inv)
 }
 
@@ -230,10 +287,24 @@ pub fn refine_homography(
             let iw = 1.0 / q.z;
             let (u, v) = (q.x * iw, q.y * iw);
             let ju = SVector::<f64, 8>::from_column_slice(&[
-                s.x * iw, s.y * iw, iw, 0.0, 0.0, 0.0, -u * s.x * iw, -u * s.y * iw,
+                s.x * iw,
+                s.y * iw,
+                iw,
+                0.0,
+                0.0,
+                0.0,
+                -u * s.x * iw,
+                -u * s.y * iw,
             ]);
             let jv = SVector::<f64, 8>::from_column_slice(&[
-                0.0, 0.0, 0.0, s.x * iw, s.y * iw, iw, -v * s.x * iw, -v * s.y * iw,
+                0.0,
+                0.0,
+                0.0,
+                s.x * iw,
+                s.y * iw,
+                iw,
+                -v * s.x * iw,
+                -v * s.y * iw,
             ]);
             jtj += ju * ju.transpose() + jv * jv.transpose();
             jtr += ju * (u - d.x) + jv * (v - d.y);

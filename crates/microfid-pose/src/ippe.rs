@@ -22,7 +22,9 @@ pub(crate) fn ippe_rotations(h: &Matrix3<f64>) -> Result<[Rotation3<f64>; 2], Po
     );
     let v = Vector2::new(h[(0, 2)], h[(1, 2)]);
     if !(j.iter().all(|x| x.is_finite()) && v.iter().all(|x| x.is_finite())) {
-        return Err(PoseError::Degenerate { reason: "non-finite homography" });
+        return Err(PoseError::Degenerate {
+            reason: "non-finite homography",
+        });
     }
     // Rv rotates the viewing direction of the origin, (v, 1), onto the optical axis's
     // counterpart so the problem becomes fronto-parallel.
@@ -39,7 +41,9 @@ pub(crate) fn ippe_rotations(h: &Matrix3<f64>) -> Result<[Rotation3<f64>; 2], Po
     let rv2: Matrix3x2<f64> = rv.fixed_columns::<2>(0).into_owned();
     let proj = nalgebra::Matrix2x3::new(1.0, 0.0, -v.x, 0.0, 1.0, -v.y);
     let b = proj * rv2;
-    let b_inv = b.try_inverse().ok_or(PoseError::Degenerate { reason: "IPPE correction" })?;
+    let b_inv = b.try_inverse().ok_or(PoseError::Degenerate {
+        reason: "IPPE correction",
+    })?;
     let a = b_inv * j;
     // Largest singular value of A.
     let aat = a * a.transpose();
@@ -49,7 +53,9 @@ pub(crate) fn ippe_rotations(h: &Matrix3<f64>) -> Result<[Rotation3<f64>; 2], Po
             + ((aat[(0, 0)] - aat[(1, 1)]).powi(2) + 4.0 * aat[(0, 1)].powi(2)).sqrt()))
     .sqrt();
     if !(gamma > 0.0 && gamma.is_finite()) {
-        return Err(PoseError::Degenerate { reason: "homography has no scale" });
+        return Err(PoseError::Degenerate {
+            reason: "homography has no scale",
+        });
     }
     let r22 = a / gamma;
     let hh = Matrix2::identity() - r22.transpose() * r22;
@@ -57,8 +63,11 @@ pub(crate) fn ippe_rotations(h: &Matrix3<f64>) -> Result<[Rotation3<f64>; 2], Po
     if hh[(0, 1)] < 0.0 {
         bvec.y = -bvec.y;
     }
-    let d = Vector3::new(r22[(0, 0)], r22[(1, 0)], bvec.x)
-        .cross(&Vector3::new(r22[(0, 1)], r22[(1, 1)], bvec.y));
+    let d = Vector3::new(r22[(0, 0)], r22[(1, 0)], bvec.x).cross(&Vector3::new(
+        r22[(0, 1)],
+        r22[(1, 1)],
+        bvec.y,
+    ));
     let (c, a33) = (Vector2::new(d.x, d.y), d.z);
     let build = |sign: f64| {
         let m = Matrix3::new(
@@ -117,5 +126,7 @@ pub(crate) fn translation_for_rotation(
     }
     ata.cholesky()
         .map(|c| c.solve(&atb))
-        .ok_or(PoseError::Degenerate { reason: "translation system is singular" })
+        .ok_or(PoseError::Degenerate {
+            reason: "translation system is singular",
+        })
 }

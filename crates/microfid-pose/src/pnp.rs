@@ -34,12 +34,16 @@ pub struct PnpConfig {
 
 impl Default for PnpConfig {
     fn default() -> Self {
-        Self { refine: true, max_iterations: 50, relative_tolerance: 1e-15 }
+        Self {
+            refine: true,
+            max_iterations: 50,
+            relative_tolerance: 1e-15,
+        }
     }
 }
 
 /// One pose hypothesis and how well it explains the image.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct PoseSolution<F> {
     /// Object frame → camera frame.
     pub pose: Pose<F, Camera>,
@@ -57,7 +61,7 @@ pub struct PoseSolution<F> {
 /// noise of σ px, a ratio near 1 means the frame cannot say which pose is true. The best error
 /// is floored at 1e-12 px for the ratio, and the ratio is `f64::INFINITY` when there is no
 /// distinct alternative (the two solutions coincide, as in an exactly fronto-parallel view).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct PlanarPose<F = Marker> {
     /// The solution with the lower reprojection error.
     pub best: PoseSolution<F>,
@@ -86,9 +90,14 @@ struct PlaneFrame {
 fn plane_frame(object: &[Point3<f64>]) -> Result<PlaneFrame, PoseError> {
     let n = object.len() as f64;
     let centroid = object.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
-    let extent = object.iter().map(|p| (p.coords - centroid).norm()).fold(0.0, f64::max);
+    let extent = object
+        .iter()
+        .map(|p| (p.coords - centroid).norm())
+        .fold(0.0, f64::max);
     if !(extent > 0.0 && extent.is_finite()) {
-        return Err(PoseError::Degenerate { reason: "object points coincide" });
+        return Err(PoseError::Degenerate {
+            reason: "object points coincide",
+        });
     }
     let basis = if object.iter().all(|p| p.z == 0.0) {
         Matrix3::identity()
@@ -116,21 +125,38 @@ fn plane_frame(object: &[Point3<f64>]) -> Result<PlaneFrame, PoseError> {
     if max_distance > 1e-6 * extent {
         return Err(PoseError::NotPlanar { max_distance });
     }
-    Ok(PlaneFrame { basis, centroid, coords })
+    Ok(PlaneFrame {
+        basis,
+        centroid,
+        coords,
+    })
 }
 
 fn validate(object: &[Point3<f64>], image: &[Point2<f64>]) -> Result<(), PoseError> {
     if object.len() != image.len() {
-        return Err(PoseError::LengthMismatch { left: object.len(), right: image.len() });
+        return Err(PoseError::LengthMismatch {
+            left: object.len(),
+            right: image.len(),
+        });
     }
     if object.len() < 4 {
-        return Err(PoseError::TooFewPoints { needed: 4, got: object.len() });
+        return Err(PoseError::TooFewPoints {
+            needed: 4,
+            got: object.len(),
+        });
     }
-    if !object.iter().all(|p| p.coords.iter().all(|v| v.is_finite())) {
-        return Err(PoseError::NonFinite { what: "object points" });
+    if !object
+        .iter()
+        .all(|p| p.coords.iter().all(|v| v.is_finite()))
+    {
+        return Err(PoseError::NonFinite {
+            what: "object points",
+        });
     }
     if !image.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
-        return Err(PoseError::NonFinite { what: "image points" });
+        return Err(PoseError::NonFinite {
+            what: "image points",
+        });
     }
     Ok(())
 }
@@ -152,7 +178,10 @@ pub fn reprojection_rms<F>(
 
 fn validate_lengths(object: &[Point3<f64>], image: &[Point2<f64>]) -> Result<(), PoseError> {
     if object.len() != image.len() {
-        return Err(PoseError::LengthMismatch { left: object.len(), right: image.len() });
+        return Err(PoseError::LengthMismatch {
+            left: object.len(),
+            right: image.len(),
+        });
     }
     if object.is_empty() {
         return Err(PoseError::TooFewPoints { needed: 1, got: 0 });
@@ -182,7 +211,9 @@ pub fn solve_square_marker(
     corners: &[Point2<f64>; 4],
 ) -> Result<PlanarPose<Marker>, PoseError> {
     if !(side > 0.0 && side.is_finite()) {
-        return Err(PoseError::InvalidParameter { reason: "marker side must be > 0" });
+        return Err(PoseError::InvalidParameter {
+            reason: "marker side must be > 0",
+        });
     }
     solve_planar_pnp(camera, &square_marker_points(side), corners)
 }
@@ -216,24 +247,36 @@ pub fn solve_planar_pnp_with<F>(
             }
         }
         let rms = reprojection_rms(camera, &pose, object, image).unwrap_or(f64::INFINITY);
-        solutions.push(PoseSolution { pose, rms_error_px: rms });
+        solutions.push(PoseSolution {
+            pose,
+            rms_error_px: rms,
+        });
     }
     solutions.sort_by(|a, b| a.rms_error_px.total_cmp(&b.rms_error_px));
     let (best, other) = (solutions[0], solutions[1]);
     if !best.rms_error_px.is_finite() {
-        return Err(PoseError::Degenerate { reason: "no solution puts the points in front" });
+        return Err(PoseError::Degenerate {
+            reason: "no solution puts the points in front",
+        });
     }
     let distinct = best.pose.rotation_angle_to(&other.pose) > 1e-9;
     let (alternative, error_ratio) = if distinct {
-        (Some(other), other.rms_error_px / best.rms_error_px.max(1e-12))
+        (
+            Some(other),
+            other.rms_error_px / best.rms_error_px.max(1e-12),
+        )
     } else {
         (None, f64::INFINITY)
     };
-    Ok(PlanarPose { best, alternative, error_ratio })
+    Ok(PlanarPose {
+        best,
+        alternative,
+        error_ratio,
+    })
 }
 
 /// A refined pose and how the refinement went.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct RefinedPose<F> {
     /// Object frame → camera frame.
     pub pose: Pose<F, Camera>,
@@ -274,7 +317,10 @@ pub(crate) fn normal_equations<F>(
 
 fn perturb<F>(pose: &Pose<F, Camera>, step: &Vector6<f64>) -> Pose<F, Camera> {
     let d_rot: Rotation3<f64> = rvec_to_matrix(&Vector3::new(step[0], step[1], step[2]));
-    Pose::new(d_rot * pose.rotation(), pose.translation() + Vector3::new(step[3], step[4], step[5]))
+    Pose::new(
+        d_rot * pose.rotation(),
+        pose.translation() + Vector3::new(step[3], step[4], step[5]),
+    )
 }
 
 fn cost_of<F>(
@@ -305,7 +351,10 @@ pub fn refine_pose<F>(
 ) -> Result<RefinedPose<F>, PoseError> {
     validate_lengths(object, image)?;
     if object.len() < 3 {
-        return Err(PoseError::TooFewPoints { needed: 3, got: object.len() });
+        return Err(PoseError::TooFewPoints {
+            needed: 3,
+            got: object.len(),
+        });
     }
     let mut pose = *initial;
     let (mut jtj, mut jtr, mut cost) = normal_equations(camera, &pose, object, Some(image))?;
@@ -341,11 +390,13 @@ pub fn refine_pose<F>(
             break;
         }
     }
-    Ok(RefinedPose { pose, rms_error_px: (cost / n).sqrt(), iterations })
+    Ok(RefinedPose {
+        pose,
+        rms_error_px: (cost / n).sqrt(),
+        iterations,
+    })
 }
 
-/// Convenience: the rotation of `pose` as a plain matrix (for callers without nalgebra's
-/// rotation types in scope).
-pub fn rotation_matrix<F, T>(pose: &Pose<F, T>) -> Matrix3<f64> {
-    *pose.rotation().matrix()
-}
+crate::impl_copy!(PoseSolution<F>);
+crate::impl_copy!(PlanarPose<F>);
+crate::impl_copy!(RefinedPose<F>);

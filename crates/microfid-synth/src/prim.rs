@@ -4,7 +4,8 @@
 
 use microfid_camera::{Pose, frame};
 use microfid_codec::{Grid, encode};
-use nalgebra::{Matrix3, Vector3};
+use microfid_camera::CameraModel;
+use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::error::Result;
 use crate::scene::{Material, Object, Placement, Scene};
@@ -70,6 +71,9 @@ pub(crate) struct Prim {
     ground_tex: Texture,
     metal_tex: Texture,
     seed: u64,
+    /// Conservative bounding box of the support on the image, pixels `[x0, y0, x1, y1]`;
+    /// `None` when unknown (infinite support, or part of it behind the camera).
+    pub bounds: Option<[f64; 4]>,
 }
 
 /// Material label: 0 = ground (or dark), 1 = metal (or bright).
@@ -90,7 +94,34 @@ impl Prim {
             ground_tex: scene.materials.ground,
             metal_tex: scene.materials.metal,
             seed,
+            bounds: None,
         }
+    }
+
+    /// Computes [`Prim::bounds`] by projecting 64 points along every edge of the support,
+    /// with a margin of 2 pixels plus 1 % of the box size for the curvature of distorted edges.
+    fn with_bounds(mut self, camera: &CameraModel) -> Self {
+        let Some(s) = self.support else { return self };
+        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let steps = 64;
+        for k in 0..=steps {
+            let a = f64::from(k) / f64::from(steps);
+            let (u, v) = (s.u0 + a * (s.u1 - s.u0), s.v0 + a * (s.v1 - s.v0));
+            for p in [[u, s.v0], [u, s.v1], [s.u0, v], [s.u1, v]] {
+                let pc = self.r.column(0) * p[0] + self.r.column(1) * p[1] + self.t;
+                let Ok(px) = camera.project(&Point3::from(pc)) else { return self };
+                b = [b[0].min(px.x), b[1].min(px.y), b[2].max(px.x), b[3].max(px.y)];
+            }
+        }
+        let margin = 2.0 + 0.01 * (b[2] - b[0]).max(b[3] - b[1]);
+        self.bounds = Some([b[0] - margin, b[1] - margin, b[2] + margin, b[3] + margin]);
+        self
+    }
+
+    /// Whether the image point `(x, y)` may see this primitive.
+    #[inline]
+    pub fn may_cover(&self, x: f64, y: f64) -> bool {
+        self.bounds.is_none_or(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
     }
 
     /// Intersects the ray through ideal normalised coordinates `q` with the plane; returns the
@@ -286,13 +317,13 @@ pub(crate) fn compile(scene: &Scene) -> Result<Vec<Prim>> {
                     dark: scene.levels.dark,
                     bright: scene.levels.bright,
                 };
-                prims.push(Prim::new(&pose, kind, Some(support), scene, seed));
+                prims.push(Prim::new(&pose, kind, Some(support), scene, seed).with_bounds(&scene.camera.model));
             }
             Object::Rect(r) => {
                 let pose = r.rect_pose()?;
                 let kind = Kind::Rect { level: r.level, material: r.material };
                 let support = Rect::new(0.0, 0.0, r.width, r.height);
-                prims.push(Prim::new(&pose, kind, Some(support), scene, seed));
+                prims.push(Prim::new(&pose, kind, Some(support), scene, seed).with_bounds(&scene.camera.model));
             }
         }
     }
@@ -307,5 +338,5 @@ fn marker_prim(scene: &Scene, m: &crate::scene::MarkerObject, seed: u64) -> Resu
     let (metal, ground) = scene.levels.metal_ground(m.polarity);
     let kind = Kind::Marker { grid, cell, quiet, metal, ground };
     let support = Rect::new(-quiet, -quiet, m.side + quiet, m.side + quiet);
-    Ok(Prim::new(&pose, kind, Some(support), scene, seed))
+    Ok(Prim::new(&pose, kind, Some(support), scene, seed).with_bounds(&scene.camera.model))
 }

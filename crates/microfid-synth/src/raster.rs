@@ -82,9 +82,12 @@ fn bbox(pts: &[[f64; 2]]) -> Rect {
 }
 
 /// The topmost primitive seen along the ray `q`: `(label, shaded value)`.
-fn sample_ray(prims: &[Prim], q: Option<[f64; 2]>) -> (u32, f64) {
+fn sample_ray(prims: &[Prim], x: f64, y: f64, q: Option<[f64; 2]>) -> (u32, f64) {
     let Some(q) = q else { return (NOTHING, 0.0) };
     for (index, prim) in prims.iter().enumerate().rev() {
+        if !prim.may_cover(x, y) {
+            continue;
+        }
         if let Some(uv) = prim.intersect(q)
             && prim.covers(uv)
         {
@@ -114,8 +117,9 @@ pub(crate) fn render(
         .into_par_iter()
         .flat_map_iter(|gy| {
             (0..gw).map(move |gx| {
-                let q = ray(camera, gx as f64 - 0.5, gy as f64 - 0.5);
-                let (label, value) = sample_ray(prims, q);
+                let (x, y) = (gx as f64 - 0.5, gy as f64 - 0.5);
+                let q = ray(camera, x, y);
+                let (label, value) = sample_ray(prims, x, y, q);
                 (q, label, value)
             })
         })
@@ -155,7 +159,7 @@ pub(crate) fn render(
             }
             let analytic = match (sampling.mode, c[0].0, c[1].0, c[2].0, c[3].0) {
                 (SamplingMode::Analytic, Some(a), Some(b), Some(cc), Some(d)) => {
-                    analytic_pixel(prims, &[a, b, cc, d], &mut pieces)
+                    analytic_pixel(prims, x as f64, y as f64, &[a, b, cc, d], &mut pieces)
                 }
                 _ => None,
             };
@@ -173,7 +177,7 @@ pub(crate) fn supersample(prims: &[Prim], camera: &CameraModel, x: f64, y: f64, 
         let sy = y - 0.5 + (j as f64 + 0.5) * step;
         for i in 0..n {
             let sx = x - 0.5 + (i as f64 + 0.5) * step;
-            sum += sample_ray(prims, ray(camera, sx, sy)).1;
+            sum += sample_ray(prims, sx, sy, ray(camera, sx, sy)).1;
         }
     }
     sum / (n * n) as f64
@@ -217,13 +221,18 @@ fn integrate(prim: &Prim, foot: &Poly, an: f64, clip: Option<&Rect>, pieces: &mu
 /// Exact area coverage of one pixel whose corners have ideal normalised coordinates `q`
 /// (clockwise on screen from the top-left). `None` when two primitives' outlines cross the
 /// pixel (the caller supersamples) or a corner ray misses a plane.
-fn analytic_pixel(prims: &[Prim], q: &[[f64; 2]; 4], pieces: &mut Vec<Piece>) -> Option<f64> {
+fn analytic_pixel(prims: &[Prim], x: f64, y: f64, q: &[[f64; 2]; 4], pieces: &mut Vec<Piece>) -> Option<f64> {
     let an = area(q);
     if !(an > 0.0) {
         return None;
     }
     let mut top: Option<(f64, f64)> = None;
     for prim in prims.iter().rev() {
+        if let Some(b) = prim.bounds
+            && (x + 0.5 < b[0] || x - 0.5 > b[2] || y + 0.5 < b[1] || y - 0.5 > b[3])
+        {
+            continue;
+        }
         let mut o = [[0.0; 2]; 4];
         for (k, p) in q.iter().enumerate() {
             o[k] = prim.intersect(*p)?;

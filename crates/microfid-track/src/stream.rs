@@ -86,13 +86,18 @@ impl<R: BufRead> FrameStreamReader<R> {
     fn fill(&mut self) -> Result<&[u8]> {
         loop {
             match self.inner.fill_buf() {
-                Ok(b) => return Ok(b),
+                Ok(_) => break,
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => {
                     return Err(TrackError::Stream { offset: self.offset, message: e.to_string() });
                 }
             }
         }
+        // The data is buffered now; this second call does not read.
+        let offset = self.offset;
+        self.inner
+            .fill_buf()
+            .map_err(|e| TrackError::Stream { offset, message: e.to_string() })
     }
 
     fn read_byte(&mut self, start: u64) -> Result<u8> {

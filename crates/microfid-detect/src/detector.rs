@@ -1,0 +1,426 @@
+//! The detector: owns every buffer and runs the whole pipeline frame after frame.
+
+use image::GrayImage;
+use microfid_codec::{DecodeOptions, Polarity as CodecPolarity, decode};
+use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
+use microfid_pose::homography_dlt;
+use microfid_subpix::{Polarity as EdgePolarity, QuadRefineParams, refine_quad};
+use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur};
+use nalgebra::{Matrix3, Point2};
+
+use crate::cells::{classify, sample_cells, samples_for_cell};
+use crate::quad::{Quad, quad_candidate};
+use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
+
+/// A rectangle of pixels `[x, x + width) × [y, y + height)` for region-limited detection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Region {
+    /// Left column.
+    pub x: u32,
+    /// Top row.
+    pub y: u32,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+}
+
+impl Region {
+    /// The region clipped to an image of `width × height`; `None` if nothing is left.
+    pub fn clipped(&self, width: u32, height: u32) -> Option<Self> {
+        let x0 = self.x.min(width);
+        let y0 = self.y.min(height);
+        let x1 = self.x.saturating_add(self.width).min(width);
+        let y1 = self.y.saturating_add(self.height).min(height);
+        (x1 > x0 && y1 > y0).then_some(Self {
+            x: x0,
+            y: y0,
+            width: x1 - x0,
+            height: y1 - y0,
+        })
+    }
+}
+
+/// Counts of what each stage kept in the last frame, for tuning and diagnostics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameStats {
+    /// Outer contours traced (both polarities).
+    pub contours: usize,
+    /// Contours that passed the quad checks.
+    pub quads: usize,
+    /// Quads that decoded to a marker (before removing duplicates).
+    pub decoded: usize,
+}
+
+enum Smoother {
+    None,
+    Box(BoxFilter),
+    Gaussian(GaussianBlur),
+}
+
+/// The marker detector. Create it once with [`Detector::new`] and call [`Detector::detect`] on
+/// every frame: the buffers for the smoothed image, the local mean, the binary masks and the
+/// contour tracer are kept and reused, so steady-state detection does not allocate per pixel.
+pub struct Detector {
+    config: DetectorConfig,
+    smoother: Smoother,
+    threshold: AdaptiveThreshold,
+    tracer: ContourTracer,
+    smoothed: GrayImage,
+    mean: GrayImage,
+    bright_mask: GrayImage,
+    dark_mask: GrayImage,
+    region: GrayImage,
+    stats: FrameStats,
+}
+
+impl std::fmt::Debug for Detector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Detector")
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Detector {
+    /// Validates `config` and prepares the stages.
+    pub fn new(config: DetectorConfig) -> Result<Self, DetectError> {
+        config.validate()?;
+        let stage = |e: &dyn std::fmt::Display| DetectError::InvalidConfig {
+            name: "threshold_block_size",
+            reason: e.to_string(),
+        };
+        let smoother = match config.smoothing {
+            Smoothing::None => Smoother::None,
+            Smoothing::Box { size } => {
+                Smoother::Box(BoxFilter::new(size, size).map_err(|e| stage(&e))?)
+            }
+            Smoothing::Gaussian { sigma } => {
+                Smoother::Gaussian(GaussianBlur::new(0, f64::from(sigma)).map_err(|e| {
+                    DetectError::InvalidConfig {
+                        name: "smoothing",
+                        reason: e.to_string(),
+                    }
+                })?)
+            }
+        };
+        let threshold =
+            AdaptiveThreshold::new(AdaptiveParams::mean(config.threshold_block_size, 0.0))
+                .map_err(|e| stage(&e))?;
+        Ok(Self {
+            config,
+            smoother,
+            threshold,
+            tracer: ContourTracer::new(),
+            smoothed: GrayImage::new(0, 0),
+            mean: GrayImage::new(0, 0),
+            bright_mask: GrayImage::new(0, 0),
+            dark_mask: GrayImage::new(0, 0),
+            region: GrayImage::new(0, 0),
+            stats: FrameStats::default(),
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// What each stage kept in the last frame.
+    pub fn stats(&self) -> FrameStats {
+        self.stats
+    }
+
+    /// Finds and decodes every marker in `image`.
+    ///
+    /// Markers are returned sorted by ID (then by x of the centre). An empty image gives an
+    /// empty list.
+    pub fn detect(&mut self, image: &GrayImage) -> Vec<Detection> {
+        let mut out = Vec::new();
+        self.detect_into(image, &mut out);
+        out
+    }
+
+    /// As [`Detector::detect`], appending to a caller's vector (cleared first).
+    pub fn detect_into(&mut self, image: &GrayImage, out: &mut Vec<Detection>) {
+        out.clear();
+        self.stats = FrameStats::default();
+        if image.width() < 8 || image.height() < 8 {
+            return;
+        }
+        self.run(image, out);
+        finish(out);
+    }
+
+    /// Detects markers inside `region` of `image` only (clipped to the image); coordinates are
+    /// in the full image. Used by tracking to search near a marker's last position.
+    pub fn detect_in_region(&mut self, image: &GrayImage, region: Region) -> Vec<Detection> {
+        let mut out = Vec::new();
+        self.stats = FrameStats::default();
+        let Some(r) = region.clipped(image.width(), image.height()) else {
+            return out;
+        };
+        if r.width < 8 || r.height < 8 {
+            return out;
+        }
+        if r.x == 0 && r.y == 0 && r.width == image.width() && r.height == image.height() {
+            return self.detect(image);
+        }
+        let mut sub = std::mem::take(&mut self.region);
+        copy_region(image, r, &mut sub);
+        self.run(&sub, &mut out);
+        self.region = sub;
+        let (dx, dy) = (f64::from(r.x), f64::from(r.y));
+        let shift = Matrix3::new(1.0, 0.0, dx, 0.0, 1.0, dy, 0.0, 0.0, 1.0);
+        for d in &mut out {
+            for c in &mut d.corners {
+                c.x += dx;
+                c.y += dy;
+            }
+            d.center.x += dx;
+            d.center.y += dy;
+            d.homography = shift * d.homography;
+        }
+        finish(&mut out);
+        out
+    }
+
+    fn run(&mut self, image: &GrayImage, out: &mut Vec<Detection>) {
+        let (w, h) = image.dimensions();
+        resize(&mut self.smoothed, w, h);
+        resize(&mut self.mean, w, h);
+        let smoothed_ok = match &mut self.smoother {
+            Smoother::None => false,
+            Smoother::Box(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
+            Smoother::Gaussian(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
+        };
+        let src = if smoothed_ok { &self.smoothed } else { image };
+        if self.threshold.local_mean_into(src, &mut self.mean).is_err() {
+            return;
+        }
+        let want_bright = self.config.polarity != PolarityMode::Dark;
+        let want_dark = self.config.polarity != PolarityMode::Bright;
+        if want_bright {
+            resize(&mut self.bright_mask, w, h);
+        }
+        if want_dark {
+            resize(&mut self.dark_mask, w, h);
+        }
+        masks_from_mean(
+            src,
+            &self.mean,
+            self.config.threshold_offset,
+            want_bright.then_some(&mut self.bright_mask),
+            want_dark.then_some(&mut self.dark_mask),
+        );
+        let mut quads = Vec::new();
+        for (wanted, polarity) in [(want_bright, Polarity::Bright), (want_dark, Polarity::Dark)] {
+            if !wanted {
+                continue;
+            }
+            let mask = match polarity {
+                Polarity::Bright => &self.bright_mask,
+                Polarity::Dark => &self.dark_mask,
+            };
+            collect_quads(
+                &mut self.tracer,
+                mask,
+                &self.config,
+                &mut self.stats,
+                polarity,
+                &mut quads,
+            );
+        }
+        self.stats.quads = quads.len();
+        for (quad, polarity) in quads {
+            if let Some(det) = decode_quad(image, &quad, polarity, &self.config) {
+                self.stats.decoded += 1;
+                out.push(det);
+            }
+        }
+    }
+}
+
+/// Resizes a reusable buffer, reallocating only when the size changes.
+fn resize(buf: &mut GrayImage, w: u32, h: u32) {
+    if buf.dimensions() != (w, h) {
+        *buf = GrayImage::new(w, h);
+    }
+}
+
+/// Copies `r` of `image` into `dst` (resized as needed).
+fn copy_region(image: &GrayImage, r: Region, dst: &mut GrayImage) {
+    resize(dst, r.width, r.height);
+    let sw = image.width() as usize;
+    let src = image.as_raw();
+    let rw = r.width as usize;
+    for (row, out_row) in dst.chunks_exact_mut(rw).enumerate() {
+        let start = (r.y as usize + row) * sw + r.x as usize;
+        out_row.copy_from_slice(&src[start..start + rw]);
+    }
+}
+
+/// Writes the two binary masks from one local mean: bright where `src − mean > offset`, dark
+/// where `mean − src > offset` (255 = foreground).
+fn masks_from_mean(
+    src: &GrayImage,
+    mean: &GrayImage,
+    offset: f64,
+    bright: Option<&mut GrayImage>,
+    dark: Option<&mut GrayImage>,
+) {
+    // Integer comparison: `d > offset` for integer d is `d > floor(offset)`.
+    let off = offset.floor() as i16;
+    let s = src.as_raw();
+    let m = mean.as_raw();
+    match (bright, dark) {
+        (Some(b), Some(d)) => {
+            for (((bo, dk), &v), &mv) in b.iter_mut().zip(d.iter_mut()).zip(s).zip(m) {
+                let diff = i16::from(v) - i16::from(mv);
+                *bo = if diff > off { 255 } else { 0 };
+                *dk = if -diff > off { 255 } else { 0 };
+            }
+        }
+        (Some(b), None) => {
+            for ((bo, &v), &mv) in b.iter_mut().zip(s).zip(m) {
+                *bo = if i16::from(v) - i16::from(mv) > off {
+                    255
+                } else {
+                    0
+                };
+            }
+        }
+        (None, Some(d)) => {
+            for ((dk, &v), &mv) in d.iter_mut().zip(s).zip(m) {
+                *dk = if i16::from(mv) - i16::from(v) > off {
+                    255
+                } else {
+                    0
+                };
+            }
+        }
+        (None, None) => {}
+    }
+}
+
+/// Traces the outer contours of `mask`, simplifies them and keeps the quad candidates.
+fn collect_quads(
+    tracer: &mut ContourTracer,
+    mask: &GrayImage,
+    config: &DetectorConfig,
+    stats: &mut FrameStats,
+    polarity: Polarity,
+    quads: &mut Vec<(Quad, Polarity)>,
+) {
+    let size = mask.dimensions();
+    let min_points = (4.0 * config.min_side_px * 0.7) as usize;
+    let max_points = (config.max_perimeter_rate * 2.0 * f64::from(size.0 + size.1) * 1.5) as usize;
+    let Ok(contours) = tracer.trace(mask, RetrievalMode::External, ApproxMethod::None) else {
+        return;
+    };
+    let mut poly = Vec::new();
+    for contour in contours {
+        stats.contours += 1;
+        let n = contour.points.len();
+        if n < min_points || n > max_points {
+            continue;
+        }
+        let eps = config.polygon_epsilon_rate * n as f64;
+        if approx_poly_dp_into(&contour.points, eps, true, &mut poly).is_err() || poly.len() != 4 {
+            continue;
+        }
+        if let Some(q) = quad_candidate(&contour.points, &poly, size, config) {
+            quads.push((q, polarity));
+        }
+    }
+}
+
+/// The spec's outer corners in cell units, in the detector's (image-clockwise) order.
+const CELL_SQUARE: [Point2<f64>; 4] = [
+    Point2::new(0.0, 0.0),
+    Point2::new(6.0, 0.0),
+    Point2::new(6.0, 6.0),
+    Point2::new(0.0, 6.0),
+];
+
+/// Refines, unwarps and decodes one candidate.
+fn decode_quad(
+    image: &GrayImage,
+    quad: &Quad,
+    polarity: Polarity,
+    config: &DetectorConfig,
+) -> Option<Detection> {
+    let cell_px = quad.mean_side() / 6.0;
+    let corners = if config.refine_corners {
+        let mut params = QuadRefineParams::for_cell_size(cell_px);
+        params.polarity = Some(match polarity {
+            Polarity::Bright => EdgePolarity::BrightInside,
+            Polarity::Dark => EdgePolarity::DarkInside,
+        });
+        match refine_quad(image, &quad.corners, &params) {
+            Ok(r) => r.corners,
+            Err(_) => return None,
+        }
+    } else {
+        quad.corners
+    };
+    // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
+    let h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
+    let cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
+    let reading = classify(&cells);
+    if reading.contrast < config.min_cell_contrast {
+        return None;
+    }
+    let options = DecodeOptions {
+        polarity: Some(match polarity {
+            Polarity::Bright => CodecPolarity::Bright,
+            Polarity::Dark => CodecPolarity::Dark,
+        }),
+        max_border_errors: config.border_tolerance,
+    };
+    let decoded = decode(&reading.bright, &options).ok()?;
+    let ordered = decoded.order_corners(corners);
+    // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
+    let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
+    let c = hm * nalgebra::Vector3::new(3.0, 3.0, 1.0);
+    if c.z.abs() < 1e-12 {
+        return None;
+    }
+    Some(Detection {
+        id: decoded.id,
+        corners: ordered,
+        center: Point2::new(c.x / c.z, c.y / c.z),
+        rotation: quarter_turns_on_screen(&ordered),
+        confidence: reading.confidence,
+        polarity,
+        homography: hm,
+    })
+}
+
+/// The marker's rotation as the spec defines it: the counter-clockwise on-screen angle of its
+/// X axis (origin → corner (6, 0)), rounded to a quarter turn. (The codec's rotation is relative
+/// to whichever candidate corner came first, so it is not used here.)
+fn quarter_turns_on_screen(ordered: &[Point2<f64>; 4]) -> u8 {
+    let x_axis = ordered[1] - ordered[0];
+    // Screen y points down: negate it for a counter-clockwise angle.
+    let angle = (-x_axis.y).atan2(x_axis.x);
+    let k = (angle / std::f64::consts::FRAC_PI_2).round() as i64;
+    k.rem_euclid(4) as u8
+}
+
+/// Removes duplicates (the same ID found twice at the same place, e.g. from two nested
+/// contours) keeping the most confident, and sorts by ID then x.
+fn finish(out: &mut Vec<Detection>) {
+    out.sort_by(|a, b| a.id.cmp(&b.id).then(b.confidence.total_cmp(&a.confidence)));
+    let mut kept: Vec<Detection> = Vec::with_capacity(out.len());
+    for d in out.drain(..) {
+        let dup = kept.iter().any(|k| {
+            k.id == d.id && (k.center - d.center).norm() < 0.25 * k.side_px().min(d.side_px())
+        });
+        if !dup {
+            kept.push(d);
+        }
+    }
+    kept.sort_by(|a, b| a.id.cmp(&b.id).then(a.center.x.total_cmp(&b.center.x)));
+    *out = kept;
+}

@@ -1,0 +1,78 @@
+//! Detection on rendered scenes, checked against the renderer's ground truth.
+
+use microfid_codec::Polarity as CodecPolarity;
+use microfid_detect::{Detector, DetectorConfig, Polarity};
+use microfid_synth::Scene;
+use microfid_synth::presets::SingleMarker;
+
+fn max_corner_error(det: &microfid_detect::Detection, truth: &microfid_synth::MarkerTruth) -> f64 {
+    let t = truth.corner_points();
+    (0..4)
+        .map(|i| (det.corners[i] - t[i]).norm())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn finds_single_markers_of_every_rotation_and_both_polarities() {
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    for (k, rotation) in [0.0, 90.0, 180.0, 270.0, 33.0].into_iter().enumerate() {
+        for polarity in [CodecPolarity::Bright, CodecPolarity::Dark] {
+            let id = [2u16, 20, 1000, 2047, 0][k];
+            let scene = SingleMarker {
+                id,
+                side_px: 60.0,
+                rotation_deg: rotation,
+                blur: 1.0,
+                noise: 2.0,
+                seed: k as u64,
+                polarity,
+                ..SingleMarker::default()
+            }
+            .scene()
+            .unwrap();
+            let rendered = scene.render().unwrap();
+            let image = rendered.image.to_gray8();
+            let found = detector.detect(&image);
+            assert_eq!(
+                found.len(),
+                1,
+                "id {id} rot {rotation} {polarity:?}: {found:?} {:?}",
+                detector.stats()
+            );
+            let det = &found[0];
+            let truth = rendered.truth.marker(id).unwrap();
+            assert_eq!(det.id, id);
+            assert_eq!(
+                det.rotation, truth.rotation,
+                "id {id} rot {rotation} {polarity:?}"
+            );
+            let expected = match polarity {
+                CodecPolarity::Bright => Polarity::Bright,
+                CodecPolarity::Dark => Polarity::Dark,
+            };
+            assert_eq!(det.polarity, expected);
+            let err = max_corner_error(det, truth);
+            assert!(err < 0.1, "id {id} rot {rotation}: corner error {err}");
+            assert!((det.center - truth.center_point()).norm() < 0.1);
+        }
+    }
+}
+
+#[test]
+fn finds_tilted_small_markers() {
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    for (side, tilt) in [(16.0, 0.0), (20.0, 45.0), (40.0, 60.0)] {
+        let scene = Scene::single_marker(77, side, tilt, 10.0, 0.8, 2.0, 1).unwrap();
+        let rendered = scene.render().unwrap();
+        let found = detector.detect(&rendered.image.to_gray8());
+        assert_eq!(
+            found.len(),
+            1,
+            "side {side} tilt {tilt}: {:?}",
+            detector.stats()
+        );
+        assert_eq!(found[0].id, 77);
+        let err = max_corner_error(&found[0], rendered.truth.marker(77).unwrap());
+        assert!(err < 0.25, "side {side} tilt {tilt}: corner error {err}");
+    }
+}

@@ -1,0 +1,532 @@
+//! Planar PnP, homographies, covariance and relative poses.
+
+use microfid_camera::frame::{Board, Camera, Marker};
+use microfid_camera::{CameraModel, Distortion, Pose, rvec_to_matrix};
+use microfid_pose::{
+    PnpConfig, PoseError, PoseWithCovariance, apply_homography, homography_dlt, invert_homography,
+    pose_covariance, refine_homography, refine_pose, relative_marker_pose, relative_pose,
+    reprojection_rms, solve_planar_pnp, solve_planar_pnp_with, solve_square_marker,
+    square_marker_points,
+};
+use nalgebra::{Matrix3, Matrix6, Point2, Point3, Rotation3, Vector3, Vector6};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+/// A marker of side 1 whose centre is at `centre` (camera frame), tilted by `tilt` radians
+/// about an in-plane axis at angle `axis_angle`, turned by `spin` about its normal, facing the
+/// camera (marker Z towards the camera).
+fn facing_pose(
+    centre: Vector3<f64>,
+    tilt: f64,
+    axis_angle: f64,
+    spin: f64,
+) -> Pose<Marker, Camera> {
+    let face = rvec_to_matrix(&Vector3::new(std::f64::consts::PI, 0.0, 0.0));
+    let spin = rvec_to_matrix(&Vector3::new(0.0, 0.0, spin));
+    let tilt = rvec_to_matrix(&(Vector3::new(axis_angle.cos(), axis_angle.sin(), 0.0) * tilt));
+    let rot = tilt * face * spin;
+    let t = centre - rot * Vector3::new(0.5, 0.5, 0.0);
+    Pose::new(rot, t)
+}
+
+fn corners_of(camera: &CameraModel, pose: &Pose<Marker, Camera>, side: f64) -> [Point2<f64>; 4] {
+    let p = camera
+        .project_points(pose, &square_marker_points(side))
+        .expect("in front");
+    [p[0], p[1], p[2], p[3]]
+}
+
+fn scaled(pose: &Pose<Marker, Camera>, side: f64) -> Pose<Marker, Camera> {
+    // The facing_pose helper is built for side 1; scale the translation for side `side`.
+    Pose::new(*pose.rotation(), pose.translation() * side)
+}
+
+fn distorted_camera() -> CameraModel {
+    CameraModel {
+        distortion: Distortion {
+            k1: -0.12,
+            k2: 0.05,
+            p1: 0.0008,
+            p2: -0.0005,
+            k3: -0.01,
+        },
+        ..CameraModel::pinhole(2000.0, 2010.0, 650.0, 470.0)
+    }
+}
+
+fn assert_pose_close<F>(got: &Pose<F, Camera>, truth: &Pose<F, Camera>, tol: f64, what: &str) {
+    let rot_err = got.rotation_angle_to(truth);
+    let t_err = (got.tvec() - truth.tvec()).norm() / truth.tvec().norm();
+    assert!(
+        rot_err < tol && t_err < tol,
+        "{what}: rotation {rot_err:e} rad, translation {t_err:e}"
+    );
+}
+
+#[test]
+fn noise_free_markers_recover_the_true_pose() {
+    let mut rng = StdRng::seed_from_u64(1);
+    // (camera, depth giving ~60 px markers)
+    let cameras = [
+        (
+            CameraModel::pinhole(2000.0, 2000.0, 640.0, 480.0),
+            2000.0 / 60.0,
+        ),
+        (distorted_camera(), 2000.0 / 60.0),
+        // Near-affine: long focal length, far away.
+        (
+            CameraModel::pinhole(60_000.0, 60_000.0, 640.0, 480.0),
+            1000.0,
+        ),
+    ];
+    for (camera, depth) in cameras {
+        let f = camera.intrinsics.fx;
+        for i in 0..200 {
+            let tilt = (i % 61) as f64 * std::f64::consts::PI / 180.0;
+            let px = Vector3::new(
+                rng.random_range(-500.0..500.0),
+                rng.random_range(-400.0..400.0),
+                f,
+            );
+            let centre = px / f * depth;
+            let side = [1.0, 30.0, 0.05][i % 3];
+            let truth = scaled(
+                &facing_pose(
+                    centre,
+                    tilt,
+                    rng.random_range(0.0..6.3),
+                    rng.random_range(-3.1..3.1),
+                ),
+                side,
+            );
+            let corners = corners_of(&camera, &truth, side);
+            let solved = solve_square_marker(&camera, side, &corners).unwrap();
+            assert_pose_close(
+                &solved.best.pose,
+                &truth,
+                1e-9,
+                &format!("f {f} tilt {tilt} #{i}"),
+            );
+            assert!(solved.best.rms_error_px < 1e-9);
+            if let Some(alt) = solved.alternative {
+                assert!(alt.rms_error_px >= solved.best.rms_error_px);
+                assert!(solved.error_ratio >= 1.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn both_ippe_solutions_are_valid_in_a_near_affine_view() {
+    let camera = CameraModel::pinhole(60_000.0, 60_000.0, 640.0, 480.0);
+    let truth = facing_pose(Vector3::new(0.5, -0.3, 1000.0), 0.5, 0.7, 0.2);
+    let corners = corners_of(&camera, &truth, 1.0);
+    let unrefined = PnpConfig {
+        refine: false,
+        ..PnpConfig::default()
+    };
+    for config in [unrefined, PnpConfig::default()] {
+        let solved =
+            solve_planar_pnp_with::<Marker>(&camera, &square_marker_points(1.0), &corners, &config)
+                .unwrap();
+        let alt = solved.alternative.expect("two distinct solutions");
+        // Both explain the image to well below the usual corner noise …
+        assert!(solved.best.rms_error_px < 1e-9);
+        assert!(
+            alt.rms_error_px < 0.05,
+            "alternative error {}",
+            alt.rms_error_px
+        );
+        // … yet they differ: the alternative flips the tilt (about 2 × 0.5 rad apart).
+        let angle = solved.best.pose.rotation_angle_to(&alt.pose);
+        assert!(angle > 0.5, "solutions only {angle} rad apart");
+        // Both put the marker in front of the camera, at about the same distance.
+        assert!(alt.pose.tvec().z > 0.0);
+        assert!((alt.pose.tvec().z - truth.tvec().z).abs() < 0.01 * truth.tvec().z);
+        assert!(solved.error_ratio > 1.0);
+        assert!(solved.is_ambiguous(f64::INFINITY) && !solved.is_ambiguous(1.0));
+    }
+}
+
+#[test]
+fn fronto_parallel_view_has_one_solution() {
+    let camera = CameraModel::pinhole(2000.0, 2000.0, 640.0, 480.0);
+    // Marker centred on the optical axis and exactly fronto-parallel.
+    let truth = facing_pose(Vector3::new(0.0, 0.0, 30.0), 0.0, 0.0, 0.3);
+    let solved = solve_square_marker(&camera, 1.0, &corners_of(&camera, &truth, 1.0)).unwrap();
+    assert_pose_close(&solved.best.pose, &truth, 1e-9, "fronto");
+    assert!(solved.alternative.is_none());
+    assert_eq!(solved.error_ratio, f64::INFINITY);
+}
+
+fn board_points(rows: usize, cols: usize, pitch: f64) -> Vec<Point3<f64>> {
+    (0..rows)
+        .flat_map(|r| (0..cols).map(move |c| Point3::new(c as f64 * pitch, r as f64 * pitch, 0.0)))
+        .collect()
+}
+
+#[test]
+fn board_of_many_coplanar_points() {
+    let camera = distorted_camera();
+    let object = board_points(6, 8, 2.0);
+    let truth: Pose<Board, Camera> = Pose::from_rvec_tvec(
+        &Vector3::new(2.6, 0.3, -0.2),
+        &Vector3::new(-6.0, -4.0, 120.0),
+    );
+    let image = camera.project_points(&truth, &object).unwrap();
+    let solved = solve_planar_pnp::<Board>(&camera, &object, &image).unwrap();
+    assert_pose_close(&solved.best.pose, &truth, 1e-9, "board");
+    // The same board in a plane that is not z = 0.
+    let to_tilted: Pose<Board, Board> =
+        Pose::from_rvec_tvec(&Vector3::new(0.3, -0.4, 0.2), &Vector3::new(1.0, 2.0, 3.0));
+    let tilted_object: Vec<_> = object
+        .iter()
+        .map(|p| to_tilted.transform_point(p))
+        .collect();
+    let tilted_truth = truth * to_tilted.inverse();
+    let solved = solve_planar_pnp::<Board>(&camera, &tilted_object, &image).unwrap();
+    assert_pose_close(&solved.best.pose, &tilted_truth, 1e-9, "tilted plane");
+    // Not planar.
+    let mut bent = object.clone();
+    bent[5].z = 1.0;
+    assert!(matches!(
+        solve_planar_pnp::<Board>(&camera, &bent, &image),
+        Err(PoseError::NotPlanar { .. })
+    ));
+}
+
+#[test]
+fn pnp_input_errors_are_typed() {
+    let camera = CameraModel::pinhole(1000.0, 1000.0, 0.0, 0.0);
+    let obj = square_marker_points(1.0);
+    let img = [
+        Point2::new(0.0, 0.0),
+        Point2::new(10.0, 0.0),
+        Point2::new(10.0, 10.0),
+    ];
+    assert!(matches!(
+        solve_planar_pnp::<Marker>(&camera, &obj, &img),
+        Err(PoseError::LengthMismatch { .. })
+    ));
+    assert!(matches!(
+        solve_planar_pnp::<Marker>(&camera, &obj[..3], &img),
+        Err(PoseError::TooFewPoints { .. })
+    ));
+    let nan = [Point2::new(f64::NAN, 0.0); 4];
+    assert!(matches!(
+        solve_square_marker(&camera, 1.0, &nan),
+        Err(PoseError::NonFinite { .. })
+    ));
+    let ok = [
+        Point2::new(0.0, 0.0),
+        Point2::new(10.0, 0.0),
+        Point2::new(10.0, 10.0),
+        Point2::new(0.0, 10.0),
+    ];
+    assert!(matches!(
+        solve_square_marker(&camera, -1.0, &ok),
+        Err(PoseError::InvalidParameter { .. })
+    ));
+    let collinear = [
+        Point2::new(0.0, 0.0),
+        Point2::new(10.0, 0.0),
+        Point2::new(20.0, 0.0),
+        Point2::new(0.0, 10.0),
+    ];
+    assert!(matches!(
+        solve_square_marker(&camera, 1.0, &collinear),
+        Err(PoseError::Degenerate { .. })
+    ));
+}
+
+fn random_homography(rng: &mut StdRng) -> Matrix3<f64> {
+    Matrix3::new(
+        rng.random_range(5.0..15.0),
+        rng.random_range(-3.0..3.0),
+        rng.random_range(100.0..500.0),
+        rng.random_range(-3.0..3.0),
+        rng.random_range(5.0..15.0),
+        rng.random_range(100.0..500.0),
+        rng.random_range(-0.02..0.02),
+        rng.random_range(-0.02..0.02),
+        1.0,
+    )
+}
+
+#[test]
+fn homography_recovers_exact_maps() {
+    let mut rng = StdRng::seed_from_u64(7);
+    for n in [4usize, 5, 9, 48] {
+        for _ in 0..50 {
+            let h = random_homography(&mut rng);
+            let src: Vec<Point2<f64>> = (0..n)
+                .map(|_| Point2::new(rng.random_range(0.0..6.0), rng.random_range(0.0..6.0)))
+                .collect();
+            let Ok(dst) = src
+                .iter()
+                .map(|p| apply_homography(&h, p))
+                .collect::<Result<Vec<_>, _>>()
+            else {
+                continue;
+            };
+            let got = match homography_dlt(&src, &dst) {
+                Ok(g) => g,
+                // Random 4-point sets can be nearly collinear; those must be reported, not solved.
+                Err(PoseError::Degenerate { .. }) if n == 4 => continue,
+                Err(e) => panic!("{e}"),
+            };
+            assert_eq!(got[(2, 2)], 1.0);
+            let err = (got - h).norm() / h.norm();
+            assert!(err < 1e-9, "n = {n}: relative error {err:e}");
+            let inv = invert_homography(&got).unwrap();
+            assert!(((inv * got) / (inv * got)[(2, 2)] - Matrix3::identity()).norm() < 1e-9);
+            assert_eq!(inv[(2, 2)], 1.0);
+        }
+    }
+}
+
+#[test]
+fn homography_degeneracies_are_reported() {
+    let sq = [
+        Point2::new(0.0, 0.0),
+        Point2::new(1.0, 0.0),
+        Point2::new(1.0, 1.0),
+        Point2::new(0.0, 1.0),
+    ];
+    assert!(matches!(
+        homography_dlt(&sq[..3], &sq[..3]),
+        Err(PoseError::TooFewPoints { .. })
+    ));
+    assert!(matches!(
+        homography_dlt(&sq, &sq[..3]),
+        Err(PoseError::LengthMismatch { .. })
+    ));
+    let mut nan = sq;
+    nan[2].x = f64::INFINITY;
+    assert!(matches!(
+        homography_dlt(&nan, &sq),
+        Err(PoseError::NonFinite { .. })
+    ));
+    assert!(matches!(
+        homography_dlt(&sq, &nan),
+        Err(PoseError::NonFinite { .. })
+    ));
+    let repeated = [sq[0], sq[1], sq[1], sq[3]];
+    assert!(matches!(
+        homography_dlt(&repeated, &sq),
+        Err(PoseError::Degenerate { .. })
+    ));
+    let collinear = [sq[0], sq[1], Point2::new(2.0, 0.0), sq[3]];
+    assert!(matches!(
+        homography_dlt(&sq, &collinear),
+        Err(PoseError::Degenerate { .. })
+    ));
+    let line: Vec<_> = (0..8)
+        .map(|i| Point2::new(i as f64, 2.0 * i as f64))
+        .collect();
+    let other: Vec<_> = (0..8)
+        .map(|i| Point2::new(i as f64, (i * i) as f64))
+        .collect();
+    assert!(matches!(
+        homography_dlt(&line, &other),
+        Err(PoseError::Degenerate { .. })
+    ));
+    let same = [sq[0]; 5];
+    assert!(matches!(
+        homography_dlt(&same, &same),
+        Err(PoseError::Degenerate { .. })
+    ));
+    // A point on the horizon cannot be mapped.
+    let h = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0);
+    assert!(apply_homography(&h, &Point2::new(-1.0, 3.0)).is_err());
+    assert!(invert_homography(&Matrix3::zeros()).is_err());
+}
+
+#[test]
+fn homography_refinement_lowers_the_geometric_error() {
+    let mut rng = StdRng::seed_from_u64(3);
+    let noise = Normal::new(0.0, 0.5).unwrap();
+    let h = random_homography(&mut rng);
+    let src: Vec<_> = (0..30)
+        .map(|_| Point2::new(rng.random_range(0.0..6.0), rng.random_range(0.0..6.0)))
+        .collect();
+    let dst: Vec<_> = src
+        .iter()
+        .map(|p| {
+            apply_homography(&h, p).unwrap()
+                + nalgebra::Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng))
+        })
+        .collect();
+    let cost = |h: &Matrix3<f64>| -> f64 {
+        src.iter()
+            .zip(&dst)
+            .map(|(s, d)| (apply_homography(h, s).unwrap() - d).norm_squared())
+            .sum()
+    };
+    let dlt = homography_dlt(&src, &dst).unwrap();
+    let refined = refine_homography(&dlt, &src, &dst, 10).unwrap();
+    assert!(cost(&refined) < cost(&dlt));
+    assert_eq!(refined[(2, 2)], 1.0);
+    // The refined map is a stationary point: more iterations barely change it.
+    let more = refine_homography(&refined, &src, &dst, 50).unwrap();
+    assert!((cost(&more) - cost(&refined)).abs() <= 1e-9 * cost(&refined));
+}
+
+#[test]
+fn refinement_converges_from_a_perturbed_start() {
+    let camera = distorted_camera();
+    let object = board_points(4, 4, 1.5);
+    let truth: Pose<Board, Camera> =
+        Pose::from_rvec_tvec(&Vector3::new(0.2, 2.9, 0.1), &Vector3::new(1.0, -2.0, 60.0));
+    let image = camera.project_points(&truth, &object).unwrap();
+    let start: Pose<Board, Camera> = Pose::from_rvec_tvec(
+        &(truth.rvec() + Vector3::new(0.03, -0.02, 0.05)),
+        &(truth.tvec() + Vector3::new(0.5, 0.3, -2.0)),
+    );
+    let refined = refine_pose(&camera, &object, &image, &start, &PnpConfig::default()).unwrap();
+    assert_pose_close(&refined.pose, &truth, 1e-9, "refined");
+    assert!(refined.rms_error_px < 1e-9 && refined.iterations > 0);
+    assert!(reprojection_rms(&camera, &start, &object, &image).unwrap() > 1.0);
+}
+
+/// Monte Carlo: the covariance predicted from the Jacobian matches the scatter of solutions
+/// under Gaussian corner noise, and scales with σ².
+#[test]
+fn covariance_matches_monte_carlo_and_scales_with_sigma_squared() {
+    let camera = CameraModel::pinhole(2000.0, 2000.0, 640.0, 480.0);
+    let object = board_points(6, 8, 1.0);
+    let truth: Pose<Board, Camera> = Pose::from_rvec_tvec(
+        &Vector3::new(2.7, 0.4, 0.1),
+        &Vector3::new(-3.0, -2.0, 40.0),
+    );
+    let clean = camera.project_points(&truth, &object).unwrap();
+    let sigma = 0.2;
+    let predicted = pose_covariance(&camera, &truth, &object, sigma).unwrap();
+    let doubled = pose_covariance(&camera, &truth, &object, 2.0 * sigma).unwrap();
+    assert!(
+        (doubled.covariance - predicted.covariance * 4.0).norm()
+            <= 1e-12 * doubled.covariance.norm()
+    );
+    assert!(predicted.rotation_angle_std() > 0.0 && predicted.translation_norm_std() > 0.0);
+
+    let mut rng = StdRng::seed_from_u64(11);
+    let noise = Normal::new(0.0, sigma).unwrap();
+    let trials = 400;
+    let mut scatter = Matrix6::zeros();
+    for _ in 0..trials {
+        let noisy: Vec<_> = clean
+            .iter()
+            .map(|p| p + nalgebra::Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng)))
+            .collect();
+        let est = solve_planar_pnp::<Board>(&camera, &object, &noisy)
+            .unwrap()
+            .best
+            .pose;
+        // Perturbation of the estimate from the truth in the convention of PoseWithCovariance.
+        let d_rot = Rotation3::from_matrix_unchecked(
+            est.rotation().matrix() * truth.rotation().matrix().transpose(),
+        );
+        let delta = microfid_camera::matrix_to_rvec(&d_rot);
+        let dt = est.tvec() - truth.tvec();
+        let xi = Vector6::new(delta.x, delta.y, delta.z, dt.x, dt.y, dt.z);
+        scatter += xi * xi.transpose();
+    }
+    scatter /= trials as f64;
+    for i in 0..6 {
+        let ratio = scatter[(i, i)] / predicted.covariance[(i, i)];
+        // 400 samples: the variance estimate is within ±25 % with overwhelming probability.
+        assert!(
+            (0.75..1.33).contains(&ratio),
+            "parameter {i}: empirical/predicted = {ratio}"
+        );
+    }
+}
+
+/// Rank-one covariances make the propagated covariance equal `v vᵀ` with `v` the directional
+/// derivative of the operation, which we check against finite differences.
+#[test]
+fn covariance_propagation_matches_finite_differences() {
+    type Cam = PoseWithCovariance<Marker, Camera>;
+    let a_pose: Pose<Marker, Camera> =
+        Pose::from_rvec_tvec(&Vector3::new(0.3, -2.0, 0.5), &Vector3::new(1.0, 2.0, 30.0));
+    let b_pose: Pose<Marker, Camera> = Pose::from_rvec_tvec(
+        &Vector3::new(2.9, 0.1, -0.3),
+        &Vector3::new(-3.0, 1.0, 28.0),
+    );
+    let xi_of = |est: &Pose<Marker, Marker>, base: &Pose<Marker, Marker>| {
+        let d = Rotation3::from_matrix_unchecked(
+            est.rotation().matrix() * base.rotation().matrix().transpose(),
+        );
+        let r = microfid_camera::matrix_to_rvec(&d);
+        let t = est.tvec() - base.tvec();
+        Vector6::new(r.x, r.y, r.z, t.x, t.y, t.z)
+    };
+    let perturb = |p: &Pose<Marker, Camera>, xi: &Vector6<f64>| -> Pose<Marker, Camera> {
+        Pose::new(
+            rvec_to_matrix(&Vector3::new(xi[0], xi[1], xi[2])) * p.rotation(),
+            p.translation() + Vector3::new(xi[3], xi[4], xi[5]),
+        )
+    };
+    let base = relative_pose(&a_pose, &b_pose);
+    let h = 1e-6;
+    for which in 0..2 {
+        for k in 0..6 {
+            let e = Vector6::ith(k, 1.0);
+            let (ca, cb) = if which == 0 {
+                (e * e.transpose(), Matrix6::zeros())
+            } else {
+                (Matrix6::zeros(), e * e.transpose())
+            };
+            let a = Cam {
+                pose: a_pose,
+                covariance: ca,
+            };
+            let b = Cam {
+                pose: b_pose,
+                covariance: cb,
+            };
+            let rel = relative_marker_pose(3, &a, 9, &b);
+            assert_eq!((rel.reference_id, rel.target_id), (3, 9));
+            let fd = |s: f64| {
+                let (pa, pb) = if which == 0 {
+                    (perturb(&a_pose, &(e * s)), b_pose)
+                } else {
+                    (a_pose, perturb(&b_pose, &(e * s)))
+                };
+                xi_of(&relative_pose(&pa, &pb), &base)
+            };
+            let v = (fd(h) - fd(-h)) / (2.0 * h);
+            let expected = v * v.transpose();
+            let err = (rel.pose.covariance - expected).norm();
+            assert!(
+                err < 1e-6 * expected.norm().max(1.0),
+                "factor {which} dir {k}: {err:e}"
+            );
+            // The relative pose itself is exact.
+            let r = rel.pose.pose;
+            assert!((r.rotation().matrix() - base.rotation().matrix()).norm() < 1e-12);
+        }
+    }
+    // Relative pose semantics: target point → reference frame.
+    let p = Point3::new(0.2, 0.7, 0.0);
+    let via_camera = a_pose
+        .inverse()
+        .transform_point(&b_pose.transform_point(&p));
+    assert!((base.transform_point(&p) - via_camera).norm() < 1e-12);
+}
+
+#[test]
+fn pnp_rotation_is_proper() {
+    let camera = distorted_camera();
+    let truth = facing_pose(Vector3::new(1.0, 2.0, 40.0), 0.9, 2.0, 1.0);
+    let solved = solve_square_marker(&camera, 1.0, &corners_of(&camera, &truth, 1.0)).unwrap();
+    for pose in [Some(solved.best.pose), solved.alternative.map(|a| a.pose)]
+        .into_iter()
+        .flatten()
+    {
+        let m = pose.rotation().matrix();
+        assert!((m.determinant() - 1.0).abs() < 1e-12);
+        assert!((m.transpose() * m - Matrix3::identity()).norm() < 1e-12);
+    }
+}
