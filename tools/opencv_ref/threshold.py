@@ -13,7 +13,8 @@ The Rust parity tests (crates/microfid-threshold/tests/opencv_parity.rs) read ma
 and compare every entry. Real photos are read from ../shared/datasets/opencv-left/ relative
 to the repository root; they are decoded by OpenCV here and by the `image` crate in the
 tests, so the manifest stores a checksum (FNV-1a 64 of the decoded pixel bytes) of OpenCV's
-decoding to detect a decoder mismatch before comparing thresholds.
+decoding to detect a decoder mismatch. They do differ (libjpeg-turbo vs zune-jpeg), so OpenCV's
+decoding of the thresholded crop is committed too and is the exact parity input.
 
 Binary outputs are stored bit-packed: one 8-bit PNG holds up to 8 binary results, bit `i`
 of a pixel is 1 where result `i` (listed in the manifest entry "cases") is non-zero. All
@@ -173,6 +174,13 @@ def main() -> None:
                 "fnv1a64": fnv1a64_np(img), "width": img.shape[1], "height": img.shape[0],
                 "crop": [cx, cy, cw, ch]}
         crop = np.ascontiguousarray(img[cy: cy + ch, cx: cx + cw])
+        # JPEG decoders differ in the last bits (libjpeg-turbo here, zune-jpeg in the `image`
+        # crate), so OpenCV's decoding of the crop is committed as the exact input; the Rust
+        # test also decodes the JPEG from ../shared and checks it is close to this crop.
+        crop_path = os.path.join(IN_DIR, photo.split(".")[0] + "_crop_opencv_decoded.png")
+        write_png(crop_path, crop)
+        desc["decoded_crop"] = rel(crop_path)
+        desc["decoded_crop_fnv1a64"] = fnv1a64_np(crop)
         manifest["adaptive"] += packed_threshold_entries(photo.split(".")[0], crop, desc)
 
     # ---------------------------------------------------------------- grayscale

@@ -127,7 +127,7 @@ pub fn gds_library(layout: &Layout, options: &GdsOptions) -> Result<GdsLibrary, 
             .iter()
             .map(|&(x, y)| GdsPoint::new(xs[x], ys[y]))
             .collect();
-        if let Some(&first) = xy.first() {
+        if let Some(first) = xy.first().cloned() {
             xy.push(first);
         }
         elems.push(GdsElement::GdsBoundary(GdsBoundary {

@@ -15,12 +15,14 @@
 //!   diagonally the trace turns left, so diagonal neighbours stay separate regions. Filled with
 //!   the even-odd (or non-zero) rule, the loops give exactly the bright area.
 //! - **Simple polygons** ([`BrightMap::simple_polygons`], used for GDSII, whose BOUNDARY cannot
-//!   have holes): each region that has a hole, or touches itself at a vertex, is cut along the
-//!   full width of the region on the horizontal grid line through the lowest such defect, and
-//!   the parts are treated again until none is left. Each part then has exactly one boundary
-//!   loop: a simple rectilinear polygon without collinear vertices. A bright-bordered marker
-//!   becomes a handful of polygons; the ground of a dark-bordered sheet becomes one polygon per
-//!   row of markers plus one.
+//!   have holes): a region that has a hole, or touches itself at a vertex, is cut along a whole
+//!   grid line of the region through its lowest defect (horizontal or vertical, at either side
+//!   of a hole), and the parts are treated again until none is left. Each part then has exactly
+//!   one boundary loop: a simple rectilinear polygon without collinear vertices. For small
+//!   regions (up to 64 grid cells, i.e. one marker's) every candidate cut is tried three levels
+//!   deep and the sequence giving the fewest parts kept; larger regions (the ground of a dark
+//!   sheet) take the horizontal cut through the lowest defect, which gives one polygon per row of
+//!   markers plus one.
 
 use microfid_codec::{Polarity, encode};
 
@@ -133,20 +135,12 @@ impl BrightMap {
 
     /// The bright area as hole-free simple polygons in grid-vertex indices, counter-clockwise.
     pub fn simple_polygon_indices(&self) -> Vec<IndexLoop> {
-        let mut out = Vec::new();
-        let mut stack = self.regions();
-        while let Some(p) = stack.pop() {
-            match p.defect_row() {
-                None => out.extend(p.loops()),
-                Some(y) => {
-                    for below in [true, false] {
-                        stack.extend(components(p.w, p.h, p.x0, p.y0, |x, yy| {
-                            p.get(x as isize, yy as isize) && ((yy < y) == below)
-                        }));
-                    }
-                }
-            }
-        }
+        let mut out: Vec<IndexLoop> = self
+            .regions()
+            .into_iter()
+            .flat_map(simple_parts)
+            .flat_map(|p| p.loops())
+            .collect();
         // Deterministic order: by lowest-leftmost vertex.
         out.sort_by_key(|l| l.iter().map(|&(x, y)| (y, x)).min());
         out
@@ -277,11 +271,12 @@ impl Piece {
         loops
     }
 
-    /// The lowest local row line `y` (between rows `y − 1` and `y`) through a defect that stops
-    /// the piece from being a simple polygon: a diagonal self-touch, or the lowest row of a hole.
-    fn defect_row(&self) -> Option<usize> {
+    /// The cuts that remove the lowest defect stopping the piece from being a simple polygon
+    /// (a diagonal self-touch, or a hole), in local grid-line indices; empty when the piece is
+    /// already simple. The first is the horizontal line through the lowest defect.
+    fn cuts(&self) -> Vec<Cut> {
         let (w, h) = (self.w as isize, self.h as isize);
-        let mut best: Option<usize> = None;
+        let mut saddle = None;
         'saddle: for vy in 1..h {
             for vx in 1..w {
                 let a = self.get(vx - 1, vy - 1);
@@ -289,41 +284,170 @@ impl Piece {
                 let c = self.get(vx - 1, vy);
                 let d = self.get(vx, vy);
                 if a == d && b == c && a != b {
-                    best = Some(vy as usize);
+                    saddle = Some((vx as usize, vy as usize));
                     break 'saddle;
                 }
             }
         }
-        // Holes: flood the complement 4-connectedly from outside the bounding box.
+        // Holes: flood the complement 4-connectedly from outside the bounding box; cells of the
+        // complement left unreached are holes.
         let (ew, eh) = (self.w + 2, self.h + 2);
-        let mut outside = vec![false; ew * eh];
-        let mut stack = vec![(0usize, 0usize)];
-        outside[0] = true;
-        while let Some((x, y)) = stack.pop() {
-            for (dx, dy) in DIRS {
-                let (nx, ny) = (x as isize + dx, y as isize + dy);
-                if nx < 0 || ny < 0 || nx >= ew as isize || ny >= eh as isize {
-                    continue;
-                }
-                let (nx, ny) = (nx as usize, ny as usize);
-                if !outside[ny * ew + nx] && !self.get(nx as isize - 1, ny as isize - 1) {
-                    outside[ny * ew + nx] = true;
-                    stack.push((nx, ny));
-                }
-            }
-        }
+        let mut reached = vec![false; ew * eh];
+        let free = |x: usize, y: usize| !self.get(x as isize - 1, y as isize - 1);
+        flood(ew, eh, (0, 0), &mut reached, free);
+        let mut hole = None;
         'hole: for y in 0..self.h {
-            if best.is_some_and(|b| b <= y) {
-                break;
-            }
             for x in 0..self.w {
-                if !self.get(x as isize, y as isize) && !outside[(y + 1) * ew + x + 1] {
-                    best = Some(y);
+                if !self.get(x as isize, y as isize) && !reached[(y + 1) * ew + x + 1] {
+                    hole = Some((x, y));
                     break 'hole;
                 }
             }
         }
-        best
+        let mut cuts = Vec::new();
+        let hole_cuts = |cuts: &mut Vec<Cut>, reached: &mut Vec<bool>, (x, y): (usize, usize)| {
+            let before = reached.clone();
+            flood(ew, eh, (x + 1, y + 1), reached, free);
+            let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0, usize::MAX, 0);
+            for yy in 0..eh {
+                for xx in 0..ew {
+                    if reached[yy * ew + xx] && !before[yy * ew + xx] {
+                        x0 = x0.min(xx - 1);
+                        x1 = x1.max(xx - 1);
+                        y0 = y0.min(yy - 1);
+                        y1 = y1.max(yy - 1);
+                    }
+                }
+            }
+            cuts.extend([
+                Cut::Row(y0),
+                Cut::Row(y1 + 1),
+                Cut::Col(x0),
+                Cut::Col(x1 + 1),
+            ]);
+        };
+        match (saddle, hole) {
+            (None, None) => {}
+            (Some((vx, vy)), None) => cuts.extend([Cut::Row(vy), Cut::Col(vx)]),
+            (Some((vx, vy)), Some(hl)) if vy <= hl.1 => {
+                cuts.extend([Cut::Row(vy), Cut::Col(vx)]);
+                hole_cuts(&mut cuts, &mut reached, hl);
+            }
+            (saddle, Some(hl)) => {
+                hole_cuts(&mut cuts, &mut reached, hl);
+                if let Some((vx, vy)) = saddle {
+                    cuts.extend([Cut::Row(vy), Cut::Col(vx)]);
+                }
+            }
+        }
+        let mut unique = Vec::with_capacity(cuts.len());
+        for c in cuts {
+            if !unique.contains(&c) {
+                unique.push(c);
+            }
+        }
+        unique
+    }
+
+    /// The 4-connected parts on either side of a cut.
+    fn split(&self, cut: Cut) -> Vec<Piece> {
+        let mut parts = Vec::new();
+        for first in [true, false] {
+            parts.extend(components(self.w, self.h, self.x0, self.y0, |x, y| {
+                let side = match cut {
+                    Cut::Row(r) => y < r,
+                    Cut::Col(c) => x < c,
+                };
+                self.get(x as isize, y as isize) && side == first
+            }));
+        }
+        parts
+    }
+
+    fn count(&self) -> usize {
+        self.cells.iter().filter(|&&c| c).count()
+    }
+}
+
+/// A cut along a whole grid line of a piece (local index): `Row(y)` separates rows below `y`
+/// from the others, `Col(x)` columns left of `x`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Cut {
+    Row(usize),
+    Col(usize),
+}
+
+/// Pieces up to this many cells get the best cut sequence found by a search.
+const SEARCH_CELLS: usize = 64;
+/// Depth of that search (beyond it, the default cut is taken).
+const SEARCH_DEPTH: u32 = 3;
+
+/// Cuts `piece` into simple polygons: small pieces (a marker's) by a shallow search for the
+/// fewest parts, large ones (a dark sheet's ground) by the default cut.
+fn simple_parts(piece: Piece) -> Vec<Piece> {
+    let mut out = Vec::new();
+    let mut stack = vec![piece];
+    while let Some(p) = stack.pop() {
+        if p.count() <= SEARCH_CELLS {
+            out.extend(search(p, SEARCH_DEPTH));
+            continue;
+        }
+        match p.cuts().first() {
+            None => out.push(p),
+            Some(&c) => stack.extend(p.split(c)),
+        }
+    }
+    out
+}
+
+/// The fewest simple parts found by trying every candidate cut `depth` levels deep.
+fn search(p: Piece, depth: u32) -> Vec<Piece> {
+    let cuts = p.cuts();
+    let options = if depth == 0 {
+        &cuts[..cuts.len().min(1)]
+    } else {
+        &cuts[..]
+    };
+    let mut best: Option<Vec<Piece>> = None;
+    for &c in options {
+        let parts: Vec<Piece> = p
+            .split(c)
+            .into_iter()
+            .flat_map(|q| search(q, depth.saturating_sub(1)))
+            .collect();
+        if best.as_ref().is_none_or(|b| parts.len() < b.len()) {
+            best = Some(parts);
+        }
+    }
+    best.unwrap_or_else(|| vec![p])
+}
+
+/// 4-connected flood fill over a `w × h` grid from `start` through cells where `free` holds,
+/// marking `reached`.
+fn flood(
+    w: usize,
+    h: usize,
+    start: (usize, usize),
+    reached: &mut [bool],
+    free: impl Fn(usize, usize) -> bool,
+) {
+    if reached[start.1 * w + start.0] || !free(start.0, start.1) {
+        return;
+    }
+    reached[start.1 * w + start.0] = true;
+    let mut stack = vec![start];
+    while let Some((x, y)) = stack.pop() {
+        for (dx, dy) in DIRS {
+            let (nx, ny) = (x as isize + dx, y as isize + dy);
+            if nx < 0 || ny < 0 || nx >= w as isize || ny >= h as isize {
+                continue;
+            }
+            let (nx, ny) = (nx as usize, ny as usize);
+            if !reached[ny * w + nx] && free(nx, ny) {
+                reached[ny * w + nx] = true;
+                stack.push((nx, ny));
+            }
+        }
     }
 }
 
@@ -420,7 +544,14 @@ mod tests {
         assert_eq!(loops.len(), 2);
         let areas: Vec<f64> = loops.iter().map(area).collect();
         assert!(areas.contains(&9.0) && areas.contains(&-1.0));
-        assert_eq!(p.defect_row(), Some(1));
+        assert_eq!(
+            p.cuts(),
+            [Cut::Row(1), Cut::Row(2), Cut::Col(1), Cut::Col(2)]
+        );
+        // Best split of a ring: two parts (a bar and a U).
+        let parts = simple_parts(p);
+        assert_eq!(parts.len(), 2);
+        assert!(parts.iter().all(|q| q.loops().len() == 1));
     }
 
     #[test]
@@ -428,16 +559,19 @@ mod tests {
         // A C-shape closed by a diagonal touch at its top right: the saddle is on line 2, and
         // the enclosed cell (a 4-connected hole) on row 1, the lower of the two.
         let p = piece(&["##.", "#.#", "###"]);
-        assert_eq!(p.defect_row(), Some(1));
+        assert_eq!(p.cuts()[0], Cut::Row(1));
+        assert!(p.cuts().contains(&Cut::Col(2)));
         let loops = p.loops();
         assert_eq!(loops.len(), 1);
         assert_eq!(area(&loops[0]), 7.0);
+        // Cutting along line 2 leaves a U and a bar.
+        assert_eq!(simple_parts(p).len(), 2);
     }
 
     #[test]
     fn l_shape_is_simple() {
         let p = piece(&["#..", "#..", "###"]);
-        assert_eq!(p.defect_row(), None);
+        assert!(p.cuts().is_empty());
         let loops = p.loops();
         assert_eq!(
             loops,

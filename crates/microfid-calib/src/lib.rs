@@ -6,13 +6,24 @@
 //!
 //! - [`calibrate`] — the solver: per-view homographies, closed-form intrinsics, per-view poses,
 //!   then LM over intrinsics, distortion and poses (Schur complement over the pose blocks).
+//! - [`find_chessboard`] — chessboard corners (saddle points, grid growing, validation,
+//!   OpenCV-compatible ordering, `cornerSubPix` refinement).
+//! - [`marker_board_view`] — correspondences from a marker sheet's `LAYOUT.json` and the
+//!   markers detected in an image.
+//! - [`Calibration`] — the calibration file (`calibrate --output`, read by `detect --calib`),
+//!   with OpenCV YAML export.
 
+pub mod chessboard;
 mod error;
-mod homography;
+pub mod file;
+pub mod markers;
 pub mod solver;
 pub mod zhang;
 
+pub use chessboard::{ChessboardConfig, ChessboardSpec, find_chessboard};
 pub use error::CalibError;
+pub use file::{Calibration, ViewReport};
+pub use markers::{MarkerBoardView, MarkerObservation, marker_board_view};
 pub use solver::{
     CalibWarning, CalibrationFlags, CalibrationOptions, CalibrationResult, IntrinsicStdDevs,
     StopReason, ViewPoints, calibrate,

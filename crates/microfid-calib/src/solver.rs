@@ -30,7 +30,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Point2, Point3, SMatrix, SVector, Vect
 use serde::{Deserialize, Serialize};
 
 use crate::error::CalibError;
-use crate::homography::homography_dlt;
+use microfid_pose::homography_dlt;
 use crate::zhang::{InitConstraints, InitMethod, intrinsics_from_homographies, pose_from_homography};
 
 /// One view of a planar target: object points on `z = 0` (board frame, any length unit) and
@@ -508,9 +508,9 @@ pub fn calibrate(
     let mut homographies = Vec::with_capacity(views.len());
     for (vi, v) in views.iter().enumerate() {
         let plane: Vec<Point2<f64>> = v.object.iter().map(|p| Point2::new(p.x, p.y)).collect();
-        let h = homography_dlt(&plane, &v.image).ok_or_else(|| CalibError::DegenerateView {
+        let h = homography_dlt(&plane, &v.image).map_err(|e| CalibError::DegenerateView {
             view: vi,
-            reason: "no homography (collinear or repeated points)".into(),
+            reason: format!("no homography: {e}"),
         })?;
         homographies.push(h);
     }

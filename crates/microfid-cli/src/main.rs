@@ -5,6 +5,9 @@
 //! JSON they print follow `cli-contract.md`.
 
 mod cmd;
+mod images;
+mod overlay;
+mod pose;
 mod units;
 
 use std::process::ExitCode;

@@ -44,7 +44,11 @@ pub fn thick_line(img: &mut RgbImage, a: Point2<f64>, b: Point2<f64>, width: f64
     let half = (width / 2.0).max(0.0);
     let steps = (width.ceil() as i32).max(1);
     for k in 0..steps {
-        let off = if steps == 1 { 0.0 } else { -half + width * f64::from(k) / f64::from(steps - 1) };
+        let off = if steps == 1 {
+            0.0
+        } else {
+            -half + width * f64::from(k) / f64::from(steps - 1)
+        };
         let o = n * off;
         draw_line_segment_mut(
             img,
@@ -95,7 +99,13 @@ pub fn draw_detection(img: &mut RgbImage, det: &Detection) {
     let side = det.side_px();
     let width = (side / 40.0).clamp(1.0, 4.0);
     for i in 0..4 {
-        thick_line(img, det.corners[i], det.corners[(i + 1) % 4], width, OUTLINE);
+        thick_line(
+            img,
+            det.corners[i],
+            det.corners[(i + 1) % 4],
+            width,
+            OUTLINE,
+        );
     }
     let origin = det.corners[0];
     if let (Some(x_end), Some(y_end)) = (det.cell_to_image(3.0, 0.0), det.cell_to_image(0.0, 3.0)) {

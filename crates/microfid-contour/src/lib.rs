@@ -33,20 +33,24 @@
 //! because (measured, see `benches/benches/contour.rs` and the tests in
 //! `tests/imageproc_comparison.rs`):
 //!
-//! * **Not OpenCV-compatible.** It does not pad the image: a foreground pixel in column 0 never
-//!   starts an outer border, so components touching the left edge get no outer contour (or one
-//!   starting at a different pixel), and the image frame is not treated as background on the
-//!   left. Its output is in discovery order (OpenCV reverses siblings), it has no
-//!   `CHAIN_APPROX_SIMPLE`, no EXTERNAL/CCOMP modes and no sibling/child links.
+//! * **Not OpenCV-compatible at the image edge.** It does not pad the image: a pixel in
+//!   column 0 never starts an outer border, so a component touching the left edge is reported
+//!   as a parentless *hole* starting at its first pixel with background on the right.
+//!   Away from the edge it finds the same borders with the same point sequences, but in
+//!   discovery order (OpenCV lists later siblings first), without `CHAIN_APPROX_SIMPLE`, the
+//!   EXTERNAL/CCOMP modes or sibling/child links.
 //! * **Slower and allocating.** It allocates an `i32` label image per call, rotates a
 //!   `VecDeque` at every border step and reads pixels through `get_pixel`; this crate keeps a
 //!   reusable byte label buffer, skips background runs eight pixels at a time and follows
 //!   borders with precomputed index offsets. On 640 × 480 to 2592 × 1944 synthetic frames it is
 //!   several times faster (numbers in the README).
 //!
-//! Likewise `imageproc::geometry::approximate_polygon_dp` is the textbook open-curve algorithm:
-//! on a closed contour it keeps the arbitrary start pixel as a vertex (a square gives five
-//! points) and it does not reproduce OpenCV's split order or clean-up pass.
+//! Likewise `imageproc::geometry::approximate_polygon_dp` is the textbook open-curve algorithm
+//! (`closed` only drops the repeated last point): it always keeps the first point of the list
+//! as a vertex, so a square whose border list starts in the middle of a side comes out with
+//! five vertices, it panics for `epsilon <= 0` or an empty curve, recurses (stack depth grows
+//! with the contour length) and has neither OpenCV's initial far-pair split nor its clean-up
+//! pass.
 //!
 //! # Label scheme
 //!

@@ -136,7 +136,7 @@ proptest! {
         let simple = tracer.trace(&img, RetrievalMode::Tree, ApproxMethod::Simple).unwrap();
         prop_assert_eq!(none.len(), simple.len());
         for (a, b) in none.iter().zip(simple) {
-            prop_assert_eq!(a.points[0], b.points[0]);
+            // (The start pixel itself is dropped in SIMPLE when it lies inside a straight run.)
             prop_assert!(is_subsequence(&b.points, &a.points));
             prop_assert_eq!(a.hierarchy(), b.hierarchy());
             prop_assert_eq!(a.is_hole, b.is_hole);

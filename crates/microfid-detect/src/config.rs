@@ -76,10 +76,10 @@ pub struct DetectorConfig {
     pub min_cell_contrast: f64,
     /// Border cells allowed to have the wrong colour (0 = strict, as the spec's default).
     pub border_tolerance: u8,
-    /// Image downsampling factor for the threshold and contour stages (1 = none, 2 = half
-    /// size). Corners are still refined on the full image. Speeds up large frames at the cost
-    /// of the smallest markers.
-    pub decimate: u32,
+    /// Use rayon inside a frame (threshold bands, candidates). Turn off when frames are
+    /// already processed in parallel, or to measure single-core cost. Needs the `rayon`
+    /// feature; without it detection is always single-threaded.
+    pub parallel: bool,
 }
 
 impl Default for DetectorConfig {
@@ -98,7 +98,7 @@ impl Default for DetectorConfig {
             refine_corners: true,
             min_cell_contrast: 10.0,
             border_tolerance: 0,
-            decimate: 1,
+            parallel: true,
         }
     }
 }
@@ -186,9 +186,6 @@ impl DetectorConfig {
                 "border_tolerance",
                 format!("must be ≤ 4 cells, got {}", self.border_tolerance),
             );
-        }
-        if !(1..=4).contains(&self.decimate) {
-            return bad("decimate", format!("must be 1..=4, got {}", self.decimate));
         }
         Ok(())
     }

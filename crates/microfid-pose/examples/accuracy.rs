@@ -44,6 +44,7 @@ struct Cell {
     trans_rel: Vec<f64>,
     correct: Vec<bool>,
     ratio: Vec<f64>,
+    gap: Vec<f64>,
     predicted_rot_deg: f64,
 }
 
@@ -63,6 +64,7 @@ fn run(
         trans_rel: vec![],
         correct: vec![],
         ratio: vec![],
+        gap: vec![],
         predicted_rot_deg: 0.0,
     };
     let mut predicted = Vec::new();
@@ -96,6 +98,11 @@ fn run(
             .push((solved.best.pose.tvec() - truth.tvec()).norm() / truth.tvec().norm());
         cell.correct.push(best_err <= alt_err);
         cell.ratio.push(solved.error_ratio);
+        cell.gap.push(if sigma > 0.0 {
+            solved.chi2_gap(sigma)
+        } else {
+            f64::INFINITY
+        });
         if sigma > 0.0
             && let Ok(cov) = pose_covariance(camera, &truth, &square_marker_points(1.0), sigma)
         {
@@ -106,6 +113,21 @@ fn run(
     cell
 }
 
+/// (share of frames passing `pass`, share of those where the choice was right).
+fn clear_share(cell: &Cell, pass: impl Fn(usize) -> bool) -> String {
+    let idx: Vec<usize> = (0..cell.correct.len()).filter(|&i| pass(i)).collect();
+    let ok = idx.iter().filter(|&&i| cell.correct[i]).count();
+    let share = 100.0 * idx.len() as f64 / cell.correct.len().max(1) as f64;
+    if idx.is_empty() {
+        format!("{share:.1} %, —")
+    } else {
+        format!(
+            "{share:.1} %, {:.2} %",
+            100.0 * ok as f64 / idx.len() as f64
+        )
+    }
+}
+
 fn main() {
     let trials: usize = std::env::args()
         .nth(1)
@@ -113,12 +135,12 @@ fn main() {
         .unwrap_or(2000);
     let cameras = [
         (
-            "f = 2000 px, no distortion, marker 60 px",
+            "f = 2000 px, no distortion",
             CameraModel::pinhole(2000.0, 2000.0, 640.0, 480.0),
             2000.0 / 60.0,
         ),
         (
-            "f = 2000 px, k1 = -0.12 (distorted), marker 60 px",
+            "f = 2000 px, distorted (k1 = -0.12, k2 = 0.05, p1 = 8e-4, p2 = -5e-4, k3 = -0.01)",
             CameraModel {
                 distortion: Distortion {
                     k1: -0.12,
@@ -132,67 +154,56 @@ fn main() {
             2000.0 / 60.0,
         ),
         (
-            "near-affine: f = 60000 px, marker 60 px",
+            "near-affine: f = 60000 px",
             CameraModel::pinhole(60_000.0, 60_000.0, 640.0, 480.0),
             1000.0,
         ),
     ];
-    println!("trials per row: {trials}; marker side 1, about 60 px; errors of the chosen pose\n");
-    for (name, camera, depth) in &cameras {
+    let tilts = [0.0, 15.0, 30.0, 45.0, 60.0];
+    println!("marker side 1, about 60 px on the image; errors of the chosen (best) pose\n");
+    for (ci, (name, camera, depth)) in cameras.iter().enumerate() {
         println!("### {name}\n");
+        let (mut max_rot, mut max_t) = (0.0f64, 0.0f64);
+        for (ti, &tilt) in tilts.iter().enumerate() {
+            let cell = run(
+                camera,
+                *depth,
+                tilt,
+                0.0,
+                trials.min(500),
+                10 * ci as u64 + ti as u64,
+            );
+            max_rot = cell
+                .rot_deg
+                .iter()
+                .fold(max_rot, |a, &b| a.max(b.to_radians()));
+            max_t = cell.trans_rel.iter().fold(max_t, |a, &b| a.max(b));
+        }
         println!(
-            "| σ px | tilt ° | rot median ° | rot RMS ° | predicted rot σ ° | |Δt|/Z median | correct choice | ratio ≥ 2: share, correct | ratio ≥ 4: share, correct |"
+            "noise-free, tilts 0–60°, {} poses each: max rotation error {max_rot:.1e} rad, max |Δt|/|t| {max_t:.1e}\n",
+            trials.min(500)
         );
-        println!("|---|---|---|---|---|---|---|---|---|");
-        for (si, &sigma) in [0.0, 0.03, 0.1, 0.3].iter().enumerate() {
-            for (ti, &tilt) in [0.0, 10.0, 20.0, 30.0, 45.0, 60.0].iter().enumerate() {
-                let n = if sigma == 0.0 {
-                    trials.min(500)
-                } else {
-                    trials
-                };
-                let mut cell = run(
-                    camera,
-                    *depth,
-                    tilt,
-                    sigma,
-                    n,
-                    1000 + 10 * si as u64 + ti as u64,
-                );
+        println!(
+            "| σ px | tilt ° | rot median ° | rot RMS ° | predicted rot σ ° | median \\|Δt\\|/\\|t\\| | correct choice | ratio ≥ 2: share, correct | ratio ≥ 4: share, correct | χ² gap ≥ 10: share, correct |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|---|");
+        for (si, &sigma) in [0.03, 0.1, 0.3].iter().enumerate() {
+            for (ti, &tilt) in tilts.iter().enumerate() {
+                let seed = 1000 + 100 * ci as u64 + 10 * si as u64 + ti as u64;
+                let mut cell = run(camera, *depth, tilt, sigma, trials, seed);
                 let count = cell.correct.len().max(1) as f64;
                 let correct = cell.correct.iter().filter(|&&c| c).count() as f64 / count;
-                let clear = |min: f64| {
-                    let idx: Vec<usize> = (0..cell.ratio.len())
-                        .filter(|&i| cell.ratio[i] >= min)
-                        .collect();
-                    let ok = idx.iter().filter(|&&i| cell.correct[i]).count();
-                    (
-                        idx.len() as f64 / count,
-                        if idx.is_empty() {
-                            f64::NAN
-                        } else {
-                            ok as f64 / idx.len() as f64
-                        },
-                    )
-                };
-                let (s2, c2) = clear(2.0);
-                let (s4, c4) = clear(4.0);
+                let r2 = clear_share(&cell, |i| cell.ratio[i] >= 2.0);
+                let r4 = clear_share(&cell, |i| cell.ratio[i] >= 4.0);
+                let g10 = clear_share(&cell, |i| cell.gap[i] >= 10.0);
                 let rot_rms = rms(&cell.rot_deg);
                 println!(
-                    "| {sigma} | {tilt} | {:.2e} | {:.2e} | {} | {:.2e} | {:.1} % | {:.1} %, {:.2} % | {:.1} %, {:.2} % |",
+                    "| {sigma} | {tilt} | {:.3} | {:.3} | {:.3} | {:.1e} | {:.1} % | {r2} | {r4} | {g10} |",
                     median(&mut cell.rot_deg),
                     rot_rms,
-                    if sigma > 0.0 {
-                        format!("{:.2e}", cell.predicted_rot_deg)
-                    } else {
-                        "—".into()
-                    },
+                    cell.predicted_rot_deg,
                     median(&mut cell.trans_rel),
                     100.0 * correct,
-                    100.0 * s2,
-                    100.0 * c2,
-                    100.0 * s4,
-                    100.0 * c4,
                 );
             }
         }

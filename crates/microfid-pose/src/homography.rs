@@ -57,17 +57,9 @@ fn check_configuration(points: &[Point2<f64>]) -> Result<(), PoseError> {
     }
     if points.len() == 4 {
         // A homography from four points needs no three of them collinear.
-        for skip in 0..4 {
-            let tri: Vec<&Point2<f64>> = points
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| *i != skip)
-                .map(|(_, p)| p)
-                .collect();
-            if cross3(tri[0], tri[1], tri[2]).abs() < DEGENERACY_EPS {
-                return Err(PoseError::Degenerate {
-                    reason: "three of four points are collinear",
-                });
+        for [i, j, k] in [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]] {
+            if cross3(&points[i], &points[j], &points[k]).abs() < DEGENERACY_EPS {
+                return Err(PoseError::Degenerate { reason: "three of four points are collinear" });
             }
         }
     } else {

@@ -69,13 +69,34 @@ pub struct PlanarPose<F = Marker> {
     pub alternative: Option<PoseSolution<F>>,
     /// `alternative.rms_error_px / best.rms_error_px`, ≥ 1; see the type's docs.
     pub error_ratio: f64,
+    /// Number of correspondences the errors are computed over.
+    pub point_count: usize,
 }
 
 impl<F> PlanarPose<F> {
     /// True when the alternative explains the data almost as well as the best pose:
-    /// `error_ratio < min_ratio`. A common threshold is 2–4.
+    /// `error_ratio < min_ratio` (e.g. 4). With four corners this test is unreliable in
+    /// near-affine views; prefer [`PlanarPose::chi2_gap`] when the corner noise is known.
     pub fn is_ambiguous(&self, min_ratio: f64) -> bool {
         self.error_ratio < min_ratio
+    }
+
+    /// How much worse the alternative fits, in units of the corner noise variance:
+    /// `N (rms_alt² − rms_best²) / σ²`, i.e. the increase of the sum of squared pixel residuals
+    /// divided by `sigma_px²` (`f64::INFINITY` without a distinct alternative).
+    ///
+    /// Unlike [`PlanarPose::error_ratio`] this does not explode when the best fit happens to be
+    /// nearly exact, so with a known noise level it is the better test: under Gaussian noise,
+    /// a gap of ≥ 10 makes the choice clear (see `docs/pose.md` for measured reliability).
+    pub fn chi2_gap(&self, sigma_px: f64) -> f64 {
+        match self.alternative {
+            Some(alt) => {
+                self.point_count as f64
+                    * (alt.rms_error_px.powi(2) - self.best.rms_error_px.powi(2))
+                    / (sigma_px * sigma_px)
+            }
+            None => f64::INFINITY,
+        }
     }
 }
 
@@ -272,6 +293,7 @@ pub fn solve_planar_pnp_with<F>(
         best,
         alternative,
         error_ratio,
+        point_count: object.len(),
     })
 }
 

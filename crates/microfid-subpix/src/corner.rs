@@ -196,7 +196,11 @@ impl CornerSubPix {
 
     /// Refines every corner in place; stops at the first invalid start point (its index is in
     /// the error) leaving the later corners untouched, like OpenCV.
-    pub fn refine(&self, image: &GrayImage, corners: &mut [Point2<f64>]) -> Result<(), SubpixError> {
+    pub fn refine(
+        &self,
+        image: &GrayImage,
+        corners: &mut [Point2<f64>],
+    ) -> Result<(), SubpixError> {
         self.check_image(image)?;
         let mut buf = Vec::new();
         for (index, c) in corners.iter_mut().enumerate() {
@@ -213,10 +217,18 @@ impl CornerSubPix {
         buf: &mut Vec<f32>,
     ) -> Result<CornerRefinement, SubpixError> {
         if !(start.x.is_finite() && start.y.is_finite()) {
-            return Err(SubpixError::NonFinite { index, x: start.x, y: start.y });
+            return Err(SubpixError::NonFinite {
+                index,
+                x: start.x,
+                y: start.y,
+            });
         }
         if !contains_rounded(image, start) {
-            return Err(SubpixError::OutsideImage { index, x: start.x, y: start.y });
+            return Err(SubpixError::OutsideImage {
+                index,
+                x: start.x,
+                y: start.y,
+            });
         }
         let (hw, hh) = (self.half_w, self.half_h);
         let (ww, wh) = (2 * hw + 1, 2 * hh + 1);
@@ -254,7 +266,7 @@ impl CornerSubPix {
                 current.y + (a * bb2 - b * bb1) / det,
             );
             let step_sq = (next - current).norm_squared();
-            if !(next.x.is_finite() && next.y.is_finite()) || !contains_rounded(image, next) {
+            if !(next.x.is_finite() && next.y.is_finite() && contains_rounded(image, next)) {
                 break CornerStatus::LeftImage;
             }
             current = next;
@@ -267,9 +279,17 @@ impl CornerSubPix {
             }
         };
         if (current.x - start.x).abs() > hw as f64 || (current.y - start.y).abs() > hh as f64 {
-            return Ok(CornerRefinement { point: start, iterations, status: CornerStatus::Rejected });
+            return Ok(CornerRefinement {
+                point: start,
+                iterations,
+                status: CornerStatus::Rejected,
+            });
         }
-        Ok(CornerRefinement { point: current, iterations, status })
+        Ok(CornerRefinement {
+            point: current,
+            iterations,
+            status,
+        })
     }
 }
 

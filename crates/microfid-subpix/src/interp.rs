@@ -45,7 +45,14 @@ fn clamp_index(v: f64, len: u32) -> usize {
 /// `(cx - (cols - 1) / 2 + j, cy - (rows - 1) / 2 + i)`. All elements share the same
 /// fractional offset, so the four interpolation weights are computed once. The border is
 /// replicated. `out` is resized to `cols * rows`.
-pub fn rect_sub_pix(image: &GrayImage, cx: f64, cy: f64, cols: usize, rows: usize, out: &mut Vec<f32>) {
+pub fn rect_sub_pix(
+    image: &GrayImage,
+    cx: f64,
+    cy: f64,
+    cols: usize,
+    rows: usize,
+    out: &mut Vec<f32>,
+) {
     out.clear();
     out.resize(cols * rows, 0.0);
     let (w, h) = image.dimensions();
@@ -136,7 +143,10 @@ mod tests {
                     let y = cy - 1.0 + i as f64;
                     let want = bilinear(&img, x, y);
                     let got = f64::from(out[i * 5 + j]);
-                    assert!((got - want).abs() < 1e-3, "({cx},{cy}) [{i},{j}] {got} vs {want}");
+                    assert!(
+                        (got - want).abs() < 1e-3,
+                        "({cx},{cy}) [{i},{j}] {got} vs {want}"
+                    );
                 }
             }
         }

@@ -18,7 +18,11 @@ mod corner;
 mod error;
 mod interp;
 mod line;
+mod model;
 mod quad;
+
+/// Re-exported so callers need no direct `nalgebra` dependency for points.
+pub use nalgebra::Point2;
 
 pub use corner::{
     CornerRefinement, CornerStatus, CornerSubPix, MAX_ITERATIONS, TermCriteria, corner_sub_pix,

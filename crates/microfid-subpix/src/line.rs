@@ -19,14 +19,17 @@ impl Line {
 
     /// The same line with the normal flipped.
     pub fn flipped(&self) -> Self {
-        Self { normal: -self.normal, offset: -self.offset }
+        Self {
+            normal: -self.normal,
+            offset: -self.offset,
+        }
     }
 
     /// Intersection with `other`, or `None` when the lines are parallel to within
     /// `min_sin` (the sine of the angle between them).
     pub fn intersect(&self, other: &Line, min_sin: f64) -> Option<Point2<f64>> {
         let det = self.normal.x * other.normal.y - self.normal.y * other.normal.x;
-        if !(det.abs() > min_sin) {
+        if det.is_nan() || det.abs() <= min_sin {
             return None;
         }
         let x = (self.offset * other.normal.y - self.normal.y * other.offset) / det;
@@ -52,7 +55,7 @@ pub fn fit_line_tls(points: &[Point2<f64>], weights: &[f64], mask: &[bool]) -> O
             n += 1;
         }
     }
-    if n < 2 || !(sw > 0.0) {
+    if n < 2 || sw.is_nan() || sw <= 0.0 {
         return None;
     }
     let (mx, my) = (sx / sw, sy / sw);
@@ -66,12 +69,15 @@ pub fn fit_line_tls(points: &[Point2<f64>], weights: &[f64], mask: &[bool]) -> O
         }
     }
     // Direction of largest spread: angle of the principal axis of the 2 x 2 scatter matrix.
-    if !(sxx + syy > 0.0) {
+    if (sxx + syy).is_nan() || sxx + syy <= 0.0 {
         return None;
     }
     let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
     let normal = Vector2::new(-theta.sin(), theta.cos());
-    Some(Line { normal, offset: normal.x * mx + normal.y * my })
+    Some(Line {
+        normal,
+        offset: normal.x * mx + normal.y * my,
+    })
 }
 
 #[cfg(test)]
@@ -81,7 +87,9 @@ mod tests {
     #[test]
     fn tls_recovers_a_steep_line_exactly() {
         // x = 3 + 0.1 y: near-vertical, where ordinary least squares in y(x) would fail.
-        let pts: Vec<_> = (0..20).map(|i| Point2::new(3.0 + 0.1 * i as f64, i as f64)).collect();
+        let pts: Vec<_> = (0..20)
+            .map(|i| Point2::new(3.0 + 0.1 * i as f64, i as f64))
+            .collect();
         let w = vec![1.0; pts.len()];
         let m = vec![true; pts.len()];
         let line = fit_line_tls(&pts, &w, &m).unwrap();
@@ -92,8 +100,14 @@ mod tests {
 
     #[test]
     fn intersection_of_axes_and_parallel_rejection() {
-        let a = Line { normal: Vector2::new(1.0, 0.0), offset: 2.0 }; // x = 2
-        let b = Line { normal: Vector2::new(0.0, 1.0), offset: -5.0 }; // y = -5
+        let a = Line {
+            normal: Vector2::new(1.0, 0.0),
+            offset: 2.0,
+        }; // x = 2
+        let b = Line {
+            normal: Vector2::new(0.0, 1.0),
+            offset: -5.0,
+        }; // y = -5
         let p = a.intersect(&b, 1e-6).unwrap();
         assert!((p - Point2::new(2.0, -5.0)).norm() < 1e-12);
         assert!(a.intersect(&a.flipped(), 1e-6).is_none());

@@ -18,6 +18,7 @@ use nalgebra::{Point2, Vector2};
 use crate::error::SubpixError;
 use crate::interp::bilinear;
 use crate::line::{Line, fit_line_tls};
+use crate::model::{Band, fit_edge_model};
 
 /// Smallest sine of the angle between neighbouring edge lines that still gives a corner.
 const MIN_CORNER_SIN: f64 = 1e-3;
@@ -69,6 +70,16 @@ pub struct QuadRefineParams {
     pub max_corner_shift: f64,
     /// The polarity to look for, or `None` to decide from the image.
     pub polarity: Option<Polarity>,
+    /// After the profile passes, fit a blurred-step model (line, blur, two grey levels) to
+    /// the raw pixels of a band of half width `half_range` along each edge, by
+    /// Levenberg–Marquardt, and intersect those lines instead. This is the maximum-likelihood
+    /// edge under Gaussian noise and roughly halves the corner error on noisy images; it
+    /// also reports the blur ([`EdgeFit::blur_sigma`]).
+    pub edge_model: bool,
+    /// With [`QuadRefineParams::edge_model`]: how far inside the quad (pixels) the model band
+    /// reaches; the band reaches `half_range` outwards. Keep it well inside the border
+    /// (about half a cell) so the blur of interior cells' edges stays out of the fit.
+    pub model_inner_range: f64,
 }
 
 impl QuadRefineParams {
@@ -90,13 +101,18 @@ impl QuadRefineParams {
             min_gradient: 2.0,
             max_corner_shift: 2.0 * half_range,
             polarity: None,
+            edge_model: true,
+            model_inner_range: (0.5 * cell_px).max(1.0),
         }
     }
 
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), SubpixError> {
         let bad = |name: &'static str, reason: &str| {
-            Err(SubpixError::InvalidParameter { name, reason: reason.to_string() })
+            Err(SubpixError::InvalidParameter {
+                name,
+                reason: reason.to_string(),
+            })
         };
         let pos = |v: f64| v.is_finite() && v > 0.0;
         if !pos(self.half_range) || self.half_range > 1000.0 {
@@ -126,6 +142,9 @@ impl QuadRefineParams {
         if !(self.min_gradient.is_finite() && self.min_gradient >= 0.0) {
             return bad("min_gradient", "must be finite and >= 0");
         }
+        if !pos(self.model_inner_range) || self.model_inner_range > self.half_range {
+            return bad("model_inner_range", "must be > 0 and at most half_range");
+        }
         if !pos(self.max_corner_shift) {
             return bad("max_corner_shift", "must be finite and > 0");
         }
@@ -144,11 +163,18 @@ pub struct EdgeFit {
     pub samples: usize,
     /// Number of profiles that gave no edge or were rejected as outliers.
     pub rejected: usize,
-    /// Mean step across the edge (inside minus outside for [`Polarity::BrightInside`], the
-    /// reverse for dark), in grey levels, measured at the profile ends.
+    /// Step across the edge (inside minus outside for [`Polarity::BrightInside`], the
+    /// reverse for dark), in grey levels: the fitted step of the edge model with
+    /// [`QuadRefineParams::edge_model`], else the mean difference of the profile ends.
     pub contrast: f64,
     /// Mean peak derivative across the edge, in grey levels per pixel (a sharpness measure).
     pub gradient: f64,
+    /// With [`QuadRefineParams::edge_model`]: the fitted effective blur sigma of the edge
+    /// (optics plus pixel integration), in pixels.
+    pub blur_sigma: Option<f64>,
+    /// With [`QuadRefineParams::edge_model`]: RMS intensity residual of the model fit, in grey
+    /// levels (about the image noise for a clean edge).
+    pub model_rms: Option<f64>,
 }
 
 /// The result of [`refine_quad`].
@@ -166,12 +192,18 @@ pub struct RefinedQuad {
 impl RefinedQuad {
     /// Largest per-edge RMS residual (pixels): a single number for rejecting poor quads.
     pub fn max_rms_residual(&self) -> f64 {
-        self.edges.iter().map(|e| e.rms_residual).fold(0.0, f64::max)
+        self.edges
+            .iter()
+            .map(|e| e.rms_residual)
+            .fold(0.0, f64::max)
     }
 
     /// Smallest per-edge contrast (grey levels).
     pub fn min_contrast(&self) -> f64 {
-        self.edges.iter().map(|e| e.contrast).fold(f64::INFINITY, f64::min)
+        self.edges
+            .iter()
+            .map(|e| e.contrast)
+            .fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -198,7 +230,11 @@ pub fn refine_quad(
     params.validate()?;
     for (index, p) in quad.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite()) {
-            return Err(SubpixError::NonFinite { index, x: p.x, y: p.y });
+            return Err(SubpixError::NonFinite {
+                index,
+                x: p.x,
+                y: p.y,
+            });
         }
     }
     let orientation = check_convex(quad)?;
@@ -214,33 +250,88 @@ pub fn refine_quad(
         let pol = *polarity.get_or_insert_with(|| profiles.polarity());
         let fit = |edge: usize| profiles.fit(edge, &geometry[edge], pol, params);
         let fits = [fit(0)?, fit(1)?, fit(2)?, fit(3)?];
-        let mut next = corners;
-        for (i, c) in next.iter_mut().enumerate() {
-            let prev = (i + 3) % 4;
-            *c = fits[prev]
-                .line
-                .intersect(&fits[i].line, MIN_CORNER_SIN)
-                .ok_or(SubpixError::ParallelEdges { first: prev, second: i })?;
-        }
-        for (corner, (n, q)) in next.iter().zip(quad).enumerate() {
-            let shift = (n - q).norm();
-            if !(shift <= params.max_corner_shift) {
-                return Err(SubpixError::Diverged {
-                    corner,
-                    shift,
-                    limit: params.max_corner_shift,
-                });
-            }
-        }
+        let next = intersect_all(&fits, quad, params)?;
         check_convex(&next)?;
         corners = next;
         last = Some((fits, pol));
     }
-    let (edges, polarity) = last.ok_or(SubpixError::InvalidParameter {
+    let (mut edges, polarity) = last.ok_or(SubpixError::InvalidParameter {
         name: "iterations",
         reason: "must be at least 1".into(),
     })?;
-    Ok(RefinedQuad { corners, edges, polarity })
+    if params.edge_model {
+        let geometry = edge_geometry(&corners, orientation)?;
+        for (edge, (fit, g)) in edges.iter_mut().zip(&geometry).enumerate() {
+            let band = Band {
+                start: g.start,
+                dir: g.dir,
+                s_min: params.corner_margin,
+                s_max: g.length - params.corner_margin,
+                inner: params.model_inner_range,
+                outer: params.half_range,
+            };
+            let (inner, outer) = profiles.levels(edge);
+            let sigma0 = (fit.contrast / (fit.gradient * (2.0 * std::f64::consts::PI).sqrt()))
+                .clamp(0.3, 0.5 * params.half_range);
+            let m = fit_edge_model(image, &band, &fit.line, sigma0, inner, outer).ok_or(
+                SubpixError::TooFewEdgeSamples {
+                    edge,
+                    found: 0,
+                    needed: 12,
+                },
+            )?;
+            let line = if m.line.normal.dot(&g.normal) < 0.0 {
+                m.line.flipped()
+            } else {
+                m.line
+            };
+            fit.line = line;
+            fit.blur_sigma = Some(m.sigma);
+            fit.model_rms = Some(m.rms);
+            fit.contrast = match polarity {
+                Polarity::BrightInside => -m.step,
+                Polarity::DarkInside => m.step,
+            };
+        }
+        corners = intersect_all(&edges, quad, params)?;
+        check_convex(&corners)?;
+    }
+    Ok(RefinedQuad {
+        corners,
+        edges,
+        polarity,
+    })
+}
+
+/// Corner `i` = intersection of edges `i - 1` and `i`, with the shift limit checked against
+/// the input `quad`.
+fn intersect_all(
+    fits: &[EdgeFit; 4],
+    quad: &[Point2<f64>; 4],
+    params: &QuadRefineParams,
+) -> Result<[Point2<f64>; 4], SubpixError> {
+    let mut next = *quad;
+    for (i, c) in next.iter_mut().enumerate() {
+        let prev = (i + 3) % 4;
+        *c = fits[prev]
+            .line
+            .intersect(&fits[i].line, MIN_CORNER_SIN)
+            .ok_or(SubpixError::ParallelEdges {
+                first: prev,
+                second: i,
+            })?;
+    }
+    for (corner, (n, q)) in next.iter().zip(quad).enumerate() {
+        let shift = (n - q).norm();
+        if shift.is_nan() || shift > params.max_corner_shift {
+            return Err(SubpixError::Diverged {
+                corner,
+                shift,
+                limit: params.max_corner_shift,
+            });
+        }
+    }
+    Ok(next)
 }
 
 /// Returns `+1.0` for a counter-clockwise quad in image coordinates (x right, y down: positive
@@ -253,12 +344,16 @@ fn check_convex(q: &[Point2<f64>; 4]) -> Result<f64, SubpixError> {
         let b = q[(i + 1) % 4];
         let c = q[(i + 2) % 4];
         if (b - a).norm() < MIN_EDGE_PX {
-            return Err(SubpixError::DegenerateQuad { reason: "an edge is shorter than 3 px" });
+            return Err(SubpixError::DegenerateQuad {
+                reason: "an edge is shorter than 3 px",
+            });
         }
         let cross = (b - a).perp(&(c - b));
         let s = cross.signum();
         if cross.abs() < 1e-9 * (b - a).norm_squared().max(1.0) {
-            return Err(SubpixError::DegenerateQuad { reason: "three corners are collinear" });
+            return Err(SubpixError::DegenerateQuad {
+                reason: "three corners are collinear",
+            });
         }
         if sign == 0.0 {
             sign = s;
@@ -291,14 +386,21 @@ fn edge_geometry(q: &[Point2<f64>; 4], orientation: f64) -> Result<[EdgeGeometry
         let a = q[i];
         let d = q[(i + 1) % 4] - a;
         let length = d.norm();
-        if !(length >= MIN_EDGE_PX) {
-            return Err(SubpixError::DegenerateQuad { reason: "an edge is shorter than 3 px" });
+        if length.is_nan() || length < MIN_EDGE_PX {
+            return Err(SubpixError::DegenerateQuad {
+                reason: "an edge is shorter than 3 px",
+            });
         }
         let dir = d / length;
         // With positive cross products (x right, y down) the interior is to the right of the
         // direction, i.e. along (-dir.y, dir.x); outward is the opposite.
         let normal = Vector2::new(dir.y, -dir.x) * orientation;
-        *g = EdgeGeometry { start: a, dir, normal, length };
+        *g = EdgeGeometry {
+            start: a,
+            dir,
+            normal,
+            length,
+        };
     }
     Ok(out)
 }
@@ -361,6 +463,18 @@ impl EdgeProfiles {
         Ok(())
     }
 
+    /// Mean inner and outer profile-end values of an edge (grey levels).
+    fn levels(&self, edge: usize) -> (f64, f64) {
+        let (mut a, mut b, mut n) = (0.0, 0.0, 0usize);
+        for prof in self.values[edge].chunks_exact(self.len) {
+            a += prof[0];
+            b += prof[self.len - 1];
+            n += 1;
+        }
+        let n = n.max(1) as f64;
+        (a / n, b / n)
+    }
+
     /// Polarity from the sign of the total outward intensity change over all profiles.
     fn polarity(&self) -> Polarity {
         let mut total = 0.0;
@@ -370,7 +484,11 @@ impl EdgeProfiles {
             }
         }
         // Index 0 is innermost: brighter outside means a dark quad.
-        if total > 0.0 { Polarity::DarkInside } else { Polarity::BrightInside }
+        if total > 0.0 {
+            Polarity::DarkInside
+        } else {
+            Polarity::BrightInside
+        }
     }
 
     fn fit(
@@ -421,8 +539,10 @@ impl EdgeProfiles {
             );
             let sigma = 1.4826 * median(&mut abs_res);
             let thr = (params.outlier_k * sigma).max(OUTLIER_FLOOR_PX);
-            let new_mask: Vec<bool> =
-                points.iter().map(|p| line.signed_distance(p).abs() <= thr).collect();
+            let new_mask: Vec<bool> = points
+                .iter()
+                .map(|p| line.signed_distance(p).abs() <= thr)
+                .collect();
             let inliers = new_mask.iter().filter(|m| **m).count();
             if inliers < params.min_samples {
                 return Err(too_few(inliers));
@@ -455,6 +575,8 @@ impl EdgeProfiles {
             rejected: total - n,
             contrast: sc / nf,
             gradient: sg / nf,
+            blur_sigma: None,
+            model_rms: None,
         })
     }
 }
@@ -483,7 +605,7 @@ fn locate_edge(
             peak_k = k;
         }
     }
-    if !(peak >= params.min_gradient) || peak <= 0.0 {
+    if peak.is_nan() || peak < params.min_gradient || peak <= 0.0 {
         return None;
     }
     let thr = params.lobe_fraction * peak;
@@ -501,7 +623,7 @@ fn locate_edge(
         sw += w;
         st += w * k as f64;
     }
-    if !(sw > 0.0) {
+    if sw.is_nan() || sw <= 0.0 {
         return None;
     }
     Some((st / sw * step, peak))

@@ -1,5 +1,6 @@
 //! Parity with OpenCV 4.12's `cv2.cornerSubPix` on the committed reference data
 //! (`testdata/opencv/subpix/*.json`, written by `tools/opencv_ref/subpix.py`).
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failure should panic loudly.
 
 use std::path::PathBuf;
 
@@ -34,11 +35,19 @@ fn testdata() -> PathBuf {
 
 /// Runs every case of one reference file; returns (points compared, max error).
 fn check_file(stem: &str) -> (usize, f64) {
-    let path = testdata().join("opencv/subpix").join(format!("{stem}.json"));
+    let path = testdata()
+        .join("opencv/subpix")
+        .join(format!("{stem}.json"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
     let file: RefFile = serde_json::from_str(&text).unwrap();
-    assert!(file.opencv_version.starts_with('4'), "unexpected OpenCV {}", file.opencv_version);
-    let img = image::open(testdata().join("subpix").join(&file.image)).unwrap().to_luma8();
+    assert!(
+        file.opencv_version.starts_with('4'),
+        "unexpected OpenCV {}",
+        file.opencv_version
+    );
+    let img = image::open(testdata().join("subpix").join(&file.image))
+        .unwrap()
+        .to_luma8();
     let mut compared = 0;
     let mut worst: f64 = 0.0;
     for case in &file.cases {
@@ -102,9 +111,15 @@ fn left01_photo_matches_opencv() {
 fn batch_api_equals_point_api() {
     let path = testdata().join("opencv/subpix/chessboard.json");
     let file: RefFile = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let img = image::open(testdata().join("subpix").join(&file.image)).unwrap().to_luma8();
+    let img = image::open(testdata().join("subpix").join(&file.image))
+        .unwrap()
+        .to_luma8();
     let case = &file.cases[0];
-    let mut pts: Vec<_> = case.starts.iter().map(|s| Point2::new(s[0], s[1])).collect();
+    let mut pts: Vec<_> = case
+        .starts
+        .iter()
+        .map(|s| Point2::new(s[0], s[1]))
+        .collect();
     let crit = TermCriteria::new(case.max_iter, case.epsilon);
     microfid_subpix::corner_sub_pix(&img, &mut pts, (case.win[0], case.win[1]), None, crit)
         .unwrap();

@@ -28,6 +28,15 @@ fn main() -> Result<()> {
     for i in 0..3 {
         time(&format!("nanopositioner{i}"), &nano.frame(i * 5)?, out)?;
     }
+    if let Some(dir) = out {
+        // The documentation picture: frame 10 cropped to the three markers.
+        let frame = nano.frame(10)?.render()?;
+        let crop = image::imageops::crop_imm(&frame.image.to_gray8(), 520, 340, 560, 480).to_image();
+        let path = format!("{dir}/synth-nanopositioner.png");
+        if let Err(e) = crop.save(&path) {
+            eprintln!("cannot write {path}: {e}");
+        }
+    }
     time("single_marker", &Scene::single_marker(20, 60.0, 30.0, 15.0, 0.8, 2.0, 1)?, out)?;
     time("multi_marker", &MultiMarker::default().scene()?, out)?;
     time("clutter", &Clutter::default().scene()?, out)?;

@@ -107,7 +107,7 @@ impl AdaptiveParams {
     /// [`ThresholdError::EvenBlockSize`], [`ThresholdError::BlockSizeTooSmall`],
     /// [`ThresholdError::KernelTooLarge`], [`ThresholdError::NonFiniteC`].
     pub fn validate(&self) -> Result<(), ThresholdError> {
-        if self.block_size % 2 == 0 {
+        if self.block_size.is_multiple_of(2) {
             return Err(ThresholdError::EvenBlockSize(self.block_size));
         }
         if self.block_size < 3 {
@@ -222,7 +222,11 @@ impl AdaptiveThreshold {
     ///
     /// # Errors
     /// [`ThresholdError::EmptyImage`], [`ThresholdError::SizeMismatch`].
-    pub fn apply_into(&mut self, src: &GrayImage, dst: &mut GrayImage) -> Result<(), ThresholdError> {
+    pub fn apply_into(
+        &mut self,
+        src: &GrayImage,
+        dst: &mut GrayImage,
+    ) -> Result<(), ThresholdError> {
         self.run(src, dst, true)
     }
 
@@ -250,7 +254,12 @@ impl AdaptiveThreshold {
         self.run(src, dst, false)
     }
 
-    fn run(&mut self, src: &GrayImage, dst: &mut GrayImage, threshold: bool) -> Result<(), ThresholdError> {
+    fn run(
+        &mut self,
+        src: &GrayImage,
+        dst: &mut GrayImage,
+        threshold: bool,
+    ) -> Result<(), ThresholdError> {
         check_not_empty(src.width(), src.height())?;
         check_same_size(src.dimensions(), dst.dimensions())?;
         let w = src.width() as usize;
@@ -296,7 +305,10 @@ impl AdaptiveThreshold {
 ///
 /// # Errors
 /// As [`AdaptiveParams::validate`] and [`AdaptiveThreshold::apply`].
-pub fn adaptive_threshold(src: &GrayImage, params: &AdaptiveParams) -> Result<GrayImage, ThresholdError> {
+pub fn adaptive_threshold(
+    src: &GrayImage,
+    params: &AdaptiveParams,
+) -> Result<GrayImage, ThresholdError> {
     AdaptiveThreshold::new(*params)?.apply(src)
 }
 
@@ -311,4 +323,59 @@ pub fn adaptive_threshold_into(
     dst: &mut GrayImage,
 ) -> Result<(), ThresholdError> {
     AdaptiveThreshold::new(*params)?.apply_into(src, dst)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fingerprint(t: &AdaptiveThreshold) -> Vec<(usize, usize)> {
+        match &t.engine {
+            Engine::Mean(s) => s.scratch_fingerprint(),
+            Engine::Gaussian(g) => g.scratch_fingerprint(),
+        }
+    }
+
+    #[test]
+    fn scratch_is_reused_frame_after_frame() {
+        for p in [
+            AdaptiveParams::mean(31, 5.0),
+            AdaptiveParams::gaussian(11, 5.0),
+        ] {
+            let mut thr = AdaptiveThreshold::new(p).unwrap();
+            let mut dst = GrayImage::new(100, 70);
+            let frame = |k: u32| {
+                GrayImage::from_fn(100, 70, |x, y| image::Luma([((x * k + y) % 256) as u8]))
+            };
+            thr.apply_into(&frame(3), &mut dst).unwrap();
+            let before = fingerprint(&thr);
+            for k in 4..8 {
+                thr.apply_into(&frame(k), &mut dst).unwrap();
+                assert_eq!(fingerprint(&thr), before, "scratch re-allocated for {p:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn lookup_table_semantics() {
+        let p = AdaptiveParams::mean(3, 2.5);
+        assert_eq!(p.idelta(), 3);
+        let tab = p.lookup_table();
+        // src - mean = -3 fails (> -3 needed), -2 passes.
+        assert_eq!(tab[255 - 3], 0);
+        assert_eq!(tab[255 - 2], 255);
+        let q = p.with_type(ThresholdType::BinaryInv);
+        assert_eq!(q.idelta(), 2);
+        let tab = q.lookup_table();
+        assert_eq!(tab[255 - 2], 255);
+        assert_eq!(tab[255 - 1], 0);
+        // Huge C saturates instead of overflowing.
+        assert_eq!(AdaptiveParams::mean(3, 1e300).idelta(), 1024);
+        assert!(
+            AdaptiveParams::mean(3, 1e300)
+                .lookup_table()
+                .iter()
+                .all(|&v| v == 255)
+        );
+    }
 }

@@ -16,10 +16,10 @@
 
 use image::GrayImage;
 
+use crate::ThresholdError;
 use crate::error::{check_not_empty, check_same_size};
 use crate::kernel::check_ksize;
 use crate::par::{BAND_ROWS, band_count_with, clamp_index, for_each_band, resize_scratch};
-use crate::ThresholdError;
 
 /// How a window sum becomes the 8-bit mean (OpenCV's `ColumnSum<…, uchar>` rounding).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,7 +62,9 @@ impl Divider {
         match self {
             Divider::One => s.min(255) as u8,
             Divider::Fixed { ds, dd } => (((s + dd) * ds) >> 23).min(255) as u8,
-            Divider::Float { scale } => (s as f32 * scale).round_ties_even().clamp(0.0, 255.0) as u8,
+            Divider::Float { scale } => {
+                (s as f32 * scale).round_ties_even().clamp(0.0, 255.0) as u8
+            }
         }
     }
 }
@@ -87,6 +89,15 @@ pub(crate) struct BoxSums {
 }
 
 impl BoxSums {
+    /// Addresses and capacities of the scratch buffers (to test that they are reused).
+    #[cfg(test)]
+    pub(crate) fn scratch_fingerprint(&self) -> Vec<(usize, usize)> {
+        vec![
+            (self.rows.as_ptr() as usize, self.rows.capacity()),
+            (self.acc.as_ptr() as usize, self.acc.capacity()),
+        ]
+    }
+
     /// Computes the `kx × ky` window sums of `src` and hands every output row to
     /// `finish(y, sums, out_row)`, where `out` holds `width` elements per row.
     ///
@@ -218,17 +229,22 @@ impl BoxFilter {
     ///
     /// # Errors
     /// [`ThresholdError::EmptyImage`], [`ThresholdError::SizeMismatch`].
-    pub fn apply_into(&mut self, src: &GrayImage, dst: &mut GrayImage) -> Result<(), ThresholdError> {
+    pub fn apply_into(
+        &mut self,
+        src: &GrayImage,
+        dst: &mut GrayImage,
+    ) -> Result<(), ThresholdError> {
         check_not_empty(src.width(), src.height())?;
         check_same_size(src.dimensions(), dst.dimensions())?;
         let (kx, ky) = effective_window(src.width(), src.height(), self.kx, self.ky);
         let div = Divider::new(kx * ky);
         let out: &mut [u8] = dst;
-        self.sums.run(src, kx, ky, out, self.parallel, |_, sums, out_row| {
-            for (o, &s) in out_row.iter_mut().zip(sums) {
-                *o = div.apply(s);
-            }
-        });
+        self.sums
+            .run(src, kx, ky, out, self.parallel, |_, sums, out_row| {
+                for (o, &s) in out_row.iter_mut().zip(sums) {
+                    *o = div.apply(s);
+                }
+            });
         Ok(())
     }
 
@@ -316,14 +332,20 @@ mod tests {
 
     #[test]
     fn matches_brute_force_on_small_images() {
-        let img = GrayImage::from_fn(13, 9, |x, y| image::Luma([((x * 37 + y * 91 + x * y) % 256) as u8]));
+        let img = GrayImage::from_fn(13, 9, |x, y| {
+            image::Luma([((x * 37 + y * 91 + x * y) % 256) as u8])
+        });
         for (kx, ky) in [(1, 1), (3, 3), (5, 3), (3, 7), (17, 17), (31, 1)] {
             let out = box_filter(&img, kx, ky).unwrap();
             let div = Divider::new(kx * ky);
             for y in 0..img.height() {
                 for x in 0..img.width() {
                     let s = window_sum(&img, x.into(), y.into(), kx, ky);
-                    assert_eq!(out.get_pixel(x, y)[0], div.apply(s), "k={kx}x{ky} at ({x},{y})");
+                    assert_eq!(
+                        out.get_pixel(x, y)[0],
+                        div.apply(s),
+                        "k={kx}x{ky} at ({x},{y})"
+                    );
                 }
             }
         }
@@ -353,8 +375,14 @@ mod tests {
 
     #[test]
     fn errors() {
-        assert!(matches!(BoxFilter::new(4, 3), Err(ThresholdError::InvalidKernelSize(4))));
-        assert!(matches!(BoxFilter::new(3, 0), Err(ThresholdError::InvalidKernelSize(0))));
+        assert!(matches!(
+            BoxFilter::new(4, 3),
+            Err(ThresholdError::InvalidKernelSize(4))
+        ));
+        assert!(matches!(
+            BoxFilter::new(3, 0),
+            Err(ThresholdError::InvalidKernelSize(0))
+        ));
         let img = GrayImage::new(4, 4);
         let mut dst = GrayImage::new(4, 5);
         assert!(matches!(

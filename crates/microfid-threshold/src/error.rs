@@ -73,10 +73,7 @@ pub(crate) fn check_not_empty(width: u32, height: u32) -> Result<(), ThresholdEr
 }
 
 /// Checks that `dst` has the dimensions `(w, h)` of the source.
-pub(crate) fn check_same_size(
-    src: (u32, u32),
-    dst: (u32, u32),
-) -> Result<(), ThresholdError> {
+pub(crate) fn check_same_size(src: (u32, u32), dst: (u32, u32)) -> Result<(), ThresholdError> {
     if src != dst {
         Err(ThresholdError::SizeMismatch {
             src_width: src.0,

@@ -17,10 +17,10 @@
 
 use image::GrayImage;
 
+use crate::ThresholdError;
 use crate::error::{check_not_empty, check_same_size};
 use crate::kernel::{check_ksize, gaussian_kernel_f32, gaussian_kernel_fixed8, ksize_for_sigma_u8};
 use crate::par::{BAND_ROWS, band_count_with, clamp_index, for_each_band, resize_scratch};
-use crate::ThresholdError;
 
 /// Writes `src` extended by `r` replicated pixels on both sides into `pad`.
 #[inline]
@@ -59,6 +59,16 @@ pub(crate) struct GaussianMeanF32 {
 }
 
 impl GaussianMeanF32 {
+    /// Addresses and capacities of the scratch buffers (to test that they are reused).
+    #[cfg(test)]
+    pub(crate) fn scratch_fingerprint(&self) -> Vec<(usize, usize)> {
+        vec![
+            (self.rows.as_ptr() as usize, self.rows.capacity()),
+            (self.pad.as_ptr() as usize, self.pad.capacity()),
+            (self.acc.as_ptr() as usize, self.acc.capacity()),
+        ]
+    }
+
     /// For block size `ksize` (odd) with OpenCV's sigma = 0 rule.
     pub(crate) fn new(ksize: u32) -> Result<Self, ThresholdError> {
         Ok(Self {
@@ -83,51 +93,67 @@ impl GaussianMeanF32 {
         resize_scratch(&mut self.rows, w * h);
         let pad_len = w + 2 * rx;
         resize_scratch(&mut self.pad, bands * pad_len);
-        for_each_band(&mut self.rows, w, BAND_ROWS, &mut self.pad, pad_len, parallel, |y0, band, pad| {
-            for (dy, out_row) in band.chunks_mut(w).enumerate() {
-                let y = y0 + dy;
-                pad_row(&src_raw[y * w..(y + 1) * w], rx, pad, f32::from);
-                // Left-to-right accumulation per pixel: s = k0*p0; s += k1*p1; ...
-                let k0 = kx[0];
-                for (o, &p) in out_row.iter_mut().zip(&pad[..w]) {
-                    *o = k0 * p;
-                }
-                for (i, &k) in kx.iter().enumerate().skip(1) {
-                    for (o, &p) in out_row.iter_mut().zip(&pad[i..i + w]) {
-                        *o += k * p;
+        for_each_band(
+            &mut self.rows,
+            w,
+            BAND_ROWS,
+            &mut self.pad,
+            pad_len,
+            parallel,
+            |y0, band, pad| {
+                for (dy, out_row) in band.chunks_mut(w).enumerate() {
+                    let y = y0 + dy;
+                    pad_row(&src_raw[y * w..(y + 1) * w], rx, pad, f32::from);
+                    // Left-to-right accumulation per pixel: s = k0*p0; s += k1*p1; ...
+                    let k0 = kx[0];
+                    for (o, &p) in out_row.iter_mut().zip(&pad[..w]) {
+                        *o = k0 * p;
+                    }
+                    for (i, &k) in kx.iter().enumerate().skip(1) {
+                        for (o, &p) in out_row.iter_mut().zip(&pad[i..i + w]) {
+                            *o += k * p;
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
 
         // Vertical pass: centre first, then symmetric pairs outwards; round to 8 bits.
         resize_scratch(&mut self.acc, bands * w);
         let rows: &[f32] = &self.rows;
-        for_each_band(out, w, BAND_ROWS, &mut self.acc, w, parallel, |y0, band, acc| {
-            for (dy, out_row) in band.chunks_mut(w).enumerate() {
-                let y = y0 + dy;
-                let centre = &rows[y * w..(y + 1) * w];
-                let kc = ky[ry];
-                for (a, &v) in acc.iter_mut().zip(centre) {
-                    *a = kc * v;
-                }
-                for j in 1..=ry {
-                    let up = clamp_index(y as isize - j as isize, h);
-                    let down = clamp_index(y as isize + j as isize, h);
-                    let k = ky[ry + j];
-                    let up_row = &rows[up * w..(up + 1) * w];
-                    let down_row = &rows[down * w..(down + 1) * w];
-                    for ((a, &d), &u) in acc.iter_mut().zip(down_row).zip(up_row) {
-                        *a += k * (d + u);
+        for_each_band(
+            out,
+            w,
+            BAND_ROWS,
+            &mut self.acc,
+            w,
+            parallel,
+            |y0, band, acc| {
+                for (dy, out_row) in band.chunks_mut(w).enumerate() {
+                    let y = y0 + dy;
+                    let centre = &rows[y * w..(y + 1) * w];
+                    let kc = ky[ry];
+                    for (a, &v) in acc.iter_mut().zip(centre) {
+                        *a = kc * v;
                     }
+                    for j in 1..=ry {
+                        let up = clamp_index(y as isize - j as isize, h);
+                        let down = clamp_index(y as isize + j as isize, h);
+                        let k = ky[ry + j];
+                        let up_row = &rows[up * w..(up + 1) * w];
+                        let down_row = &rows[down * w..(down + 1) * w];
+                        for ((a, &d), &u) in acc.iter_mut().zip(down_row).zip(up_row) {
+                            *a += k * (d + u);
+                        }
+                    }
+                    // `convertTo(CV_8U)`: round half to even, saturate.
+                    for (o, &a) in out_row.iter_mut().zip(acc.iter()) {
+                        *o = a.round_ties_even().clamp(0.0, 255.0) as u8;
+                    }
+                    finish(y, out_row);
                 }
-                // `convertTo(CV_8U)`: round half to even, saturate.
-                for (o, &a) in out_row.iter_mut().zip(acc.iter()) {
-                    *o = a.round_ties_even().clamp(0.0, 255.0) as u8;
-                }
-                finish(y, out_row);
-            }
-        });
+            },
+        );
     }
 }
 
@@ -201,7 +227,11 @@ impl GaussianBlur {
     ///
     /// # Errors
     /// [`ThresholdError::EmptyImage`], [`ThresholdError::SizeMismatch`].
-    pub fn apply_into(&mut self, src: &GrayImage, dst: &mut GrayImage) -> Result<(), ThresholdError> {
+    pub fn apply_into(
+        &mut self,
+        src: &GrayImage,
+        dst: &mut GrayImage,
+    ) -> Result<(), ThresholdError> {
         check_not_empty(src.width(), src.height())?;
         check_same_size(src.dimensions(), dst.dimensions())?;
         let (w, h) = (src.width() as usize, src.height() as usize);
@@ -214,39 +244,55 @@ impl GaussianBlur {
         resize_scratch(&mut self.rows, w * h);
         let pad_len = w + 2 * rx;
         resize_scratch(&mut self.pad, bands * pad_len);
-        for_each_band(&mut self.rows, w, BAND_ROWS, &mut self.pad, pad_len, self.parallel, |y0, band, pad| {
-            for (dy, out_row) in band.chunks_mut(w).enumerate() {
-                let y = y0 + dy;
-                pad_row(&src_raw[y * w..(y + 1) * w], rx, pad, u16::from);
-                // Partial sums never exceed the total (<= 255 * 256), so u16 is exact.
-                out_row.fill(0);
-                for (i, &k) in kx.iter().enumerate() {
-                    for (o, &p) in out_row.iter_mut().zip(&pad[i..i + w]) {
-                        *o += k * p;
+        for_each_band(
+            &mut self.rows,
+            w,
+            BAND_ROWS,
+            &mut self.pad,
+            pad_len,
+            self.parallel,
+            |y0, band, pad| {
+                for (dy, out_row) in band.chunks_mut(w).enumerate() {
+                    let y = y0 + dy;
+                    pad_row(&src_raw[y * w..(y + 1) * w], rx, pad, u16::from);
+                    // Partial sums never exceed the total (<= 255 * 256), so u16 is exact.
+                    out_row.fill(0);
+                    for (i, &k) in kx.iter().enumerate() {
+                        for (o, &p) in out_row.iter_mut().zip(&pad[i..i + w]) {
+                            *o += k * p;
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
 
         // Vertical: 16.16 fixed point, then round half up to 8 bits.
         resize_scratch(&mut self.acc, bands * w);
         let rows: &[u16] = &self.rows;
         let out: &mut [u8] = dst;
-        for_each_band(out, w, BAND_ROWS, &mut self.acc, w, self.parallel, |y0, band, acc| {
-            for (dy, out_row) in band.chunks_mut(w).enumerate() {
-                let y = y0 + dy;
-                acc.fill(0);
-                for (j, &k) in ky.iter().enumerate() {
-                    let yy = clamp_index(y as isize + j as isize - ry as isize, h);
-                    for (a, &v) in acc.iter_mut().zip(&rows[yy * w..(yy + 1) * w]) {
-                        *a += u32::from(k) * u32::from(v);
+        for_each_band(
+            out,
+            w,
+            BAND_ROWS,
+            &mut self.acc,
+            w,
+            self.parallel,
+            |y0, band, acc| {
+                for (dy, out_row) in band.chunks_mut(w).enumerate() {
+                    let y = y0 + dy;
+                    acc.fill(0);
+                    for (j, &k) in ky.iter().enumerate() {
+                        let yy = clamp_index(y as isize + j as isize - ry as isize, h);
+                        for (a, &v) in acc.iter_mut().zip(&rows[yy * w..(yy + 1) * w]) {
+                            *a += u32::from(k) * u32::from(v);
+                        }
+                    }
+                    for (o, &a) in out_row.iter_mut().zip(acc.iter()) {
+                        *o = ((a + (1 << 15)) >> 16).min(255) as u8;
                     }
                 }
-                for (o, &a) in out_row.iter_mut().zip(acc.iter()) {
-                    *o = ((a + (1 << 15)) >> 16).min(255) as u8;
-                }
-            }
-        });
+            },
+        );
         Ok(())
     }
 

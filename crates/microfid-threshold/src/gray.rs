@@ -1,7 +1,7 @@
 //! Conversion of any supported `DynamicImage` to the pipeline's `GrayImage`.
 //!
 //! * 8-bit RGB / RGBA: OpenCV's `cvtColor(RGB2GRAY)` fixed point,
-//!   `Y = (4899 R + 9617 G + 1868 B + 8192) >> 14` (weights 0.299, 0.587, 0.114 in 1/16384),
+//!   `Y = (9798 R + 19235 G + 3735 B + 16384) >> 15` (weights 0.299, 0.587, 0.114 in 1/32768),
 //!   bit-exact with `cv2.cvtColor`. Alpha is ignored (like `RGBA2GRAY`).
 //! * 8-bit gray (and gray + alpha): copied (alpha ignored).
 //! * 16-bit: the same weights on 16-bit values (OpenCV's 16U `cvtColor`), then mapped to 8 bits
@@ -16,23 +16,28 @@ use image::{DynamicImage, GrayImage};
 use crate::ThresholdError;
 use crate::error::{check_not_empty, check_same_size};
 
-/// OpenCV's 14-bit fixed-point luma weights (R, G, B); they sum to 16384.
-pub const RGB2GRAY_WEIGHTS: [u32; 3] = [4899, 9617, 1868];
+/// OpenCV's 15-bit fixed-point luma weights (R, G, B) used by `cvtColor(RGB2GRAY)` for 8- and
+/// 16-bit images; they sum to 32768.
+pub const RGB2GRAY_WEIGHTS: [u32; 3] = [9798, 19235, 3735];
 
 /// Luma of an 8-bit RGB pixel, bit-exact with `cv2.cvtColor(…, COLOR_RGB2GRAY)`.
 #[inline]
 pub const fn rgb_to_gray(r: u8, g: u8, b: u8) -> u8 {
-    ((r as u32 * RGB2GRAY_WEIGHTS[0] + g as u32 * RGB2GRAY_WEIGHTS[1] + b as u32 * RGB2GRAY_WEIGHTS[2]
-        + (1 << 13))
-        >> 14) as u8
+    ((r as u32 * RGB2GRAY_WEIGHTS[0]
+        + g as u32 * RGB2GRAY_WEIGHTS[1]
+        + b as u32 * RGB2GRAY_WEIGHTS[2]
+        + (1 << 14))
+        >> 15) as u8
 }
 
 /// Luma of a 16-bit RGB pixel with the same fixed-point weights (OpenCV's 16U `cvtColor`).
 #[inline]
 pub const fn rgb16_to_gray16(r: u16, g: u16, b: u16) -> u16 {
-    ((r as u32 * RGB2GRAY_WEIGHTS[0] + g as u32 * RGB2GRAY_WEIGHTS[1] + b as u32 * RGB2GRAY_WEIGHTS[2]
-        + (1 << 13))
-        >> 14) as u16
+    ((r as u32 * RGB2GRAY_WEIGHTS[0]
+        + g as u32 * RGB2GRAY_WEIGHTS[1]
+        + b as u32 * RGB2GRAY_WEIGHTS[2]
+        + (1 << 14))
+        >> 15) as u16
 }
 
 /// How 16-bit grey values are mapped to 8 bits.
@@ -71,9 +76,15 @@ impl Map16 {
     }
 }
 
-fn map_for(scaling: Gray16Scaling, values: impl Iterator<Item = u16>) -> Result<Map16, ThresholdError> {
+fn map_for(
+    scaling: Gray16Scaling,
+    values: impl Iterator<Item = u16>,
+) -> Result<Map16, ThresholdError> {
     match scaling {
-        Gray16Scaling::FullRange => Ok(Map16 { lo: 0, range: 65535 }),
+        Gray16Scaling::FullRange => Ok(Map16 {
+            lo: 0,
+            range: 65535,
+        }),
         Gray16Scaling::BitDepth(bits) => {
             if !(1..=16).contains(&bits) {
                 return Err(ThresholdError::InvalidBitDepth(bits));
@@ -188,13 +199,13 @@ mod tests {
     fn rgb_weights_hand_checked() {
         assert_eq!(rgb_to_gray(0, 0, 0), 0);
         assert_eq!(rgb_to_gray(255, 255, 255), 255);
-        // 255 * 4899 / 16384 = 76.25 -> 76
+        // 255 * 9798 / 32768 = 76.25 -> 76
         assert_eq!(rgb_to_gray(255, 0, 0), 76);
-        // 255 * 9617 / 16384 = 149.68 -> 150
+        // 255 * 19235 / 32768 = 149.69 -> 150
         assert_eq!(rgb_to_gray(0, 255, 0), 150);
-        // 255 * 1868 / 16384 = 29.07 -> 29
+        // 255 * 3735 / 32768 = 29.07 -> 29
         assert_eq!(rgb_to_gray(0, 0, 255), 29);
-        assert_eq!(RGB2GRAY_WEIGHTS.iter().sum::<u32>(), 1 << 14);
+        assert_eq!(RGB2GRAY_WEIGHTS.iter().sum::<u32>(), 1 << 15);
         assert_eq!(rgb16_to_gray16(65535, 65535, 65535), 65535);
     }
 
@@ -215,9 +226,15 @@ mod tests {
         let sat = DynamicImage::ImageLuma16(
             ImageBuffer::<Luma<u16>, _>::from_raw(1, 1, vec![60000]).unwrap(),
         );
-        assert_eq!(to_gray(&sat, Gray16Scaling::BitDepth(12)).unwrap().as_raw(), &vec![255]);
+        assert_eq!(
+            to_gray(&sat, Gray16Scaling::BitDepth(12)).unwrap().as_raw(),
+            &vec![255]
+        );
         // Constant frame under MinMax.
-        assert_eq!(to_gray(&sat, Gray16Scaling::MinMax).unwrap().as_raw(), &vec![0]);
+        assert_eq!(
+            to_gray(&sat, Gray16Scaling::MinMax).unwrap().as_raw(),
+            &vec![0]
+        );
         assert!(matches!(
             to_gray(&sat, Gray16Scaling::BitDepth(17)),
             Err(ThresholdError::InvalidBitDepth(17))
@@ -226,7 +243,8 @@ mod tests {
 
     #[test]
     fn rgb16_uses_luma_then_scaling() {
-        let img = ImageBuffer::<Rgb<u16>, _>::from_raw(2, 1, vec![0, 0, 0, 4095, 4095, 4095]).unwrap();
+        let img =
+            ImageBuffer::<Rgb<u16>, _>::from_raw(2, 1, vec![0, 0, 0, 4095, 4095, 4095]).unwrap();
         let g = to_gray(&DynamicImage::ImageRgb16(img), Gray16Scaling::BitDepth(12)).unwrap();
         assert_eq!(g.as_raw(), &vec![0, 255]);
     }
@@ -243,8 +261,12 @@ mod tests {
             to_gray(&DynamicImage::new_luma8(0, 5), Gray16Scaling::MinMax),
             Err(ThresholdError::EmptyImage { .. })
         ));
-        let f = image::Rgb32FImage::from_raw(3, 1, vec![1.0, 1.0, 1.0, 2.0, 2.0, 2.0, f32::NAN, 0.0, 0.0])
-            .unwrap();
+        let f = image::Rgb32FImage::from_raw(
+            3,
+            1,
+            vec![1.0, 1.0, 1.0, 2.0, 2.0, 2.0, f32::NAN, 0.0, 0.0],
+        )
+        .unwrap();
         let g = to_gray(&DynamicImage::ImageRgb32F(f), Gray16Scaling::MinMax).unwrap();
         assert_eq!(g.as_raw(), &vec![255, 255, 0]);
     }

@@ -8,7 +8,9 @@ const SMALL_TABLES: [&[f64]; 5] = [
     &[1.0],
     &[0.25, 0.5, 0.25],
     &[0.0625, 0.25, 0.375, 0.25, 0.0625],
-    &[0.03125, 0.109375, 0.21875, 0.28125, 0.21875, 0.109375, 0.03125],
+    &[
+        0.03125, 0.109375, 0.21875, 0.28125, 0.21875, 0.109375, 0.03125,
+    ],
     &[
         4.0 / 256.0,
         13.0 / 256.0,
@@ -61,7 +63,7 @@ pub fn ksize_for_sigma_u8(sigma: f64) -> Result<u32, ThresholdError> {
 
 /// Validates an odd kernel size `1..=MAX_KERNEL_SIZE`.
 pub(crate) fn check_ksize(ksize: u32) -> Result<(), ThresholdError> {
-    if ksize == 0 || ksize % 2 == 0 {
+    if ksize == 0 || ksize.is_multiple_of(2) {
         return Err(ThresholdError::InvalidKernelSize(ksize));
     }
     if ksize > MAX_KERNEL_SIZE {

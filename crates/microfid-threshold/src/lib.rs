@@ -34,8 +34,9 @@
 //! let gray: GrayImage = to_gray(&rgb, Gray16Scaling::default())?;
 //! let params = AdaptiveParams::mean(11, 7.0).with_type(ThresholdType::BinaryInv);
 //! let mask = adaptive_threshold(&gray, &params)?;
-//! // A constant image is never darker than its mean minus 7: BINARY_INV gives all 255.
-//! assert!(mask.pixels().all(|p| p[0] == 255));
+//! // A constant image is everywhere brighter than its mean minus 7: BINARY_INV gives 0
+//! // (BINARY would give 255).
+//! assert!(mask.pixels().all(|p| p[0] == 0));
 //! # Ok::<(), microfid_threshold::ThresholdError>(())
 //! ```
 

@@ -33,7 +33,7 @@ pub use displacement::{Axis, DisplacementConfig, DisplacementSample, Displacemen
 pub use error::{Result, TrackError};
 pub use geometry::{Affine2, PlaneModel};
 pub use jitter::{JitterReport, analyze as analyze_jitter};
-pub use monitor::{InPlaneModel, MonitorRecord, RelativeInPlane};
+pub use monitor::{InPlaneModel, MonitorOptions, MonitorRecord, MonitoredMarker, RelativeInPlane, RelativePose};
 pub use offline::{FrameOutcome, OfflineOptions, track_files};
 pub use output::{LineWriter, Sink};
 pub use sequence::{FrameInput, TimeBase, Timestamps, WatchDir};

@@ -13,6 +13,9 @@ use microfid_detect::Detection;
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
+use microfid_camera::CameraModel;
+use microfid_pose::{relative_pose, solve_square_marker};
+
 use crate::geometry::Affine2;
 use crate::tracker::TrackEvent;
 
@@ -109,6 +112,60 @@ pub fn relative_in_plane(
     })
 }
 
+/// A marker's full pose relative to the reference marker (needs a calibrated camera and the
+/// marker size): `T_ref←marker = T_cam←ref⁻¹ · T_cam←marker`, each from planar PnP (IPPE,
+/// the better of its two solutions).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RelativePose {
+    /// Rotation marker → reference, OpenCV rotation vector, radians.
+    pub rvec: [f64; 3],
+    /// The marker's origin in the reference marker's frame, marker-size unit.
+    pub tvec: [f64; 3],
+    /// RMS reprojection error of the marker's own PnP solution, pixels.
+    pub reprojection_error_px: f64,
+    /// Whether either single-marker PnP was ambiguous (the two IPPE solutions fit almost
+    /// equally well: the tilt sign is then uncertain, common for small markers).
+    pub ambiguous: bool,
+}
+
+/// The full 6-DoF pose of `marker` relative to `reference` (corners through `camera`, markers
+/// of outer side `side`); `None` when either PnP fails.
+pub fn relative_pose_6dof(
+    camera: &CameraModel,
+    side: f64,
+    reference: &Detection,
+    marker: &Detection,
+) -> Option<RelativePose> {
+    let r = solve_square_marker(camera, side, &reference.corners).ok()?;
+    let m = solve_square_marker(camera, side, &marker.corners).ok()?;
+    let rel = relative_pose(&r.best.pose, &m.best.pose);
+    let (rv, tv) = (rel.rvec(), rel.tvec());
+    Some(RelativePose {
+        rvec: [rv.x, rv.y, rv.z],
+        tvec: [tv.x, tv.y, tv.z],
+        reprojection_error_px: m.best.rms_error_px,
+        ambiguous: r.is_ambiguous(AMBIGUITY_RATIO) || m.is_ambiguous(AMBIGUITY_RATIO),
+    })
+}
+
+/// Alternative-to-best reprojection error ratio below which a PnP solution is flagged
+/// ambiguous.
+pub const AMBIGUITY_RATIO: f64 = 1.5;
+
+/// What to compute for each frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonitorOptions {
+    /// The reference marker's ID (the paper uses ID 1).
+    pub reference: u16,
+    /// How the image is mapped into the reference plane.
+    pub model: InPlaneModel,
+    /// The markers' outer side and its unit's symbol (e.g. `(30.0, "um")`), for physical
+    /// positions.
+    pub marker_size: Option<(f64, String)>,
+    /// A calibrated camera: adds the 6-DoF relative pose (needs `marker_size`).
+    pub camera: Option<CameraModel>,
+}
+
 /// One monitoring message: everything known about one frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MonitorRecord {
@@ -125,11 +182,22 @@ pub struct MonitorRecord {
     /// Unit of `position` (`cells` without a marker size).
     pub unit: String,
     /// Every other marker seen, relative to the reference.
-    pub markers: Vec<RelativeInPlane>,
+    pub markers: Vec<MonitoredMarker>,
     /// IDs seen in the frame, the reference included.
     pub markers_seen: Vec<u16>,
     /// Track events of this frame.
     pub events: Vec<TrackEvent>,
+}
+
+/// One marker in a [`MonitorRecord`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MonitoredMarker {
+    /// In-plane position and rotation in the reference frame.
+    #[serde(flatten)]
+    pub in_plane: RelativeInPlane,
+    /// Full relative pose, with a calibration.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pose: Option<RelativePose>,
 }
 
 /// Builds a frame's record from its detections.
@@ -137,31 +205,36 @@ pub fn monitor_record(
     index: usize,
     frame: String,
     time: Option<f64>,
-    reference: u16,
     detections: &[Detection],
-    model: InPlaneModel,
-    marker_size: Option<(f64, String)>,
+    options: &MonitorOptions,
     events: Vec<TrackEvent>,
 ) -> MonitorRecord {
-    let map = detections.iter().find(|d| d.id == reference).and_then(|r| PlaneMap::new(r, model));
-    let size = marker_size.as_ref().map(|(s, _)| *s);
-    let markers = map
-        .as_ref()
-        .map(|m| {
-            detections
-                .iter()
-                .filter(|d| d.id != reference)
-                .filter_map(|d| relative_in_plane(m, d, size))
-                .collect()
-        })
-        .unwrap_or_default();
+    let reference = detections.iter().find(|d| d.id == options.reference);
+    let map = reference.and_then(|r| PlaneMap::new(r, options.model));
+    let size = options.marker_size.as_ref().map(|(s, _)| *s);
+    let markers = match (map, reference) {
+        (Some(m), Some(r)) => detections
+            .iter()
+            .filter(|d| d.id != options.reference)
+            .filter_map(|d| {
+                let in_plane = relative_in_plane(&m, d, size)?;
+                let pose = options
+                    .camera
+                    .as_ref()
+                    .zip(size)
+                    .and_then(|(cam, s)| relative_pose_6dof(cam, s, r, d));
+                Some(MonitoredMarker { in_plane, pose })
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
     MonitorRecord {
         index,
         frame,
         time,
-        reference,
+        reference: options.reference,
         reference_seen: map.is_some(),
-        unit: marker_size.map_or_else(|| "cells".to_owned(), |(_, u)| u),
+        unit: options.marker_size.as_ref().map_or_else(|| "cells".to_owned(), |(_, u)| u.clone()),
         markers,
         markers_seen: detections.iter().map(|d| d.id).collect(),
         events,
@@ -213,12 +286,44 @@ mod tests {
     #[test]
     fn record_without_reference_is_empty() {
         let dets = vec![detection(16, 10.0, 100.0, 60.0), detection(1, 200.0, 100.0, 60.0)];
-        let rec = monitor_record(3, "f".into(), Some(0.3), 1, &dets, InPlaneModel::Affine, None, vec![]);
+        let mut opts = MonitorOptions {
+            reference: 1,
+            model: InPlaneModel::Affine,
+            marker_size: None,
+            camera: None,
+        };
+        let rec = monitor_record(3, "f".into(), Some(0.3), &dets, &opts, vec![]);
         assert!(rec.reference_seen);
         assert_eq!(rec.markers.len(), 1);
+        assert!(rec.markers[0].pose.is_none());
         assert_eq!(rec.unit, "cells");
-        let rec = monitor_record(3, "f".into(), None, 5, &dets, InPlaneModel::Affine, None, vec![]);
+        opts.reference = 5;
+        let rec = monitor_record(3, "f".into(), None, &dets, &opts, vec![]);
         assert!(!rec.reference_seen && rec.markers.is_empty());
         assert_eq!(rec.markers_seen, vec![16, 1]);
+    }
+
+    #[test]
+    fn six_dof_pose_of_coplanar_markers_from_a_calibrated_camera() {
+        // Two markers side by side on one face-on plane 2000 px away: the relative pose is a
+        // pure translation along the reference's X axis (cell size 10 px = 5 um → side 30 um,
+        // 0.5 um per pixel at the plane).
+        let camera = CameraModel::pinhole(2000.0, 2000.0, 320.0, 240.0);
+        let r = detection(1, 100.0, 300.0, 60.0);
+        let m = detection(16, 250.0, 300.0, 60.0);
+        let p = relative_pose_6dof(&camera, 30.0, &r, &m).unwrap();
+        assert!((p.tvec[0] - 75.0).abs() < 1e-6, "{p:?}");
+        assert!(p.tvec[1].abs() < 1e-6 && p.tvec[2].abs() < 1e-6);
+        assert!(p.rvec.iter().all(|v| v.abs() < 1e-6));
+        let opts = MonitorOptions {
+            reference: 1,
+            model: InPlaneModel::Homography,
+            marker_size: Some((30.0, "um".into())),
+            camera: Some(camera),
+        };
+        let rec = monitor_record(0, "f".into(), None, &[r, m], &opts, vec![]);
+        let pos = rec.markers[0].in_plane.position.unwrap();
+        assert!((pos[0] - (75.0 + 15.0)).abs() < 1e-9 && (pos[1] - 15.0).abs() < 1e-9);
+        assert!(rec.markers[0].pose.is_some());
     }
 }

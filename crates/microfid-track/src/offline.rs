@@ -151,7 +151,7 @@ mod tests {
                 s
             })
             .collect();
-        let make = || Ok::<_, String>(Scripted { scenes: scenes.clone(), frame: 0, calls: vec![] });
+        let make = || Ok::<_, String>(Scripted { scenes: scenes.clone(), calls: vec![] });
         let count = AtomicUsize::new(0);
         let progress = |k: usize| {
             count.fetch_max(k, Ordering::Relaxed);

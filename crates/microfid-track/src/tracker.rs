@@ -73,6 +73,27 @@ pub trait MarkerDetector {
     fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection>;
 }
 
+impl MarkerDetector for microfid_detect::Detector {
+    fn detect_full(&mut self, image: &GrayImage) -> Vec<Detection> {
+        self.detect(image)
+    }
+
+    fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
+        let SearchRegion { x, y, width, height } = region;
+        self.detect_in_region(image, microfid_detect::Region { x, y, width, height })
+    }
+}
+
+impl<D: MarkerDetector + ?Sized> MarkerDetector for &mut D {
+    fn detect_full(&mut self, image: &GrayImage) -> Vec<Detection> {
+        (**self).detect_full(image)
+    }
+
+    fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
+        (**self).detect_region(image, region)
+    }
+}
+
 /// Tracker parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrackerConfig {
@@ -87,6 +108,15 @@ pub struct TrackerConfig {
     pub reacquire_interval: usize,
     /// Use the windowed search at all (false: every frame is searched whole).
     pub windowed: bool,
+    /// Detections less confident than this (the detector's `confidence`, 0..1) are ignored:
+    /// marginal reads are where false IDs come from.
+    pub min_confidence: f64,
+    /// A lost marker triggers whole-frame searches (every `reacquire_interval` frames) only if
+    /// it was seen in at least this many frames (so a one-off false detection does not) …
+    pub confirm_hits: usize,
+    /// … and only for this many frames after it was lost; then only the periodic
+    /// `full_frame_interval` search looks for it.
+    pub reacquire_window: usize,
 }
 
 impl Default for TrackerConfig {
@@ -97,6 +127,9 @@ impl Default for TrackerConfig {
             full_frame_interval: 30,
             reacquire_interval: 1,
             windowed: true,
+            min_confidence: 0.3,
+            confirm_hits: 2,
+            reacquire_window: 100,
         }
     }
 }
@@ -114,6 +147,12 @@ impl TrackerConfig {
             return Err(TrackError::InvalidParameter {
                 name: "min_margin_px",
                 message: format!("{} must be finite and ≥ 0", self.min_margin_px),
+            });
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            return Err(TrackError::InvalidParameter {
+                name: "min_confidence",
+                message: format!("{} is not in [0, 1]", self.min_confidence),
             });
         }
         if self.reacquire_interval == 0 {
@@ -201,6 +240,8 @@ pub struct Track {
     pub last_frame: usize,
     /// Centre velocity between its last two consecutive detections, pixels per frame.
     pub velocity: Vector2<f64>,
+    /// Number of frames the marker was seen in.
+    pub hits: usize,
 }
 
 /// The outcome of tracking one frame.
@@ -261,7 +302,12 @@ impl<D: MarkerDetector> Tracker<D> {
             .filter(|(_, t)| t.last_frame + 1 == index)
             .map(|(&id, _)| id)
             .collect();
-        let any_lost = self.log.lost().next().is_some();
+        let cfg = &self.config;
+        let any_lost = self.tracks.values().any(|t| {
+            t.last_frame + 1 < index
+                && t.hits >= cfg.confirm_hits
+                && index - t.last_frame <= cfg.reacquire_window
+        });
         let since_full = self.last_full.map_or(usize::MAX, |f| index - f);
         let mut full = !self.config.windowed
             || expected.is_empty()
@@ -281,14 +327,16 @@ impl<D: MarkerDetector> Tracker<D> {
             found = self.detector.detect_full(image);
             self.last_full = Some(index);
         }
+        found.retain(|d| d.confidence >= self.config.min_confidence);
         let detections = best_per_id(found);
         for d in &detections {
-            let velocity = match self.tracks.get(&d.id) {
-                Some(t) if t.last_frame + 1 == index => d.center - t.last.center,
-                _ => Vector2::zeros(),
+            let (velocity, hits) = match self.tracks.get(&d.id) {
+                Some(t) if t.last_frame + 1 == index => (d.center - t.last.center, t.hits + 1),
+                Some(t) => (Vector2::zeros(), t.hits + 1),
+                None => (Vector2::zeros(), 1),
             };
             self.tracks
-                .insert(d.id, Track { last: d.clone(), last_frame: index, velocity });
+                .insert(d.id, Track { last: d.clone(), last_frame: index, velocity, hits });
         }
         let seen: BTreeSet<u16> = detections.iter().map(|d| d.id).collect();
         let events = self.log.update(index, &seen);
@@ -377,7 +425,6 @@ pub(crate) mod tests {
     /// A scripted detector: frame `i` contains `scenes[i]`; records every call.
     pub(crate) struct Scripted {
         pub scenes: Vec<Vec<Detection>>,
-        pub frame: usize,
         pub calls: Vec<(usize, Option<SearchRegion>)>,
     }
 
@@ -424,7 +471,7 @@ pub(crate) mod tests {
                 s
             })
             .collect();
-        let det = Scripted { scenes, frame: 0, calls: Vec::new() };
+        let det = Scripted { scenes, calls: Vec::new() };
         let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
         let out: Vec<TrackedFrame> = (0..6).map(|i| tracker.process(&frame(i))).collect();
         assert!(out[0].full_search);
@@ -455,12 +502,37 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn weak_or_one_off_detections_do_not_force_whole_frame_searches() {
+        let mut ghost = detection(9, 300.0, 250.0, 30.0);
+        ghost.confidence = 0.1;
+        let mut once = detection(7, 300.0, 100.0, 30.0);
+        once.confidence = 0.9;
+        let scenes: Vec<Vec<Detection>> = (0..5)
+            .map(|i| {
+                let mut s = vec![detection(1, 50.0, 100.0, 30.0)];
+                if i == 0 {
+                    s.push(ghost.clone());
+                    s.push(once.clone());
+                }
+                s
+            })
+            .collect();
+        let det = Scripted { scenes, calls: Vec::new() };
+        let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
+        let out: Vec<TrackedFrame> = (0..5).map(|i| tracker.process(&frame(i))).collect();
+        assert_eq!(out[0].detections.len(), 2, "low-confidence marker 9 ignored");
+        assert!(out[1].full_search, "expected marker 7 missing from its box");
+        assert_eq!(out[1].events, vec![TrackEvent { frame: 1, id: 7, kind: EventKind::Dropped }]);
+        assert!(out[2..].iter().all(|f| !f.full_search), "one-off marker 7 is not chased");
+    }
+
+    #[test]
     fn regions_are_clipped_and_merged() {
         assert_eq!(SearchRegion::covering(-5.0, -5.0, 3.2, 2.0, 10, 10).unwrap().x, 0);
         assert!(SearchRegion::covering(20.0, 20.0, 30.0, 30.0, 10, 10).is_none());
         assert!(SearchRegion::covering(f64::NAN, 0.0, 1.0, 1.0, 10, 10).is_none());
         let scenes = vec![vec![detection(1, 50.0, 100.0, 30.0), detection(2, 60.0, 110.0, 30.0)]; 2];
-        let det = Scripted { scenes, frame: 0, calls: Vec::new() };
+        let det = Scripted { scenes, calls: Vec::new() };
         let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
         tracker.process(&frame(0));
         let f1 = tracker.process(&frame(1));

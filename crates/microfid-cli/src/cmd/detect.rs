@@ -1,12 +1,273 @@
-//! `microfid detect` (not implemented yet).
+//! `microfid detect`: markers per image, as in `cli-contract.md`.
+//!
+//! One JSON line per image with `--json` (in the order given), a short human summary
+//! otherwise. An image that cannot be read gives an error line and a message on stderr; the
+//! other images are still processed and the exit code is 1.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use image::GrayImage;
+use microfid_detect::{Detection, Detector, DetectorConfig, PolarityMode, Smoothing};
+use serde_json::{Value, json};
+
+use crate::images::{load_gray, progress_bar};
+use crate::overlay::draw_detection;
+use crate::pose::PoseEstimator;
+use crate::units::Length;
+
+/// Which marker printings to look for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PolarityArg {
+    /// Both printings in one pass.
+    Auto,
+    /// Bright border on a dark ground (gold on silicon).
+    Bright,
+    /// Dark border on a bright ground (ink on paper).
+    Dark,
+}
 
 /// Options of `microfid detect`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Images to process (PNG, JPEG, TIFF, PGM/PPM; 8- or 16-bit, gray or colour).
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// Machine output: one JSON object per image on stdout (JSON Lines).
+    #[arg(long)]
+    pub json: bool,
+    /// Which printings to look for (bright = bright border on a dark ground).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub polarity: PolarityArg,
+    /// Camera calibration (written by `microfid calibrate --output`); with --marker-size adds
+    /// each marker's pose.
+    #[arg(long, value_name = "CALIB.json")]
+    pub calib: Option<PathBuf>,
+    /// Outer side of the markers (e.g. `30um`); `tvec` is in this unit.
+    #[arg(long, value_name = "SIZE")]
+    pub marker_size: Option<Length>,
+    /// With --calib: add every other marker's pose relative to this marker's frame.
+    #[arg(long, value_name = "ID")]
+    pub reference: Option<u16>,
+    /// Draw the markers found on the (single) image into this PNG.
+    #[arg(long, value_name = "OUT.png")]
+    pub overlay: Option<PathBuf>,
+    /// Draw the markers found on every image into this folder (one PNG per image).
+    #[arg(long, value_name = "DIR")]
+    pub overlay_dir: Option<PathBuf>,
+    /// Adaptive threshold block size, odd, in pixels.
+    #[arg(long, default_value_t = DetectorConfig::default().threshold_block_size)]
+    pub block_size: u32,
+    /// How far (grey levels) marker pixels stand out from their local mean.
+    #[arg(long, default_value_t = DetectorConfig::default().threshold_offset)]
+    pub threshold_offset: f64,
+    /// Gaussian smoothing σ (pixels) before thresholding; 0 = none.
+    #[arg(long, default_value_t = 0.0)]
+    pub smooth: f32,
+    /// Smallest marker side worth decoding, in pixels.
+    #[arg(long, default_value_t = DetectorConfig::default().min_side_px)]
+    pub min_side: f64,
+    /// Detector configuration as JSON (fields of `DetectorConfig`); options given on the
+    /// command line are applied on top.
+    #[arg(long, value_name = "CONFIG.json")]
+    pub config: Option<PathBuf>,
+}
 
 /// Runs `microfid detect`.
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`microfid detect` is not implemented yet")
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if args.overlay.is_some() && args.images.len() != 1 {
+        bail!(
+            "--overlay takes one image; use --overlay-dir for {} images",
+            args.images.len()
+        );
+    }
+    if args.marker_size.is_some() != args.calib.is_some() {
+        bail!("--calib and --marker-size go together (pose needs both)");
+    }
+    if args.reference.is_some() && args.calib.is_none() {
+        bail!("--reference needs --calib and --marker-size");
+    }
+    if let Some(dir) = &args.overlay_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create overlay folder {}", dir.display()))?;
+    }
+    let config = build_config(args)?;
+    let mut detector = Detector::new(config).context("invalid detector configuration")?;
+    let pose = match (&args.calib, &args.marker_size) {
+        (Some(calib), Some(size)) => Some(PoseEstimator::load(calib, *size)?),
+        _ => None,
+    };
+
+    let bar = progress_bar(args.images.len() as u64, "detecting");
+    let mut failed = 0usize;
+    for path in &args.images {
+        let line = match process(path, &mut detector, pose.as_ref(), args) {
+            Ok(line) => line,
+            Err(err) => {
+                failed += 1;
+                let msg = format!("{err:#}");
+                bar.suspend(|| eprintln!("microfid detect: {}: {msg}", path.display()));
+                json!({ "image": path.display().to_string(), "error": msg })
+            }
+        };
+        if args.json {
+            bar.suspend(|| println!("{line}"));
+        } else {
+            bar.suspend(|| print_human(&line));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(if failed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn build_config(args: &Args) -> anyhow::Result<DetectorConfig> {
+    let mut config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a detector configuration", path.display()))?
+        }
+        None => DetectorConfig::default(),
+    };
+    config.polarity = match args.polarity {
+        PolarityArg::Auto => PolarityMode::Auto,
+        PolarityArg::Bright => PolarityMode::Bright,
+        PolarityArg::Dark => PolarityMode::Dark,
+    };
+    config.threshold_block_size = args.block_size;
+    config.threshold_offset = args.threshold_offset;
+    config.min_side_px = args.min_side;
+    if args.smooth > 0.0 {
+        config.smoothing = Smoothing::Gaussian { sigma: args.smooth };
+    }
+    Ok(config)
+}
+
+fn process(
+    path: &Path,
+    detector: &mut Detector,
+    pose: Option<&PoseEstimator>,
+    args: &Args,
+) -> anyhow::Result<Value> {
+    let gray = load_gray(path)?;
+    let start = Instant::now();
+    let found = detector.detect(&gray);
+    let mut markers: Vec<Value> = found.iter().map(marker_json).collect();
+    if let Some(pose) = pose {
+        pose.annotate(
+            &found,
+            &mut markers,
+            args.reference,
+            (gray.width(), gray.height()),
+        )?;
+    }
+    let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
+    if let Some(out) = overlay_path(path, args) {
+        write_overlay(&gray, &found, pose, &out)?;
+    }
+    Ok(json!({
+        "image": path.display().to_string(),
+        "width": gray.width(),
+        "height": gray.height(),
+        "markers": markers,
+        "elapsed_ms": round_to(elapsed_ms, 3),
+    }))
+}
+
+/// The contract's per-marker object (without pose).
+fn marker_json(d: &Detection) -> Value {
+    let pt = |p: &nalgebra::Point2<f64>| json!([round_to(p.x, 4), round_to(p.y, 4)]);
+    json!({
+        "id": d.id,
+        "corners": d.corners.iter().map(pt).collect::<Vec<_>>(),
+        "center": pt(&d.center),
+        "rotation": d.rotation,
+        "confidence": round_to(d.confidence, 4),
+        "polarity": d.polarity,
+    })
+}
+
+/// Rounds to `digits` decimals for printing (1e-4 px is far below any corner's precision).
+pub fn round_to(v: f64, digits: i32) -> f64 {
+    let s = 10f64.powi(digits);
+    (v * s).round() / s
+}
+
+fn overlay_path(image: &Path, args: &Args) -> Option<PathBuf> {
+    if let Some(p) = &args.overlay {
+        return Some(p.clone());
+    }
+    let dir = args.overlay_dir.as_ref()?;
+    let stem = image
+        .file_stem()
+        .map_or_else(|| "image".into(), |s| s.to_string_lossy().into_owned());
+    Some(dir.join(format!("{stem}.overlay.png")))
+}
+
+fn write_overlay(
+    gray: &GrayImage,
+    found: &[Detection],
+    pose: Option<&PoseEstimator>,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let mut rgb = image::DynamicImage::ImageLuma8(gray.clone()).to_rgb8();
+    for d in found {
+        draw_detection(&mut rgb, d);
+        if let Some(pose) = pose {
+            pose.draw_axes(&mut rgb, d);
+        }
+    }
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    rgb.save(out)
+        .with_context(|| format!("cannot write overlay {}", out.display()))
+}
+
+fn print_human(line: &Value) {
+    let image = line["image"].as_str().unwrap_or("?");
+    if let Some(err) = line.get("error").and_then(Value::as_str) {
+        println!("{image}: error: {err}");
+        return;
+    }
+    let markers = line["markers"].as_array().map_or(&[][..], Vec::as_slice);
+    println!(
+        "{image}: {} × {}, {} marker{} ({:.2} ms)",
+        line["width"],
+        line["height"],
+        markers.len(),
+        if markers.len() == 1 { "" } else { "s" },
+        line["elapsed_ms"].as_f64().unwrap_or(0.0)
+    );
+    for m in markers {
+        let c = &m["center"];
+        let mut s = format!(
+            "  id {:>4}  centre ({:>9.3}, {:>9.3})  rotation {}  confidence {:.2}",
+            m["id"],
+            c[0].as_f64().unwrap_or(f64::NAN),
+            c[1].as_f64().unwrap_or(f64::NAN),
+            m["rotation"],
+            m["confidence"].as_f64().unwrap_or(0.0),
+        );
+        if let Some(p) = m.get("pose") {
+            let t = &p["tvec"];
+            s.push_str(&format!(
+                "  tvec ({:.4}, {:.4}, {:.4})  reproj {:.3} px",
+                t[0].as_f64().unwrap_or(f64::NAN),
+                t[1].as_f64().unwrap_or(f64::NAN),
+                t[2].as_f64().unwrap_or(f64::NAN),
+                p["reprojection_error_px"].as_f64().unwrap_or(f64::NAN)
+            ));
+        }
+        println!("{s}");
+    }
 }

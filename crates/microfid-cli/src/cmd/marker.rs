@@ -1,12 +1,302 @@
-//! `microfid marker` (not implemented yet).
+//! `microfid marker`: write marker artwork (PNG, SVG or GDSII), one marker or a sheet with
+//! `LAYOUT.json` (`cli-contract.md`).
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use microfid_artwork::{Layout, MarkerStyle, Polarity, Unit, gds, parse_id_list, raster, svg};
+
+use crate::units::Length;
+
+/// Which colour the border is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PolarityArg {
+    /// Bright border on a dark ground (gold on silicon): in a mask, the border is metal.
+    Bright,
+    /// Dark border on a bright ground (ink on paper): in a mask, the ground is metal.
+    Dark,
+}
+
+impl From<PolarityArg> for Polarity {
+    fn from(p: PolarityArg) -> Self {
+        match p {
+            PolarityArg::Bright => Polarity::Bright,
+            PolarityArg::Dark => Polarity::Dark,
+        }
+    }
+}
 
 /// Options of `microfid marker`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Output file; the format follows the extension: .png (raster), .svg (vector, physical
+    /// units) or .gds (GDSII mask layout).
+    #[arg(long, short = 'o', value_name = "FILE")]
+    pub output: PathBuf,
+    /// One marker with this ID (0..=2047).
+    #[arg(
+        long,
+        value_name = "N",
+        conflicts_with = "ids",
+        required_unless_present = "ids"
+    )]
+    pub id: Option<u16>,
+    /// A sheet of markers: IDs and inclusive ranges, e.g. `0-11` or `1,16,0` (kept in order,
+    /// laid out in reading order from the top-left).
+    #[arg(long, value_name = "LIST")]
+    pub ids: Option<String>,
+    /// Markers per row of a sheet [default: ceil(sqrt(number of markers))].
+    #[arg(long, value_name = "C")]
+    pub cols: Option<u32>,
+    /// Centre-to-centre distance of neighbouring markers, e.g. `50um` (a bare number is in the
+    /// cell's unit) [default: marker side + 2 quiet zones].
+    #[arg(long, value_name = "P")]
+    pub pitch: Option<Length>,
+    /// Physical cell size (the marker side is 6 cells), with a unit, e.g. `5um`.
+    #[arg(long, value_name = "SIZE", default_value = "5um")]
+    pub cell: Length,
+    /// Pixels per cell in PNG output.
+    #[arg(long, value_name = "P", default_value_t = 10)]
+    pub cell_px: u32,
+    /// Clear margin around each marker, in cells.
+    #[arg(long, value_name = "CELLS", default_value_t = 1)]
+    pub quiet_zone: u32,
+    /// Which colour the border is (bright = bright border on a dark ground). In SVG and GDS
+    /// output the drawn polygons are the bright area, i.e. the metal of a mask.
+    #[arg(long, value_enum, default_value = "bright")]
+    pub polarity: PolarityArg,
+    /// GDSII layer of the polygons.
+    #[arg(long, value_name = "L", default_value_t = 1)]
+    pub layer: i16,
+    /// GDSII datatype of the polygons.
+    #[arg(long, value_name = "D", default_value_t = 0)]
+    pub datatype: i16,
+    /// Where to write the layout (every marker's ID, position and size). A sheet (`--ids`)
+    /// writes `LAYOUT.json` beside the output by default; a single marker only with this option.
+    #[arg(long, value_name = "FILE")]
+    pub layout: Option<PathBuf>,
+    /// Write the annotated documentation picture of one marker (cell indices, bit numbers,
+    /// corners, origin, axes) instead of the artwork; needs `--id` and an .svg output.
+    #[arg(long)]
+    pub annotate: bool,
+    /// Print a JSON summary on stdout instead of the human one.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The output format, from the file extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Format {
+    Png,
+    Svg,
+    Gds,
+}
+
+impl Format {
+    fn from_path(path: &Path) -> anyhow::Result<Self> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        Ok(match ext.as_deref() {
+            Some("png") => Self::Png,
+            Some("svg") => Self::Svg,
+            Some("gds") | Some("gds2") | Some("gdsii") => Self::Gds,
+            Some(other) => bail!(
+                "unknown output format `.{other}` for {}: use .png, .svg or .gds",
+                path.display()
+            ),
+            None => bail!(
+                "output {} has no extension: use .png, .svg or .gds",
+                path.display()
+            ),
+        })
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::Png => "png",
+            Self::Svg => "svg",
+            Self::Gds => "gds",
+        }
+    }
+}
+
+/// Builds the layout the options describe.
+fn build_layout(args: &Args) -> anyhow::Result<Layout> {
+    let cell_unit = args
+        .cell
+        .unit
+        .with_context(|| format!("--cell {} needs a unit, e.g. `5um`", args.cell))?;
+    let unit = Unit::from_symbol(cell_unit.symbol())
+        .with_context(|| format!("unit `{}` is not supported", cell_unit.symbol()))?;
+    let style = MarkerStyle {
+        cell_size: args.cell.value,
+        unit,
+        quiet_zone_cells: args.quiet_zone,
+        polarity: args.polarity.into(),
+    };
+    let pitch = args.pitch.map(|p| p.in_unit(cell_unit));
+    let layout = match (&args.ids, args.id) {
+        (Some(list), _) => {
+            let ids = parse_id_list(list)?;
+            let cols = match args.cols {
+                Some(c) => c,
+                None => (ids.len() as f64).sqrt().ceil() as u32,
+            };
+            Layout::sheet(&ids, cols, pitch, &style)?
+        }
+        (None, Some(id)) => {
+            if args.cols.is_some() {
+                bail!("--cols applies to a sheet (--ids), not to --id");
+            }
+            Layout::single(id, &style)?
+        }
+        (None, None) => bail!("give --id N for one marker or --ids LIST for a sheet"),
+    };
+    Ok(layout)
+}
 
 /// Runs `microfid marker`.
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`microfid marker` is not implemented yet")
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let format = Format::from_path(&args.output)?;
+    if args.annotate {
+        return run_annotate(args, format);
+    }
+    let layout = build_layout(args)?;
+    let out = &args.output;
+    let mut pixels = None;
+    let shapes = match format {
+        Format::Png => {
+            let r = raster::write_png(&layout, args.cell_px, out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            pixels = Some([r.image.width(), r.image.height()]);
+            None
+        }
+        Format::Svg => {
+            let text = svg::svg_string(&layout)?;
+            std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
+            Some(text.matches("<path ").count())
+        }
+        Format::Gds => {
+            let options = gds::GdsOptions {
+                layer: args.layer,
+                datatype: args.datatype,
+                ..Default::default()
+            };
+            Some(
+                gds::write_gds(&layout, &options, out)
+                    .with_context(|| format!("writing {}", out.display()))?,
+            )
+        }
+    };
+    let layout_path = match (&args.layout, &args.ids) {
+        (Some(p), _) => Some(p.clone()),
+        (None, Some(_)) => Some(out.with_file_name("LAYOUT.json")),
+        (None, None) => None,
+    };
+    if let Some(p) = &layout_path {
+        layout
+            .save(p)
+            .with_context(|| format!("writing the layout {}", p.display()))?;
+    }
+    let u = layout.unit.symbol();
+    if args.json {
+        let summary = serde_json::json!({
+            "output": out.display().to_string(),
+            "format": format.name(),
+            "ids": layout.markers.iter().map(|m| m.id).collect::<Vec<_>>(),
+            "cols": layout.cols,
+            "rows": layout.rows,
+            "unit": u,
+            "cell_size": layout.cell_size,
+            "marker_size": layout.marker_size,
+            "pitch": layout.pitch,
+            "sheet_size": layout.sheet_size,
+            "polarity": match layout.polarity { Polarity::Bright => "bright", Polarity::Dark => "dark" },
+            "shapes": shapes,
+            "pixels": pixels,
+            "layout": layout_path.as_ref().map(|p| p.display().to_string()),
+        });
+        println!("{summary}");
+    } else {
+        let n = layout.markers.len();
+        let what = if n == 1 {
+            format!("marker {}", layout.markers[0].id)
+        } else {
+            format!("{n} markers, {} x {}", layout.cols, layout.rows)
+        };
+        println!(
+            "wrote {} ({}): {what}, cell {}{u}, marker {}{u}, sheet {} x {} {u}",
+            out.display(),
+            format.name(),
+            layout.cell_size,
+            layout.marker_size,
+            layout.sheet_size[0],
+            layout.sheet_size[1],
+        );
+        if let Some([w, h]) = pixels {
+            println!("  {w} x {h} pixels, {} px per cell", args.cell_px);
+        }
+        if let Some(k) = shapes {
+            println!(
+                "  {k} {}",
+                if format == Format::Gds {
+                    "boundaries"
+                } else {
+                    "paths"
+                }
+            );
+        }
+        if let Some(p) = &layout_path {
+            println!("  layout {}", p.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--annotate`: the documentation picture of one marker.
+fn run_annotate(args: &Args, format: Format) -> anyhow::Result<ExitCode> {
+    let Some(id) = args.id else {
+        bail!("--annotate draws one marker: give --id N");
+    };
+    if format != Format::Svg {
+        bail!("--annotate writes SVG: use an .svg output");
+    }
+    let text = microfid_artwork::annotate::annotated_svg(id, args.polarity.into())?;
+    std::fs::write(&args.output, text)
+        .with_context(|| format!("writing {}", args.output.display()))?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({"output": args.output.display().to_string(), "format": "svg", "annotated": true, "ids": [id]})
+        );
+    } else {
+        println!(
+            "wrote {} (annotated picture of marker {id})",
+            args.output.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn format_follows_extension() {
+        assert_eq!(Format::from_path(Path::new("a.PNG")).unwrap(), Format::Png);
+        assert_eq!(
+            Format::from_path(Path::new("d/a.svg")).unwrap(),
+            Format::Svg
+        );
+        assert_eq!(Format::from_path(Path::new("a.gds")).unwrap(), Format::Gds);
+        let err = Format::from_path(Path::new("a.pdf"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(".pdf") && err.contains(".gds"), "{err}");
+        assert!(Format::from_path(Path::new("noext")).is_err());
+    }
 }

@@ -1,7 +1,7 @@
 //! Test-only ground-truth images: polygons rendered by exact pixel-area coverage, Gaussian
 //! blur, deterministic Gaussian noise, 8-bit quantisation. Shared by the tests, the
 //! `accuracy` example and the criterion bench (`#[path]` include).
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used)]
 
 use image::{GrayImage, Luma};
 use nalgebra::{Point2, Vector2};
@@ -98,7 +98,9 @@ pub fn blur(img: &[f64], width: u32, height: u32, sigma: f64) -> Vec<f64> {
     }
     let (w, h) = (width as i64, height as i64);
     let r = (4.0 * sigma).ceil() as i64;
-    let mut k: Vec<f64> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp()).collect();
+    let mut k: Vec<f64> = (-r..=r)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
     let s: f64 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= s);
     let mut tmp = vec![0.0; img.len()];
@@ -166,19 +168,32 @@ impl Pose {
 
     /// The four corners `(0,0), (1,0), (1,1), (0,1)` mapped.
     pub fn corners(&self) -> [Point2<f64>; 4] {
-        [self.map(0.0, 0.0), self.map(1.0, 0.0), self.map(1.0, 1.0), self.map(0.0, 1.0)]
+        [
+            self.map(0.0, 0.0),
+            self.map(1.0, 0.0),
+            self.map(1.0, 1.0),
+            self.map(0.0, 1.0),
+        ]
     }
 
     /// A 6 x 6 marker-like pattern: the square in `border` grey, with the interior cells in
     /// `border` or `other` grey by `cells[j][i]` (true = other); returns shapes to paint.
     pub fn marker(&self, border: f64, other: f64, cells: &[[bool; 4]; 4]) -> Vec<Shape> {
-        let mut shapes = vec![Shape { poly: self.corners().to_vec(), value: border }];
+        let mut shapes = vec![Shape {
+            poly: self.corners().to_vec(),
+            value: border,
+        }];
         for (j, row) in cells.iter().enumerate() {
             for (i, &d) in row.iter().enumerate() {
                 if d {
                     let (u0, v0) = ((i + 1) as f64 / 6.0, (j + 1) as f64 / 6.0);
                     let (u1, v1) = (u0 + 1.0 / 6.0, v0 + 1.0 / 6.0);
-                    let poly = vec![self.map(u0, v0), self.map(u1, v0), self.map(u1, v1), self.map(u0, v1)];
+                    let poly = vec![
+                        self.map(u0, v0),
+                        self.map(u1, v0),
+                        self.map(u1, v1),
+                        self.map(u0, v1),
+                    ];
                     shapes.push(Shape { poly, value: other });
                 }
             }
@@ -200,7 +215,10 @@ pub fn poses(n: usize, side: f64, size: u32, max_tilt: f64, seed: u64) -> Vec<Po
             ),
             side,
             angle: rng.random_range(-35f64..35.0).to_radians(),
-            tilt: (rng.random_range(-max_tilt..max_tilt), rng.random_range(-max_tilt..max_tilt)),
+            tilt: (
+                rng.random_range(-1.0..1.0) * max_tilt,
+                rng.random_range(-1.0..1.0) * max_tilt,
+            ),
         })
         .collect()
 }
@@ -209,7 +227,12 @@ pub fn poses(n: usize, side: f64, size: u32, max_tilt: f64, seed: u64) -> Vec<Po
 /// deliver them.
 pub fn perturb(c: &[Point2<f64>; 4], amp: f64, seed: u64) -> [Point2<f64>; 4] {
     let mut rng = StdRng::seed_from_u64(seed);
-    c.map(|p| Point2::new(p.x + rng.random_range(-amp..amp), p.y + rng.random_range(-amp..amp)))
+    c.map(|p| {
+        Point2::new(
+            p.x + rng.random_range(-amp..amp),
+            p.y + rng.random_range(-amp..amp),
+        )
+    })
 }
 
 /// Root mean square of corner errors.

@@ -1,0 +1,79 @@
+//! Synthetic calibration accuracy: renders chessboard views with `microfid-synth` (known
+//! camera and distortion), detects the board with [`find_chessboard`], calibrates, and
+//! compares with the truth. Writes the images and the truth to a folder so that
+//! `tools/opencv_ref/calib_synth.py` can run OpenCV on exactly the same pixels.
+//!
+//! ```text
+//! cargo run --release -p microfid-calib --example synthetic_eval -- /tmp/calib-synth [VIEWS] [NOISE] [SEED]
+//! ```
+
+use std::path::PathBuf;
+
+use microfid_calib::{CalibrationOptions, ChessboardConfig, ChessboardSpec, ViewPoints, calibrate, find_chessboard};
+use microfid_synth::{ChessboardViews, Object};
+use nalgebra::Point2;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let dir = PathBuf::from(args.get(1).map_or("/tmp/calib-synth", String::as_str));
+    let count: usize = args.get(2).map_or(Ok(18), |s| s.parse())?;
+    let noise: f64 = args.get(3).map_or(Ok(2.0), |s| s.parse())?;
+    let seed: u64 = args.get(4).map_or(Ok(7), |s| s.parse())?;
+    std::fs::create_dir_all(&dir)?;
+    let preset = ChessboardViews { count, noise, seed, ..Default::default() };
+    let truth_cam = preset.camera.model;
+    let scenes = preset.scenes()?;
+    let spec = ChessboardSpec::new(preset.cols as usize, preset.rows as usize, preset.square)?;
+    let config = ChessboardConfig::default();
+    let mut views = Vec::new();
+    let (mut worst, mut sum_sq, mut n) = (0.0f64, 0.0, 0usize);
+    let mut truth_json = Vec::new();
+    for (i, scene) in scenes.iter().enumerate() {
+        let rendered = scene.render()?;
+        let img = rendered.image.to_gray8();
+        let name = format!("view{i:02}.png");
+        img.save(dir.join(&name))?;
+        let truth: Vec<Point2<f64>> = rendered
+            .truth
+            .chessboards
+            .first()
+            .map(|c| c.corners.iter().map(|p| Point2::new(p[0], p[1])).collect())
+            .unwrap_or_default();
+        truth_json.push(serde_json::json!({"image": name, "corners": truth.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>()}));
+        match find_chessboard(&img, &spec, &config) {
+            Ok(corners) => {
+                for p in &corners {
+                    let d = truth.iter().map(|t| (t - p).norm()).fold(f64::INFINITY, f64::min);
+                    worst = worst.max(d);
+                    sum_sq += d * d;
+                    n += 1;
+                }
+                views.push(ViewPoints { object: spec.object_points(), image: corners });
+            }
+            Err(e) => println!("{name}: not found: {e}"),
+        }
+    }
+    let _ = Object::Chessboard; // the preset's object type (documentation of where truth comes from)
+    std::fs::write(
+        dir.join("truth.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "camera_matrix": [[truth_cam.intrinsics.fx, 0.0, truth_cam.intrinsics.cx], [0.0, truth_cam.intrinsics.fy, truth_cam.intrinsics.cy], [0.0, 0.0, 1.0]],
+            "dist_coeffs": truth_cam.dist_coeffs(),
+            "cols": preset.cols, "rows": preset.rows, "square": preset.square, "noise": noise, "blur": preset.blur, "seed": seed,
+            "views": truth_json,
+        }))?,
+    )?;
+    println!("found {} of {} views; corner error vs truth: rms {:.4} px, max {:.4} px", views.len(), scenes.len(), (sum_sq / n.max(1) as f64).sqrt(), worst);
+    let r = calibrate(&views, (preset.camera.width, preset.camera.height), &CalibrationOptions::default())?;
+    let (t, e) = (truth_cam.intrinsics, r.camera.intrinsics);
+    println!("rms {:.4} px, {} iterations ({:?})", r.rms, r.iterations, r.stop_reason);
+    println!("fx {:.3} (truth {:.3}, {:+.3} %)  fy {:.3} (truth {:.3}, {:+.3} %)", e.fx, t.fx, 100.0 * (e.fx / t.fx - 1.0), e.fy, t.fy, 100.0 * (e.fy / t.fy - 1.0));
+    println!("cx {:.3} (truth {:.3}, {:+.3} px)  cy {:.3} (truth {:.3}, {:+.3} px)", e.cx, t.cx, e.cx - t.cx, e.cy, t.cy, e.cy - t.cy);
+    let (td, ed) = (truth_cam.dist_coeffs(), r.camera.dist_coeffs());
+    println!("dist {ed:.5?} truth {td:.5?}");
+    println!("k1 error {:+.5}", ed[0] - td[0]);
+    for w in &r.warnings {
+        println!("warning: {w}");
+    }
+    Ok(())
+}

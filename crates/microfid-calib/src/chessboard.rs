@@ -1,0 +1,670 @@
+//! Chessboard detection: saddle-point corner candidates, grid growing, validation, ordering,
+//! subpixel refinement with `cornerSubPix`.
+//!
+//! # Method
+//!
+//! 1. **Candidates.** The image is smoothed with a Gaussian of scale `σ` and the saddle
+//!    response `R = I_xy² − I_xx I_yy` (negative Hessian determinant) is computed; an X-corner
+//!    is a strong saddle, an edge gives ~0 and a blob a negative value. Local maxima above a
+//!    fraction of the strongest response are candidates.
+//! 2. **Circle test.** Intensities on a circle around each candidate must alternate
+//!    bright/dark/bright/dark exactly once each with enough contrast, and opposite transitions
+//!    must be (nearly) diametrically opposite (the two board lines through the corner). The
+//!    transitions give the corner's two edge directions.
+//! 3. **Neighbours.** Two candidates are linked when each lies along an edge direction of the
+//!    other (the nearest such) and the segment between them separates a dark from a bright
+//!    square.
+//! 4. **Grid growing.** From a seed, grid coordinates are propagated breadth-first along the
+//!    links; any contradiction (a corner reached with two coordinates, two corners at one
+//!    coordinate) rejects the seed.
+//! 5. **Validation.** The labelled grid must be exactly `cols × rows` (either way round), every
+//!    cell a convex quadrilateral of the same orientation, and spacing along every row and
+//!    column must vary smoothly (perspective and distortion change it slowly). Anything else
+//!    is "not found" — never a wrong grid.
+//! 6. **Ordering.** Corners are returned row by row, `cols` per row. The row direction `u`
+//!    and the next-row direction `v` satisfy `u × v > 0` in image coordinates (x right, y
+//!    down; i.e. the board is seen from the front with OpenCV's object frame). Among the
+//!    orderings allowed by that, the one whose first cell (corners 0, 1, cols, cols + 1) is a
+//!    **dark** square is chosen — OpenCV's result for boards whose colouring is not symmetric
+//!    (`cols ≠ rows` and `cols + rows` odd, e.g. 9 × 6). When colouring cannot decide
+//!    (symmetric boards), the ordering whose first corner has the smallest `x + y` (closest to
+//!    the image's top-left) is chosen among those left.
+//! 7. **Refinement** with [`microfid_subpix::corner_sub_pix`] (OpenCV's `cornerSubPix`), half
+//!    window `min(11, (spacing − 1)/2)` pixels by default.
+//!
+//! Several smoothing scales are tried (small first) so that both sharp and blurred boards, and
+//! small and large squares, are found.
+
+use image::GrayImage;
+use microfid_subpix::{TermCriteria, corner_sub_pix};
+use nalgebra::{Point2, Point3, Vector2};
+
+use crate::error::CalibError;
+
+/// A chessboard target: `cols × rows` inner corners, `square` the side of one square in the
+/// user's length unit (the unit of the object points, hence of `tvec`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChessboardSpec {
+    /// Inner corners per row (along the board's x axis).
+    pub cols: usize,
+    /// Inner corners per column (along the board's y axis).
+    pub rows: usize,
+    /// Square side, object units.
+    pub square: f64,
+}
+
+impl ChessboardSpec {
+    /// Checks the sizes (`cols, rows >= 2`, `square > 0` finite).
+    pub fn new(cols: usize, rows: usize, square: f64) -> Result<Self, CalibError> {
+        if cols < 2 || rows < 2 || cols * rows > 100_000 {
+            return Err(CalibError::InvalidParameter(format!(
+                "chessboard needs at least 2 x 2 inner corners, got {cols} x {rows}"
+            )));
+        }
+        if !(square.is_finite() && square > 0.0) {
+            return Err(CalibError::InvalidParameter(format!("square size {square}")));
+        }
+        Ok(Self { cols, rows, square })
+    }
+
+    /// Object points in detection order: row by row, `(c·square, r·square, 0)`.
+    pub fn object_points(&self) -> Vec<Point3<f64>> {
+        (0..self.rows)
+            .flat_map(|r| (0..self.cols).map(move |c| (c, r)))
+            .map(|(c, r)| Point3::new(c as f64 * self.square, r as f64 * self.square, 0.0))
+            .collect()
+    }
+}
+
+/// Options of [`find_chessboard`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChessboardConfig {
+    /// Smoothing scales `σ` (pixels) tried in order until the board is found.
+    pub scales: Vec<f64>,
+    /// Minimum grey-level difference between dark and bright squares around a corner.
+    pub min_contrast: f64,
+    /// `cornerSubPix` half window; `None` = `min(11, (spacing − 1) / 2)`; `Some(0)` skips the
+    /// refinement (integer-pixel saddle maxima are returned).
+    pub subpix_half_window: Option<u32>,
+    /// `cornerSubPix` stop criteria.
+    pub subpix_criteria: TermCriteria,
+}
+
+impl Default for ChessboardConfig {
+    fn default() -> Self {
+        Self {
+            scales: vec![1.0, 1.5, 2.5, 4.0],
+            min_contrast: 12.0,
+            subpix_half_window: None,
+            subpix_criteria: TermCriteria::new(100, 1e-6),
+        }
+    }
+}
+
+/// Finds the `cols × rows` inner corners of a chessboard, ordered as in the module docs and
+/// refined to subpixel precision (pixels, OpenCV convention).
+///
+/// Returns [`CalibError::BoardNotFound`] when no complete, valid grid is found (a partial or
+/// ambiguous board is never returned), [`CalibError::InvalidParameter`] for bad options.
+pub fn find_chessboard(
+    image: &GrayImage,
+    spec: &ChessboardSpec,
+    config: &ChessboardConfig,
+) -> Result<Vec<Point2<f64>>, CalibError> {
+    if config.scales.is_empty() || config.scales.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(CalibError::InvalidParameter(format!("scales {:?}", config.scales)));
+    }
+    let (w, h) = image.dimensions();
+    if w < 8 || h < 8 {
+        return Err(CalibError::BoardNotFound(format!("image too small ({w} x {h})")));
+    }
+    let base = FloatImage::from_gray(image).blurred(0.7);
+    let mut last = String::from("no corner candidates");
+    for &sigma in &config.scales {
+        match detect_at_scale(&base, spec, config, sigma) {
+            Ok(grid) => {
+                let mut corners = grid;
+                refine(image, &mut corners, spec, config)?;
+                validate_grid(&corners, spec.cols, spec.rows)
+                    .map_err(|e| CalibError::BoardNotFound(format!("after refinement: {e}")))?;
+                return Ok(corners);
+            }
+            Err(e) => last = format!("σ = {sigma}: {e}"),
+        }
+    }
+    Err(CalibError::BoardNotFound(last))
+}
+
+/// A single-channel f32 image.
+#[derive(Debug, Clone)]
+struct FloatImage {
+    w: usize,
+    h: usize,
+    data: Vec<f32>,
+}
+
+impl FloatImage {
+    fn from_gray(g: &GrayImage) -> Self {
+        let (w, h) = (g.width() as usize, g.height() as usize);
+        Self { w, h, data: g.as_raw().iter().map(|&v| f32::from(v)).collect() }
+    }
+
+    #[inline]
+    fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.w + x]
+    }
+
+    /// Separable Gaussian blur with replicated borders.
+    fn blurred(&self, sigma: f64) -> Self {
+        let r = (3.0 * sigma).ceil().max(1.0) as isize;
+        let kernel: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+        let sum: f32 = kernel.iter().sum();
+        let kernel: Vec<f32> = kernel.iter().map(|k| k / sum).collect();
+        let (w, h) = (self.w as isize, self.h as isize);
+        let mut tmp = vec![0f32; self.data.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = 0.0;
+                for (k, kv) in kernel.iter().enumerate() {
+                    let xx = (x + k as isize - r).clamp(0, w - 1);
+                    acc += kv * self.data[(y * w + xx) as usize];
+                }
+                tmp[(y * w + x) as usize] = acc;
+            }
+        }
+        let mut out = vec![0f32; self.data.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = 0.0;
+                for (k, kv) in kernel.iter().enumerate() {
+                    let yy = (y + k as isize - r).clamp(0, h - 1);
+                    acc += kv * tmp[(yy * w + x) as usize];
+                }
+                out[(y * w + x) as usize] = acc;
+            }
+        }
+        Self { w: self.w, h: self.h, data: out }
+    }
+
+    /// Bilinear sample (clamped to the image).
+    fn sample(&self, x: f64, y: f64) -> f64 {
+        let x = x.clamp(0.0, (self.w - 1) as f64);
+        let y = y.clamp(0.0, (self.h - 1) as f64);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.w - 1), (y0 + 1).min(self.h - 1));
+        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+        let a = f64::from(self.at(x0, y0)) * (1.0 - fx) + f64::from(self.at(x1, y0)) * fx;
+        let b = f64::from(self.at(x0, y1)) * (1.0 - fx) + f64::from(self.at(x1, y1)) * fx;
+        a * (1.0 - fy) + b * fy
+    }
+}
+
+/// A corner candidate that passed the circle test.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    p: Point2<f64>,
+    /// The two edge directions (unit vectors, defined up to sign).
+    dirs: [Vector2<f64>; 2],
+    contrast: f64,
+    response: f64,
+}
+
+fn detect_at_scale(
+    base: &FloatImage,
+    spec: &ChessboardSpec,
+    config: &ChessboardConfig,
+    sigma: f64,
+) -> Result<Vec<Point2<f64>>, String> {
+    let smooth = base.blurred(sigma);
+    let peaks = saddle_peaks(&smooth, sigma);
+    let radius = (3.0 * sigma + 2.0).max(4.0);
+    let mut cands: Vec<Candidate> = peaks
+        .iter()
+        .filter_map(|&(p, resp)| circle_test(base, p, radius, config.min_contrast).map(|(dirs, contrast)| {
+            Candidate { p, dirs, contrast, response: resp }
+        }))
+        .collect();
+    let needed = spec.cols * spec.rows;
+    if cands.len() < needed {
+        return Err(format!("{} corner candidates, {needed} needed", cands.len()));
+    }
+    cands.sort_by(|a, b| b.response.total_cmp(&a.response));
+    cands.truncate(needed * 8 + 200);
+    let links = link_neighbours(base, &cands, 2.0 * radius);
+    let mut tried = vec![false; cands.len()];
+    let mut last = String::from("no grid");
+    // Seeds: strongest corners first, each connected component tried once.
+    for seed in 0..cands.len() {
+        if tried[seed] || links[seed].iter().all(Option::is_none) {
+            continue;
+        }
+        match grow_grid(&cands, &links, seed) {
+            Ok(labelled) => {
+                for &(idx, _) in &labelled {
+                    tried[idx] = true;
+                }
+                match extract_board(&cands, &labelled, spec, base) {
+                    Ok(corners) => return Ok(corners),
+                    Err(e) => last = e,
+                }
+            }
+            Err(e) => {
+                tried[seed] = true;
+                last = e;
+            }
+        }
+    }
+    Err(last)
+}
+
+/// Local maxima of the saddle response above 1 % of the strongest, `(position, response)`.
+fn saddle_peaks(img: &FloatImage, sigma: f64) -> Vec<(Point2<f64>, f64)> {
+    let (w, h) = (img.w, img.h);
+    let mut resp = vec![0f32; w * h];
+    let norm = (sigma * sigma) as f32;
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let c = img.at(x, y);
+            let ixx = img.at(x + 1, y) - 2.0 * c + img.at(x - 1, y);
+            let iyy = img.at(x, y + 1) - 2.0 * c + img.at(x, y - 1);
+            let ixy = 0.25 * (img.at(x + 1, y + 1) - img.at(x - 1, y + 1) - img.at(x + 1, y - 1) + img.at(x - 1, y - 1));
+            resp[y * w + x] = (ixy * ixy - ixx * iyy).max(0.0) * norm * norm;
+        }
+    }
+    let max = resp.iter().copied().fold(0f32, f32::max);
+    if max <= 0.0 {
+        return Vec::new();
+    }
+    let thresh = 0.01 * max;
+    let r = (sigma.round() as usize).max(2);
+    let mut out = Vec::new();
+    for y in r..h.saturating_sub(r) {
+        for x in r..w.saturating_sub(r) {
+            let v = resp[y * w + x];
+            if v < thresh {
+                continue;
+            }
+            let mut is_max = true;
+            'win: for yy in y - r..=y + r {
+                for xx in x - r..=x + r {
+                    let u = resp[yy * w + xx];
+                    if u > v || (u == v && (yy * w + xx) < (y * w + x)) {
+                        is_max = false;
+                        break 'win;
+                    }
+                }
+            }
+            if is_max {
+                out.push((Point2::new(x as f64, y as f64), f64::from(v)));
+            }
+        }
+    }
+    out
+}
+
+/// The circle test of the module docs: `(edge directions, contrast)` or `None`.
+fn circle_test(img: &FloatImage, p: Point2<f64>, radius: f64, min_contrast: f64) -> Option<([Vector2<f64>; 2], f64)> {
+    const N: usize = 48;
+    if p.x < radius || p.y < radius || p.x > (img.w - 1) as f64 - radius || p.y > (img.h - 1) as f64 - radius {
+        return None;
+    }
+    let angle = |k: usize| k as f64 * std::f64::consts::TAU / N as f64;
+    let vals: Vec<f64> = (0..N).map(|k| img.sample(p.x + radius * angle(k).cos(), p.y + radius * angle(k).sin())).collect();
+    let mut sorted = vals.clone();
+    sorted.sort_by(f64::total_cmp);
+    let mid = 0.5 * (sorted[N / 4] + sorted[3 * N / 4]);
+    let sign: Vec<bool> = vals.iter().map(|&v| v > mid).collect();
+    // Transitions (fractional sample index where the sign changes).
+    let mut trans = Vec::new();
+    for k in 0..N {
+        let k1 = (k + 1) % N;
+        if sign[k] != sign[k1] {
+            let (a, b) = (vals[k] - mid, vals[k1] - mid);
+            let t = if (a - b).abs() > 1e-12 { a / (a - b) } else { 0.5 };
+            trans.push(k as f64 + t);
+        }
+    }
+    if trans.len() != 4 {
+        return None;
+    }
+    // Each arc must be at least 1/12 of the circle; mean levels give the contrast.
+    let arc_min = N as f64 / 12.0;
+    for i in 0..4 {
+        let a = trans[i];
+        let b = trans[(i + 1) % 4] + if i == 3 { N as f64 } else { 0.0 };
+        if b - a < arc_min {
+            return None;
+        }
+    }
+    let (mut hi, mut nh, mut lo, mut nl) = (0.0, 0, 0.0, 0);
+    for (v, s) in vals.iter().zip(&sign) {
+        if *s {
+            hi += v;
+            nh += 1;
+        } else {
+            lo += v;
+            nl += 1;
+        }
+    }
+    let contrast = hi / f64::from(nh.max(1)) - lo / f64::from(nl.max(1));
+    if contrast < min_contrast {
+        return None;
+    }
+    let to_angle = |t: f64| t * std::f64::consts::TAU / N as f64;
+    let mut dirs = [Vector2::zeros(); 2];
+    for (d, pair) in dirs.iter_mut().zip([(0, 2), (1, 3)]) {
+        let (a0, a1) = (to_angle(trans[pair.0]), to_angle(trans[pair.1]));
+        let diff = (a1 - a0 - std::f64::consts::PI).rem_euclid(std::f64::consts::TAU);
+        let diff = diff.min(std::f64::consts::TAU - diff);
+        if diff > 0.45 {
+            return None;
+        }
+        // Mean direction of a0 and a1 + π (both point along the same line).
+        let v = Vector2::new(a0.cos() - a1.cos(), a0.sin() - a1.sin());
+        *d = v.normalize();
+    }
+    let cos = dirs[0].dot(&dirs[1]).abs();
+    if cos > 0.94 {
+        return None;
+    }
+    Some((dirs, contrast))
+}
+
+/// For each candidate, the neighbour along `+d0, −d0, +d1, −d1` (its own edge directions).
+fn link_neighbours(img: &FloatImage, c: &[Candidate], min_dist: f64) -> Vec<[Option<usize>; 4]> {
+    let n = c.len();
+    let cos_tol = 0.93_f64; // ~21°
+    let mut best: Vec<[Option<(usize, f64)>; 4]> = vec![[None; 4]; n];
+    for i in 0..n {
+        for j in 0..n {
+            if i == j {
+                continue;
+            }
+            let d = c[j].p - c[i].p;
+            let dist = d.norm();
+            if dist < min_dist.min(6.0).max(3.0) {
+                continue;
+            }
+            let u = d / dist;
+            // j must have an edge direction along the link too.
+            if !c[j].dirs.iter().any(|e| e.dot(&u).abs() > cos_tol) {
+                continue;
+            }
+            for (k, slot) in best[i].iter_mut().enumerate() {
+                let e = c[i].dirs[k / 2] * if k % 2 == 0 { 1.0 } else { -1.0 };
+                if e.dot(&u) > cos_tol && slot.is_none_or(|(_, bd)| dist < bd) {
+                    *slot = Some((j, dist));
+                }
+            }
+        }
+    }
+    // Keep mutual links whose segment lies on a dark/bright edge.
+    let mut links = vec![[None; 4]; n];
+    for i in 0..n {
+        for k in 0..4 {
+            let Some((j, dist)) = best[i][k] else { continue };
+            let back = best[j].iter().any(|s| s.is_some_and(|(b, _)| b == i));
+            if !back {
+                continue;
+            }
+            let m = Point2::from((c[i].p.coords + c[j].p.coords) * 0.5);
+            let u = (c[j].p - c[i].p) / dist;
+            let nrm = Vector2::new(-u.y, u.x) * (0.25 * dist);
+            let a = img.sample(m.x + nrm.x, m.y + nrm.y);
+            let b = img.sample(m.x - nrm.x, m.y - nrm.y);
+            let need = 0.5 * c[i].contrast.min(c[j].contrast);
+            if (a - b).abs() >= need {
+                links[i][k] = Some(j);
+            }
+        }
+    }
+    links
+}
+
+/// Breadth-first labelling from `seed`: `(candidate index, (i, j))` for every reached corner.
+fn grow_grid(c: &[Candidate], links: &[[Option<usize>; 4]], seed: usize) -> Result<Vec<(usize, (i64, i64))>, String> {
+    use std::collections::{HashMap, VecDeque};
+    let mut coord: HashMap<usize, (i64, i64)> = HashMap::new();
+    let mut at: HashMap<(i64, i64), usize> = HashMap::new();
+    // Per corner: signed axes (a, b) in image space.
+    let mut axes: HashMap<usize, (Vector2<f64>, Vector2<f64>)> = HashMap::new();
+    coord.insert(seed, (0, 0));
+    at.insert((0, 0), seed);
+    axes.insert(seed, (c[seed].dirs[0], c[seed].dirs[1]));
+    let mut queue = VecDeque::from([seed]);
+    while let Some(i) = queue.pop_front() {
+        let (a, b) = axes[&i];
+        let (ci, cj) = coord[&i];
+        for &j in links[i].iter().flatten() {
+            let u = (c[j].p - c[i].p).normalize();
+            let (da, db) = (u.dot(&a), u.dot(&b));
+            let step = if da.abs() >= db.abs() {
+                (da.signum() as i64, 0)
+            } else {
+                (0, db.signum() as i64)
+            };
+            let target = (ci + step.0, cj + step.1);
+            // The neighbour's axes, matched to ours by direction.
+            let (e0, e1) = (c[j].dirs[0], c[j].dirs[1]);
+            let (na, nb) = if e0.dot(&a).abs() >= e1.dot(&a).abs() { (e0, e1) } else { (e1, e0) };
+            let na = if na.dot(&a) < 0.0 { -na } else { na };
+            let nb = if nb.dot(&b) < 0.0 { -nb } else { nb };
+            match coord.get(&j) {
+                Some(&existing) => {
+                    if existing != target {
+                        return Err("inconsistent grid links".into());
+                    }
+                }
+                None => {
+                    if at.contains_key(&target) {
+                        return Err("two corners at one grid position".into());
+                    }
+                    coord.insert(j, target);
+                    at.insert(target, j);
+                    axes.insert(j, (na, nb));
+                    queue.push_back(j);
+                }
+            }
+        }
+    }
+    Ok(coord.into_iter().collect())
+}
+
+/// From a labelled component, the ordered `cols × rows` corners (module docs), or why not.
+fn extract_board(
+    c: &[Candidate],
+    labelled: &[(usize, (i64, i64))],
+    spec: &ChessboardSpec,
+    img: &FloatImage,
+) -> Result<Vec<Point2<f64>>, String> {
+    let (imin, imax) = labelled.iter().fold((i64::MAX, i64::MIN), |a, (_, (i, _))| (a.0.min(*i), a.1.max(*i)));
+    let (jmin, jmax) = labelled.iter().fold((i64::MAX, i64::MIN), |a, (_, (_, j))| (a.0.min(*j), a.1.max(*j)));
+    let (ni, nj) = ((imax - imin + 1) as usize, (jmax - jmin + 1) as usize);
+    let (cols, rows) = (spec.cols, spec.rows);
+    if !((ni == cols && nj == rows) || (ni == rows && nj == cols)) || labelled.len() != cols * rows {
+        return Err(format!("grid of {} corners spanning {ni} x {nj}, expected {cols} x {rows}", labelled.len()));
+    }
+    let mut grid = vec![Point2::origin(); ni * nj];
+    for &(idx, (i, j)) in labelled {
+        grid[(j - jmin) as usize * ni + (i - imin) as usize] = c[idx].p;
+    }
+    let g = |i: usize, j: usize| grid[j * ni + i];
+    // Candidate orderings: (transpose, flip rows, flip cols) giving cols per row.
+    let mut options: Vec<Vec<Point2<f64>>> = Vec::new();
+    for transpose in [false, true] {
+        let (ri, rj) = if transpose { (nj, ni) } else { (ni, nj) };
+        if ri != cols || rj != rows {
+            continue;
+        }
+        for flip_c in [false, true] {
+            for flip_r in [false, true] {
+                let mut pts = Vec::with_capacity(cols * rows);
+                for r in 0..rows {
+                    for cc in 0..cols {
+                        let a = if flip_c { cols - 1 - cc } else { cc };
+                        let b = if flip_r { rows - 1 - r } else { r };
+                        pts.push(if transpose { g(b, a) } else { g(a, b) });
+                    }
+                }
+                let u = pts[1] - pts[0];
+                let v = pts[cols] - pts[0];
+                if u.x * v.y - u.y * v.x > 0.0 {
+                    options.push(pts);
+                }
+            }
+        }
+    }
+    validate_grid(&grid, ni, nj)?;
+    // Colour of the first cell: dark wins; then smallest x + y of the first corner.
+    let first_cell_dark = |pts: &[Point2<f64>]| {
+        let centre = |k0: usize| {
+            let q = [pts[k0], pts[k0 + 1], pts[k0 + cols], pts[k0 + cols + 1]];
+            let m = q.iter().fold(Vector2::zeros(), |a, p| a + p.coords) / 4.0;
+            img.sample(m.x, m.y)
+        };
+        centre(0) < centre(1)
+    };
+    let dark: Vec<&Vec<Point2<f64>>> = options.iter().filter(|o| first_cell_dark(o)).collect();
+    let pool: Vec<&Vec<Point2<f64>>> = if dark.is_empty() { options.iter().collect() } else { dark };
+    pool.into_iter()
+        .min_by(|a, b| (a[0].x + a[0].y).total_cmp(&(b[0].x + b[0].y)))
+        .cloned()
+        .ok_or_else(|| "no ordering".to_string())
+}
+
+/// Geometric validation of an `ni × nj` grid stored row by row (`ni` per row).
+fn validate_grid(grid: &[Point2<f64>], ni: usize, nj: usize) -> Result<(), String> {
+    if grid.len() != ni * nj || grid.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+        return Err("bad grid".into());
+    }
+    let g = |i: usize, j: usize| grid[j * ni + i];
+    // Cells: convex, all of the same orientation.
+    let mut sign = 0.0;
+    for j in 0..nj - 1 {
+        for i in 0..ni - 1 {
+            let q = [g(i, j), g(i + 1, j), g(i + 1, j + 1), g(i, j + 1)];
+            for k in 0..4 {
+                let (a, b, cc) = (q[k], q[(k + 1) % 4], q[(k + 2) % 4]);
+                let cross = (b - a).perp(&(cc - b));
+                if cross == 0.0 {
+                    return Err("degenerate cell".into());
+                }
+                if sign == 0.0 {
+                    sign = cross.signum();
+                } else if cross.signum() != sign {
+                    return Err(format!("cell ({i}, {j}) is not convex or flips orientation"));
+                }
+            }
+        }
+    }
+    // Smooth spacing along rows and columns.
+    let check_line = |pts: &[Point2<f64>]| -> Result<(), String> {
+        for k in 1..pts.len().saturating_sub(1) {
+            let (d0, d1) = (pts[k] - pts[k - 1], pts[k + 1] - pts[k]);
+            let (l0, l1) = (d0.norm(), d1.norm());
+            let ratio = l1 / l0.max(1e-12);
+            if !(0.6..=1.0 / 0.6).contains(&ratio) {
+                return Err(format!("irregular spacing ({l0:.1} then {l1:.1} px)"));
+            }
+            if d0.dot(&d1) < 0.9 * l0 * l1 {
+                return Err("grid line bends too sharply".into());
+            }
+        }
+        Ok(())
+    };
+    for j in 0..nj {
+        let row: Vec<Point2<f64>> = (0..ni).map(|i| g(i, j)).collect();
+        check_line(&row)?;
+    }
+    for i in 0..ni {
+        let col: Vec<Point2<f64>> = (0..nj).map(|j| g(i, j)).collect();
+        check_line(&col)?;
+    }
+    Ok(())
+}
+
+/// `cornerSubPix` on the ordered grid (module docs, step 7).
+fn refine(
+    image: &GrayImage,
+    corners: &mut [Point2<f64>],
+    spec: &ChessboardSpec,
+    config: &ChessboardConfig,
+) -> Result<(), CalibError> {
+    let half = match config.subpix_half_window {
+        Some(0) => return Ok(()),
+        Some(h) => h,
+        None => {
+            let mut min_spacing = f64::INFINITY;
+            for r in 0..spec.rows {
+                for cc in 0..spec.cols {
+                    let p = corners[r * spec.cols + cc];
+                    if cc + 1 < spec.cols {
+                        min_spacing = min_spacing.min((corners[r * spec.cols + cc + 1] - p).norm());
+                    }
+                    if r + 1 < spec.rows {
+                        min_spacing = min_spacing.min((corners[(r + 1) * spec.cols + cc] - p).norm());
+                    }
+                }
+            }
+            (((min_spacing - 1.0) / 2.0).floor().clamp(2.0, 11.0)) as u32
+        }
+    };
+    corner_sub_pix(image, corners, (half, half), None, config.subpix_criteria)
+        .map_err(|e| CalibError::InvalidParameter(format!("cornerSubPix: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Luma;
+
+    /// A synthetic board: square `s` px, inner corner (0, 0) at `origin`, rotated by `angle`,
+    /// anti-aliased by 4 × 4 supersampling.
+    fn board(cols: usize, rows: usize, s: f64, origin: (f64, f64), angle: f64) -> GrayImage {
+        let (ca, sa) = (angle.cos(), angle.sin());
+        GrayImage::from_fn(320, 240, |x, y| {
+            let mut acc = 0.0;
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let px = f64::from(x) + (f64::from(sx) + 0.5) / 4.0 - 0.5 - origin.0;
+                    let py = f64::from(y) + (f64::from(sy) + 0.5) / 4.0 - 0.5 - origin.1;
+                    let (u, v) = ((ca * px + sa * py) / s, (-sa * px + ca * py) / s);
+                    let inside = u > -1.0 && v > -1.0 && u < cols as f64 && v < rows as f64;
+                    let dark = inside && ((u.floor() as i64 + v.floor() as i64).rem_euclid(2) == 0);
+                    acc += if dark { 30.0 } else { 220.0 };
+                }
+            }
+            Luma([(acc / 16.0) as u8])
+        })
+    }
+
+    #[test]
+    fn finds_and_orders_a_rotated_board() {
+        let spec = ChessboardSpec::new(7, 4, 1.0).unwrap();
+        for (k, angle) in [0.1f64, 1.7, 3.3, -1.4].iter().enumerate() {
+            let (ca, sa) = (angle.cos(), angle.sin());
+            // Board centre (3, 1.5 squares from corner 0) at the image centre.
+            let o = (160.0 - (ca * 66.0 - sa * 33.0), 120.0 - (sa * 66.0 + ca * 33.0));
+            let img = board(7, 4, 22.0, o, *angle);
+            let corners = find_chessboard(&img, &spec, &ChessboardConfig::default()).unwrap();
+            assert_eq!(corners.len(), 28);
+            // Corner (c, r) is at origin + R (c s, r s); the first cell is dark by construction
+            // at corner (0, 0) of the board's own frame.
+            for (n, p) in corners.iter().enumerate() {
+                let (c, r) = ((n % 7) as f64 * 22.0, (n / 7) as f64 * 22.0);
+                let e = Point2::new(o.0 + ca * c - sa * r, o.1 + sa * c + ca * r);
+                assert!((p - e).norm() < 0.05, "angle #{k}: corner {n} at {p} expected {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn wrong_size_or_blank_is_not_found() {
+        let img = board(7, 4, 22.0, (160.0, 120.0), 0.2);
+        let spec = ChessboardSpec::new(6, 4, 1.0).unwrap();
+        assert!(matches!(find_chessboard(&img, &spec, &ChessboardConfig::default()), Err(CalibError::BoardNotFound(_))));
+        let blank = GrayImage::from_pixel(320, 240, Luma([128]));
+        let spec = ChessboardSpec::new(7, 4, 1.0).unwrap();
+        assert!(matches!(find_chessboard(&blank, &spec, &ChessboardConfig::default()), Err(CalibError::BoardNotFound(_))));
+    }
+}

@@ -1,0 +1,61 @@
+//! The chessboard detector on the 13 OpenCV sample photos (`left*.jpg`, 9 × 6 inner corners),
+//! compared with OpenCV's `findChessboardCorners` + `cornerSubPix` (recorded in
+//! `testdata/opencv/calib/left.json` by `tools/opencv_ref/calib.py`).
+//!
+//! The photos are read from `../shared/datasets/opencv-left/` relative to the workspace root;
+//! the test fails (it does not skip) when they are absent.
+
+use std::path::PathBuf;
+
+use microfid_calib::{
+    CalibrationOptions, ChessboardConfig, ChessboardSpec, ViewPoints, calibrate, find_chessboard,
+};
+use nalgebra::Point2;
+use serde_json::Value;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+#[test]
+fn photos_match_opencv_corners_and_calibration() {
+    let dir = root().join("../shared/datasets/opencv-left");
+    assert!(dir.is_dir(), "the OpenCV sample photos are required at {} (see shared/datasets/README.md)", dir.display());
+    let text = std::fs::read_to_string(root().join("testdata/opencv/calib/left.json")).unwrap();
+    let data: Value = serde_json::from_str(&text).unwrap();
+    let spec = ChessboardSpec::new(9, 6, 1.0).unwrap();
+    let config = ChessboardConfig::default();
+    let (mut ours_found, mut cv_found, mut worst) = (0, 0, 0.0f64);
+    let mut views = Vec::new();
+    for view in data["views"].as_array().unwrap() {
+        let name = view["image"].as_str().unwrap();
+        let img = image::open(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}")).to_luma8();
+        let ours = find_chessboard(&img, &spec, &config);
+        let cv = view["found"].as_bool().unwrap();
+        cv_found += usize::from(cv);
+        let Ok(corners) = ours else {
+            println!("{name}: not found by us ({:?}), OpenCV found = {cv}", ours.err());
+            continue;
+        };
+        ours_found += 1;
+        if cv {
+            let cv_pts: Vec<Point2<f64>> = view["corners"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| Point2::new(p[0].as_f64().unwrap(), p[1].as_f64().unwrap()))
+                .collect();
+            let d = corners.iter().zip(&cv_pts).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+            println!("{name}: max corner difference to OpenCV {d:.4} px");
+            worst = worst.max(d);
+        }
+        views.push(ViewPoints { object: spec.object_points(), image: corners });
+    }
+    println!("found: ours {ours_found}, OpenCV {cv_found}; worst corner difference {worst:.4} px");
+    assert!(ours_found >= cv_found, "found {ours_found} boards, OpenCV {cv_found}");
+    assert!(worst < 0.05, "corner difference {worst} px");
+    let r = calibrate(&views, (640, 480), &CalibrationOptions::default()).unwrap();
+    let cv_rms = data["results"]["default"]["rms"].as_f64().unwrap();
+    println!("rms ours {:.6} OpenCV {cv_rms:.6}", r.rms);
+    assert!(r.rms <= cv_rms + 1e-3, "rms {} vs OpenCV {cv_rms}", r.rms);
+}

@@ -1,0 +1,46 @@
+//! Reading frames from disk and showing progress: shared by every command that takes images.
+
+use std::io::IsTerminal;
+use std::path::Path;
+
+use anyhow::Context;
+use image::GrayImage;
+use indicatif::{ProgressBar, ProgressStyle};
+use microfid_threshold::{Gray16Scaling, to_gray};
+
+/// Reads an image file (any format the `image` crate reads here: PNG, JPEG, TIFF, PNM) and
+/// converts it to 8-bit gray. 16-bit frames are mapped with their own min..max range so that
+/// 12-bit data in 16-bit containers keep their precision in the 8-bit stages.
+pub fn load_gray(path: &Path) -> anyhow::Result<GrayImage> {
+    let img = image::ImageReader::open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?
+        .with_guessed_format()
+        .with_context(|| format!("cannot read {}", path.display()))?
+        .decode()
+        .with_context(|| format!("cannot decode {} as an image", path.display()))?;
+    if img.width() == 0 || img.height() == 0 {
+        anyhow::bail!(
+            "{} is empty ({} × {})",
+            path.display(),
+            img.width(),
+            img.height()
+        );
+    }
+    to_gray(&img, Gray16Scaling::MinMax)
+        .with_context(|| format!("cannot convert {} to gray", path.display()))
+}
+
+/// A progress bar on stderr, shown only when stderr is a terminal and there is enough work
+/// (more than a few items) for it to help; hidden otherwise.
+pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    if len < 4 || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(len);
+    let style = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta} left)")
+        .map(|s| s.progress_chars("=> "))
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar.set_message(what.to_string());
+    bar
+}

@@ -1,0 +1,325 @@
+//! Detection rate and corner accuracy on rendered markers, against the renderer's ground truth.
+//!
+//! ```sh
+//! cargo run --release -p microfid-detect --example accuracy            # full tables
+//! cargo run --release -p microfid-detect --example accuracy -- --quick # a fast look
+//! ```
+//!
+//! Prints the markdown tables of `docs/accuracy.md`. Every condition draws random IDs,
+//! in-plane rotations (0–360°), subpixel positions and (unless stated) tilts of 0–60°, with a
+//! fixed seed, so the numbers are reproducible.
+
+use microfid_codec::Polarity as CodecPolarity;
+use microfid_detect::{Detection, Detector, DetectorConfig};
+use microfid_synth::presets::{Clutter, ClutterKind, MultiMarker, SingleMarker};
+use microfid_synth::{Levels, MarkerTruth};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+
+/// One rendering condition.
+#[derive(Debug, Clone, Copy)]
+struct Condition {
+    side_px: f64,
+    tilt_max: f64,
+    blur: f64,
+    noise: f64,
+    low_contrast: bool,
+    polarity: CodecPolarity,
+}
+
+impl Condition {
+    fn nominal() -> Self {
+        Self {
+            side_px: 60.0,
+            tilt_max: 60.0,
+            blur: 1.0,
+            noise: 4.0,
+            low_contrast: false,
+            polarity: CodecPolarity::Bright,
+        }
+    }
+}
+
+/// What one condition measured.
+#[derive(Debug, Default)]
+struct Stats {
+    markers: usize,
+    found: usize,
+    wrong_id: usize,
+    corner_sq: Vec<f64>,
+    center_sq: Vec<f64>,
+}
+
+impl Stats {
+    fn merge(mut self, other: Stats) -> Stats {
+        self.markers += other.markers;
+        self.found += other.found;
+        self.wrong_id += other.wrong_id;
+        self.corner_sq.extend(other.corner_sq);
+        self.center_sq.extend(other.center_sq);
+        self
+    }
+
+    fn rms(v: &[f64]) -> f64 {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            (v.iter().sum::<f64>() / v.len() as f64).sqrt()
+        }
+    }
+
+    fn p99(v: &[f64]) -> f64 {
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        let mut e: Vec<f64> = v.iter().map(|s| s.sqrt()).collect();
+        e.sort_by(f64::total_cmp);
+        e[((e.len() as f64 * 0.99).ceil() as usize).clamp(1, e.len()) - 1]
+    }
+
+    fn row(&self, label: &str) -> String {
+        format!(
+            "| {label} | {} | {:.2} % | {} | {:.4} | {:.4} | {:.4} |",
+            self.markers,
+            100.0 * self.found as f64 / self.markers.max(1) as f64,
+            self.wrong_id,
+            Self::rms(&self.corner_sq),
+            Self::p99(&self.corner_sq),
+            Self::rms(&self.center_sq),
+        )
+    }
+}
+
+/// Matches detections to the truth (same ID, nearest centre within half a side).
+fn score(found: &[Detection], truths: &[&MarkerTruth], stats: &mut Stats) {
+    for t in truths {
+        stats.markers += 1;
+        let tc = t.center_point();
+        let side = (t.corner_points()[1] - t.corner_points()[0])
+            .norm()
+            .max(1.0);
+        let near: Vec<&Detection> = found
+            .iter()
+            .filter(|d| (d.center - tc).norm() < 0.5 * side)
+            .collect();
+        if let Some(d) = near.iter().find(|d| d.id == t.id) {
+            stats.found += 1;
+            let tp = t.corner_points();
+            for i in 0..4 {
+                stats.corner_sq.push((d.corners[i] - tp[i]).norm_squared());
+            }
+            stats.center_sq.push((d.center - tc).norm_squared());
+        }
+        stats.wrong_id += near.iter().filter(|d| d.id != t.id).count();
+    }
+}
+
+fn run_condition(c: Condition, n: usize, seed: u64) -> Stats {
+    (0..n)
+        .into_par_iter()
+        .map_init(
+            || Detector::new(DetectorConfig::default()).expect("default config is valid"),
+            |detector, k| {
+                let mut rng =
+                    StdRng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
+                let spec = SingleMarker {
+                    id: rng.random_range(0..=2047),
+                    side_px: c.side_px,
+                    tilt_deg: if c.tilt_max > 0.0 {
+                        rng.random_range(0.0..c.tilt_max)
+                    } else {
+                        0.0
+                    },
+                    rotation_deg: rng.random_range(0.0..360.0),
+                    offset_px: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
+                    blur: c.blur,
+                    noise: c.noise,
+                    seed: rng.random(),
+                    polarity: c.polarity,
+                    levels: if c.low_contrast {
+                        Levels::low_contrast()
+                    } else {
+                        Levels::default()
+                    },
+                    textured: false,
+                };
+                let mut stats = Stats::default();
+                let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
+                    return stats;
+                };
+                let found = detector.detect(&rendered.image.to_gray8());
+                let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
+                score(&found, &truths, &mut stats);
+                stats
+            },
+        )
+        .reduce(Stats::default, Stats::merge)
+}
+
+fn header(title: &str) {
+    println!("\n### {title}\n");
+    println!(
+        "| condition | markers | detected | wrong IDs | corner RMS (px) | corner p99 (px) | centre RMS (px) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let n = if quick { 60 } else { 400 };
+    let polarity_name = |p: CodecPolarity| {
+        if p == CodecPolarity::Bright {
+            "bright"
+        } else {
+            "dark"
+        }
+    };
+
+    header("Nominal: 60 px, tilt 0–60°, blur σ 1 px, noise σ 4");
+    for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+        let c = Condition {
+            polarity: p,
+            ..Condition::nominal()
+        };
+        println!(
+            "{}",
+            run_condition(c, n, 1).row(&format!("{} border", polarity_name(p)))
+        );
+    }
+
+    header("Marker size (tilt 0–60°, blur 1, noise 4)");
+    for side in [14.0, 20.0, 30.0, 60.0, 120.0] {
+        let c = Condition {
+            side_px: side,
+            ..Condition::nominal()
+        };
+        println!("{}", run_condition(c, n, 2).row(&format!("{side} px")));
+    }
+
+    header("Blur (60 px, tilt 0–60°, noise 4)");
+    for blur in [0.5, 1.0, 1.5, 2.0] {
+        let c = Condition {
+            blur,
+            ..Condition::nominal()
+        };
+        println!("{}", run_condition(c, n, 3).row(&format!("σ {blur} px")));
+    }
+
+    header("Noise (60 px, tilt 0–60°, blur 1)");
+    for noise in [0.0, 2.0, 4.0, 8.0] {
+        let c = Condition {
+            noise,
+            ..Condition::nominal()
+        };
+        println!("{}", run_condition(c, n, 4).row(&format!("σ {noise}")));
+    }
+
+    header("Tilt (60 px, blur 1, noise 4)");
+    for tilt in [0.0, 30.0, 45.0, 60.0] {
+        // Exactly this tilt: a range of width zero is not allowed, so draw from [t, t + 0.01).
+        let c = Condition {
+            tilt_max: tilt + 0.01,
+            ..Condition::nominal()
+        };
+        println!("{}", run_condition(c, n, 5).row(&format!("{tilt}°")));
+    }
+
+    header("Hardest detection condition: 14 px, tilt 0–60°, blur 1.5, noise 8, contrast 40");
+    for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+        let c = Condition {
+            side_px: 14.0,
+            blur: 1.5,
+            noise: 8.0,
+            low_contrast: true,
+            polarity: p,
+            ..Condition::nominal()
+        };
+        println!(
+            "{}",
+            run_condition(c, 2 * n, 6).row(&format!("{} border", polarity_name(p)))
+        );
+    }
+
+    // Wrong IDs over many markers: crowded frames of small, random markers.
+    let frames = if quick { 40 } else { 840 };
+    let id_stats = (0..frames)
+        .into_par_iter()
+        .map_init(
+            || Detector::new(DetectorConfig::default()).expect("default config is valid"),
+            |detector, k| {
+                let mut rng = StdRng::seed_from_u64(7_000 + k as u64);
+                let spec = MultiMarker {
+                    count: 12,
+                    ids: Some((0..12).map(|_| rng.random_range(0..=2047)).collect()),
+                    side_px: [16.0, 60.0],
+                    width: 800,
+                    height: 600,
+                    tilt_deg: rng.random_range(0.0..60.0),
+                    polarity: if k % 2 == 0 {
+                        CodecPolarity::Bright
+                    } else {
+                        CodecPolarity::Dark
+                    },
+                    blur: rng.random_range(0.5..1.5),
+                    noise: rng.random_range(0.0..8.0),
+                    textured: true,
+                    seed: rng.random(),
+                };
+                let mut stats = Stats::default();
+                let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
+                    return stats;
+                };
+                let found = detector.detect(&rendered.image.to_gray8());
+                let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
+                score(&found, &truths, &mut stats);
+                // Detections near no marker at all are wrong IDs too.
+                stats.wrong_id += found
+                    .iter()
+                    .filter(|d| {
+                        truths
+                            .iter()
+                            .all(|t| (t.center_point() - d.center).norm() > 0.5 * d.side_px())
+                    })
+                    .count();
+                stats
+            },
+        )
+        .reduce(Stats::default, Stats::merge);
+    header(
+        "Crowded frames: 12 markers of 16–60 px, tilt 0–60°, blur 0.5–1.5, noise 0–8, textured, 800 × 600",
+    );
+    println!("{}", id_stats.row(&format!("{frames} frames")));
+
+    // False positives on marker-free clutter.
+    let clutter_frames = if quick { 60 } else { 1000 };
+    let fp: usize = (0..clutter_frames)
+        .into_par_iter()
+        .map_init(
+            || Detector::new(DetectorConfig::default()).expect("default config is valid"),
+            |detector, k| {
+                let kind = [
+                    ClutterKind::Rectangles,
+                    ClutterKind::Grid,
+                    ClutterKind::Noise,
+                    ClutterKind::Mixed,
+                ][k % 4];
+                let spec = Clutter {
+                    kind,
+                    seed: 90_000 + k as u64,
+                    noise: 4.0,
+                    ..Clutter::default()
+                };
+                spec.scene()
+                    .and_then(|s| s.render())
+                    .map(|r| detector.detect(&r.image.to_gray8()).len())
+                    .unwrap_or(0)
+            },
+        )
+        .sum();
+    println!("\n### False positives on marker-free frames\n");
+    println!(
+        "{fp} detections in {clutter_frames} clutter frames (rectangles, grids, texture, mixed; 640 × 480, noise 4): {:.2} per 1000 frames",
+        1000.0 * fp as f64 / clutter_frames as f64
+    );
+}

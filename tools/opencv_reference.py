@@ -1,0 +1,36 @@
+#!/usr/bin/env python3
+"""Regenerate every OpenCV reference output under testdata/opencv/.
+
+Run by hand, never by CI or tests (they read the committed outputs):
+
+    python3 -m venv .venv-opencv
+    .venv-opencv/bin/pip install -r tools/requirements.txt
+    .venv-opencv/bin/python tools/opencv_reference.py            # every stage
+    .venv-opencv/bin/python tools/opencv_reference.py threshold  # one stage
+
+Each stage's script lives in tools/opencv_ref/<stage>.py, reads its inputs from testdata/
+(and the real photos from ../shared/datasets/), and writes JSON/PNG outputs with the OpenCV
+version recorded to testdata/opencv/<stage>/. See docs/opencv-parity.md.
+"""
+
+import pathlib
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+STAGES = ["threshold", "contour", "subpix", "pose", "calib"]
+
+
+def main(argv):
+    wanted = argv[1:] or STAGES
+    unknown = [s for s in wanted if s not in STAGES]
+    if unknown:
+        sys.exit(f"unknown stage(s) {unknown}; choose from {STAGES}")
+    for stage in wanted:
+        script = ROOT / "tools" / "opencv_ref" / f"{stage}.py"
+        print(f"== {stage}: {script.relative_to(ROOT)}", flush=True)
+        subprocess.run([sys.executable, str(script)], cwd=ROOT, check=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv)
