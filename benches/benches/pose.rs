@@ -1,12 +1,14 @@
 //! Pose benchmarks: 4-point homography, single-marker IPPE + refinement, 48-point board PnP.
+//!
+//! Run: `cargo bench -p microfid-benches --bench pose -- --warm-up-time 1 --measurement-time 3`
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use microfid_camera::frame::{Board, Camera, Marker};
+use microfid_camera::nalgebra::{Point2, Point3, Vector2, Vector3};
 use microfid_camera::{CameraModel, Distortion, Pose};
 use microfid_pose::{homography_dlt, solve_planar_pnp, solve_square_marker, square_marker_points};
-use nalgebra::{Point2, Point3, Vector3};
 
 fn camera() -> CameraModel {
     CameraModel {
@@ -48,7 +50,7 @@ fn bench_pose(c: &mut Criterion) {
         .expect("in front");
     let noise = [0.03, -0.02, 0.01, 0.04, -0.03, 0.02, 0.0, -0.01];
     let corners: [Point2<f64>; 4] =
-        std::array::from_fn(|i| clean[i] + nalgebra::Vector2::new(noise[2 * i], noise[2 * i + 1]));
+        std::array::from_fn(|i| clean[i] + Vector2::new(noise[2 * i], noise[2 * i + 1]));
     c.bench_function("IPPE + LM refinement, one marker", |b| {
         b.iter(|| solve_square_marker(black_box(&cam), 1.0, black_box(&corners)))
     });
@@ -65,7 +67,7 @@ fn bench_pose(c: &mut Criterion) {
         .expect("in front")
         .iter()
         .enumerate()
-        .map(|(i, p)| p + nalgebra::Vector2::new(noise[i % 8], noise[(i + 3) % 8]))
+        .map(|(i, p)| p + Vector2::new(noise[i % 8], noise[(i + 3) % 8]))
         .collect();
     c.bench_function("board PnP 48 points (IPPE + LM)", |b| {
         b.iter(|| solve_planar_pnp::<Board>(black_box(&cam), black_box(&object), black_box(&image)))

@@ -15,6 +15,11 @@ Writes binary test images (8-bit PNG, 0 = background, 255 = foreground) to
 * ``approx``: ``cv2.approxPolyDP`` applied to every contour of (LIST, NONE), closed and open,
   for fixed epsilons and for ``0.02 * cv2.arcLength(c, True)``; each entry records the epsilon
   actually used so the Rust test does not depend on the arc length being bit-identical.
+* ``digest`` (large images only, instead of ``find``/``approx``): per mode and method the number
+  of contours, the number of points and an FNV-1a 64-bit hash of the sequence of 32-bit values
+  ``n, (len, x0, y0, ..., next, prev, child, parent) for each contour`` (each value as four
+  little-endian bytes), which keeps the committed files small for frames with thousands of
+  contours.
 * ``perimeter``: ``cv2.arcLength(c, True)`` and ``cv2.contourArea(c, oriented=True)`` of every
   (LIST, NONE) contour, for the helper functions.
 
@@ -24,6 +29,7 @@ it never needs Python or OpenCV.
 
 import json
 import os
+import sys
 
 import cv2
 import numpy as np
@@ -197,6 +203,51 @@ def reference(name, img):
     print(f"{name}: {img.shape[1]}x{img.shape[0]}, {n} contours, {os.path.getsize(path)} bytes")
 
 
+FNV_OFFSET = 0xCBF29CE484222325
+FNV_PRIME = 0x100000001B3
+
+
+def fnv1a(values):
+    h = FNV_OFFSET
+    for v in values:
+        for b in int(v & 0xFFFFFFFF).to_bytes(4, "little"):
+            h = ((h ^ b) * FNV_PRIME) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def digest_reference(name, img):
+    cv2.imwrite(os.path.join(IMG_DIR, name + ".png"), img)
+    out = {
+        "opencv_version": cv2.__version__,
+        "image": f"testdata/contour/{name}.png",
+        "width": int(img.shape[1]),
+        "height": int(img.shape[0]),
+        "digest": [],
+    }
+    for mname, mode in MODES.items():
+        for aname, method in METHODS.items():
+            contours, hierarchy = cv2.findContours(img.copy(), mode, method)
+            h = [] if hierarchy is None else hierarchy.reshape(-1, 4).tolist()
+            values = [len(contours)]
+            for c, row in zip(contours, h):
+                values.append(len(c))
+                values.extend(flat(c))
+                values.extend(row)
+            out["digest"].append(
+                {
+                    "mode": mname,
+                    "method": aname,
+                    "contours": len(contours),
+                    "points": int(sum(len(c) for c in contours)),
+                    "fnv1a": f"{fnv1a(values):016x}",
+                }
+            )
+    path = os.path.join(OUT_DIR, name + ".digest.json")
+    with open(path, "w") as f:
+        json.dump(out, f, indent=1)
+    print(f"{name}: {img.shape[1]}x{img.shape[0]}, digest, {out['digest'][1]['contours']} contours")
+
+
 def main():
     os.makedirs(IMG_DIR, exist_ok=True)
     os.makedirs(OUT_DIR, exist_ok=True)
@@ -210,6 +261,17 @@ def main():
     imgs["photo_fine"] = photo("left02.jpg", 5, 2, 0, 0)
     for name, img in imgs.items():
         reference(name, img)
+    # Large frames: digests only. The synthetic frame is the 640 x 480 frame of
+    # benches/benches/contour.rs (generator shared with contour_timing.py).
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from contour_timing import synthetic_frame
+
+    digest_reference("synthetic_640x480", synthetic_frame(640, 480, 640))
+    full = cv2.adaptiveThreshold(
+        cv2.imread("/work/shared/datasets/opencv-left/left03.jpg", cv2.IMREAD_GRAYSCALE),
+        255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, 7, 3,
+    )
+    digest_reference("photo_full", full)
 
 
 if __name__ == "__main__":

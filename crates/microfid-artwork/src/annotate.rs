@@ -12,9 +12,9 @@ use crate::ArtworkError;
 /// Drawing units per cell.
 const S: f64 = 60.0;
 /// Left and right margins.
-const ML: f64 = 90.0;
+const ML: f64 = 110.0;
 /// Top margin.
-const MT: f64 = 80.0;
+const MT: f64 = 120.0;
 /// Bottom margin.
 const MB: f64 = 120.0;
 
@@ -132,7 +132,7 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
     // Axes from the origin: X green, Y red (as in the paper's Fig. 2), drawn along the edges.
     let (ox, oy) = at(0.0, 0.0);
     let (xe, _) = at(6.9, 0.0);
-    let (_, ye) = at(0.0, 6.9);
+    let (_, ye) = at(0.0, 6.65);
     let _ = writeln!(
         o,
         r##"  <line x1="{ox}" y1="{oy}" x2="{xe}" y2="{oy}" stroke="#1a9a1a" stroke-width="4"/>
@@ -158,8 +158,8 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
         ye,
         ox + 7.0,
         ye,
-        ox - 6.0,
-        ye - 18.0
+        ox + 10.0,
+        ye - 2.0
     );
     let _ = writeln!(
         o,
@@ -189,17 +189,17 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
     }
     let _ = writeln!(
         o,
-        r#"  <text x="{}" y="{}" font-size="13" text-anchor="middle">corners in order 0, 1, 2, 3: counter-clockwise seen face-on; Z = X × Y points out of the page</text>"#,
+        r#"  <text x="{}" y="{}" font-size="13" text-anchor="middle">corners 0, 1, 2, 3: counter-clockwise seen face-on; Z = X × Y points out of the page</text>"#,
         w / 2.0,
         h - 40.0
     );
     let polarity_text = match polarity {
-        Polarity::Bright => "bright border (gold) on a dark ground",
-        Polarity::Dark => "dark border on a bright ground",
+        Polarity::Bright => "here a bright border on a dark ground",
+        Polarity::Dark => "here a dark border on a bright ground",
     };
     let _ = writeln!(
         o,
-        r#"  <text x="{}" y="{}" font-size="13" text-anchor="middle">S = border colour ({polarity_text}); the number of D cells is even</text>"#,
+        r#"  <text x="{}" y="{}" font-size="13" text-anchor="middle">S = border colour ({polarity_text}); an even number of D cells</text>"#,
         w / 2.0,
         h - 20.0
     );

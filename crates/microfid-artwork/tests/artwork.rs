@@ -382,7 +382,7 @@ fn polygon_counts_stay_small() {
         let n = BrightMap::new(&l).unwrap().simple_polygon_indices().len();
         worst = worst.max(n);
     }
-    assert!(worst <= 12, "worst marker needs {worst} polygons");
+    assert!(worst <= 5, "worst marker needs {worst} polygons");
     let ids: Vec<u16> = (0..12).collect();
     let l = Layout::sheet(&ids, 4, None, &style(Polarity::Dark, 1)).unwrap();
     let map = BrightMap::new(&l).unwrap();

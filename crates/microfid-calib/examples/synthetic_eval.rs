@@ -9,8 +9,11 @@
 
 use std::path::PathBuf;
 
-use microfid_calib::{CalibrationOptions, ChessboardConfig, ChessboardSpec, ViewPoints, calibrate, find_chessboard};
-use microfid_synth::{ChessboardViews, Object};
+use microfid_calib::{
+    CalibrationOptions, ChessboardConfig, ChessboardSpec, ViewPoints, calibrate, find_chessboard,
+};
+use microfid_synth::Object;
+use microfid_synth::presets::ChessboardViews;
 use nalgebra::Point2;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -20,7 +23,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let noise: f64 = args.get(3).map_or(Ok(2.0), |s| s.parse())?;
     let seed: u64 = args.get(4).map_or(Ok(7), |s| s.parse())?;
     std::fs::create_dir_all(&dir)?;
-    let preset = ChessboardViews { count, noise, seed, ..Default::default() };
+    let preset = ChessboardViews {
+        count,
+        noise,
+        seed,
+        ..Default::default()
+    };
     let truth_cam = preset.camera.model;
     let scenes = preset.scenes()?;
     let spec = ChessboardSpec::new(preset.cols as usize, preset.rows as usize, preset.square)?;
@@ -43,12 +51,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         match find_chessboard(&img, &spec, &config) {
             Ok(corners) => {
                 for p in &corners {
-                    let d = truth.iter().map(|t| (t - p).norm()).fold(f64::INFINITY, f64::min);
+                    let d = truth
+                        .iter()
+                        .map(|t| (t - p).norm())
+                        .fold(f64::INFINITY, f64::min);
                     worst = worst.max(d);
                     sum_sq += d * d;
                     n += 1;
                 }
-                views.push(ViewPoints { object: spec.object_points(), image: corners });
+                views.push(ViewPoints {
+                    object: spec.object_points(),
+                    image: corners,
+                });
             }
             Err(e) => println!("{name}: not found: {e}"),
         }
@@ -63,12 +77,41 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "views": truth_json,
         }))?,
     )?;
-    println!("found {} of {} views; corner error vs truth: rms {:.4} px, max {:.4} px", views.len(), scenes.len(), (sum_sq / n.max(1) as f64).sqrt(), worst);
-    let r = calibrate(&views, (preset.camera.width, preset.camera.height), &CalibrationOptions::default())?;
+    println!(
+        "found {} of {} views; corner error vs truth: rms {:.4} px, max {:.4} px",
+        views.len(),
+        scenes.len(),
+        (sum_sq / n.max(1) as f64).sqrt(),
+        worst
+    );
+    let r = calibrate(
+        &views,
+        (preset.camera.width, preset.camera.height),
+        &CalibrationOptions::default(),
+    )?;
     let (t, e) = (truth_cam.intrinsics, r.camera.intrinsics);
-    println!("rms {:.4} px, {} iterations ({:?})", r.rms, r.iterations, r.stop_reason);
-    println!("fx {:.3} (truth {:.3}, {:+.3} %)  fy {:.3} (truth {:.3}, {:+.3} %)", e.fx, t.fx, 100.0 * (e.fx / t.fx - 1.0), e.fy, t.fy, 100.0 * (e.fy / t.fy - 1.0));
-    println!("cx {:.3} (truth {:.3}, {:+.3} px)  cy {:.3} (truth {:.3}, {:+.3} px)", e.cx, t.cx, e.cx - t.cx, e.cy, t.cy, e.cy - t.cy);
+    println!(
+        "rms {:.4} px, {} iterations ({:?})",
+        r.rms, r.iterations, r.stop_reason
+    );
+    println!(
+        "fx {:.3} (truth {:.3}, {:+.3} %)  fy {:.3} (truth {:.3}, {:+.3} %)",
+        e.fx,
+        t.fx,
+        100.0 * (e.fx / t.fx - 1.0),
+        e.fy,
+        t.fy,
+        100.0 * (e.fy / t.fy - 1.0)
+    );
+    println!(
+        "cx {:.3} (truth {:.3}, {:+.3} px)  cy {:.3} (truth {:.3}, {:+.3} px)",
+        e.cx,
+        t.cx,
+        e.cx - t.cx,
+        e.cy,
+        t.cy,
+        e.cy - t.cy
+    );
     let (td, ed) = (truth_cam.dist_coeffs(), r.camera.dist_coeffs());
     println!("dist {ed:.5?} truth {td:.5?}");
     println!("k1 error {:+.5}", ed[0] - td[0]);

@@ -62,7 +62,9 @@ impl ChessboardSpec {
             )));
         }
         if !(square.is_finite() && square > 0.0) {
-            return Err(CalibError::InvalidParameter(format!("square size {square}")));
+            return Err(CalibError::InvalidParameter(format!(
+                "square size {square}"
+            )));
         }
         Ok(Self { cols, rows, square })
     }
@@ -112,11 +114,16 @@ pub fn find_chessboard(
     config: &ChessboardConfig,
 ) -> Result<Vec<Point2<f64>>, CalibError> {
     if config.scales.is_empty() || config.scales.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-        return Err(CalibError::InvalidParameter(format!("scales {:?}", config.scales)));
+        return Err(CalibError::InvalidParameter(format!(
+            "scales {:?}",
+            config.scales
+        )));
     }
     let (w, h) = image.dimensions();
     if w < 8 || h < 8 {
-        return Err(CalibError::BoardNotFound(format!("image too small ({w} x {h})")));
+        return Err(CalibError::BoardNotFound(format!(
+            "image too small ({w} x {h})"
+        )));
     }
     let base = FloatImage::from_gray(image).blurred(0.7);
     let mut last = String::from("no corner candidates");
@@ -129,7 +136,12 @@ pub fn find_chessboard(
                     .map_err(|e| CalibError::BoardNotFound(format!("after refinement: {e}")))?;
                 return Ok(corners);
             }
-            Err(e) => last = format!("σ = {sigma}: {e}"),
+            Err(e) => {
+                if std::env::var_os("MICROFID_CB_DEBUG").is_some() {
+                    eprintln!("σ = {sigma}: {e}");
+                }
+                last = format!("σ = {sigma}: {e}");
+            }
         }
     }
     Err(CalibError::BoardNotFound(last))
@@ -146,7 +158,11 @@ struct FloatImage {
 impl FloatImage {
     fn from_gray(g: &GrayImage) -> Self {
         let (w, h) = (g.width() as usize, g.height() as usize);
-        Self { w, h, data: g.as_raw().iter().map(|&v| f32::from(v)).collect() }
+        Self {
+            w,
+            h,
+            data: g.as_raw().iter().map(|&v| f32::from(v)).collect(),
+        }
     }
 
     #[inline]
@@ -157,7 +173,9 @@ impl FloatImage {
     /// Separable Gaussian blur with replicated borders.
     fn blurred(&self, sigma: f64) -> Self {
         let r = (3.0 * sigma).ceil().max(1.0) as isize;
-        let kernel: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+        let kernel: Vec<f32> = (-r..=r)
+            .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32)
+            .collect();
         let sum: f32 = kernel.iter().sum();
         let kernel: Vec<f32> = kernel.iter().map(|k| k / sum).collect();
         let (w, h) = (self.w as isize, self.h as isize);
@@ -183,7 +201,11 @@ impl FloatImage {
                 out[(y * w + x) as usize] = acc;
             }
         }
-        Self { w: self.w, h: self.h, data: out }
+        Self {
+            w: self.w,
+            h: self.h,
+            data: out,
+        }
     }
 
     /// Bilinear sample (clamped to the image).
@@ -220,17 +242,41 @@ fn detect_at_scale(
     let radius = (3.0 * sigma + 2.0).max(4.0);
     let mut cands: Vec<Candidate> = peaks
         .iter()
-        .filter_map(|&(p, resp)| circle_test(base, p, radius, config.min_contrast).map(|(dirs, contrast)| {
-            Candidate { p, dirs, contrast, response: resp }
-        }))
+        .filter_map(|&(p, resp)| {
+            circle_test(base, p, radius, config.min_contrast).map(|(dirs, contrast)| Candidate {
+                p,
+                dirs,
+                contrast,
+                response: resp,
+            })
+        })
         .collect();
     let needed = spec.cols * spec.rows;
     if cands.len() < needed {
-        return Err(format!("{} corner candidates, {needed} needed", cands.len()));
+        return Err(format!(
+            "{} corner candidates, {needed} needed",
+            cands.len()
+        ));
     }
     cands.sort_by(|a, b| b.response.total_cmp(&a.response));
+    // One candidate per corner: drop weaker candidates within `radius` of a stronger one.
+    let mut kept: Vec<Candidate> = Vec::with_capacity(cands.len());
+    for c in cands {
+        if kept.iter().all(|k| (k.p - c.p).norm() >= radius) {
+            kept.push(c);
+        }
+    }
+    let mut cands = kept;
     cands.truncate(needed * 8 + 200);
     let links = link_neighbours(base, &cands, 2.0 * radius);
+    if std::env::var_os("MICROFID_CB_DEBUG").is_some() {
+        let nl: usize = links.iter().map(|l| l.iter().flatten().count()).sum();
+        eprintln!(
+            "σ = {sigma}: {} peaks, {} candidates, {nl} links",
+            peaks.len(),
+            cands.len()
+        );
+    }
     let mut tried = vec![false; cands.len()];
     let mut last = String::from("no grid");
     // Seeds: strongest corners first, each connected component tried once.
@@ -245,10 +291,18 @@ fn detect_at_scale(
                 }
                 match extract_board(&cands, &labelled, spec, base) {
                     Ok(corners) => return Ok(corners),
-                    Err(e) => last = e,
+                    Err(e) => {
+                        if std::env::var_os("MICROFID_CB_DEBUG").is_some() && labelled.len() > 10 {
+                            eprintln!("  seed {seed}: {e}");
+                        }
+                        last = e;
+                    }
                 }
             }
             Err(e) => {
+                if std::env::var_os("MICROFID_CB_DEBUG").is_some() {
+                    eprintln!("  seed {seed}: {e}");
+                }
                 tried[seed] = true;
                 last = e;
             }
@@ -267,7 +321,9 @@ fn saddle_peaks(img: &FloatImage, sigma: f64) -> Vec<(Point2<f64>, f64)> {
             let c = img.at(x, y);
             let ixx = img.at(x + 1, y) - 2.0 * c + img.at(x - 1, y);
             let iyy = img.at(x, y + 1) - 2.0 * c + img.at(x, y - 1);
-            let ixy = 0.25 * (img.at(x + 1, y + 1) - img.at(x - 1, y + 1) - img.at(x + 1, y - 1) + img.at(x - 1, y - 1));
+            let ixy = 0.25
+                * (img.at(x + 1, y + 1) - img.at(x - 1, y + 1) - img.at(x + 1, y - 1)
+                    + img.at(x - 1, y - 1));
             resp[y * w + x] = (ixy * ixy - ixx * iyy).max(0.0) * norm * norm;
         }
     }
@@ -303,13 +359,24 @@ fn saddle_peaks(img: &FloatImage, sigma: f64) -> Vec<(Point2<f64>, f64)> {
 }
 
 /// The circle test of the module docs: `(edge directions, contrast)` or `None`.
-fn circle_test(img: &FloatImage, p: Point2<f64>, radius: f64, min_contrast: f64) -> Option<([Vector2<f64>; 2], f64)> {
+fn circle_test(
+    img: &FloatImage,
+    p: Point2<f64>,
+    radius: f64,
+    min_contrast: f64,
+) -> Option<([Vector2<f64>; 2], f64)> {
     const N: usize = 48;
-    if p.x < radius || p.y < radius || p.x > (img.w - 1) as f64 - radius || p.y > (img.h - 1) as f64 - radius {
+    if p.x < radius
+        || p.y < radius
+        || p.x > (img.w - 1) as f64 - radius
+        || p.y > (img.h - 1) as f64 - radius
+    {
         return None;
     }
     let angle = |k: usize| k as f64 * std::f64::consts::TAU / N as f64;
-    let vals: Vec<f64> = (0..N).map(|k| img.sample(p.x + radius * angle(k).cos(), p.y + radius * angle(k).sin())).collect();
+    let vals: Vec<f64> = (0..N)
+        .map(|k| img.sample(p.x + radius * angle(k).cos(), p.y + radius * angle(k).sin()))
+        .collect();
     let mut sorted = vals.clone();
     sorted.sort_by(f64::total_cmp);
     let mid = 0.5 * (sorted[N / 4] + sorted[3 * N / 4]);
@@ -320,7 +387,11 @@ fn circle_test(img: &FloatImage, p: Point2<f64>, radius: f64, min_contrast: f64)
         let k1 = (k + 1) % N;
         if sign[k] != sign[k1] {
             let (a, b) = (vals[k] - mid, vals[k1] - mid);
-            let t = if (a - b).abs() > 1e-12 { a / (a - b) } else { 0.5 };
+            let t = if (a - b).abs() > 1e-12 {
+                a / (a - b)
+            } else {
+                0.5
+            };
             trans.push(k as f64 + t);
         }
     }
@@ -382,7 +453,7 @@ fn link_neighbours(img: &FloatImage, c: &[Candidate], min_dist: f64) -> Vec<[Opt
             }
             let d = c[j].p - c[i].p;
             let dist = d.norm();
-            if dist < min_dist.min(6.0).max(3.0) {
+            if dist < min_dist.clamp(3.0, 6.0) {
                 continue;
             }
             let u = d / dist;
@@ -402,7 +473,9 @@ fn link_neighbours(img: &FloatImage, c: &[Candidate], min_dist: f64) -> Vec<[Opt
     let mut links = vec![[None; 4]; n];
     for i in 0..n {
         for k in 0..4 {
-            let Some((j, dist)) = best[i][k] else { continue };
+            let Some((j, dist)) = best[i][k] else {
+                continue;
+            };
             let back = best[j].iter().any(|s| s.is_some_and(|(b, _)| b == i));
             if !back {
                 continue;
@@ -421,8 +494,15 @@ fn link_neighbours(img: &FloatImage, c: &[Candidate], min_dist: f64) -> Vec<[Opt
     links
 }
 
+/// Candidate indices with their grid coordinates `(i, j)`.
+type Labelled = Vec<(usize, (i64, i64))>;
+
 /// Breadth-first labelling from `seed`: `(candidate index, (i, j))` for every reached corner.
-fn grow_grid(c: &[Candidate], links: &[[Option<usize>; 4]], seed: usize) -> Result<Vec<(usize, (i64, i64))>, String> {
+fn grow_grid(
+    c: &[Candidate],
+    links: &[[Option<usize>; 4]],
+    seed: usize,
+) -> Result<Labelled, String> {
     use std::collections::{HashMap, VecDeque};
     let mut coord: HashMap<usize, (i64, i64)> = HashMap::new();
     let mut at: HashMap<(i64, i64), usize> = HashMap::new();
@@ -446,18 +526,19 @@ fn grow_grid(c: &[Candidate], links: &[[Option<usize>; 4]], seed: usize) -> Resu
             let target = (ci + step.0, cj + step.1);
             // The neighbour's axes, matched to ours by direction.
             let (e0, e1) = (c[j].dirs[0], c[j].dirs[1]);
-            let (na, nb) = if e0.dot(&a).abs() >= e1.dot(&a).abs() { (e0, e1) } else { (e1, e0) };
+            let (na, nb) = if e0.dot(&a).abs() >= e1.dot(&a).abs() {
+                (e0, e1)
+            } else {
+                (e1, e0)
+            };
             let na = if na.dot(&a) < 0.0 { -na } else { na };
             let nb = if nb.dot(&b) < 0.0 { -nb } else { nb };
+            // Contradicting links are ignored; the grid checks reject what they could spoil.
             match coord.get(&j) {
-                Some(&existing) => {
-                    if existing != target {
-                        return Err("inconsistent grid links".into());
-                    }
-                }
+                Some(_) => {}
                 None => {
                     if at.contains_key(&target) {
-                        return Err("two corners at one grid position".into());
+                        continue;
                     }
                     coord.insert(j, target);
                     at.insert(target, j);
@@ -477,17 +558,78 @@ fn extract_board(
     spec: &ChessboardSpec,
     img: &FloatImage,
 ) -> Result<Vec<Point2<f64>>, String> {
-    let (imin, imax) = labelled.iter().fold((i64::MAX, i64::MIN), |a, (_, (i, _))| (a.0.min(*i), a.1.max(*i)));
-    let (jmin, jmax) = labelled.iter().fold((i64::MAX, i64::MIN), |a, (_, (_, j))| (a.0.min(*j), a.1.max(*j)));
-    let (ni, nj) = ((imax - imin + 1) as usize, (jmax - jmin + 1) as usize);
+    let (imin, imax) = labelled
+        .iter()
+        .fold((i64::MAX, i64::MIN), |a, (_, (i, _))| {
+            (a.0.min(*i), a.1.max(*i))
+        });
+    let (jmin, jmax) = labelled
+        .iter()
+        .fold((i64::MAX, i64::MIN), |a, (_, (_, j))| {
+            (a.0.min(*j), a.1.max(*j))
+        });
     let (cols, rows) = (spec.cols, spec.rows);
-    if !((ni == cols && nj == rows) || (ni == rows && nj == cols)) || labelled.len() != cols * rows {
-        return Err(format!("grid of {} corners spanning {ni} x {nj}, expected {cols} x {rows}", labelled.len()));
+    let span = ((imax - imin + 1) as usize, (jmax - jmin + 1) as usize);
+    if labelled.len() < (cols * rows * 9) / 10 {
+        return Err(format!(
+            "grid of {} corners spanning {} x {}, expected {cols} x {rows}",
+            labelled.len(),
+            span.0,
+            span.1
+        ));
     }
-    let mut grid = vec![Point2::origin(); ni * nj];
+    let mut map = std::collections::HashMap::new();
     for &(idx, (i, j)) in labelled {
-        grid[(j - jmin) as usize * ni + (i - imin) as usize] = c[idx].p;
+        map.insert((i, j), c[idx].p);
     }
+    // Every placement of a cols x rows (or rows x cols) window over the labelled corners with
+    // at most 10 % of its corners missing; exactly one must be best.
+    let mut best: Option<(usize, i64, i64, usize, usize)> = None;
+    let mut ties = 0;
+    for (ni, nj) in [(cols, rows), (rows, cols)] {
+        if ni as i64 > imax - imin + 1 || nj as i64 > jmax - jmin + 1 {
+            continue;
+        }
+        for i0 in imin..=imax - ni as i64 + 1 {
+            for j0 in jmin..=jmax - nj as i64 + 1 {
+                let present = (0..nj as i64)
+                    .flat_map(|dj| (0..ni as i64).map(move |di| (i0 + di, j0 + dj)))
+                    .filter(|k| map.contains_key(k))
+                    .count();
+                if present * 10 < ni * nj * 9 {
+                    continue;
+                }
+                match best {
+                    Some((bp, ..)) if bp > present => {}
+                    Some((bp, ..)) if bp == present => ties += 1,
+                    _ => {
+                        best = Some((present, i0, j0, ni, nj));
+                        ties = 0;
+                    }
+                }
+            }
+        }
+    }
+    let Some((_, i0, j0, ni, nj)) = best else {
+        return Err(format!(
+            "grid of {} corners spanning {} x {}, expected {cols} x {rows}",
+            labelled.len(),
+            span.0,
+            span.1
+        ));
+    };
+    if ties > 0 {
+        return Err("ambiguous grid (more corners than the board has)".into());
+    }
+    let mut grid: Vec<Option<Point2<f64>>> = (0..nj as i64)
+        .flat_map(|dj| (0..ni as i64).map(move |di| (i0 + di, j0 + dj)))
+        .map(|k| map.get(&k).copied())
+        .collect();
+    fill_gaps(&mut grid, ni, nj)?;
+    let grid: Vec<Point2<f64>> = grid
+        .into_iter()
+        .map(|p| p.unwrap_or_else(Point2::origin))
+        .collect();
     let g = |i: usize, j: usize| grid[j * ni + i];
     // Candidate orderings: (transpose, flip rows, flip cols) giving cols per row.
     let mut options: Vec<Vec<Point2<f64>>> = Vec::new();
@@ -525,11 +667,58 @@ fn extract_board(
         centre(0) < centre(1)
     };
     let dark: Vec<&Vec<Point2<f64>>> = options.iter().filter(|o| first_cell_dark(o)).collect();
-    let pool: Vec<&Vec<Point2<f64>>> = if dark.is_empty() { options.iter().collect() } else { dark };
+    let pool: Vec<&Vec<Point2<f64>>> = if dark.is_empty() {
+        options.iter().collect()
+    } else {
+        dark
+    };
     pool.into_iter()
         .min_by(|a, b| (a[0].x + a[0].y).total_cmp(&(b[0].x + b[0].y)))
         .cloned()
         .ok_or_else(|| "no ordering".to_string())
+}
+
+/// Predicts missing grid corners from their neighbours (linear extrapolation along rows and
+/// columns, averaged); `cornerSubPix` and the grid checks then decide.
+fn fill_gaps(grid: &mut [Option<Point2<f64>>], ni: usize, nj: usize) -> Result<(), String> {
+    for _ in 0..3 {
+        let mut missing = false;
+        let snapshot = grid.to_vec();
+        let at = |i: i64, j: i64| -> Option<Point2<f64>> {
+            if i < 0 || j < 0 || i >= ni as i64 || j >= nj as i64 {
+                None
+            } else {
+                snapshot[j as usize * ni + i as usize]
+            }
+        };
+        for j in 0..nj as i64 {
+            for i in 0..ni as i64 {
+                if at(i, j).is_some() {
+                    continue;
+                }
+                let mut preds = Vec::new();
+                for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                    if let (Some(a), Some(b)) = (at(i + di, j + dj), at(i + 2 * di, j + 2 * dj)) {
+                        preds.push(a + (a - b));
+                    }
+                    if let (Some(a), Some(b)) = (at(i + di, j + dj), at(i - di, j - dj)) {
+                        preds.push(Point2::from((a.coords + b.coords) * 0.5));
+                    }
+                }
+                if preds.is_empty() {
+                    missing = true;
+                    continue;
+                }
+                let m = preds.iter().fold(Vector2::zeros(), |acc, p| acc + p.coords)
+                    / preds.len() as f64;
+                grid[j as usize * ni + i as usize] = Some(Point2::from(m));
+            }
+        }
+        if !missing {
+            return Ok(());
+        }
+    }
+    Err("cannot fill the missing corners".into())
 }
 
 /// Geometric validation of an `ni × nj` grid stored row by row (`ni` per row).
@@ -552,7 +741,9 @@ fn validate_grid(grid: &[Point2<f64>], ni: usize, nj: usize) -> Result<(), Strin
                 if sign == 0.0 {
                     sign = cross.signum();
                 } else if cross.signum() != sign {
-                    return Err(format!("cell ({i}, {j}) is not convex or flips orientation"));
+                    return Err(format!(
+                        "cell ({i}, {j}) is not convex or flips orientation"
+                    ));
                 }
             }
         }
@@ -602,7 +793,8 @@ fn refine(
                         min_spacing = min_spacing.min((corners[r * spec.cols + cc + 1] - p).norm());
                     }
                     if r + 1 < spec.rows {
-                        min_spacing = min_spacing.min((corners[(r + 1) * spec.cols + cc] - p).norm());
+                        min_spacing =
+                            min_spacing.min((corners[(r + 1) * spec.cols + cc] - p).norm());
                     }
                 }
             }
@@ -619,22 +811,22 @@ mod tests {
     use image::Luma;
 
     /// A synthetic board: square `s` px, inner corner (0, 0) at `origin`, rotated by `angle`,
-    /// anti-aliased by 4 × 4 supersampling.
+    /// anti-aliased by 8 × 8 supersampling.
     fn board(cols: usize, rows: usize, s: f64, origin: (f64, f64), angle: f64) -> GrayImage {
         let (ca, sa) = (angle.cos(), angle.sin());
         GrayImage::from_fn(320, 240, |x, y| {
-            let mut acc = 0.0;
-            for sy in 0..4 {
-                for sx in 0..4 {
-                    let px = f64::from(x) + (f64::from(sx) + 0.5) / 4.0 - 0.5 - origin.0;
-                    let py = f64::from(y) + (f64::from(sy) + 0.5) / 4.0 - 0.5 - origin.1;
+            let mut acc = 0.0f64;
+            for sy in 0..8 {
+                for sx in 0..8 {
+                    let px = f64::from(x) + (f64::from(sx) + 0.5) / 8.0 - 0.5 - origin.0;
+                    let py = f64::from(y) + (f64::from(sy) + 0.5) / 8.0 - 0.5 - origin.1;
                     let (u, v) = ((ca * px + sa * py) / s, (-sa * px + ca * py) / s);
                     let inside = u > -1.0 && v > -1.0 && u < cols as f64 && v < rows as f64;
                     let dark = inside && ((u.floor() as i64 + v.floor() as i64).rem_euclid(2) == 0);
                     acc += if dark { 30.0 } else { 220.0 };
                 }
             }
-            Luma([(acc / 16.0) as u8])
+            Luma([(acc / 64.0).round() as u8])
         })
     }
 
@@ -644,7 +836,10 @@ mod tests {
         for (k, angle) in [0.1f64, 1.7, 3.3, -1.4].iter().enumerate() {
             let (ca, sa) = (angle.cos(), angle.sin());
             // Board centre (3, 1.5 squares from corner 0) at the image centre.
-            let o = (160.0 - (ca * 66.0 - sa * 33.0), 120.0 - (sa * 66.0 + ca * 33.0));
+            let o = (
+                160.0 - (ca * 66.0 - sa * 33.0),
+                120.0 - (sa * 66.0 + ca * 33.0),
+            );
             let img = board(7, 4, 22.0, o, *angle);
             let corners = find_chessboard(&img, &spec, &ChessboardConfig::default()).unwrap();
             assert_eq!(corners.len(), 28);
@@ -653,7 +848,10 @@ mod tests {
             for (n, p) in corners.iter().enumerate() {
                 let (c, r) = ((n % 7) as f64 * 22.0, (n / 7) as f64 * 22.0);
                 let e = Point2::new(o.0 + ca * c - sa * r, o.1 + sa * c + ca * r);
-                assert!((p - e).norm() < 0.05, "angle #{k}: corner {n} at {p} expected {e}");
+                assert!(
+                    (p - e).norm() < 0.05,
+                    "angle #{k}: corner {n} at {p} expected {e}"
+                );
             }
         }
     }
@@ -662,9 +860,15 @@ mod tests {
     fn wrong_size_or_blank_is_not_found() {
         let img = board(7, 4, 22.0, (160.0, 120.0), 0.2);
         let spec = ChessboardSpec::new(6, 4, 1.0).unwrap();
-        assert!(matches!(find_chessboard(&img, &spec, &ChessboardConfig::default()), Err(CalibError::BoardNotFound(_))));
+        assert!(matches!(
+            find_chessboard(&img, &spec, &ChessboardConfig::default()),
+            Err(CalibError::BoardNotFound(_))
+        ));
         let blank = GrayImage::from_pixel(320, 240, Luma([128]));
         let spec = ChessboardSpec::new(7, 4, 1.0).unwrap();
-        assert!(matches!(find_chessboard(&blank, &spec, &ChessboardConfig::default()), Err(CalibError::BoardNotFound(_))));
+        assert!(matches!(
+            find_chessboard(&blank, &spec, &ChessboardConfig::default()),
+            Err(CalibError::BoardNotFound(_))
+        ));
     }
 }

@@ -55,7 +55,9 @@ pub enum CalibError {
     },
     /// The object points of a view are not on the plane z = 0 (Zhang's method needs a planar
     /// target in its own frame).
-    #[error("view {view}: object point {index} has z = {z}; calibration targets must be planar (z = 0)")]
+    #[error(
+        "view {view}: object point {index} has z = {z}; calibration targets must be planar (z = 0)"
+    )]
     NonPlanarTarget {
         /// Index of the view.
         view: usize,
@@ -72,7 +74,9 @@ pub enum CalibError {
         reason: String,
     },
     /// Levenberg–Marquardt stopped without converging.
-    #[error("no convergence after {iterations} iterations (rms {rms:.4} px, last relative step {last_step:e})")]
+    #[error(
+        "no convergence after {iterations} iterations (rms {rms:.4} px, last relative step {last_step:e})"
+    )]
     NoConvergence {
         /// Iterations performed.
         iterations: usize,

@@ -12,7 +12,9 @@ use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
 use crate::error::CalibError;
-use crate::solver::{CalibWarning, CalibrationFlags, CalibrationResult, IntrinsicStdDevs, StopReason};
+use crate::solver::{
+    CalibWarning, CalibrationFlags, CalibrationResult, IntrinsicStdDevs, StopReason,
+};
 
 /// One input image's line in the calibration file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,7 +96,11 @@ pub struct Calibration {
 impl Calibration {
     /// From a solver result. `used_images` names the views of `result` in order; `views` of the
     /// returned value lists them as used (insert unused images with [`ViewReport::unused`]).
-    pub fn from_result(result: &CalibrationResult, used_images: &[String], flags: CalibrationFlags) -> Self {
+    pub fn from_result(
+        result: &CalibrationResult,
+        used_images: &[String],
+        flags: CalibrationFlags,
+    ) -> Self {
         let k = result.camera.camera_matrix();
         let views = result
             .poses
@@ -103,7 +109,10 @@ impl Calibration {
             .map(|(i, pose)| {
                 let (r, t) = (pose.rvec(), pose.tvec());
                 ViewReport {
-                    image: used_images.get(i).cloned().unwrap_or_else(|| format!("view{i}")),
+                    image: used_images
+                        .get(i)
+                        .cloned()
+                        .unwrap_or_else(|| format!("view{i}")),
                     used: true,
                     rms: result.view_rms.get(i).copied(),
                     reason: None,
@@ -136,7 +145,9 @@ impl Calibration {
     /// The camera model (validates the matrix and coefficients).
     pub fn camera(&self) -> Result<CameraModel, CalibError> {
         let m = self.camera_matrix;
-        let k = Matrix3::new(m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2]);
+        let k = Matrix3::new(
+            m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
+        );
         Ok(CameraModel::from_camera_matrix(&k, &self.dist_coeffs)?)
     }
 
@@ -155,21 +166,28 @@ impl Calibration {
     /// Reads a calibration file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, CalibError> {
         let p = path.as_ref();
-        let text = std::fs::read_to_string(p).map_err(|e| CalibError::File(format!("{}: {e}", p.display())))?;
+        let text = std::fs::read_to_string(p)
+            .map_err(|e| CalibError::File(format!("{}: {e}", p.display())))?;
         Self::from_json_str(&text).map_err(|e| CalibError::File(format!("{}: {e}", p.display())))
     }
 
     /// Writes a calibration file (pretty JSON).
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), CalibError> {
         let p = path.as_ref();
-        std::fs::write(p, self.to_json_string()? + "\n").map_err(|e| CalibError::File(format!("{}: {e}", p.display())))
+        std::fs::write(p, self.to_json_string()? + "\n")
+            .map_err(|e| CalibError::File(format!("{}: {e}", p.display())))
     }
 
     /// OpenCV `FileStorage` YAML with `image_width`, `image_height`, `camera_matrix` and
     /// `distortion_coefficients` (`!!opencv-matrix`, doubles) and `avg_reprojection_error`.
     pub fn to_opencv_yaml(&self) -> String {
         let num = |v: f64| format!("{v:.17e}");
-        let k: Vec<String> = self.camera_matrix.iter().flatten().map(|&v| num(v)).collect();
+        let k: Vec<String> = self
+            .camera_matrix
+            .iter()
+            .flatten()
+            .map(|&v| num(v))
+            .collect();
         let d: Vec<String> = self.dist_coeffs.iter().map(|&v| num(v)).collect();
         format!(
             "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {} ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: {}\n   dt: d\n   data: [ {} ]\navg_reprojection_error: {}\n",

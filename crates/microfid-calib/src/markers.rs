@@ -39,7 +39,10 @@ pub struct MarkerBoardView {
 pub fn marker_board_view(layout: &Layout, observations: &[MarkerObservation]) -> MarkerBoardView {
     let mut view = MarkerBoardView::default();
     for (k, obs) in observations.iter().enumerate() {
-        let repeated = observations.iter().enumerate().any(|(j, o)| j != k && o.id == obs.id);
+        let repeated = observations
+            .iter()
+            .enumerate()
+            .any(|(j, o)| j != k && o.id == obs.id);
         if repeated {
             if !view.duplicate_ids.contains(&obs.id) {
                 view.duplicate_ids.push(obs.id);
@@ -50,7 +53,11 @@ pub fn marker_board_view(layout: &Layout, observations: &[MarkerObservation]) ->
             view.unknown_ids.push(obs.id);
             continue;
         };
-        if obs.corners.iter().any(|p| !(p.x.is_finite() && p.y.is_finite())) {
+        if obs
+            .corners
+            .iter()
+            .any(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
             view.unknown_ids.push(obs.id);
             continue;
         }

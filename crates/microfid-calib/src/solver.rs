@@ -30,8 +30,10 @@ use nalgebra::{DMatrix, DVector, Matrix3, Point2, Point3, SMatrix, SVector, Vect
 use serde::{Deserialize, Serialize};
 
 use crate::error::CalibError;
+use crate::zhang::{
+    InitConstraints, InitMethod, intrinsics_from_homographies, pose_from_homography,
+};
 use microfid_pose::homography_dlt;
-use crate::zhang::{InitConstraints, InitMethod, intrinsics_from_homographies, pose_from_homography};
 
 /// One view of a planar target: object points on `z = 0` (board frame, any length unit) and
 /// their observed pixels (OpenCV convention: pixel centres at integer coordinates).
@@ -84,7 +86,12 @@ pub struct CalibrationOptions {
 
 impl Default for CalibrationOptions {
     fn default() -> Self {
-        Self { flags: CalibrationFlags::default(), initial: None, max_iterations: 200, epsilon: 1e-15 }
+        Self {
+            flags: CalibrationFlags::default(),
+            initial: None,
+            max_iterations: 200,
+            epsilon: 1e-15,
+        }
     }
 }
 
@@ -135,9 +142,15 @@ impl std::fmt::Display for CalibWarning {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::FewViews { views, recommended } => {
-                write!(f, "only {views} views; at least {recommended} are recommended")
+                write!(
+                    f,
+                    "only {views} views; at least {recommended} are recommended"
+                )
             }
-            Self::NearlyParallelViews { max_depth_variation, focal_relative_std } => write!(
+            Self::NearlyParallelViews {
+                max_depth_variation,
+                focal_relative_std,
+            } => write!(
                 f,
                 "all views are nearly parallel to the image plane (depth varies by at most {:.1} % \
                  over the board): focal length and distance are poorly separated (σ_f/f = {:.2} %); \
@@ -296,7 +309,13 @@ impl ParamMap {
 fn camera_from_theta(t: &[f64; NI]) -> CameraModel {
     CameraModel::new(
         Intrinsics::new(t[0], t[1], t[2], t[3]),
-        Distortion { k1: t[4], k2: t[5], p1: t[6], p2: t[7], k3: t[8] },
+        Distortion {
+            k1: t[4],
+            k2: t[5],
+            p1: t[6],
+            p2: t[7],
+            k3: t[8],
+        },
     )
 }
 
@@ -331,7 +350,10 @@ struct Normal {
 type View6 = SVector<f64, 6>;
 
 fn split_view(v: &View6) -> (Vector3<f64>, Vector3<f64>) {
-    (Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]))
+    (
+        Vector3::new(v[0], v[1], v[2]),
+        Vector3::new(v[3], v[4], v[5]),
+    )
 }
 
 /// Sum of squared residuals, or `None` if a point cannot be projected.
@@ -349,7 +371,12 @@ fn cost(map: &ParamMap, views: &[ViewPoints], s: &State) -> Option<f64> {
     sum.is_finite().then_some(sum)
 }
 
-fn normal_equations(map: &ParamMap, m_mat: &DMatrix<f64>, views: &[ViewPoints], s: &State) -> Option<Normal> {
+fn normal_equations(
+    map: &ParamMap,
+    m_mat: &DMatrix<f64>,
+    views: &[ViewPoints],
+    s: &State,
+) -> Option<Normal> {
     let cam = camera_from_theta(&map.theta(&s.p));
     let m = map.len();
     let mut u_full = SMatrix::<f64, NI, NI>::zeros();
@@ -394,7 +421,14 @@ fn normal_equations(map: &ParamMap, m_mat: &DMatrix<f64>, views: &[ViewPoints], 
         .map(|wi| &mt * DMatrix::from_fn(NI, 6, |i, j| wi[(i, j)]))
         .collect();
     debug_assert_eq!(mt.nrows(), m);
-    Some(Normal { u: &mt * u_dyn * m_mat, g_a: &mt * g_dyn, w, v: vs, g_v: gvs, cost: total })
+    Some(Normal {
+        u: &mt * u_dyn * m_mat,
+        g_a: &mt * g_dyn,
+        w,
+        v: vs,
+        g_v: gvs,
+        cost: total,
+    })
 }
 
 /// Solves the damped normal equations with the Schur complement; returns the step.
@@ -413,12 +447,18 @@ fn solve_step(n: &Normal, lambda: f64) -> Option<(DVector<f64>, Vec<View6>)> {
             vd[(k, k)] = damp(vi[(k, k)]);
         }
         let inv = vd.cholesky()?.inverse();
-        let wv = DMatrix::from_fn(m, 6, |r, c| (wi * DMatrix::from_fn(6, 6, |a, b| inv[(a, b)]))[(r, c)]);
+        let wv = DMatrix::from_fn(m, 6, |r, c| {
+            (wi * DMatrix::from_fn(6, 6, |a, b| inv[(a, b)]))[(r, c)]
+        });
         s -= &wv * wi.transpose();
         rhs += &wv * DVector::from_fn(6, |k, _| gi[k]);
         v_inv.push(inv);
     }
-    let da = if m > 0 { s.cholesky()?.solve(&rhs) } else { DVector::zeros(0) };
+    let da = if m > 0 {
+        s.cholesky()?.solve(&rhs)
+    } else {
+        DVector::zeros(0)
+    };
     let dv = v_inv
         .iter()
         .zip(&n.w)
@@ -448,9 +488,17 @@ fn validate(views: &[ViewPoints]) -> Result<usize, CalibError> {
                 return Err(CalibError::NonFinite { view: vi, index: k });
             }
             if o.z != 0.0 {
-                let scale = v.object.iter().map(|p| p.x.abs().max(p.y.abs())).fold(0.0, f64::max);
+                let scale = v
+                    .object
+                    .iter()
+                    .map(|p| p.x.abs().max(p.y.abs()))
+                    .fold(0.0, f64::max);
                 if o.z.abs() > 1e-9 * scale.max(1e-300) {
-                    return Err(CalibError::NonPlanarTarget { view: vi, index: k, z: o.z });
+                    return Err(CalibError::NonPlanarTarget {
+                        view: vi,
+                        index: k,
+                        z: o.z,
+                    });
                 }
             }
         }
@@ -463,7 +511,10 @@ fn validate(views: &[ViewPoints]) -> Result<usize, CalibError> {
         total += v.object.len();
     }
     if views.len() < 3 {
-        return Err(CalibError::TooFewViews { usable: views.len(), required: 3 });
+        return Err(CalibError::TooFewViews {
+            usable: views.len(),
+            required: 3,
+        });
     }
     Ok(total)
 }
@@ -481,10 +532,15 @@ pub fn calibrate(
 ) -> Result<CalibrationResult, CalibError> {
     let total_points = validate(views)?;
     if image_size.0 == 0 || image_size.1 == 0 {
-        return Err(CalibError::InvalidParameter(format!("image size {image_size:?}")));
+        return Err(CalibError::InvalidParameter(format!(
+            "image size {image_size:?}"
+        )));
     }
-    if !(options.epsilon >= 0.0) {
-        return Err(CalibError::InvalidParameter(format!("epsilon {}", options.epsilon)));
+    if options.epsilon.is_nan() || options.epsilon < 0.0 {
+        return Err(CalibError::InvalidParameter(format!(
+            "epsilon {}",
+            options.epsilon
+        )));
     }
     let flags = options.flags;
     let guess = if flags.use_intrinsic_guess {
@@ -520,12 +576,16 @@ pub fn calibrate(
         Some(g) => (g, None),
         None => {
             let constraints = InitConstraints {
-                principal_point: flags
-                    .fix_principal_point
-                    .then(|| (f64::from(image_size.0 - 1) * 0.5, f64::from(image_size.1 - 1) * 0.5)),
+                principal_point: flags.fix_principal_point.then(|| {
+                    (
+                        f64::from(image_size.0 - 1) * 0.5,
+                        f64::from(image_size.1 - 1) * 0.5,
+                    )
+                }),
                 aspect_ratio: flags.fix_aspect_ratio.then_some(aspect),
             };
-            let (intr, method) = intrinsics_from_homographies(&homographies, image_size, constraints)?;
+            let (intr, method) =
+                intrinsics_from_homographies(&homographies, image_size, constraints)?;
             (CameraModel::new(intr, Distortion::none()), Some(method))
         }
     };
@@ -534,7 +594,10 @@ pub fn calibrate(
     let m_mat = map.matrix();
 
     // 3. Initial poses (undistorted homography poses; with a guess, undistort first).
-    let mut state = State { p: map.params(&theta0), views: Vec::with_capacity(views.len()) };
+    let mut state = State {
+        p: map.params(&theta0),
+        views: Vec::with_capacity(views.len()),
+    };
     let init_cam = camera_from_theta(&map.theta(&state.p));
     for (vi, (v, h)) in views.iter().zip(&homographies).enumerate() {
         let h = if init_cam.distortion.is_zero() {
@@ -554,20 +617,28 @@ pub fn calibrate(
             let plane: Vec<Point2<f64>> = v.object.iter().map(|p| Point2::new(p.x, p.y)).collect();
             homography_dlt(&plane, &ideal).unwrap_or(*h)
         };
-        let pose = pose_from_homography(&h, &init_cam.intrinsics).map_err(|_| CalibError::DegenerateView {
-            view: vi,
-            reason: "no pose from the homography".into(),
+        let pose = pose_from_homography(&h, &init_cam.intrinsics).map_err(|_| {
+            CalibError::DegenerateView {
+                view: vi,
+                reason: "no pose from the homography".into(),
+            }
         })?;
         let (r, t) = (pose.rvec(), pose.tvec());
-        state.views.push(View6::from_column_slice(&[r.x, r.y, r.z, t.x, t.y, t.z]));
+        state
+            .views
+            .push(View6::from_column_slice(&[r.x, r.y, r.z, t.x, t.y, t.z]));
     }
 
     // 4. Levenberg–Marquardt.
-    let (state, iterations, stop_reason) = levenberg_marquardt(&map, &m_mat, views, state, options)?;
+    let (state, iterations, stop_reason) =
+        levenberg_marquardt(&map, &m_mat, views, state, options)?;
 
     // Outputs.
-    let normal = normal_equations(&map, &m_mat, views, &state)
-        .ok_or_else(|| CalibError::InitializationFailed { reason: "non-finite optimum".into() })?;
+    let normal = normal_equations(&map, &m_mat, views, &state).ok_or_else(|| {
+        CalibError::InitializationFailed {
+            reason: "non-finite optimum".into(),
+        }
+    })?;
     let theta = map.theta(&state.p);
     let camera = camera_from_theta(&theta);
     camera.validate()?;
@@ -610,10 +681,17 @@ pub fn calibrate(
         p2: sd(7),
         k3: sd(8),
     };
-    let pose_std_devs =
-        pose_var.iter().map(|d| d.map(|x| (x.max(0.0) * sigma2).sqrt()).into()).collect();
+    let pose_std_devs = pose_var
+        .iter()
+        .map(|d| d.map(|x| (x.max(0.0) * sigma2).sqrt()))
+        .collect();
 
-    let warnings = warnings(views, &homographies, image_size, std_devs.fy / theta[1].abs());
+    let warnings = warnings(
+        views,
+        &homographies,
+        image_size,
+        std_devs.fy / theta[1].abs(),
+    );
     Ok(CalibrationResult {
         camera,
         image_size,
@@ -642,7 +720,8 @@ fn levenberg_marquardt(
     let mut last_step = f64::INFINITY;
     let mut normal = normal_equations(map, m_mat, views, &state).ok_or_else(|| {
         CalibError::InitializationFailed {
-            reason: "the initial camera cannot project every point (board behind the camera?)".into(),
+            reason: "the initial camera cannot project every point (board behind the camera?)"
+                .into(),
         }
     })?;
     for iter in 1..=options.max_iterations {
@@ -656,7 +735,12 @@ fn levenberg_marquardt(
                 (Some(t), Some(c)) if c < normal.cost => {
                     let step = {
                         let dp = (&t.p - &state.p).norm_squared();
-                        let dv: f64 = t.views.iter().zip(&state.views).map(|(a, b)| (a - b).norm_squared()).sum();
+                        let dv: f64 = t
+                            .views
+                            .iter()
+                            .zip(&state.views)
+                            .map(|(a, b)| (a - b).norm_squared())
+                            .sum();
                         (dp + dv).sqrt() / state.norm().max(1e-300)
                     };
                     let decrease = (normal.cost - c) / normal.cost.max(1e-300);
@@ -664,7 +748,9 @@ fn levenberg_marquardt(
                     last_step = step;
                     lambda = (lambda / 10.0).max(1e-15);
                     normal = normal_equations(map, m_mat, views, &state).ok_or_else(|| {
-                        CalibError::InitializationFailed { reason: "non-finite Jacobian".into() }
+                        CalibError::InitializationFailed {
+                            reason: "non-finite Jacobian".into(),
+                        }
                     })?;
                     if step <= options.epsilon {
                         return Ok((state, iter, StopReason::SmallStep));
@@ -706,7 +792,9 @@ fn covariance(n: &Normal) -> (DMatrix<f64>, Vec<[f64; 6]>) {
         v_inv.push(inv_d);
     }
     let s_inv = if m > 0 {
-        s.clone().pseudo_inverse(1e-14 * s.norm()).unwrap_or_else(|_| DMatrix::zeros(m, m))
+        s.clone()
+            .pseudo_inverse(1e-14 * s.norm())
+            .unwrap_or_else(|_| DMatrix::zeros(m, m))
     } else {
         DMatrix::zeros(0, 0)
     };
@@ -725,8 +813,14 @@ fn covariance(n: &Normal) -> (DMatrix<f64>, Vec<[f64; 6]>) {
 /// Relative depth variation `(w_max − w_min) / w_mean` of the homography's projective
 /// denominator over a view's points (0 for an affine view).
 fn depth_variation(h: &Matrix3<f64>, v: &ViewPoints) -> f64 {
-    let ws: Vec<f64> = v.object.iter().map(|p| h[(2, 0)] * p.x + h[(2, 1)] * p.y + h[(2, 2)]).collect();
-    let (lo, hi) = ws.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &w| (a.0.min(w), a.1.max(w)));
+    let ws: Vec<f64> = v
+        .object
+        .iter()
+        .map(|p| h[(2, 0)] * p.x + h[(2, 1)] * p.y + h[(2, 2)])
+        .collect();
+    let (lo, hi) = ws.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &w| {
+        (a.0.min(w), a.1.max(w))
+    });
     let mean = ws.iter().sum::<f64>() / ws.len().max(1) as f64;
     ((hi - lo) / mean.abs().max(1e-300)).abs()
 }
@@ -739,11 +833,21 @@ fn warnings(
 ) -> Vec<CalibWarning> {
     let mut out = Vec::new();
     if views.len() < 10 {
-        out.push(CalibWarning::FewViews { views: views.len(), recommended: 10 });
+        out.push(CalibWarning::FewViews {
+            views: views.len(),
+            recommended: 10,
+        });
     }
-    let max_dv = views.iter().zip(homographies).map(|(v, h)| depth_variation(h, v)).fold(0.0, f64::max);
+    let max_dv = views
+        .iter()
+        .zip(homographies)
+        .map(|(v, h)| depth_variation(h, v))
+        .fold(0.0, f64::max);
     if max_dv < 0.05 || focal_relative_std > 0.01 {
-        out.push(CalibWarning::NearlyParallelViews { max_depth_variation: max_dv, focal_relative_std });
+        out.push(CalibWarning::NearlyParallelViews {
+            max_depth_variation: max_dv,
+            focal_relative_std,
+        });
     }
     let (w, h) = (f64::from(image_size.0), f64::from(image_size.1));
     let mut cells = [false; 16];
@@ -756,7 +860,9 @@ fn warnings(
     }
     let covered = cells.iter().filter(|&&c| c).count() as f64 / 16.0;
     if covered < 0.75 {
-        out.push(CalibWarning::PoorCoverage { covered_fraction: covered });
+        out.push(CalibWarning::PoorCoverage {
+            covered_fraction: covered,
+        });
     }
     out
 }
@@ -786,7 +892,10 @@ mod tests {
                     &Vector3::from_column_slice(t),
                 );
                 let image = camera.project_points(&pose, &object).unwrap();
-                ViewPoints { object: object.clone(), image }
+                ViewPoints {
+                    object: object.clone(),
+                    image,
+                }
             })
             .collect()
     }
@@ -794,7 +903,13 @@ mod tests {
     fn truth() -> CameraModel {
         CameraModel::new(
             Intrinsics::new(820.0, 812.0, 331.0, 236.5),
-            Distortion { k1: -0.25, k2: 0.12, p1: 0.0012, p2: -0.0008, k3: -0.03 },
+            Distortion {
+                k1: -0.25,
+                k2: 0.12,
+                p1: 0.0012,
+                p2: -0.0008,
+                k3: -0.03,
+            },
         )
     }
 
@@ -805,7 +920,12 @@ mod tests {
         assert!(r.rms < 1e-8, "rms {}", r.rms);
         let (a, b) = (theta_from_camera(&r.camera), theta_from_camera(&cam));
         for i in 0..NI {
-            assert!((a[i] - b[i]).abs() < 1e-6 * b[i].abs().max(1.0), "param {i}: {} vs {}", a[i], b[i]);
+            assert!(
+                (a[i] - b[i]).abs() < 1e-6 * b[i].abs().max(1.0),
+                "param {i}: {} vs {}",
+                a[i],
+                b[i]
+            );
         }
         assert_eq!(r.view_rms.len(), 6);
         assert_eq!(r.init_method, Some(InitMethod::General));
@@ -826,10 +946,20 @@ mod tests {
         let c = r.camera;
         assert_eq!(c.intrinsics.fx, c.intrinsics.fy);
         assert_eq!((c.intrinsics.cx, c.intrinsics.cy), (319.5, 239.5));
-        assert_eq!((c.distortion.p1, c.distortion.p2, c.distortion.k3), (0.0, 0.0, 0.0));
-        assert_eq!((r.std_devs.cx, r.std_devs.p1, r.std_devs.k3), (0.0, 0.0, 0.0));
+        assert_eq!(
+            (c.distortion.p1, c.distortion.p2, c.distortion.k3),
+            (0.0, 0.0, 0.0)
+        );
+        assert_eq!(
+            (r.std_devs.cx, r.std_devs.p1, r.std_devs.k3),
+            (0.0, 0.0, 0.0)
+        );
         assert!(r.std_devs.fy > 0.0 && r.std_devs.k1 > 0.0);
-        assert!(r.rms > 0.01, "a restricted model cannot fit exactly: {}", r.rms);
+        assert!(
+            r.rms > 0.01,
+            "a restricted model cannot fit exactly: {}",
+            r.rms
+        );
     }
 
     #[test]
@@ -839,10 +969,16 @@ mod tests {
         let o = CalibrationOptions::default();
         assert!(matches!(
             calibrate(&views[..2], (640, 480), &o),
-            Err(CalibError::TooFewViews { usable: 2, required: 3 })
+            Err(CalibError::TooFewViews {
+                usable: 2,
+                required: 3
+            })
         ));
         views[1].image[3].x = f64::NAN;
-        assert!(matches!(calibrate(&views, (640, 480), &o), Err(CalibError::NonFinite { view: 1, index: 3 })));
+        assert!(matches!(
+            calibrate(&views, (640, 480), &o),
+            Err(CalibError::NonFinite { view: 1, index: 3 })
+        ));
         let mut views = synthetic(&cam);
         views[2].image.pop();
         assert!(matches!(
@@ -856,6 +992,9 @@ mod tests {
         for (k, p) in views[0].object.iter_mut().enumerate() {
             *p = Point3::new(k as f64, 0.0, 0.0);
         }
-        assert!(matches!(calibrate(&views, (640, 480), &o), Err(CalibError::DegenerateView { view: 0, .. })));
+        assert!(matches!(
+            calibrate(&views, (640, 480), &o),
+            Err(CalibError::DegenerateView { view: 0, .. })
+        ));
     }
 }

@@ -49,7 +49,9 @@ pub fn intrinsics_from_homographies(
 ) -> Result<(Intrinsics, InitMethod), CalibError> {
     let (w, h) = (f64::from(image_size.0), f64::from(image_size.1));
     if w < 1.0 || h < 1.0 {
-        return Err(CalibError::InvalidParameter(format!("image size {image_size:?}")));
+        return Err(CalibError::InvalidParameter(format!(
+            "image size {image_size:?}"
+        )));
     }
     if let Some(a) = constraints.aspect_ratio
         && !(a.is_finite() && a > 0.0)
@@ -58,7 +60,17 @@ pub fn intrinsics_from_homographies(
     }
     // Pre-conditioning: u' = (u − w/2) / s, v' = (v − h/2) / s.
     let s = 0.5 * (w + h);
-    let t = Matrix3::new(1.0 / s, 0.0, -0.5 * w / s, 0.0, 1.0 / s, -0.5 * h / s, 0.0, 0.0, 1.0);
+    let t = Matrix3::new(
+        1.0 / s,
+        0.0,
+        -0.5 * w / s,
+        0.0,
+        1.0 / s,
+        -0.5 * h / s,
+        0.0,
+        0.0,
+        1.0,
+    );
     let t_inv = Matrix3::new(s, 0.0, 0.5 * w, 0.0, s, 0.5 * h, 0.0, 0.0, 1.0);
     let hs: Vec<Matrix3<f64>> = homographies
         .iter()
@@ -68,18 +80,31 @@ pub fn intrinsics_from_homographies(
             if n > 0.0 { m / n } else { m }
         })
         .collect();
-    if hs.iter().any(|m| !m.iter().all(|v| v.is_finite()) || m.norm() == 0.0) {
-        return Err(CalibError::InitializationFailed { reason: "non-finite homography".into() });
+    if hs
+        .iter()
+        .any(|m| !m.iter().all(|v| v.is_finite()) || m.norm() == 0.0)
+    {
+        return Err(CalibError::InitializationFailed {
+            reason: "non-finite homography".into(),
+        });
     }
     let fallback_pp = ((w - 1.0) * 0.5, (h - 1.0) * 0.5);
     let to_pixels = |k: Matrix3<f64>| -> Intrinsics {
         let kp = t_inv * k;
-        Intrinsics::new(kp[(0, 0)], kp[(1, 1)], kp[(0, 2)] / kp[(2, 2)], kp[(1, 2)] / kp[(2, 2)])
+        Intrinsics::new(
+            kp[(0, 0)],
+            kp[(1, 1)],
+            kp[(0, 2)] / kp[(2, 2)],
+            kp[(1, 2)] / kp[(2, 2)],
+        )
     };
     let precondition_pp = |(cx, cy): (f64, f64)| ((cx - 0.5 * w) / s, (cy - 0.5 * h) / s);
 
-    if constraints.principal_point.is_none() && hs.len() >= 3 {
-        if let Some(k) = general(&hs) {
+    if constraints.principal_point.is_none()
+        && hs.len() >= 3
+        && let Some(k) = general(&hs)
+    {
+        {
             let mut intr = to_pixels(k);
             if let Some(a) = constraints.aspect_ratio {
                 // Keep the geometric mean of the focal lengths, impose the ratio.
@@ -95,12 +120,15 @@ pub fn intrinsics_from_homographies(
     let pp = constraints.principal_point.unwrap_or(fallback_pp);
     let (fx, fy) = focal_with_principal_point(&hs, precondition_pp(pp), constraints.aspect_ratio)
         .ok_or_else(|| CalibError::InitializationFailed {
-            reason: "the homographies do not determine the focal length \
+        reason: "the homographies do not determine the focal length \
                      (views parallel to the image plane?)"
-                .into(),
-        })?;
+            .into(),
+    })?;
     let intr = Intrinsics::new(fx * s, fy * s, pp.0, pp.1);
-    intr.validate().map_err(|e| CalibError::InitializationFailed { reason: e.to_string() })?;
+    intr.validate()
+        .map_err(|e| CalibError::InitializationFailed {
+            reason: e.to_string(),
+        })?;
     Ok((intr, InitMethod::PrincipalPointGiven))
 }
 
@@ -134,7 +162,8 @@ fn general(hs: &[Matrix3<f64>]) -> Option<Matrix3<f64>> {
     let weight = (v.norm_squared() / (rows - 1) as f64).sqrt().max(1e-12) * 10.0;
     v[(rows - 1, 1)] = weight;
     let b = smallest_right_singular_vector(&v)?;
-    let (mut b11, mut b12, mut b22, mut b13, mut b23, mut b33) = (b[0], b[1], b[2], b[3], b[4], b[5]);
+    let (mut b11, mut b12, mut b22, mut b13, mut b23, mut b33) =
+        (b[0], b[1], b[2], b[3], b[4], b[5]);
     if b11 < 0.0 {
         (b11, b12, b22, b13, b23, b33) = (-b11, -b12, -b22, -b13, -b23, -b33);
     }
@@ -144,7 +173,7 @@ fn general(hs: &[Matrix3<f64>]) -> Option<Matrix3<f64>> {
     }
     let v0 = (b12 * b13 - b11 * b23) / den;
     let lambda = b33 - (b13 * b13 + v0 * (b12 * b13 - b11 * b23)) / b11;
-    if !(lambda / b11 > 0.0) {
+    if lambda / b11 <= 0.0 || (lambda / b11).is_nan() {
         return None;
     }
     let alpha = (lambda / b11).sqrt();
@@ -227,10 +256,16 @@ pub fn pose_from_homography(
         .try_inverse()
         .ok_or_else(|| CalibError::InvalidParameter("singular camera matrix".into()))?;
     let m = k_inv * homography;
-    let (c1, c2, c3) = (m.column(0).into_owned(), m.column(1).into_owned(), m.column(2).into_owned());
+    let (c1, c2, c3) = (
+        m.column(0).into_owned(),
+        m.column(1).into_owned(),
+        m.column(2).into_owned(),
+    );
     let n = (c1.norm() * c2.norm()).sqrt();
     if !(n > 0.0 && n.is_finite()) {
-        return Err(CalibError::InitializationFailed { reason: "degenerate homography".into() });
+        return Err(CalibError::InitializationFailed {
+            reason: "degenerate homography".into(),
+        });
     }
     let mut lambda = 1.0 / n;
     if c3.z * lambda < 0.0 {
@@ -243,7 +278,11 @@ pub fn pose_from_homography(
     let svd = r.svd(true, true);
     let (u, vt) = match (svd.u, svd.v_t) {
         (Some(u), Some(vt)) => (u, vt),
-        _ => return Err(CalibError::InitializationFailed { reason: "SVD failed".into() }),
+        _ => {
+            return Err(CalibError::InitializationFailed {
+                reason: "SVD failed".into(),
+            });
+        }
     };
     let mut rot = u * vt;
     if rot.determinant() < 0.0 {
@@ -267,10 +306,26 @@ mod tests {
 
     fn views(k: &Matrix3<f64>) -> Vec<Matrix3<f64>> {
         vec![
-            homography(k, Vector3::new(0.3, -0.2, 0.1), Vector3::new(-50.0, -40.0, 500.0)),
-            homography(k, Vector3::new(-0.35, 0.1, -0.2), Vector3::new(-60.0, -30.0, 450.0)),
-            homography(k, Vector3::new(0.1, 0.4, 0.3), Vector3::new(-70.0, -50.0, 550.0)),
-            homography(k, Vector3::new(-0.2, -0.3, 0.0), Vector3::new(-40.0, -45.0, 480.0)),
+            homography(
+                k,
+                Vector3::new(0.3, -0.2, 0.1),
+                Vector3::new(-50.0, -40.0, 500.0),
+            ),
+            homography(
+                k,
+                Vector3::new(-0.35, 0.1, -0.2),
+                Vector3::new(-60.0, -30.0, 450.0),
+            ),
+            homography(
+                k,
+                Vector3::new(0.1, 0.4, 0.3),
+                Vector3::new(-70.0, -50.0, 550.0),
+            ),
+            homography(
+                k,
+                Vector3::new(-0.2, -0.3, 0.0),
+                Vector3::new(-40.0, -45.0, 480.0),
+            ),
         ]
     }
 
@@ -278,7 +333,8 @@ mod tests {
     fn general_solution_recovers_exact_intrinsics() {
         let k = Matrix3::new(820.0, 0.0, 331.0, 0.0, 812.0, 236.5, 0.0, 0.0, 1.0);
         let (intr, method) =
-            intrinsics_from_homographies(&views(&k), (640, 480), InitConstraints::default()).unwrap();
+            intrinsics_from_homographies(&views(&k), (640, 480), InitConstraints::default())
+                .unwrap();
         assert_eq!(method, InitMethod::General);
         assert!((intr.fx - 820.0).abs() < 1e-6, "{intr:?}");
         assert!((intr.fy - 812.0).abs() < 1e-6);
@@ -289,10 +345,16 @@ mod tests {
     #[test]
     fn known_principal_point_and_aspect() {
         let k = Matrix3::new(810.0, 0.0, 319.5, 0.0, 810.0, 239.5, 0.0, 0.0, 1.0);
-        let c = InitConstraints { principal_point: Some((319.5, 239.5)), aspect_ratio: Some(1.0) };
+        let c = InitConstraints {
+            principal_point: Some((319.5, 239.5)),
+            aspect_ratio: Some(1.0),
+        };
         let (intr, method) = intrinsics_from_homographies(&views(&k)[..1], (640, 480), c).unwrap();
         assert_eq!(method, InitMethod::PrincipalPointGiven);
-        assert!((intr.fx - 810.0).abs() < 1e-6 && (intr.fy - 810.0).abs() < 1e-6, "{intr:?}");
+        assert!(
+            (intr.fx - 810.0).abs() < 1e-6 && (intr.fy - 810.0).abs() < 1e-6,
+            "{intr:?}"
+        );
     }
 
     #[test]

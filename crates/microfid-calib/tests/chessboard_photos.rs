@@ -20,7 +20,11 @@ fn root() -> PathBuf {
 #[test]
 fn photos_match_opencv_corners_and_calibration() {
     let dir = root().join("../shared/datasets/opencv-left");
-    assert!(dir.is_dir(), "the OpenCV sample photos are required at {} (see shared/datasets/README.md)", dir.display());
+    assert!(
+        dir.is_dir(),
+        "the OpenCV sample photos are required at {} (see shared/datasets/README.md)",
+        dir.display()
+    );
     let text = std::fs::read_to_string(root().join("testdata/opencv/calib/left.json")).unwrap();
     let data: Value = serde_json::from_str(&text).unwrap();
     let spec = ChessboardSpec::new(9, 6, 1.0).unwrap();
@@ -29,12 +33,17 @@ fn photos_match_opencv_corners_and_calibration() {
     let mut views = Vec::new();
     for view in data["views"].as_array().unwrap() {
         let name = view["image"].as_str().unwrap();
-        let img = image::open(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}")).to_luma8();
+        let img = image::open(dir.join(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .to_luma8();
         let ours = find_chessboard(&img, &spec, &config);
         let cv = view["found"].as_bool().unwrap();
         cv_found += usize::from(cv);
         let Ok(corners) = ours else {
-            println!("{name}: not found by us ({:?}), OpenCV found = {cv}", ours.err());
+            println!(
+                "{name}: not found by us ({:?}), OpenCV found = {cv}",
+                ours.err()
+            );
             continue;
         };
         ours_found += 1;
@@ -45,14 +54,24 @@ fn photos_match_opencv_corners_and_calibration() {
                 .iter()
                 .map(|p| Point2::new(p[0].as_f64().unwrap(), p[1].as_f64().unwrap()))
                 .collect();
-            let d = corners.iter().zip(&cv_pts).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+            let d = corners
+                .iter()
+                .zip(&cv_pts)
+                .map(|(a, b)| (a - b).norm())
+                .fold(0.0, f64::max);
             println!("{name}: max corner difference to OpenCV {d:.4} px");
             worst = worst.max(d);
         }
-        views.push(ViewPoints { object: spec.object_points(), image: corners });
+        views.push(ViewPoints {
+            object: spec.object_points(),
+            image: corners,
+        });
     }
     println!("found: ours {ours_found}, OpenCV {cv_found}; worst corner difference {worst:.4} px");
-    assert!(ours_found >= cv_found, "found {ours_found} boards, OpenCV {cv_found}");
+    assert!(
+        ours_found >= cv_found,
+        "found {ours_found} boards, OpenCV {cv_found}"
+    );
     assert!(worst < 0.05, "corner difference {worst} px");
     let r = calibrate(&views, (640, 480), &CalibrationOptions::default()).unwrap();
     let cv_rms = data["results"]["default"]["rms"].as_f64().unwrap();

@@ -12,7 +12,9 @@ use nalgebra::{Point2, Point3};
 use serde_json::Value;
 
 fn load(name: &str) -> Value {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../testdata/opencv/calib").join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../testdata/opencv/calib")
+        .join(name);
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
 }
@@ -22,7 +24,11 @@ fn f(v: &Value) -> f64 {
 }
 
 fn points2(v: &Value) -> Vec<Point2<f64>> {
-    v.as_array().unwrap().iter().map(|p| Point2::new(f(&p[0]), f(&p[1]))).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|p| Point2::new(f(&p[0]), f(&p[1])))
+        .collect()
 }
 
 fn flags(name: &str) -> CalibrationFlags {
@@ -46,36 +52,81 @@ fn flags(name: &str) -> CalibrationFlags {
 
 /// Runs every flag set of `data` on `views` and compares with OpenCV's result.
 fn compare_all(data: &Value, views: &[ViewPoints]) {
-    let size = (data["image_size"][0].as_u64().unwrap() as u32, data["image_size"][1].as_u64().unwrap() as u32);
+    let size = (
+        data["image_size"][0].as_u64().unwrap() as u32,
+        data["image_size"][1].as_u64().unwrap() as u32,
+    );
     let results = data["results"].as_object().unwrap();
     assert!(results.len() >= 8);
     for (name, cv) in results {
-        let options = CalibrationOptions { flags: flags(name), ..Default::default() };
+        let options = CalibrationOptions {
+            flags: flags(name),
+            ..Default::default()
+        };
         let r = calibrate(views, size, &options).unwrap_or_else(|e| panic!("{name}: {e}"));
         let k = &cv["camera_matrix"];
         let cv_k = [f(&k[0][0]), f(&k[1][1]), f(&k[0][2]), f(&k[1][2])];
-        let ours_k = [r.camera.intrinsics.fx, r.camera.intrinsics.fy, r.camera.intrinsics.cx, r.camera.intrinsics.cy];
+        let ours_k = [
+            r.camera.intrinsics.fx,
+            r.camera.intrinsics.fy,
+            r.camera.intrinsics.cx,
+            r.camera.intrinsics.cy,
+        ];
         let cv_rms = f(&cv["rms"]);
-        println!("{name}: rms ours {:.9} opencv {cv_rms:.9}, K ours {ours_k:?} opencv {cv_k:?}", r.rms);
+        println!(
+            "{name}: rms ours {:.9} opencv {cv_rms:.9}, K ours {ours_k:?} opencv {cv_k:?}",
+            r.rms
+        );
         // Never worse than OpenCV; equal within 1e-6 px.
-        assert!((r.rms - cv_rms).abs() < 1e-6, "{name}: rms {} vs {cv_rms}", r.rms);
+        assert!(
+            (r.rms - cv_rms).abs() < 1e-6,
+            "{name}: rms {} vs {cv_rms}",
+            r.rms
+        );
         for (a, b) in ours_k.iter().zip(&cv_k) {
-            assert!((a - b).abs() <= 1e-5 * b.abs(), "{name}: K {ours_k:?} vs {cv_k:?}");
+            assert!(
+                (a - b).abs() <= 1e-5 * b.abs(),
+                "{name}: K {ours_k:?} vs {cv_k:?}"
+            );
         }
-        let cv_d: Vec<f64> = cv["dist_coeffs"].as_array().unwrap().iter().map(f).collect();
+        let cv_d: Vec<f64> = cv["dist_coeffs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(f)
+            .collect();
         for (a, b) in r.camera.dist_coeffs().iter().zip(&cv_d) {
-            assert!((a - b).abs() <= 1e-5, "{name}: dist {:?} vs {cv_d:?}", r.camera.dist_coeffs());
+            assert!(
+                (a - b).abs() <= 1e-5,
+                "{name}: dist {:?} vs {cv_d:?}",
+                r.camera.dist_coeffs()
+            );
         }
-        for (i, (a, b)) in r.view_rms.iter().zip(cv["per_view_errors"].as_array().unwrap()).enumerate() {
-            assert!((a - f(b)).abs() < 1e-5, "{name}: view {i} rms {a} vs {}", f(b));
+        for (i, (a, b)) in r
+            .view_rms
+            .iter()
+            .zip(cv["per_view_errors"].as_array().unwrap())
+            .enumerate()
+        {
+            assert!(
+                (a - f(b)).abs() < 1e-5,
+                "{name}: view {i} rms {a} vs {}",
+                f(b)
+            );
         }
         for (i, pose) in r.poses.iter().enumerate() {
             let rv = pose.rvec();
             let tv = pose.tvec();
             for c in 0..3 {
-                assert!((rv[c] - f(&cv["rvecs"][i][c])).abs() < 1e-5, "{name}: view {i} rvec {rv:?}");
+                assert!(
+                    (rv[c] - f(&cv["rvecs"][i][c])).abs() < 1e-5,
+                    "{name}: view {i} rvec {rv:?}"
+                );
                 let t = f(&cv["tvecs"][i][c]);
-                assert!((tv[c] - t).abs() < 1e-5 * (1.0 + t.abs()), "{name}: view {i} tvec {tv:?}");
+                assert!(
+                    (tv[c] - t).abs() < 1e-5 * (1.0 + t.abs()),
+                    "{name}: view {i} tvec {tv:?}"
+                );
             }
         }
         // Standard deviations: OpenCV evaluates JᵀJ one step before the optimum, so allow 1 %.
@@ -92,11 +143,18 @@ fn compare_all(data: &Value, views: &[ViewPoints]) {
         ];
         for (key, ours) in ours {
             let theirs = f(&sd[key]);
-            assert!((ours - theirs).abs() <= 0.01 * theirs + 1e-12, "{name}: σ {key} {ours} vs {theirs}");
+            assert!(
+                (ours - theirs).abs() <= 0.01 * theirs + 1e-12,
+                "{name}: σ {key} {ours} vs {theirs}"
+            );
         }
         if !options.flags.fix_aspect_ratio {
             let theirs = f(&sd["fx"]);
-            assert!((r.std_devs.fx - theirs).abs() <= 0.01 * theirs, "{name}: σ fx {} vs {theirs}", r.std_devs.fx);
+            assert!(
+                (r.std_devs.fx - theirs).abs() <= 0.01 * theirs,
+                "{name}: σ fx {} vs {theirs}",
+                r.std_devs.fx
+            );
         }
     }
 }
@@ -110,7 +168,12 @@ fn synthetic_correspondences_reach_opencv_optimum() {
         .iter()
         .zip(data["image_points"].as_array().unwrap())
         .map(|(o, i)| ViewPoints {
-            object: o.as_array().unwrap().iter().map(|p| Point3::new(f(&p[0]), f(&p[1]), f(&p[2]))).collect(),
+            object: o
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| Point3::new(f(&p[0]), f(&p[1]), f(&p[2])))
+                .collect(),
             image: points2(i),
         })
         .collect();
@@ -121,8 +184,9 @@ fn synthetic_correspondences_reach_opencv_optimum() {
 #[test]
 fn photo_corners_reach_opencv_optimum() {
     let data = load("left.json");
-    let object: Vec<Point3<f64>> =
-        (0..54).map(|i| Point3::new(f64::from(i % 9), f64::from(i / 9), 0.0)).collect();
+    let object: Vec<Point3<f64>> = (0..54)
+        .map(|i| Point3::new(f64::from(i % 9), f64::from(i / 9), 0.0))
+        .collect();
     let views: Vec<ViewPoints> = data["views"]
         .as_array()
         .unwrap()
@@ -131,7 +195,10 @@ fn photo_corners_reach_opencv_optimum() {
         .map(|v| ViewPoints {
             object: object.clone(),
             // OpenCV calibrates on float32 corners; use the same values.
-            image: points2(&v["corners"]).iter().map(|p| Point2::new(p.x as f32 as f64, p.y as f32 as f64)).collect(),
+            image: points2(&v["corners"])
+                .iter()
+                .map(|p| Point2::new(p.x as f32 as f64, p.y as f32 as f64))
+                .collect(),
         })
         .collect();
     assert_eq!(views.len(), 13);

@@ -31,6 +31,10 @@ mod model;
 mod pose;
 pub mod rodrigues;
 
+/// The linear-algebra crate of every public type here, re-exported so dependants (benches,
+/// tools) use the exact same version.
+pub use nalgebra;
+
 pub use error::CameraError;
 pub use jacobian::ProjectionJacobian;
 pub use model::{CameraModel, Distortion, Intrinsics, UndistortCriteria};

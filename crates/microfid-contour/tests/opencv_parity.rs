@@ -13,7 +13,22 @@ fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// The full reference files (`<name>.json`, not the `<name>.digest.json` digests).
 fn reference_files() -> Vec<PathBuf> {
+    all_files()
+        .into_iter()
+        .filter(|p| !p.to_string_lossy().ends_with(".digest.json"))
+        .collect()
+}
+
+fn digest_files() -> Vec<PathBuf> {
+    all_files()
+        .into_iter()
+        .filter(|p| p.to_string_lossy().ends_with(".digest.json"))
+        .collect()
+}
+
+fn all_files() -> Vec<PathBuf> {
     let dir = repo_root().join("testdata/opencv/contour");
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
@@ -211,6 +226,46 @@ fn arc_length_and_area_match_opencv() {
             let area = r[1].as_f64().unwrap();
             assert_eq!(arc_length(&c.points, true), len, "{} contour {i}", case.name);
             assert_eq!(signed_area(&c.points), area, "{} contour {i}", case.name);
+        }
+    }
+}
+
+/// FNV-1a 64 over 32-bit little-endian values (as in `tools/opencv_ref/contour.py`).
+fn fnv1a(values: &[i32]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in values {
+        for b in v.to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+#[test]
+fn large_images_match_opencv_digests() {
+    let files = digest_files();
+    assert!(files.len() >= 2);
+    let mut tracer = ContourTracer::new();
+    for path in files {
+        let case = load(&path);
+        for run in case.json["digest"].as_array().unwrap() {
+            let (m, a) = (run["mode"].as_str().unwrap(), run["method"].as_str().unwrap());
+            let ours = tracer.trace(&case.image, mode(m), method(a)).unwrap();
+            let mut values = vec![ours.len() as i32];
+            for c in ours {
+                values.push(c.points.len() as i32);
+                values.extend(c.points.iter().flat_map(|p| [p.x, p.y]));
+                values.extend(c.hierarchy());
+            }
+            let tag = format!("{} {m}/{a}", case.name);
+            assert_eq!(ours.len() as u64, run["contours"].as_u64().unwrap(), "{tag}");
+            let npts: usize = ours.iter().map(|c| c.points.len()).sum();
+            assert_eq!(npts as u64, run["points"].as_u64().unwrap(), "{tag}");
+            assert_eq!(
+                format!("{:016x}", fnv1a(&values)),
+                run["fnv1a"].as_str().unwrap(),
+                "{tag}: same counts, different points or hierarchy"
+            );
         }
     }
 }

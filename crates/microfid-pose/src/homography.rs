@@ -59,7 +59,9 @@ fn check_configuration(points: &[Point2<f64>]) -> Result<(), PoseError> {
         // A homography from four points needs no three of them collinear.
         for [i, j, k] in [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]] {
             if cross3(&points[i], &points[j], &points[k]).abs() < DEGENERACY_EPS {
-                return Err(PoseError::Degenerate { reason: "three of four points are collinear" });
+                return Err(PoseError::Degenerate {
+                    reason: "three of four points are collinear",
+                });
             }
         }
     } else {

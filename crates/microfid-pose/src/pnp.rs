@@ -399,11 +399,18 @@ pub fn refine_pose<F>(
             let c = cost_of(camera, &cand, object, image);
             if c < cost {
                 let relative = (cost - c) / cost;
+                // A step this small changes nothing representable: converged.
+                let tiny = step.fixed_rows::<3>(0).norm() < 1e-14
+                    && step.fixed_rows::<3>(3).norm() < 1e-14 * pose.translation().norm();
                 pose = cand;
                 lambda = (lambda * 0.1).max(1e-12);
                 iterations += 1;
-                accepted = relative > config.relative_tolerance;
+                accepted = relative > config.relative_tolerance && !tiny;
                 (jtj, jtr, cost) = normal_equations(camera, &pose, object, Some(image))?;
+                break;
+            }
+            if c.is_finite() && c - cost <= 1e-13 * cost {
+                // The cost is flat to rounding along the step: a stationary point.
                 break;
             }
             lambda *= 10.0;

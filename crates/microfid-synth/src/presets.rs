@@ -96,7 +96,7 @@ impl SingleMarker {
         check_positive("side_px", self.side_px)?;
         check_non_negative("blur", self.blur)?;
         check_non_negative("noise", self.noise)?;
-        if !(self.tilt_deg.abs() < 85.0) {
+        if self.tilt_deg.is_nan() || self.tilt_deg.abs() >= 85.0 {
             return Err(SynthError::InvalidParameter {
                 name: "tilt_deg",
                 reason: format!("{} must be within ±85°", self.tilt_deg),
@@ -180,7 +180,7 @@ impl Scene {
         seed: u64,
     ) -> Result<Scene> {
         check_positive("square_px", square_px)?;
-        if !(tilt_deg.abs() < 85.0) {
+        if tilt_deg.is_nan() || tilt_deg.abs() >= 85.0 {
             return Err(SynthError::InvalidParameter {
                 name: "tilt_deg",
                 reason: format!("{tilt_deg} must be within ±85°"),
@@ -619,12 +619,12 @@ impl Clutter {
         if matches!(self.kind, ClutterKind::Grid | ClutterKind::Mixed) {
             let pitch = rng.random_range(25.0..60.0);
             let line = rng.random_range(3.0..(pitch / 3.0));
-            let angle = rng.random_range(0.0..90.0);
+            let angle: f64 = rng.random_range(0.0..90.0);
             let span = 1.5 * w.hypot(h);
             let n = (span / pitch) as i64;
             for k in -n / 2..=n / 2 {
                 let offset = k as f64 * pitch;
-                let (s, c) = (angle as f64).to_radians().sin_cos();
+                let (s, c) = angle.to_radians().sin_cos();
                 for (dx, dy, rot) in [(c * offset, s * offset, angle + 90.0), (-s * offset, c * offset, angle)] {
                     scene.objects.push(Object::Rect(RectObject {
                         width: span,
@@ -793,7 +793,8 @@ fn board_fits(scene: &Scene) -> Result<bool> {
         ] {
             let pc = pose.transform_point(&nalgebra::Point3::new(p[0], p[1], 0.0));
             let Ok(px) = scene.camera.model.project(&pc) else { return Ok(false) };
-            if !(px.x >= 2.0 && px.y >= 2.0 && px.x <= w - 3.0 && px.y <= h - 3.0) {
+            let inside = px.x >= 2.0 && px.y >= 2.0 && px.x <= w - 3.0 && px.y <= h - 3.0;
+            if !inside {
                 return Ok(false);
             }
         }

@@ -134,7 +134,7 @@ impl Prim {
             return None;
         }
         let lambda = self.nt / denom;
-        if !(lambda > 0.0 && lambda.is_finite()) {
+        if lambda.is_nan() || lambda <= 0.0 || lambda.is_infinite() {
             return None;
         }
         let p = d * lambda - self.t;
@@ -170,7 +170,7 @@ impl Prim {
             Kind::Chess { cols, rows, square, dark, bright, .. } => {
                 let a = (uv[0] / square).floor();
                 let b = (uv[1] / square).floor();
-                let inside = a >= -1.0 && a < *cols as f64 && b >= -1.0 && b < *rows as f64;
+                let inside = (-1.0..*cols as f64).contains(&a) && (-1.0..*rows as f64).contains(&b);
                 if inside && ((a as i64) + (b as i64)).rem_euclid(2) == 0 {
                     (0, *dark, Material::Ground)
                 } else {

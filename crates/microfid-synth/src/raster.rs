@@ -92,7 +92,7 @@ fn sample_ray(prims: &[Prim], x: f64, y: f64, q: Option<[f64; 2]>) -> (u32, f64)
             && prim.covers(uv)
         {
             let (label, level, material): (Label, f64, _) = prim.region(uv);
-            return ((index as u32) << 1 | u32::from(label), prim.shade(uv, level, material));
+            return (((index as u32) << 1) | u32::from(label), prim.shade(uv, level, material));
         }
     }
     (NOTHING, 0.0)
@@ -223,7 +223,7 @@ fn integrate(prim: &Prim, foot: &Poly, an: f64, clip: Option<&Rect>, pieces: &mu
 /// pixel (the caller supersamples) or a corner ray misses a plane.
 fn analytic_pixel(prims: &[Prim], x: f64, y: f64, q: &[[f64; 2]; 4], pieces: &mut Vec<Piece>) -> Option<f64> {
     let an = area(q);
-    if !(an > 0.0) {
+    if an.is_nan() || an <= 0.0 {
         return None;
     }
     let mut top: Option<(f64, f64)> = None;
