@@ -74,6 +74,12 @@ pub struct Length {
     pub unit: Option<LengthUnit>,
 }
 
+/// Rounds to 12 significant decimal digits, so that a conversion such as 0.05 mm → µm gives
+/// 50 and not 50.00000000000001 (far below any physical precision of a length).
+fn round_decimal(v: f64) -> f64 {
+    format!("{v:.11e}").parse().unwrap_or(v)
+}
+
 impl Length {
     /// The length in metres, if it has a unit.
     pub fn metres(&self) -> Option<f64> {
@@ -82,13 +88,13 @@ impl Length {
 
     /// The length in micrometres, if it has a unit.
     pub fn micrometres(&self) -> Option<f64> {
-        self.metres().map(|m| m * 1e6)
+        self.unit.map(|_| self.in_unit(LengthUnit::Micrometre))
     }
 
     /// The length in `unit`; a bare number is taken to be in `unit` already.
     pub fn in_unit(&self, unit: LengthUnit) -> f64 {
         match self.unit {
-            Some(u) => self.value * u.metres() / unit.metres(),
+            Some(u) => round_decimal(self.value * u.metres() / unit.metres()),
             None => self.value,
         }
     }

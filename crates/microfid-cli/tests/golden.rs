@@ -170,6 +170,37 @@ fn detection_matches_the_golden_outputs() {
                 .collect::<Vec<_>>()
         };
         assert_eq!(ids(gm), ids(wm), "{name}: the IDs changed");
+        // The committed expectation itself must agree with the renderer's ground truth (every
+        // marker found, no extra, corners within 0.25 px), so a regeneration cannot bless a
+        // broken detector.
+        let truth: Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("{name}.truth.json"))).expect("truth file"),
+        )
+        .expect("truth is JSON");
+        let tm = truth["markers"].as_array().expect("truth markers");
+        let mut truth_ids = ids(tm);
+        truth_ids.sort_unstable();
+        let mut want_ids = ids(wm);
+        want_ids.sort_unstable();
+        assert_eq!(
+            want_ids, truth_ids,
+            "{name}: expected IDs differ from the truth"
+        );
+        for w in wm {
+            let t = tm
+                .iter()
+                .find(|t| t["id"] == w["id"])
+                .expect("ID is in the truth");
+            for k in 0..4 {
+                let (a, b) = (point(&w["corners"][k]), point(&t["corners"][k]));
+                let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+                assert!(
+                    d < 0.25,
+                    "{name}: marker {} corner {k} is {d:.3} px off the truth",
+                    w["id"]
+                );
+            }
+        }
         for (g, w) in gm.iter().zip(wm) {
             for k in 0..4 {
                 let (a, b) = (point(&g["corners"][k]), point(&w["corners"][k]));

@@ -1,10 +1,8 @@
 //! Property tests on random binary images and polygons.
 
 use image::{GrayImage, Luma};
-use imageproc::region_labelling::{Connectivity, connected_components};
 use microfid_contour::{
-    ApproxMethod, ContourTracer, Point, RetrievalMode, approx_poly_dp, arc_length,
-    bounding_rect,
+    ApproxMethod, ContourTracer, Point, RetrievalMode, approx_poly_dp, arc_length, bounding_rect,
 };
 use proptest::prelude::*;
 
@@ -29,10 +27,43 @@ fn is_fg(img: &GrayImage, x: i32, y: i32) -> bool {
         && img.get_pixel(x as u32, y as u32)[0] != 0
 }
 
+/// Labels the connected components of the non-zero pixels of `img` (labels 1.., 0 for
+/// background) by flood fill, with 8- or 4-connectivity. A plain reference for the tests
+/// (imageproc 0.27's `connected_components` panics on some one-pixel-wide images).
+fn label(img: &GrayImage, eight: bool) -> (Vec<u32>, u32) {
+    let (w, h) = (img.width() as i32, img.height() as i32);
+    let mut labels = vec![0u32; (w * h) as usize];
+    let mut next = 0;
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if labels[start as usize] != 0 || !is_fg(img, start % w, start / w) {
+            continue;
+        }
+        next += 1;
+        labels[start as usize] = next;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % w, i / w);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if (dx == 0 && dy == 0) || (!eight && dx != 0 && dy != 0) {
+                        continue;
+                    }
+                    let (nx, ny) = (x + dx, y + dy);
+                    if is_fg(img, nx, ny) && labels[(ny * w + nx) as usize] == 0 {
+                        labels[(ny * w + nx) as usize] = next;
+                        stack.push(ny * w + nx);
+                    }
+                }
+            }
+        }
+    }
+    (labels, next)
+}
+
 /// Number of 8-connected foreground components.
 fn components(img: &GrayImage) -> usize {
-    let labels = connected_components(img, Connectivity::Eight, Luma([0u8]));
-    labels.pixels().map(|p| p[0]).max().unwrap_or(0) as usize
+    label(img, true).1 as usize
 }
 
 /// Number of 8-connected foreground components that touch the background region connected
@@ -45,20 +76,21 @@ fn outermost_components(img: &GrayImage) -> usize {
         let fg = inside && img.get_pixel(x - 1, y - 1)[0] != 0;
         Luma([if fg { 0 } else { 255 }])
     });
-    let bg_labels = connected_components(&bg, Connectivity::Four, Luma([0u8]));
-    let outside = bg_labels.get_pixel(0, 0)[0];
-    let fg_labels = connected_components(img, Connectivity::Eight, Luma([0u8]));
+    let (bg_labels, _) = label(&bg, false);
+    let bg_at = |x: u32, y: u32| bg_labels[(y * (w + 2) + x) as usize];
+    let outside = bg_at(0, 0);
+    let (fg_labels, _) = label(img, true);
     let mut touching = std::collections::BTreeSet::new();
     for y in 0..h {
         for x in 0..w {
-            let l = fg_labels.get_pixel(x, y)[0];
+            let l = fg_labels[(y * w + x) as usize];
             if l == 0 {
                 continue;
             }
             // 4-neighbours in padded coordinates (x + 1, y + 1).
             let (px, py) = (x + 1, y + 1);
             let n = [(px - 1, py), (px + 1, py), (px, py - 1), (px, py + 1)];
-            if n.iter().any(|&(nx, ny)| bg_labels.get_pixel(nx, ny)[0] == outside) {
+            if n.iter().any(|&(nx, ny)| bg_at(nx, ny) == outside) {
                 touching.insert(l);
             }
         }

@@ -115,6 +115,59 @@ pub fn classify(cells: &CellMeans) -> CellReading {
     }
 }
 
+/// How clearly the ground just outside a candidate differs from its border, edge by edge.
+///
+/// For each of the four edges, averages a band outside the outer square (from 0.15 to 0.5 cell
+/// off the edge, over the middle 4 cells of its length) and compares it with the mean of the
+/// border cells along that edge. Returns the smallest step over the four edges in the direction
+/// `border_bright` predicts (border brighter than the ground when `true`), divided by the
+/// reading's contrast: about 1 for a real marker on its ground, ≤ 0 where an "edge" has the
+/// border's colour on both sides. `None` when a sample maps to infinity.
+pub fn ground_contrast(
+    image: &GrayImage,
+    h: &Matrix3<f64>,
+    cells: &CellMeans,
+    reading: &CellReading,
+    border_bright: bool,
+) -> Option<f64> {
+    const N: usize = 12;
+    let sign = if border_bright { 1.0 } else { -1.0 };
+    let contrast = reading.contrast.max(1e-9);
+    let mut worst = f64::INFINITY;
+    for edge in 0..4 {
+        let mut ground = 0.0;
+        let mut border = 0.0;
+        for k in 0..N {
+            let along = 1.0 + 4.0 * (k as f64 + 0.5) / N as f64;
+            for off in [0.15, 0.325, 0.5] {
+                let (u, v) = match edge {
+                    0 => (along, -off),
+                    1 => (6.0 + off, along),
+                    2 => (along, 6.0 + off),
+                    _ => (-off, along),
+                };
+                let p = h * Vector3::new(u, v, 1.0);
+                if p.z.abs() < 1e-12 {
+                    return None;
+                }
+                ground += bilinear(image, p.x / p.z, p.y / p.z);
+            }
+        }
+        ground /= (3 * N) as f64;
+        for i in 1..5 {
+            border += match edge {
+                0 => cells.means[0][i],
+                1 => cells.means[i][5],
+                2 => cells.means[5][i],
+                _ => cells.means[i][0],
+            };
+        }
+        border /= 4.0;
+        worst = worst.min(sign * (border - ground) / contrast);
+    }
+    Some(worst)
+}
+
 /// How many bilinear samples per cell axis suit a cell of `cell_px` pixels: about one per pixel
 /// of the inner area, between 2 and 6.
 pub fn samples_for_cell(cell_px: f64) -> usize {

@@ -76,6 +76,11 @@ pub struct DetectorConfig {
     pub min_cell_contrast: f64,
     /// Border cells allowed to have the wrong colour (0 = strict, as the spec's default).
     pub border_tolerance: u8,
+    /// Smallest step from the border cells to the ground just outside each of the four edges,
+    /// as a fraction of the marker's cell contrast (the spec's ground has the D colour). Rejects
+    /// candidates whose "edges" are not edges: halos around other markers, texture, clutter.
+    /// 0 disables the check.
+    pub min_ground_contrast: f64,
     /// Use rayon inside a frame (threshold bands, candidates). Turn off when frames are
     /// already processed in parallel, or to measure single-core cost. Needs the `rayon`
     /// feature; without it detection is always single-threaded.
@@ -98,6 +103,7 @@ impl Default for DetectorConfig {
             refine_corners: true,
             min_cell_contrast: 10.0,
             border_tolerance: 0,
+            min_ground_contrast: 0.3,
             parallel: true,
         }
     }
@@ -179,6 +185,12 @@ impl DetectorConfig {
             return bad(
                 "min_cell_contrast",
                 format!("must be in [0, 255], got {}", self.min_cell_contrast),
+            );
+        }
+        if !finite_in(self.min_ground_contrast, 0.0, 1.0) {
+            return bad(
+                "min_ground_contrast",
+                format!("must be in [0, 1], got {}", self.min_ground_contrast),
             );
         }
         if self.border_tolerance > 4 {

@@ -8,7 +8,7 @@ use microfid_subpix::{Polarity as EdgePolarity, QuadRefineParams, refine_quad};
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur};
 use nalgebra::{Matrix3, Point2};
 
-use crate::cells::{classify, sample_cells, samples_for_cell};
+use crate::cells::{classify, ground_contrast, sample_cells, samples_for_cell};
 use crate::quad::{Quad, quad_candidate};
 use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
 
@@ -379,6 +379,12 @@ fn decode_quad(
         max_border_errors: config.border_tolerance,
     };
     let decoded = decode(&reading.bright, &options).ok()?;
+    if config.min_ground_contrast > 0.0 {
+        let step = ground_contrast(image, &h, &cells, &reading, polarity == Polarity::Bright)?;
+        if step < config.min_ground_contrast {
+            return None;
+        }
+    }
     let ordered = decoded.order_corners(corners);
     // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
     let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
