@@ -3,6 +3,7 @@
 //! ```sh
 //! cargo run --release -p microfid-detect --example accuracy            # full tables
 //! cargo run --release -p microfid-detect --example accuracy -- --quick # a fast look
+//! cargo run --release -p microfid-detect --example accuracy -- --markers 200
 //! ```
 //!
 //! Prints the markdown tables of `docs/accuracy.md`. Every condition draws random IDs,
@@ -166,8 +167,15 @@ fn header(title: &str) {
 }
 
 fn main() {
-    let quick = std::env::args().any(|a| a == "--quick");
-    let n = if quick { 60 } else { 400 };
+    let args: Vec<String> = std::env::args().collect();
+    let quick = args.iter().any(|a| a == "--quick");
+    // `--markers N`: markers per single-marker condition (default 400, 60 with --quick).
+    let n = args
+        .iter()
+        .position(|a| a == "--markers")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(if quick { 60 } else { 400 });
     let polarity_name = |p: CodecPolarity| {
         if p == CodecPolarity::Bright {
             "bright"

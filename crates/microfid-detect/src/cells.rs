@@ -115,6 +115,106 @@ pub fn classify(cells: &CellMeans) -> CellReading {
     }
 }
 
+/// Re-reads the cells with a model of the blur's cross-talk between neighbouring cells.
+///
+/// On small markers (2–3 px cells) blur pulls an isolated cell's mean well towards its
+/// neighbours' colour, so one threshold for all cells (as in [`classify`]) misreads isolated
+/// cells. This fits, by least squares over the 36 cells, the linear model
+/// `mean = a + b·own + c·(bright 4-neighbours) + d·(bright diagonal neighbours)` to the current
+/// labels (cells outside the marker are ground, the colour opposite to the border:
+/// `border_bright` says which), then relabels every cell to whichever colour the model
+/// predicts closer given its neighbours' labels, and repeats until nothing changes (at most
+/// four rounds). Starts from `first` (usually [`classify`]'s reading) and returns it unchanged
+/// when the fit is degenerate (the own-colour weight `b` must dominate the neighbours').
+///
+/// The returned confidence is the smallest margin over the cells: how much closer the chosen
+/// colour's prediction is than the other's, relative to `b`, in [0, 1].
+pub fn equalize(cells: &CellMeans, first: &CellReading, border_bright: bool) -> CellReading {
+    let ground = !border_bright;
+    let mut labels = first.bright;
+    let label_at = |labels: &[[bool; 6]; 6], r: i32, c: i32| -> bool {
+        if (0..6).contains(&r) && (0..6).contains(&c) {
+            labels[r as usize][c as usize]
+        } else {
+            ground
+        }
+    };
+    let neighbours = |labels: &[[bool; 6]; 6], r: usize, c: usize| -> (f64, f64) {
+        let (r, c) = (r as i32, c as i32);
+        let n4 = [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
+            .iter()
+            .filter(|&&(y, x)| label_at(labels, y, x))
+            .count();
+        let n8 = [
+            (r - 1, c - 1),
+            (r - 1, c + 1),
+            (r + 1, c - 1),
+            (r + 1, c + 1),
+        ]
+        .iter()
+        .filter(|&&(y, x)| label_at(labels, y, x))
+        .count();
+        (n4 as f64, n8 as f64)
+    };
+    let mut fit = None;
+    for _ in 0..4 {
+        let mut ata = nalgebra::Matrix4::<f64>::zeros();
+        let mut atb = nalgebra::Vector4::<f64>::zeros();
+        for r in 0..6 {
+            for c in 0..6 {
+                let (n4, n8) = neighbours(&labels, r, c);
+                let x = nalgebra::Vector4::new(1.0, f64::from(u8::from(labels[r][c])), n4, n8);
+                ata += x * x.transpose();
+                atb += x * cells.means[r][c];
+            }
+        }
+        let Some(coef) = ata.lu().solve(&atb) else {
+            return *first;
+        };
+        // Physical sanity: the cell's own colour outweighs all its neighbours together.
+        if !(coef[1] > 0.0 && coef[1] > 4.0 * coef[2].abs() + 4.0 * coef[3].abs() - coef[1]) {
+            return *first;
+        }
+        fit = Some(coef);
+        let mut next = labels;
+        for (r, next_row) in next.iter_mut().enumerate() {
+            for (c, n) in next_row.iter_mut().enumerate() {
+                let (n4, n8) = neighbours(&labels, r, c);
+                let dark = coef[0] + coef[2] * n4 + coef[3] * n8;
+                let m = cells.means[r][c];
+                *n = (m - dark - coef[1]).abs() < (m - dark).abs();
+            }
+        }
+        if next == labels {
+            break;
+        }
+        labels = next;
+    }
+    let Some(coef) = fit else {
+        return *first;
+    };
+    let mut confidence = 1.0f64;
+    for (r, row) in labels.iter().enumerate() {
+        for (c, &b) in row.iter().enumerate() {
+            let (n4, n8) = neighbours(&labels, r, c);
+            let dark = coef[0] + coef[2] * n4 + coef[3] * n8;
+            let m = cells.means[r][c];
+            let (own, other) = if b {
+                ((m - dark - coef[1]).abs(), (m - dark).abs())
+            } else {
+                ((m - dark).abs(), (m - dark - coef[1]).abs())
+            };
+            confidence = confidence.min((other - own) / coef[1]);
+        }
+    }
+    CellReading {
+        bright: labels,
+        threshold: first.threshold,
+        contrast: first.contrast,
+        confidence: confidence.clamp(0.0, 1.0),
+    }
+}
+
 /// How clearly the ground just outside a candidate differs from its border, edge by edge.
 ///
 /// For each of the four edges, averages a band outside the outer square (from 0.15 to 0.5 cell
@@ -204,5 +304,43 @@ mod tests {
         }
         assert!((reading.contrast - 160.0).abs() < 1e-9);
         assert!((reading.confidence - 1.0).abs() < 1e-9);
+    }
+
+    /// Cell means of a blurred marker: each cell's mean is its own colour plus a share of its
+    /// neighbours' (ground outside the marker is dark).
+    fn blurred(bright: &[[bool; 6]; 6]) -> CellMeans {
+        let at = |r: i32, c: i32| -> f64 {
+            if (0..6).contains(&r) && (0..6).contains(&c) && bright[r as usize][c as usize] {
+                1.0
+            } else {
+                0.0
+            }
+        };
+        let mut means = [[0.0; 6]; 6];
+        for (r, row) in means.iter_mut().enumerate() {
+            for (c, m) in row.iter_mut().enumerate() {
+                let (r, c) = (r as i32, c as i32);
+                let n4 = at(r - 1, c) + at(r + 1, c) + at(r, c - 1) + at(r, c + 1);
+                let n8 = at(r - 1, c - 1) + at(r - 1, c + 1) + at(r + 1, c - 1) + at(r + 1, c + 1);
+                *m = 60.0 + 70.0 * at(r, c) + 14.0 * n4 + 4.0 * n8;
+            }
+        }
+        CellMeans { means }
+    }
+
+    #[test]
+    fn equalize_reads_cells_that_one_threshold_misreads() {
+        let mut misread_by_otsu = 0;
+        for id in [0u16, 2, 20, 77, 1000, 1365, 2047] {
+            let truth = microfid_codec::encode(id).unwrap().to_array();
+            let cells = blurred(&truth);
+            let first = classify(&cells);
+            misread_by_otsu += usize::from(first.bright != truth);
+            let eq = equalize(&cells, &first, true);
+            assert_eq!(eq.bright, truth, "id {id}");
+            assert!(eq.confidence > 0.9, "id {id}: confidence {}", eq.confidence);
+        }
+        // The model is strong enough that a single threshold fails on some of these.
+        assert!(misread_by_otsu > 0);
     }
 }

@@ -8,7 +8,7 @@ use microfid_subpix::{Polarity as EdgePolarity, QuadRefineParams, refine_quad};
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur};
 use nalgebra::{Matrix3, Point2};
 
-use crate::cells::{classify, ground_contrast, sample_cells, samples_for_cell};
+use crate::cells::{classify, equalize, ground_contrast, sample_cells, samples_for_cell};
 use crate::quad::{Quad, quad_candidate};
 use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
 
@@ -378,9 +378,14 @@ fn decode_quad(
         }),
         max_border_errors: config.border_tolerance,
     };
-    let decoded = decode(&reading.bright, &options).ok()?;
+    let border_bright = polarity == Polarity::Bright;
+    let equalized = equalize(&cells, &reading, border_bright);
+    let (decoded, reading) = match decode(&equalized.bright, &options) {
+        Ok(d) => (d, equalized),
+        Err(_) => (decode(&reading.bright, &options).ok()?, reading),
+    };
     if config.min_ground_contrast > 0.0 {
-        let step = ground_contrast(image, &h, &cells, &reading, polarity == Polarity::Bright)?;
+        let step = ground_contrast(image, &h, &cells, &reading, border_bright)?;
         if step < config.min_ground_contrast {
             return None;
         }
