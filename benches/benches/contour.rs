@@ -6,6 +6,8 @@
 //! noise, roughly what an adaptive threshold of a marker sheet produces), generated here with a
 //! fixed-seed LCG so the bench depends on nothing but the two libraries.
 
+#![allow(missing_docs)] // criterion_group! generates undocumented functions.
+
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -32,7 +34,7 @@ impl Lcg {
 fn synthetic_frame(w: u32, h: u32, seed: u64) -> GrayImage {
     let mut rng = Lcg(seed);
     let mut img = GrayImage::new(w, h);
-    let mut rect = |img: &mut GrayImage, x0: u32, y0: u32, rw: u32, rh: u32, v: u8| {
+    let rect = |img: &mut GrayImage, x0: u32, y0: u32, rw: u32, rh: u32, v: u8| {
         for y in y0..(y0 + rh).min(h) {
             for x in x0..(x0 + rw).min(w) {
                 img.put_pixel(x, y, Luma([v]));

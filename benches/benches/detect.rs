@@ -9,6 +9,8 @@
 //! separately (adaptive threshold, contour tracing of its mask; single-threaded) and the whole
 //! detection single-threaded (`detect/full/1-thread`) and with rayon on both cores.
 
+#![allow(missing_docs)] // criterion_group! generates undocumented functions.
+
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::GrayImage;
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};

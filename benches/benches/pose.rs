@@ -2,6 +2,8 @@
 //!
 //! Run: `cargo bench -p microfid-benches --bench pose -- --warm-up-time 1 --measurement-time 3`
 
+#![allow(missing_docs)] // criterion_group! generates undocumented functions.
+
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -3,6 +3,8 @@
 //! side 30, 60 and 120 px (blur ~1 px, mild noise).
 //!
 //! Run: `cargo bench -p microfid-benches --bench subpix -- --warm-up-time 1 --measurement-time 3`
+
+#![allow(missing_docs)] // criterion_group! generates undocumented functions.
 #![allow(clippy::unwrap_used)] // Test/measurement code: a failure should panic loudly.
 
 use std::hint::black_box;

@@ -5,6 +5,8 @@
 //!
 //! `cargo bench -p microfid-benches --bench track`
 
+#![allow(missing_docs)] // criterion_group! generates undocumented functions.
+
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -18,7 +20,11 @@ const FRAMES: usize = 8;
 fn nanopositioner_frames() -> Vec<GrayImage> {
     let p = Nanopositioner::default();
     (0..FRAMES)
-        .map(|i| p.frame(i).and_then(|s| s.render_image()).map(|f| f.to_gray8()))
+        .map(|i| {
+            p.frame(i)
+                .and_then(|s| s.render_image())
+                .map(|f| f.to_gray8())
+        })
         .collect::<Result<_, _>>()
         .unwrap_or_default()
 }
@@ -34,7 +40,9 @@ fn five_marker_frames() -> Vec<GrayImage> {
         seed: 11,
         ..MultiMarker::default()
     };
-    let Ok(base) = mm.scene() else { return Vec::new() };
+    let Ok(base) = mm.scene() else {
+        return Vec::new();
+    };
     (0..FRAMES)
         .filter_map(|i| {
             let mut s = base.clone();
@@ -52,12 +60,22 @@ fn bench_sequence(c: &mut Criterion, name: &str, frames: &[GrayImage]) {
     let mut group = c.benchmark_group(format!("track/{name}"));
     group.sample_size(10);
     group.throughput(Throughput::Elements(frames.len() as u64));
-    for (label, windowed) in [("single_thread_windowed", true), ("single_thread_whole_frame", false)] {
+    for (label, windowed) in [
+        ("single_thread_windowed", true),
+        ("single_thread_whole_frame", false),
+    ] {
         group.bench_function(label, |b| {
             b.iter(|| {
-                let Ok(det) = Detector::new(DetectorConfig::default()) else { return };
-                let config = TrackerConfig { windowed, ..TrackerConfig::default() };
-                let Ok(mut tracker) = Tracker::new(det, config) else { return };
+                let Ok(det) = Detector::new(DetectorConfig::default()) else {
+                    return;
+                };
+                let config = TrackerConfig {
+                    windowed,
+                    ..TrackerConfig::default()
+                };
+                let Ok(mut tracker) = Tracker::new(det, config) else {
+                    return;
+                };
                 for f in frames {
                     black_box(tracker.process(f));
                 }
@@ -65,7 +83,10 @@ fn bench_sequence(c: &mut Criterion, name: &str, frames: &[GrayImage]) {
         });
     }
     // A recorded sequence on disk, 4× longer so every core gets chunks.
-    let dir = std::env::temp_dir().join(format!("microfid-bench-track-{name}-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!(
+        "microfid-bench-track-{name}-{}",
+        std::process::id()
+    ));
     if std::fs::create_dir_all(&dir).is_ok() {
         let mut inputs = Vec::new();
         for k in 0..4 * frames.len() {
@@ -75,11 +96,22 @@ fn bench_sequence(c: &mut Criterion, name: &str, frames: &[GrayImage]) {
             }
         }
         group.throughput(Throughput::Elements(inputs.len() as u64));
-        for (label, parallel) in [("offline_files_single_thread", false), ("offline_files_parallel", true)] {
+        for (label, parallel) in [
+            ("offline_files_single_thread", false),
+            ("offline_files_parallel", true),
+        ] {
             group.bench_function(label, |b| {
                 b.iter(|| {
-                    let options = OfflineOptions { parallel, ..OfflineOptions::default() };
-                    let out = track_files(&inputs, || Detector::new(DetectorConfig::default()), options, &|_| {});
+                    let options = OfflineOptions {
+                        parallel,
+                        ..OfflineOptions::default()
+                    };
+                    let out = track_files(
+                        &inputs,
+                        || Detector::new(DetectorConfig::default()),
+                        options,
+                        &|_| {},
+                    );
                     black_box(out.map(|o| o.len()).unwrap_or(0))
                 });
             });

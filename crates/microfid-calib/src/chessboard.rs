@@ -30,7 +30,15 @@
 //!    (symmetric boards), the ordering whose first corner has the smallest `x + y` (closest to
 //!    the image's top-left) is chosen among those left.
 //! 7. **Refinement** with [`microfid_subpix::corner_sub_pix`] (OpenCV's `cornerSubPix`), half
-//!    window `min(11, (spacing − 1)/2)` pixels by default.
+//!    window `min(11, (spacing − 1)/2)` pixels by default, started from a first pass with a
+//!    half window of 5 px. A corner that the full window moves more than 0.5 px away from the
+//!    5-px result has **drifted**: the window reached structure that is not this corner (on
+//!    steeply tilted boards, the board's outer edge beyond a foreshortened or truncated outer
+//!    square) and the estimate slid along an edge line. Such a corner gets the largest smaller
+//!    window whose result stays within 0.5 px of the 5-px one (or the 5-px result). OpenCV's
+//!    `cornerSubPix` with an 11-px half window drifts by up to 6.6 px on `left02.jpg` of its
+//!    own sample set this way; see `docs/calibration.md`. Where no corner drifts, the result is
+//!    `cornerSubPix`'s fixed point with the full window, as OpenCV's.
 //!
 //! Several smoothing scales are tried (small first) so that both sharp and blurred boards, and
 //! small and large squares, are found.
@@ -801,9 +809,45 @@ fn refine(
             (((min_spacing - 1.0) / 2.0).floor().clamp(2.0, 11.0)) as u32
         }
     };
-    corner_sub_pix(image, corners, (half, half), None, config.subpix_criteria)
-        .map_err(|e| CalibError::InvalidParameter(format!("cornerSubPix: {e}")))
+    let sub_pix = |pts: &mut [Point2<f64>], h: u32| {
+        corner_sub_pix(image, pts, (h, h), None, config.subpix_criteria)
+            .map_err(|e| CalibError::InvalidParameter(format!("cornerSubPix: {e}")))
+    };
+    if half <= DRIFT_CHECK_HALF_WINDOW {
+        return sub_pix(corners, half);
+    }
+    // Pass 1: a small window from the detector's estimate (robust: it sees only this corner).
+    sub_pix(corners, DRIFT_CHECK_HALF_WINDOW)?;
+    let small = corners.to_vec();
+    // Pass 2: the full window from there (the same fixed point OpenCV's cornerSubPix reaches
+    // from a good start).
+    sub_pix(corners, half)?;
+    // Pass 3: where the full window moved the corner away from the small-window result, the
+    // window reaches other structure (typically the board's outer edge beyond a foreshortened
+    // or truncated outer square) and the estimate has drifted along an edge: use the largest
+    // smaller window that stays consistent.
+    for (p, s0) in corners.iter_mut().zip(&small) {
+        if (*p - s0).norm() <= DRIFT_TOLERANCE_PX {
+            continue;
+        }
+        *p = *s0;
+        for h in (DRIFT_CHECK_HALF_WINDOW + 1..half).rev() {
+            let mut q = [*s0];
+            sub_pix(&mut q, h)?;
+            if (q[0] - s0).norm() <= DRIFT_TOLERANCE_PX {
+                *p = q[0];
+                break;
+            }
+        }
+    }
+    Ok(())
 }
+
+/// Half window of the first, drift-free refinement pass (and of the consistency check).
+const DRIFT_CHECK_HALF_WINDOW: u32 = 5;
+
+/// A full-window refinement farther than this (pixels) from the small-window one has drifted.
+const DRIFT_TOLERANCE_PX: f64 = 0.5;
 
 #[cfg(test)]
 mod tests {
@@ -830,6 +874,23 @@ mod tests {
         })
     }
 
+    /// Expected corner `n` of the rotated test board (row by row, 7 per row, 22 px squares).
+    fn rotated_truth(o: (f64, f64), angle: f64, n: usize) -> Point2<f64> {
+        let (ca, sa) = (angle.cos(), angle.sin());
+        let (c, r) = ((n % 7) as f64 * 22.0, (n / 7) as f64 * 22.0);
+        Point2::new(o.0 + ca * c - sa * r, o.1 + sa * c + ca * r)
+    }
+
+    /// The detector finds the board, orders it (first cell dark, whatever the rotation) and its
+    /// corners are `cornerSubPix`'s fixed point.
+    ///
+    /// The rendering is box-filtered but otherwise sharp (no optical blur): on such 1-px edge
+    /// ramps `cornerSubPix` itself, ours as OpenCV's, is biased by up to ~0.075 px depending on
+    /// the subpixel phase of the corner (OpenCV 4.12's `cornerSubPix` started at the exact
+    /// corners of this very image lands 0.052 px from corner 3 at angle 0.1 and up to 0.064 px
+    /// from the truth over the four angles). So the corners are compared with `cornerSubPix`
+    /// started at the truth (≤ 0.01 px: the detector found the right fixed point), and with the
+    /// truth itself at 0.1 px (identity and ordering: a wrong corner is 22 px away).
     #[test]
     fn finds_and_orders_a_rotated_board() {
         let spec = ChessboardSpec::new(7, 4, 1.0).unwrap();
@@ -843,16 +904,126 @@ mod tests {
             let img = board(7, 4, 22.0, o, *angle);
             let corners = find_chessboard(&img, &spec, &ChessboardConfig::default()).unwrap();
             assert_eq!(corners.len(), 28);
+            let truth: Vec<Point2<f64>> = (0..28).map(|n| rotated_truth(o, *angle, n)).collect();
+            let mut from_truth = truth.clone();
+            // The default half window for 22-px squares: (22 − 1) / 2 = 10.
+            corner_sub_pix(
+                &img,
+                &mut from_truth,
+                (10, 10),
+                None,
+                TermCriteria::new(100, 1e-6),
+            )
+            .unwrap();
             // Corner (c, r) is at origin + R (c s, r s); the first cell is dark by construction
             // at corner (0, 0) of the board's own frame.
             for (n, p) in corners.iter().enumerate() {
-                let (c, r) = ((n % 7) as f64 * 22.0, (n / 7) as f64 * 22.0);
-                let e = Point2::new(o.0 + ca * c - sa * r, o.1 + sa * c + ca * r);
+                let (e, f) = (truth[n], from_truth[n]);
                 assert!(
-                    (p - e).norm() < 0.05,
+                    (p - f).norm() < 0.01,
+                    "angle #{k}: corner {n} at {p}, cornerSubPix from the truth gives {f}"
+                );
+                assert!(
+                    (p - e).norm() < 0.1,
                     "angle #{k}: corner {n} at {p} expected {e}"
                 );
             }
+        }
+    }
+
+    /// A symmetric board (`cols + rows` even: the 180° rotation maps the colouring onto
+    /// itself) follows the stated rule: of the two orderings left by handedness and the dark
+    /// first cell, the one whose first corner is nearest the image's top-left (smallest x + y).
+    #[test]
+    fn symmetric_board_starts_nearest_the_top_left() {
+        let (cols, rows, s) = (6usize, 4usize, 22.0);
+        let spec = ChessboardSpec::new(cols, rows, 1.0).unwrap();
+        for angle in [0.3f64, 1.2, 2.0, 2.9, -0.6, -2.4] {
+            let (ca, sa) = (angle.cos(), angle.sin());
+            let (hx, hy) = (0.5 * (cols - 1) as f64 * s, 0.5 * (rows - 1) as f64 * s);
+            let o = (160.0 - (ca * hx - sa * hy), 120.0 - (sa * hx + ca * hy));
+            let img = board(cols, rows, s, o, angle);
+            let corners = find_chessboard(&img, &spec, &ChessboardConfig::default()).unwrap();
+            let at = |c: f64, r: f64| {
+                Point2::new(o.0 + ca * c * s - sa * r * s, o.1 + sa * c * s + ca * r * s)
+            };
+            // The two candidates: board corner (0, 0) or its 180° image (cols − 1, rows − 1).
+            let (a, b) = (at(0.0, 0.0), at((cols - 1) as f64, (rows - 1) as f64));
+            let expected = if a.x + a.y <= b.x + b.y { a } else { b };
+            assert!(
+                (corners[0] - expected).norm() < 0.1,
+                "angle {angle}: first corner {} expected {expected}",
+                corners[0]
+            );
+            // And the whole grid is that ordering (row by row from there).
+            let last = if expected == a { b } else { a };
+            assert!(
+                (corners[cols * rows - 1] - last).norm() < 0.1,
+                "angle {angle}"
+            );
+        }
+    }
+
+    /// A steeply foreshortened board whose outer squares are truncated (as in OpenCV's
+    /// `left02.jpg`): a full `cornerSubPix` window on an edge corner reaches the board's outer
+    /// boundary and slides along the edge; the drift check keeps the corner.
+    #[test]
+    fn refinement_does_not_drift_to_the_board_edge() {
+        let (cols, rows, s) = (7usize, 4usize, 24.0);
+        let o = (60.0, 60.0);
+        // Outer squares visible only 0.3 square beyond the edge corners, then a 0.15-square
+        // white margin, then dark background.
+        let img = GrayImage::from_fn(320, 240, |x, y| {
+            let mut acc = 0.0f64;
+            for sy in 0..8 {
+                for sx in 0..8 {
+                    let u = (f64::from(x) + (f64::from(sx) + 0.5) / 8.0 - 0.5 - o.0) / s;
+                    let v = (f64::from(y) + (f64::from(sy) + 0.5) / 8.0 - 0.5 - o.1) / s;
+                    let board =
+                        u > -0.3 && v > -0.3 && u < cols as f64 - 0.7 && v < rows as f64 - 0.7;
+                    let margin =
+                        u > -0.45 && v > -0.45 && u < cols as f64 - 0.55 && v < rows as f64 - 0.55;
+                    let dark = if board {
+                        (u.floor() as i64 + v.floor() as i64).rem_euclid(2) == 0
+                    } else {
+                        !margin
+                    };
+                    acc += if dark { 30.0 } else { 220.0 };
+                }
+            }
+            Luma([(acc / 64.0).round() as u8])
+        });
+        let img = image::imageops::blur(&img, 1.0);
+        let spec = ChessboardSpec::new(cols, rows, 1.0).unwrap();
+        let config = ChessboardConfig {
+            subpix_half_window: Some(11),
+            ..Default::default()
+        };
+        let corners = find_chessboard(&img, &spec, &config).unwrap();
+        let truth =
+            |n: usize| Point2::new(o.0 + (n % cols) as f64 * s, o.1 + (n / cols) as f64 * s);
+        // Plain cornerSubPix with the same window from the truth drifts on some edge corner
+        // (otherwise this test would not exercise the check).
+        let mut plain: Vec<Point2<f64>> = (0..cols * rows).map(truth).collect();
+        corner_sub_pix(
+            &img,
+            &mut plain,
+            (11, 11),
+            None,
+            TermCriteria::new(100, 1e-6),
+        )
+        .unwrap();
+        let plain_worst = (0..cols * rows)
+            .map(|n| (plain[n] - truth(n)).norm())
+            .fold(0.0, f64::max);
+        assert!(plain_worst > 1.0, "plain cornerSubPix drift {plain_worst}");
+        for (n, p) in corners.iter().enumerate() {
+            assert!(
+                (p - truth(n)).norm() < 0.2,
+                "corner {n} at {p}, truth {} (plain cornerSubPix: {})",
+                truth(n),
+                plain[n]
+            );
         }
     }
 

@@ -934,12 +934,14 @@ mod tests {
     #[test]
     fn flags_hold_parameters_fixed() {
         let cam = truth();
-        let mut opts = CalibrationOptions::default();
-        opts.flags = CalibrationFlags {
-            fix_aspect_ratio: true,
-            fix_principal_point: true,
-            zero_tangent_dist: true,
-            fix_k3: true,
+        let opts = CalibrationOptions {
+            flags: CalibrationFlags {
+                fix_aspect_ratio: true,
+                fix_principal_point: true,
+                zero_tangent_dist: true,
+                fix_k3: true,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let r = calibrate(&synthetic(&cam), (640, 480), &opts).unwrap();
@@ -959,6 +961,101 @@ mod tests {
             r.rms > 0.01,
             "a restricted model cannot fit exactly: {}",
             r.rms
+        );
+    }
+
+    /// Microscope-like data: long focal length, boards nearly parallel to the image plane.
+    /// Noise-free corners still determine the camera, but the warnings must say that the data
+    /// barely constrain focal length versus distance; few views and poor coverage too.
+    #[test]
+    fn warns_about_weak_data() {
+        let cam = CameraModel::new(
+            Intrinsics::new(8000.0, 8000.0, 320.0, 240.0),
+            Distortion::none(),
+        );
+        let object: Vec<Point3<f64>> = (0..54)
+            .map(|i| Point3::new(f64::from(i % 9) * 2.5, f64::from(i / 9) * 2.5, 0.0))
+            .collect();
+        // Tilts of at most 0.03 rad at a distance of 1000 (units of the board): the depth
+        // varies by < 0.1 % over the board.
+        let poses = [
+            ([0.03, 0.0, 0.0], [-10.0, -6.0, 1000.0]),
+            ([0.0, 0.03, 0.5], [-8.0, -7.0, 1000.0]),
+            ([-0.02, 0.02, 1.0], [-9.0, -5.0, 1000.0]),
+            ([0.02, -0.03, -0.4], [-11.0, -6.0, 1000.0]),
+        ];
+        let mut state = 12345u64;
+        let mut noise = || {
+            // Small deterministic pseudo-noise, ±0.05 px.
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.1
+        };
+        let views: Vec<ViewPoints> = poses
+            .iter()
+            .map(|(r, t)| {
+                let pose = Pose::<frame::Board, frame::Camera>::from_rvec_tvec(
+                    &Vector3::from_column_slice(r),
+                    &Vector3::from_column_slice(t),
+                );
+                let image = cam
+                    .project_points(&pose, &object)
+                    .unwrap()
+                    .into_iter()
+                    .map(|p| Point2::new(p.x + noise(), p.y + noise()))
+                    .collect();
+                ViewPoints {
+                    object: object.clone(),
+                    image,
+                }
+            })
+            .collect();
+        let opts = CalibrationOptions {
+            flags: CalibrationFlags {
+                fix_principal_point: true,
+                zero_tangent_dist: true,
+                fix_k2: true,
+                fix_k3: true,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let r = calibrate(&views, (640, 480), &opts).unwrap();
+        let parallel = r.warnings.iter().find_map(|w| match w {
+            CalibWarning::NearlyParallelViews {
+                max_depth_variation,
+                focal_relative_std,
+            } => Some((*max_depth_variation, *focal_relative_std)),
+            _ => None,
+        });
+        let (dv, rel) = parallel.expect("near-parallel warning");
+        assert!(dv < 0.01, "depth variation {dv}");
+        // The warning's σ_f/f is the solver's own.
+        assert!((rel - r.std_devs.fy / r.camera.intrinsics.fy).abs() < 1e-12);
+        assert!(r.warnings.contains(&CalibWarning::FewViews {
+            views: 4,
+            recommended: 10
+        }));
+        assert!(
+            r.warnings
+                .iter()
+                .any(|w| matches!(w, CalibWarning::PoorCoverage { covered_fraction } if *covered_fraction < 0.75))
+        );
+        // Good data (the 6 tilted views of `synthetic`) give no near-parallel warning.
+        let good = calibrate(
+            &synthetic(&truth()),
+            (640, 480),
+            &CalibrationOptions::default(),
+        )
+        .unwrap();
+        assert!(
+            !good
+                .warnings
+                .iter()
+                .any(|w| matches!(w, CalibWarning::NearlyParallelViews { .. })),
+            "{:?}",
+            good.warnings
         );
     }
 

@@ -4,6 +4,7 @@
 //! `synthetic.json` (a known camera, noisy projections) and `left.json` (OpenCV's own
 //! `findChessboardCorners` + `cornerSubPix` corners on the 13 `left*.jpg` sample photos).
 //! Given the same corners and flags, our solver must reach OpenCV's optimum.
+#![allow(clippy::unwrap_used)] // Tests may unwrap.
 
 use std::path::PathBuf;
 

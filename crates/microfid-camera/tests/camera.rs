@@ -1,5 +1,7 @@
 //! Camera model, Rodrigues, poses and Jacobians.
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use microfid_camera::rodrigues::skew;
 use microfid_camera::{
     CameraError, CameraModel, Distortion, Intrinsics, Pose, UndistortCriteria, frame,

@@ -111,15 +111,15 @@ impl PoseEstimator {
                 Value::Null
             };
             m["pose"] = obj;
-            if let (Some(id), Some(r)) = (reference, reference_pose) {
-                if d.id != id {
-                    let rel: Pose<Marker, Marker> = r.best.pose.inverse() * p.best.pose;
-                    m["relative_to_reference"] = json!({
-                        "reference": id,
-                        "rvec": vec3(&rel.rvec()),
-                        "tvec": vec3(&rel.tvec()),
-                    });
-                }
+            if let (Some(id), Some(r)) = (reference, reference_pose)
+                && d.id != id
+            {
+                let rel: Pose<Marker, Marker> = r.best.pose.inverse() * p.best.pose;
+                m["relative_to_reference"] = json!({
+                    "reference": id,
+                    "rvec": vec3(&rel.rvec()),
+                    "tvec": vec3(&rel.tvec()),
+                });
             }
         }
         Ok(())

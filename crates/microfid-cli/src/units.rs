@@ -81,16 +81,6 @@ fn round_decimal(v: f64) -> f64 {
 }
 
 impl Length {
-    /// The length in metres, if it has a unit.
-    pub fn metres(&self) -> Option<f64> {
-        self.unit.map(|u| self.value * u.metres())
-    }
-
-    /// The length in micrometres, if it has a unit.
-    pub fn micrometres(&self) -> Option<f64> {
-        self.unit.map(|_| self.in_unit(LengthUnit::Micrometre))
-    }
-
     /// The length in `unit`; a bare number is taken to be in `unit` already.
     pub fn in_unit(&self, unit: LengthUnit) -> f64 {
         match self.unit {
@@ -150,9 +140,9 @@ mod tests {
     fn parses_units_and_bare_numbers() {
         let l: Length = "30um".parse().unwrap();
         assert_eq!(l.unit, Some(LengthUnit::Micrometre));
-        assert!((l.metres().unwrap() - 30e-6).abs() < 1e-18);
+        assert!((l.in_unit(LengthUnit::Metre) - 30e-6).abs() < 1e-18);
         let l: Length = "244.29 µm".parse().unwrap();
-        assert!((l.micrometres().unwrap() - 244.29).abs() < 1e-9);
+        assert!((l.in_unit(LengthUnit::Micrometre) - 244.29).abs() < 1e-9);
         let l: Length = "25mm".parse().unwrap();
         assert!((l.in_unit(LengthUnit::Micrometre) - 25_000.0).abs() < 1e-9);
         let l: Length = "1.5".parse().unwrap();

@@ -1,6 +1,8 @@
 //! End-to-end tests of `microfid displacement`, `stability` and `monitor` on rendered
 //! nanopositioner frames (ground truth from `microfid-synth`), including the network output on
 //! loopback.
+// Test helpers (frame rendering, JSON parsing) panic on failure: that is how a test fails.
+#![allow(clippy::unwrap_used)]
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::{TcpListener, UdpSocket};
@@ -40,6 +42,8 @@ struct Frames {
     /// Frame 2 of the moving sequence without marker A.
     no_a: PathBuf,
     corrupt: PathBuf,
+    /// Frame 4 of the moving sequence rendered at 720 × 540 (everything shifted by (40, 30) px).
+    resized: PathBuf,
 }
 
 fn frames() -> &'static Frames {
@@ -49,7 +53,9 @@ fn frames() -> &'static Frames {
         let render = |p: &Nanopositioner, i: usize, path: &Path, drop_a: bool| {
             let mut scene = p.frame(i).unwrap();
             if drop_a {
-                scene.objects.retain(|o| !matches!(o, Object::Marker(m) if m.id == A));
+                scene
+                    .objects
+                    .retain(|o| !matches!(o, Object::Marker(m) if m.id == A));
             }
             scene.render_image().unwrap().to_gray8().save(path).unwrap();
         };
@@ -73,7 +79,21 @@ fn frames() -> &'static Frames {
         render(&moving_p, 2, &no_a, true);
         let corrupt = dir.path().join("corrupt.png");
         std::fs::write(&corrupt, b"\x89PNG\r\n\x1a\nnot really").unwrap();
-        Frames { _dir: dir, moving, still, no_a, corrupt }
+        let resized = dir.path().join("resized.png");
+        let big = Nanopositioner {
+            width: 720,
+            height: 540,
+            ..moving_p.clone()
+        };
+        render(&big, 4, &resized, false);
+        Frames {
+            _dir: dir,
+            moving,
+            still,
+            no_a,
+            corrupt,
+            resized,
+        }
     })
 }
 
@@ -90,24 +110,45 @@ fn displacement_json_matches_ground_truth() {
     let truth = preset(Waveform::Triangle);
     let out = Command::new(BIN)
         .args(["displacement", "--json", "--reference", &format!("{B},{C}")])
-        .args(["--reference-distance", "244.29um", "--moving", &A.to_string(), "--fps", "10"])
+        .args([
+            "--reference-distance",
+            "244.29um",
+            "--moving",
+            &A.to_string(),
+            "--fps",
+            "10",
+        ])
         .args(&f.moving)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let lines = json_lines(&out.stdout);
     assert_eq!(lines.len(), FRAMES + 1);
     let mut max_err: f64 = 0.0;
     for (i, l) in lines[..FRAMES].iter().enumerate() {
         assert_eq!(l["index"], i);
         assert_eq!(l["unit"], "um");
-        assert!(l["frame"].as_str().unwrap().ends_with(&format!("m{i:02}.png")));
+        assert!(
+            l["frame"]
+                .as_str()
+                .unwrap()
+                .ends_with(&format!("m{i:02}.png"))
+        );
         let d = l["displacement"].as_f64().unwrap();
         let expected = truth.displacement(i) - truth.displacement(0);
         max_err = max_err.max((d - expected).abs());
         let scale = l["scale_um_per_px"].as_f64().unwrap();
         assert!((scale / 0.74 - 1.0).abs() < 2e-3, "scale {scale}");
-        let mut seen: Vec<u64> = l["markers_seen"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+        let mut seen: Vec<u64> = l["markers_seen"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
         seen.sort_unstable();
         assert_eq!(seen, vec![u64::from(B), u64::from(C), u64::from(A)]);
         assert!((l["time"].as_f64().unwrap() - i as f64 / 10.0).abs() < 1e-12);
@@ -126,7 +167,14 @@ fn displacement_reports_missing_markers_and_bad_frames_and_writes_csv_and_plot()
     let (csv, plot) = (dir.path().join("d.csv"), dir.path().join("d.png"));
     let out = Command::new(BIN)
         .args(["displacement", "--json", "--reference", &format!("{B},{C}")])
-        .args(["--reference-distance", "0.24429mm", "--moving", &A.to_string(), "--axis", "x"])
+        .args([
+            "--reference-distance",
+            "0.24429mm",
+            "--moving",
+            &A.to_string(),
+            "--axis",
+            "x",
+        ])
         .arg("--csv")
         .arg(&csv)
         .arg("--plot")
@@ -135,13 +183,22 @@ fn displacement_reports_missing_markers_and_bad_frames_and_writes_csv_and_plot()
         .arg(&f.no_a)
         .arg(&f.corrupt)
         .arg(&f.moving[3])
+        .arg(&f.resized)
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(1), "a corrupt frame makes the exit code 1");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a corrupt frame makes the exit code 1"
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("corrupt.png"), "{stderr}");
+    assert!(
+        stderr.contains("resized.png") && stderr.contains("720x540"),
+        "{stderr}"
+    );
     let lines = json_lines(&out.stdout);
-    assert_eq!(lines.len(), 5);
+    assert_eq!(lines.len(), 6);
     assert_eq!(lines[0]["unit"], "mm");
     assert!(lines[1]["displacement"].is_null());
     assert_eq!(lines[1]["missing"], serde_json::json!([A]));
@@ -149,9 +206,33 @@ fn displacement_reports_missing_markers_and_bad_frames_and_writes_csv_and_plot()
     let d3 = lines[3]["displacement"].as_f64().unwrap();
     let truth = preset(Waveform::Triangle);
     assert!((d3 - truth.displacement(3) * 1e-3).abs() < 1e-4, "{d3} mm");
-    assert_eq!(lines[4]["summary"]["frames"], 2);
+    // A frame of another size is flagged and still measured (the fixed markers calibrate it).
+    assert!(
+        lines[4]["warning"].as_str().unwrap().contains("differs"),
+        "{}",
+        lines[4]
+    );
+    let d4 = lines[4]["displacement"].as_f64().unwrap();
+    assert!((d4 - truth.displacement(4) * 1e-3).abs() < 1e-4, "{d4} mm");
+    // A marker that disappears and comes back is reported as dropped and reacquired.
+    let events = |l: &Value| l["events"].as_array().cloned().unwrap_or_default();
+    assert!(
+        events(&lines[1])
+            .iter()
+            .any(|e| e["id"] == A && e["event"] == "dropped"),
+        "{}",
+        lines[1]
+    );
+    assert!(
+        events(&lines[3])
+            .iter()
+            .any(|e| e["id"] == A && e["event"] == "reacquired"),
+        "{}",
+        lines[3]
+    );
+    assert_eq!(lines[5]["summary"]["frames"], 3);
     let csv_text = std::fs::read_to_string(&csv).unwrap();
-    assert_eq!(csv_text.lines().count(), 5);
+    assert_eq!(csv_text.lines().count(), 6);
     assert!(csv_text.starts_with("index,frame,time_s,displacement_mm"));
     let png = image::open(&plot).unwrap();
     assert_eq!((png.width(), png.height()), (1000, 600));
@@ -161,11 +242,22 @@ fn displacement_reports_missing_markers_and_bad_frames_and_writes_csv_and_plot()
 fn stability_of_static_markers_is_small_and_physical() {
     let f = frames();
     let out = Command::new(BIN)
-        .args(["stability", "--json", "--reference", &format!("{B},{C}"), "--reference-distance", "244.29um"])
+        .args([
+            "stability",
+            "--json",
+            "--reference",
+            &format!("{B},{C}"),
+            "--reference-distance",
+            "244.29um",
+        ])
         .args(&f.still)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["frames"], FRAMES);
     assert!((v["scale_um_per_px"].as_f64().unwrap() / 0.74 - 1.0).abs() < 2e-3);
@@ -175,7 +267,10 @@ fn stability_of_static_markers_is_small_and_physical() {
         assert_eq!(m["samples"], FRAMES);
         let s = m["sigma_px"].as_f64().unwrap();
         assert!(s > 0.0 && s < 0.05, "static marker jitter {s} px");
-        assert!((m["sigma_um"].as_f64().unwrap() - s * v["scale_um_per_px"].as_f64().unwrap()).abs() < 1e-12);
+        assert!(
+            (m["sigma_um"].as_f64().unwrap() - s * v["scale_um_per_px"].as_f64().unwrap()).abs()
+                < 1e-12
+        );
     }
     let counts = v["by_count"].as_array().unwrap();
     assert_eq!(counts.len(), 3);
@@ -192,7 +287,10 @@ fn check_monitor_record(v: &Value, index: usize) {
     let c = markers.iter().find(|m| m["id"] == C).unwrap();
     // C is 244.29 µm = 30.536 cells of 8 µm along B's X axis from B's centre (3, 3).
     let p = c["position_cells"].as_array().unwrap();
-    assert!((p[0].as_f64().unwrap() - (3.0 + 244.29 / 8.0)).abs() < 0.05, "{c}");
+    assert!(
+        (p[0].as_f64().unwrap() - (3.0 + 244.29 / 8.0)).abs() < 0.05,
+        "{c}"
+    );
     assert!((p[1].as_f64().unwrap() - 3.0).abs() < 0.05, "{c}");
     assert!(c["rotation_deg"].as_f64().unwrap().abs() < 0.5);
 }
@@ -206,16 +304,29 @@ fn monitor_streams_to_udp_and_tcp_on_loopback() {
     let tcp_addr = tcp.local_addr().unwrap();
     let accept = std::thread::spawn(move || {
         let (conn, _) = tcp.accept().unwrap();
-        conn.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
-        BufReader::new(conn).lines().map(Result::unwrap).collect::<Vec<String>>()
+        conn.set_read_timeout(Some(Duration::from_secs(20)))
+            .unwrap();
+        BufReader::new(conn)
+            .lines()
+            .map(Result::unwrap)
+            .collect::<Vec<String>>()
     });
     let out = Command::new(BIN)
         .args(["monitor", "--json", "--reference", &B.to_string()])
-        .args(["--udp", &udp.local_addr().unwrap().to_string(), "--tcp", &tcp_addr.to_string()])
+        .args([
+            "--udp",
+            &udp.local_addr().unwrap().to_string(),
+            "--tcp",
+            &tcp_addr.to_string(),
+        ])
         .args(&f.moving[..3])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = json_lines(&out.stdout);
     assert_eq!(stdout.len(), 3);
     let mut buf = [0u8; 65536];
@@ -229,7 +340,11 @@ fn monitor_streams_to_udp_and_tcp_on_loopback() {
     for (i, l) in tcp_lines.iter().enumerate() {
         check_monitor_record(&serde_json::from_str(l).unwrap(), i);
     }
-    assert_eq!(stdout[0]["events"].as_array().unwrap().len(), 3, "three markers acquired");
+    assert_eq!(
+        stdout[0]["events"].as_array().unwrap().len(),
+        3,
+        "three markers acquired"
+    );
 }
 
 #[test]
@@ -239,15 +354,31 @@ fn monitor_reads_a_pgm_png_stream_on_stdin() {
     stream.extend(std::fs::read(&f.moving[1]).unwrap()); // PNG
     stream.extend(std::fs::read(&f.still[2]).unwrap());
     let mut child = Command::new(BIN)
-        .args(["monitor", "--json", "--reference", &B.to_string(), "--fps", "5", "-"])
+        .args([
+            "monitor",
+            "--json",
+            "--reference",
+            &B.to_string(),
+            "--fps",
+            "5",
+            "-",
+        ])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child.stdin.take().unwrap().write_all(&stream).unwrap();
+    // Feed stdin from another thread so that a child which stops reading cannot deadlock the
+    // test, and so that its stderr is shown when it does.
+    let mut stdin = child.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || stdin.write_all(&stream));
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    writer
+        .join()
+        .unwrap()
+        .unwrap_or_else(|e| panic!("writing the stream: {e}; stderr: {stderr}"));
     let lines = json_lines(&out.stdout);
     assert_eq!(lines.len(), 3);
     for (i, l) in lines.iter().enumerate() {
@@ -257,26 +388,162 @@ fn monitor_reads_a_pgm_png_stream_on_stdin() {
     }
 }
 
+/// Reads the monitor's stderr up to its "watching" line (files written before it may be
+/// taken as already present and skipped).
+fn wait_for_watch(stderr: &mut impl BufRead) {
+    let mut line = String::new();
+    while !line.contains("microfid: watching") {
+        line.clear();
+        assert!(
+            stderr.read_line(&mut line).unwrap() > 0,
+            "monitor ended before watching"
+        );
+    }
+}
+
 #[test]
-fn monitor_watches_a_folder_until_idle() {
+fn monitor_serves_tcp_clients_on_loopback() {
     let f = frames();
     let dir = tempfile::tempdir().unwrap();
-    let child = Command::new(BIN)
-        .args(["monitor", "--json", "--reference", &B.to_string(), "--idle-timeout", "1.5", "--watch"])
+    let mut child = Command::new(BIN)
+        .args([
+            "monitor",
+            "--json",
+            "--reference",
+            &B.to_string(),
+            "--idle-timeout",
+            "1.5",
+        ])
+        .args(["--tcp-listen", "127.0.0.1:0", "--watch"])
         .arg(dir.path())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
+    // The stderr lines name the port the monitor listens on, then say the watch started.
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut first = String::new();
+    stderr.read_line(&mut first).unwrap();
+    let addr = first.trim().rsplit(' ').next().unwrap().to_owned();
+    assert!(first.contains("listening on"), "{first}");
+    wait_for_watch(&mut stderr);
+    let client = std::net::TcpStream::connect(&addr).unwrap();
+    client
+        .set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
     for (i, p) in f.moving[..2].iter().enumerate() {
         std::fs::copy(p, dir.path().join(format!("new{i}.png"))).unwrap();
         std::thread::sleep(Duration::from_millis(100));
     }
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
+    assert!(out.status.success(), "{rest}");
+    let received: Vec<String> = BufReader::new(client).lines().map(Result::unwrap).collect();
+    assert_eq!(received.len(), 2, "{rest}");
+    for (i, l) in received.iter().enumerate() {
+        check_monitor_record(&serde_json::from_str(l).unwrap(), i);
+    }
+    assert_eq!(json_lines(&out.stdout).len(), 2);
+}
+
+/// A frame as a binary PGM (`P5`) written by hand, as a camera program would.
+fn p5_bytes(path: &Path) -> Vec<u8> {
+    let img = image::open(path).unwrap().to_luma8();
+    let mut out = format!("P5\n# camera\n{} {}\n255\n", img.width(), img.height()).into_bytes();
+    out.extend_from_slice(img.as_raw());
+    out
+}
+
+#[test]
+fn monitor_reports_a_corrupt_frame_in_the_stdin_stream_and_processes_the_rest() {
+    let f = frames();
+    let mut stream = p5_bytes(&f.still[0]);
+    // Foreign bytes, then a PNG whose first chunk header is garbage.
+    stream.extend_from_slice(b"garbage between frames ");
+    stream.extend(std::fs::read(&f.corrupt).unwrap());
+    stream.extend(std::fs::read(&f.moving[1]).unwrap());
+    stream.extend(std::fs::read(&f.still[2]).unwrap()); // PAM
+    let mut child = Command::new(BIN)
+        .args([
+            "monitor",
+            "--json",
+            "--reference",
+            &B.to_string(),
+            "--fps",
+            "5",
+            "-",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || stdin.write_all(&stream));
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    writer
+        .join()
+        .unwrap()
+        .unwrap_or_else(|e| panic!("monitor stopped reading: {e}; {stderr}"));
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a bad frame makes the exit code 1: {stderr}"
+    );
+    assert!(
+        stderr.contains("stdin#1") && stderr.contains("bad frame stream"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("skipped"), "{stderr}");
     let lines = json_lines(&out.stdout);
-    assert_eq!(lines.len(), 2, "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(lines.len(), 4, "{stderr}");
+    assert_eq!(lines[1]["frame"], "stdin#1");
+    assert_eq!(lines[1]["index"], 1);
+    assert!(
+        lines[1]["error"].as_str().unwrap().contains("byte"),
+        "{}",
+        lines[1]
+    );
+    for i in [0, 2, 3] {
+        check_monitor_record(&lines[i], i);
+        assert_eq!(lines[i]["frame"], format!("stdin#{i}"));
+        assert!((lines[i]["time"].as_f64().unwrap() - i as f64 / 5.0).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn monitor_watches_a_folder_until_idle() {
+    let f = frames();
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(BIN)
+        .args([
+            "monitor",
+            "--json",
+            "--reference",
+            &B.to_string(),
+            "--idle-timeout",
+            "1.5",
+            "--watch",
+        ])
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    wait_for_watch(&mut stderr);
+    for (i, p) in f.moving[..2].iter().enumerate() {
+        std::fs::copy(p, dir.path().join(format!("new{i}.png"))).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = child.wait_with_output().unwrap();
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
+    assert!(out.status.success(), "{rest}");
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), 2, "{rest}");
     for (i, l) in lines.iter().enumerate() {
         check_monitor_record(l, i);
     }

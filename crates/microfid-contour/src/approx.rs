@@ -27,7 +27,7 @@ use crate::{ContourError, Point};
 
 /// Validates epsilon like OpenCV (`epsilon < 0 || !(epsilon < 1e30)` is an error).
 fn check_epsilon(epsilon: f64) -> Result<(), ContourError> {
-    if epsilon.is_nan() || epsilon < 0.0 || epsilon >= 1e30 {
+    if !(0.0..1e30).contains(&epsilon) {
         return Err(ContourError::InvalidEpsilon(epsilon));
     }
     Ok(())
@@ -76,7 +76,12 @@ pub fn approx_poly_dp_into(
     out: &mut Vec<Point>,
 ) -> Result<(), ContourError> {
     check_epsilon(epsilon)?;
-    let kept = dp_indices(points.len(), |i| (f64::from(points[i].x), f64::from(points[i].y)), epsilon, closed);
+    let kept = dp_indices(
+        points.len(),
+        |i| (f64::from(points[i].x), f64::from(points[i].y)),
+        epsilon,
+        closed,
+    );
     out.clear();
     out.extend(kept.iter().map(|&i| points[i]));
     Ok(())
@@ -101,13 +106,23 @@ pub fn approx_poly_dp_f64(
     {
         return Err(ContourError::NonFinitePoint { index });
     }
-    let kept = dp_indices(points.len(), |i| (points[i][0], points[i][1]), epsilon, closed);
+    let kept = dp_indices(
+        points.len(),
+        |i| (points[i][0], points[i][1]),
+        epsilon,
+        closed,
+    );
     Ok(kept.iter().map(|&i| points[i]).collect())
 }
 
 /// The core of OpenCV's `approxPolyDP_`, on indices: returns the indices of the kept points
 /// in output order. `xy(i)` gives the coordinates of point `i` (`i < n`).
-fn dp_indices(n: usize, xy: impl Fn(usize) -> (f64, f64), epsilon: f64, closed0: bool) -> Vec<usize> {
+fn dp_indices(
+    n: usize,
+    xy: impl Fn(usize) -> (f64, f64),
+    epsilon: f64,
+    closed0: bool,
+) -> Vec<usize> {
     if n == 0 {
         return Vec::new();
     }
@@ -289,14 +304,23 @@ mod tests {
         let pts: Vec<Point> = (0..40)
             .map(|i| {
                 let a = f64::from(i) * std::f64::consts::TAU / 40.0;
-                Point::new((20.0 * a.cos()).round() as i32, (12.0 * a.sin()).round() as i32)
+                Point::new(
+                    (20.0 * a.cos()).round() as i32,
+                    (12.0 * a.sin()).round() as i32,
+                )
             })
             .collect();
-        let f: Vec<[f64; 2]> = pts.iter().map(|p| [f64::from(p.x), f64::from(p.y)]).collect();
+        let f: Vec<[f64; 2]> = pts
+            .iter()
+            .map(|p| [f64::from(p.x), f64::from(p.y)])
+            .collect();
         for eps in [0.5, 1.0, 2.5] {
             let a = approx_poly_dp(&pts, eps, true).unwrap();
             let b = approx_poly_dp_f64(&f, eps, true).unwrap();
-            let b: Vec<Point> = b.iter().map(|p| Point::new(p[0] as i32, p[1] as i32)).collect();
+            let b: Vec<Point> = b
+                .iter()
+                .map(|p| Point::new(p[0] as i32, p[1] as i32))
+                .collect();
             assert_eq!(a, b);
         }
     }

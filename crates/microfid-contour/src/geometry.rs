@@ -67,8 +67,14 @@ pub fn is_convex(points: &[Point]) -> bool {
         let a = points[i];
         let b = points[(i + 1) % n];
         let c = points[(i + 2) % n];
-        let (e1x, e1y) = (i64::from(b.x) - i64::from(a.x), i64::from(b.y) - i64::from(a.y));
-        let (e2x, e2y) = (i64::from(c.x) - i64::from(b.x), i64::from(c.y) - i64::from(b.y));
+        let (e1x, e1y) = (
+            i64::from(b.x) - i64::from(a.x),
+            i64::from(b.y) - i64::from(a.y),
+        );
+        let (e2x, e2y) = (
+            i64::from(c.x) - i64::from(b.x),
+            i64::from(c.y) - i64::from(b.y),
+        );
         let cross = e1x * e2y - e1y * e2x;
         if cross == 0 {
             return false;
@@ -152,7 +158,10 @@ mod tests {
         let star: Vec<Point> = (0..5)
             .map(|k| {
                 let a = f64::from(k * 2) * std::f64::consts::TAU / 5.0;
-                Point::new((100.0 * a.cos()).round() as i32, (100.0 * a.sin()).round() as i32)
+                Point::new(
+                    (100.0 * a.cos()).round() as i32,
+                    (100.0 * a.sin()).round() as i32,
+                )
             })
             .collect();
         assert!(!is_convex(&star));

@@ -256,16 +256,8 @@ impl ContourTracer {
                     break;
                 }
                 let p = self.labels[row0 + x];
-                let started = self.start_border(
-                    prev,
-                    p,
-                    &mut last_x,
-                    (x, y),
-                    mode,
-                    simple,
-                    direct,
-                    &mut nbd,
-                );
+                let started =
+                    self.start_border(prev, p, &mut last_x, (x, y), mode, simple, direct, &mut nbd);
                 if started {
                     prev = self.labels[row0 + x];
                 } else {
@@ -306,14 +298,11 @@ impl ContourTracer {
             true
         };
         let row0 = y * self.stride;
-        if mode == RetrievalMode::External
-            && (is_hole || (self.labels[row0 + *last_x] as i8) > 0)
-        {
+        if mode == RetrievalMode::External && (is_hole || (self.labels[row0 + *last_x] as i8) > 0) {
             return false;
         }
 
-        let main_parent = if simple || (!is_hole && mode == RetrievalMode::CComp) || *last_x == 0
-        {
+        let main_parent = if simple || (!is_hole && mode == RetrievalMode::CComp) || *last_x == 0 {
             0
         } else {
             let lval = self.labels[row0 + *last_x] & LVAL;

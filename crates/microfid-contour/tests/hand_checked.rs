@@ -1,10 +1,11 @@
 //! Tiny images whose contours are worked out by hand from the Suzuki–Abe rules (start pixel,
 //! clockwise search for the last pixel, counter-clockwise following, OpenCV output order).
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use image::{GrayImage, Luma};
 use microfid_contour::{
-    ApproxMethod, Contour, ContourTracer, Point, Rect, RetrievalMode, approx_poly_dp,
-    find_contours,
+    ApproxMethod, Contour, ContourTracer, Point, Rect, RetrievalMode, approx_poly_dp, find_contours,
 };
 
 fn image(w: u32, h: u32, fg: &[(u32, u32)]) -> GrayImage {
@@ -127,7 +128,10 @@ fn ring_has_an_outer_border_and_a_clockwise_hole() {
     // LIST: same contours, no nesting; EXTERNAL: the hole is dropped.
     let list = trace(&img, RetrievalMode::List, ApproxMethod::Simple);
     assert_eq!(list.len(), 2);
-    assert!(list.iter().all(|c| c.parent.is_none() && c.first_child.is_none()));
+    assert!(
+        list.iter()
+            .all(|c| c.parent.is_none() && c.first_child.is_none())
+    );
     let ext = trace(&img, RetrievalMode::External, ApproxMethod::Simple);
     assert_eq!(ext.len(), 1);
     assert_eq!(ext[0].points, c[0].points);
@@ -150,7 +154,10 @@ fn nested_shapes_form_a_tree_and_two_level_ccomp() {
         assert_eq!(c.parent, i.checked_sub(1), "contour {i}");
         assert_eq!(c.first_child, (i < 4).then_some(i + 1), "contour {i}");
     }
-    assert_eq!(tree[4].points, pts(&[(13, 13), (13, 16), (16, 16), (16, 13)]));
+    assert_eq!(
+        tree[4].points,
+        pts(&[(13, 13), (13, 16), (16, 16), (16, 13)])
+    );
     let ccomp = trace(&img, RetrievalMode::CComp, ApproxMethod::Simple);
     assert_eq!(ccomp.len(), 5);
     for c in &ccomp {
@@ -180,7 +187,10 @@ fn foreground_touching_the_border_is_traced_through_edge_pixels() {
     let img = image(4, 4, &[(0, 0), (0, 1), (0, 2), (0, 3)]);
     let c = trace(&img, RetrievalMode::List, ApproxMethod::None);
     assert_eq!(c.len(), 1);
-    assert_eq!(c[0].points, pts(&[(0, 0), (0, 1), (0, 2), (0, 3), (0, 2), (0, 1)]));
+    assert_eq!(
+        c[0].points,
+        pts(&[(0, 0), (0, 1), (0, 2), (0, 3), (0, 2), (0, 1)])
+    );
 }
 
 #[test]
@@ -220,7 +230,10 @@ fn tracer_reuse_gives_the_same_results_as_a_fresh_tracer() {
     let mut tracer = ContourTracer::new();
     for img in [&big, &small, &big, &small] {
         for mode in [RetrievalMode::Tree, RetrievalMode::List] {
-            let reused = tracer.trace(img, mode, ApproxMethod::Simple).unwrap().to_vec();
+            let reused = tracer
+                .trace(img, mode, ApproxMethod::Simple)
+                .unwrap()
+                .to_vec();
             assert_eq!(reused, trace(img, mode, ApproxMethod::Simple));
             assert_eq!(tracer.contours(), &reused[..]);
             assert_eq!(

@@ -1,6 +1,8 @@
 //! Where `imageproc` 0.27 (evaluated as an alternative) differs from OpenCV and from this crate.
 //! These tests pin down the reasons given in the crate documentation for not using it.
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use image::{GrayImage, Luma};
 use imageproc::contours::{BorderType, find_contours as ip_find_contours};
 use imageproc::geometry::approximate_polygon_dp;
@@ -31,7 +33,9 @@ fn blobs(w: u32, h: u32, seed: u64, margin: u32) -> GrayImage {
     // Small deterministic LCG so the test needs no extra dependency.
     let mut s = seed;
     let mut next = move || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (s >> 33) as u32
     };
     let mut img = GrayImage::new(w, h);
@@ -75,7 +79,10 @@ fn imageproc_reports_a_component_on_the_left_edge_as_a_hole() {
     // background on its right starts a "hole" with no parent.
     let t = ip_contours(&img);
     assert_eq!(t.len(), 1, "imageproc changed; revisit the crate docs");
-    assert!(t[0].1, "imageproc now finds the outer border; revisit the crate docs");
+    assert!(
+        t[0].1,
+        "imageproc now finds the outer border; revisit the crate docs"
+    );
     assert_eq!(t[0].0[0], Point::new(1, 1));
 }
 

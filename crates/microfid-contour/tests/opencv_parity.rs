@@ -2,6 +2,8 @@
 //! `cv2.contourArea` on the committed binary images in `testdata/contour/`, against the
 //! outputs committed in `testdata/opencv/contour/` by `tools/opencv_ref/contour.py`.
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use std::path::{Path, PathBuf};
 
 use microfid_contour::{
@@ -116,12 +118,24 @@ fn find_contours_matches_opencv() {
     let mut failures = Vec::new();
     for path in reference_files() {
         let case = load(&path);
-        assert!(case.json["opencv_version"].as_str().unwrap().starts_with('4'));
+        assert!(
+            case.json["opencv_version"]
+                .as_str()
+                .unwrap()
+                .starts_with('4')
+        );
         for run in case.json["find"].as_array().unwrap() {
-            let (m, a) = (run["mode"].as_str().unwrap(), run["method"].as_str().unwrap());
+            let (m, a) = (
+                run["mode"].as_str().unwrap(),
+                run["method"].as_str().unwrap(),
+            );
             let ours = tracer.trace(&case.image, mode(m), method(a)).unwrap();
-            let theirs: Vec<Vec<Point>> =
-                run["contours"].as_array().unwrap().iter().map(points).collect();
+            let theirs: Vec<Vec<Point>> = run["contours"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(points)
+                .collect();
             let hier: Vec<[i32; 4]> = run["hierarchy"]
                 .as_array()
                 .unwrap()
@@ -166,7 +180,12 @@ fn find_contours_matches_opencv() {
             checked += 1;
         }
     }
-    assert!(failures.is_empty(), "{} mismatches:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} mismatches:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
     assert!(checked >= 80, "only {checked} runs checked");
 }
 
@@ -224,7 +243,12 @@ fn arc_length_and_area_match_opencv() {
         for (i, (c, r)) in contours.iter().zip(refs).enumerate() {
             let len = r[0].as_f64().unwrap();
             let area = r[1].as_f64().unwrap();
-            assert_eq!(arc_length(&c.points, true), len, "{} contour {i}", case.name);
+            assert_eq!(
+                arc_length(&c.points, true),
+                len,
+                "{} contour {i}",
+                case.name
+            );
             assert_eq!(signed_area(&c.points), area, "{} contour {i}", case.name);
         }
     }
@@ -249,7 +273,10 @@ fn large_images_match_opencv_digests() {
     for path in files {
         let case = load(&path);
         for run in case.json["digest"].as_array().unwrap() {
-            let (m, a) = (run["mode"].as_str().unwrap(), run["method"].as_str().unwrap());
+            let (m, a) = (
+                run["mode"].as_str().unwrap(),
+                run["method"].as_str().unwrap(),
+            );
             let ours = tracer.trace(&case.image, mode(m), method(a)).unwrap();
             let mut values = vec![ours.len() as i32];
             for c in ours {
@@ -258,7 +285,11 @@ fn large_images_match_opencv_digests() {
                 values.extend(c.hierarchy());
             }
             let tag = format!("{} {m}/{a}", case.name);
-            assert_eq!(ours.len() as u64, run["contours"].as_u64().unwrap(), "{tag}");
+            assert_eq!(
+                ours.len() as u64,
+                run["contours"].as_u64().unwrap(),
+                "{tag}"
+            );
             let npts: usize = ours.iter().map(|c| c.points.len()).sum();
             assert_eq!(npts as u64, run["points"].as_u64().unwrap(), "{tag}");
             assert_eq!(

@@ -1,5 +1,7 @@
 //! Property tests on random binary images and polygons.
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use image::{GrayImage, Luma};
 use microfid_contour::{
     ApproxMethod, ContourTracer, Point, RetrievalMode, approx_poly_dp, arc_length, bounding_rect,

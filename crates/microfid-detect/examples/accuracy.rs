@@ -107,8 +107,8 @@ fn score(found: &[Detection], truths: &[&MarkerTruth], stats: &mut Stats) {
         if let Some(d) = near.iter().find(|d| d.id == t.id) {
             stats.found += 1;
             let tp = t.corner_points();
-            for i in 0..4 {
-                stats.corner_sq.push((d.corners[i] - tp[i]).norm_squared());
+            for (c, t) in d.corners.iter().zip(&tp) {
+                stats.corner_sq.push((c - t).norm_squared());
             }
             stats.center_sq.push((d.center - tc).norm_squared());
         }

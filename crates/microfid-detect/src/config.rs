@@ -114,7 +114,7 @@ impl DetectorConfig {
     pub fn validate(&self) -> Result<(), DetectError> {
         let bad =
             |name: &'static str, reason: String| Err(DetectError::InvalidConfig { name, reason });
-        if self.threshold_block_size < 3 || self.threshold_block_size % 2 == 0 {
+        if self.threshold_block_size < 3 || self.threshold_block_size.is_multiple_of(2) {
             return bad(
                 "threshold_block_size",
                 format!("must be odd and ≥ 3, got {}", self.threshold_block_size),

@@ -1,5 +1,7 @@
 //! Detection on rendered scenes, checked against the renderer's ground truth.
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use microfid_codec::Polarity as CodecPolarity;
 use microfid_detect::{Detector, DetectorConfig, Polarity};
 use microfid_synth::Scene;

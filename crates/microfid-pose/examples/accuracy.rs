@@ -20,7 +20,11 @@ use rand_distr::{Distribution, Normal};
 /// in-plane axis and spun randomly about its normal.
 fn facing_pose(rng: &mut StdRng, centre: Vector3<f64>, tilt: f64) -> Pose<Marker, Camera> {
     let face = rvec_to_matrix(&Vector3::new(std::f64::consts::PI, 0.0, 0.0));
-    let spin = rvec_to_matrix(&Vector3::new(0.0, 0.0, rng.random_range(-3.1416..3.1416)));
+    let spin = rvec_to_matrix(&Vector3::new(
+        0.0,
+        0.0,
+        rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+    ));
     let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
     let tilt = rvec_to_matrix(&(Vector3::new(a.cos(), a.sin(), 0.0) * tilt));
     let rot = tilt * face * spin;

@@ -1,5 +1,7 @@
 //! Parity with OpenCV 4.12 (`tools/opencv_ref/pose.py` → `testdata/opencv/pose/`).
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use microfid_camera::frame::{Board, Camera};
 use microfid_camera::{CameraModel, Pose};
 use microfid_pose::{

@@ -1,5 +1,7 @@
 //! Planar PnP, homographies, covariance and relative poses.
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use microfid_camera::frame::{Board, Camera, Marker};
 use microfid_camera::{CameraModel, Distortion, Pose, rvec_to_matrix};
 use microfid_pose::{

@@ -11,7 +11,10 @@ fn time(name: &str, scene: &Scene, out: Option<&str>) -> Result<()> {
     let start = Instant::now();
     let frame = scene.render()?;
     let ms = start.elapsed().as_secs_f64() * 1e3;
-    println!("{name:>16}: {} x {} px in {ms:7.1} ms", scene.camera.width, scene.camera.height);
+    println!(
+        "{name:>16}: {} x {} px in {ms:7.1} ms",
+        scene.camera.width, scene.camera.height
+    );
     if let Some(dir) = out {
         let path = format!("{dir}/{name}.png");
         if let Err(e) = frame.image.to_gray8().save(&path) {
@@ -31,13 +34,18 @@ fn main() -> Result<()> {
     if let Some(dir) = out {
         // The documentation picture: frame 10 cropped to the three markers.
         let frame = nano.frame(10)?.render()?;
-        let crop = image::imageops::crop_imm(&frame.image.to_gray8(), 520, 340, 560, 480).to_image();
+        let crop =
+            image::imageops::crop_imm(&frame.image.to_gray8(), 520, 340, 560, 480).to_image();
         let path = format!("{dir}/synth-nanopositioner.png");
         if let Err(e) = crop.save(&path) {
             eprintln!("cannot write {path}: {e}");
         }
     }
-    time("single_marker", &Scene::single_marker(20, 60.0, 30.0, 15.0, 0.8, 2.0, 1)?, out)?;
+    time(
+        "single_marker",
+        &Scene::single_marker(20, 60.0, 30.0, 15.0, 0.8, 2.0, 1)?,
+        out,
+    )?;
     time("multi_marker", &MultiMarker::default().scene()?, out)?;
     time("clutter", &Clutter::default().scene()?, out)?;
     let views = ChessboardViews::default().scenes()?;

@@ -46,7 +46,10 @@ pub(crate) fn check_finite(name: &'static str, value: f64) -> Result<()> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(SynthError::InvalidParameter { name, reason: format!("{value} is not finite") })
+        Err(SynthError::InvalidParameter {
+            name,
+            reason: format!("{value} is not finite"),
+        })
     }
 }
 
@@ -55,7 +58,10 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(SynthError::InvalidParameter { name, reason: format!("{value} must be > 0") })
+        Err(SynthError::InvalidParameter {
+            name,
+            reason: format!("{value} must be > 0"),
+        })
     }
 }
 
@@ -64,6 +70,9 @@ pub(crate) fn check_non_negative(name: &'static str, value: f64) -> Result<()> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(SynthError::InvalidParameter { name, reason: format!("{value} must be >= 0") })
+        Err(SynthError::InvalidParameter {
+            name,
+            reason: format!("{value} must be >= 0"),
+        })
     }
 }

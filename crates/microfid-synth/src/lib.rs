@@ -99,6 +99,10 @@ impl Scene {
         post::illuminate(&mut data, w, h, &self.optics.illumination);
         post::blur(&mut data, w, h, self.optics.blur_sigma);
         post::add_noise(&mut data, w, &self.sensor);
-        Ok(FloatImage { width: self.camera.width, height: self.camera.height, data })
+        Ok(FloatImage {
+            width: self.camera.width,
+            height: self.camera.height,
+            data,
+        })
     }
 }

@@ -24,7 +24,9 @@ impl FloatImage {
     /// The value at pixel `(x, y)`; `None` outside the image.
     pub fn get(&self, x: u32, y: u32) -> Option<f64> {
         if x < self.width && y < self.height {
-            self.data.get(y as usize * self.width as usize + x as usize).copied()
+            self.data
+                .get(y as usize * self.width as usize + x as usize)
+                .copied()
         } else {
             None
         }
@@ -32,15 +34,24 @@ impl FloatImage {
 
     /// Quantises to 8 bits: `round(clamp(v, 0, 255))`.
     pub fn to_gray8(&self) -> GrayImage {
-        let buf = self.data.iter().map(|&v| v.clamp(0.0, 255.0).round() as u8).collect();
+        let buf = self
+            .data
+            .iter()
+            .map(|&v| v.clamp(0.0, 255.0).round() as u8)
+            .collect();
         // The buffer has exactly width × height elements.
-        GrayImage::from_raw(self.width, self.height, buf).unwrap_or_else(|| GrayImage::new(self.width, self.height))
+        GrayImage::from_raw(self.width, self.height, buf)
+            .unwrap_or_else(|| GrayImage::new(self.width, self.height))
     }
 
     /// Quantises to 16 bits with 8-bit level `v` mapped to `round(clamp(257 v, 0, 65535))`,
     /// so 255 is full scale and the fractional grey levels survive.
     pub fn to_gray16(&self) -> ImageBuffer<Luma<u16>, Vec<u16>> {
-        let buf = self.data.iter().map(|&v| (v * 257.0).clamp(0.0, 65535.0).round() as u16).collect();
+        let buf = self
+            .data
+            .iter()
+            .map(|&v| (v * 257.0).clamp(0.0, 65535.0).round() as u16)
+            .collect();
         ImageBuffer::from_raw(self.width, self.height, buf)
             .unwrap_or_else(|| ImageBuffer::new(self.width, self.height))
     }
@@ -57,7 +68,8 @@ pub(crate) fn illuminate(data: &mut [f64], width: usize, height: usize, ill: &Il
         let dy = y as f64 - yc;
         for (x, v) in row.iter_mut().enumerate() {
             let dx = x as f64 - xc;
-            let lin = 1.0 + ill.gradient[0] * dx / width as f64 + ill.gradient[1] * dy / height as f64;
+            let lin =
+                1.0 + ill.gradient[0] * dx / width as f64 + ill.gradient[1] * dy / height as f64;
             let vig = 1.0 - ill.vignetting * (dx * dx + dy * dy) / r2max;
             *v *= lin * vig;
         }
@@ -67,8 +79,9 @@ pub(crate) fn illuminate(data: &mut [f64], width: usize, height: usize, ill: &Il
 /// Normalised 1-D Gaussian kernel of standard deviation `sigma`, radius `ceil(4 sigma)`.
 fn kernel(sigma: f64) -> Vec<f64> {
     let radius = (4.0 * sigma).ceil().max(1.0) as i64;
-    let mut k: Vec<f64> =
-        (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp()).collect();
+    let mut k: Vec<f64> = (-radius..=radius)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
     let s: f64 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= s);
     k
@@ -83,11 +96,17 @@ pub(crate) fn blur(data: &mut [f64], width: usize, height: usize, sigma: f64) {
     let r = (k.len() / 2) as i64;
     let clampi = |i: i64, n: usize| i.clamp(0, n as i64 - 1) as usize;
     let mut tmp = vec![0.0; data.len()];
-    tmp.par_chunks_mut(width).zip(data.par_chunks(width)).for_each(|(out, row)| {
-        for (x, o) in out.iter_mut().enumerate() {
-            *o = k.iter().enumerate().map(|(j, w)| w * row[clampi(x as i64 + j as i64 - r, width)]).sum();
-        }
-    });
+    tmp.par_chunks_mut(width)
+        .zip(data.par_chunks(width))
+        .for_each(|(out, row)| {
+            for (x, o) in out.iter_mut().enumerate() {
+                *o = k
+                    .iter()
+                    .enumerate()
+                    .map(|(j, w)| w * row[clampi(x as i64 + j as i64 - r, width)])
+                    .sum();
+            }
+        });
     data.par_chunks_mut(width).enumerate().for_each(|(y, out)| {
         for (j, w) in k.iter().enumerate() {
             let src = clampi(y as i64 + j as i64 - r, height);

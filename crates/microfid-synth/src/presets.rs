@@ -31,7 +31,10 @@ pub fn place_on_plane<P>(
     let on_plane: Pose<frame::Board, P> = Pose::new(spin, Vector3::new(x, y, 0.0) - spin * c);
     let pose = *plane * on_plane;
     let (r, t) = (pose.rvec(), pose.tvec());
-    Placement::Rodrigues { rvec: [r.x, r.y, r.z], tvec: [t.x, t.y, t.z] }
+    Placement::Rodrigues {
+        rvec: [r.x, r.y, r.z],
+        tvec: [t.x, t.y, t.z],
+    }
 }
 
 /// One marker in the middle of the image, face-on then turned and tilted.
@@ -158,8 +161,17 @@ impl Scene {
         noise: f64,
         seed: u64,
     ) -> Result<Scene> {
-        SingleMarker { id, side_px, tilt_deg, rotation_deg, blur, noise, seed, ..SingleMarker::default() }
-            .scene()
+        SingleMarker {
+            id,
+            side_px,
+            tilt_deg,
+            rotation_deg,
+            blur,
+            noise,
+            seed,
+            ..SingleMarker::default()
+        }
+        .scene()
     }
 
     /// A chessboard of `cols × rows` inner corners whose squares are about `square_px` pixels,
@@ -199,7 +211,12 @@ impl Scene {
             rows,
             square: 1.0,
             margin: 1.0,
-            pose: Placement::Facing { center: [0.0, 0.0, z], rotation_deg: 0.0, tilt_deg, tilt_axis_deg: 0.0 },
+            pose: Placement::Facing {
+                center: [0.0, 0.0, z],
+                rotation_deg: 0.0,
+                tilt_deg,
+                tilt_axis_deg: 0.0,
+            },
         }));
         scene.optics.blur_sigma = blur;
         scene.sensor.read_noise = noise;
@@ -319,7 +336,10 @@ impl Default for Nanopositioner {
             shot_gain: 0.2,
             blur: 1.0,
             levels: Levels::default(),
-            illumination: Illumination { gradient: [0.06, -0.04], vignetting: 0.12 },
+            illumination: Illumination {
+                gradient: [0.06, -0.04],
+                vignetting: 0.12,
+            },
             textured: true,
             seed: 1,
         }
@@ -329,7 +349,11 @@ impl Default for Nanopositioner {
 impl Nanopositioner {
     /// A's displacement along the sample's X axis in frame `index`, µm.
     pub fn displacement(&self, index: usize) -> f64 {
-        let period = if self.period_frames > 0.0 { self.period_frames } else { 1.0 };
+        let period = if self.period_frames > 0.0 {
+            self.period_frames
+        } else {
+            1.0
+        };
         self.amplitude_um * self.waveform.value(index as f64 / period)
     }
 
@@ -361,7 +385,11 @@ impl Nanopositioner {
             ),
             self.distortion,
         );
-        let mut scene = Scene::new(CameraSpec { width: w, height: h, model });
+        let mut scene = Scene::new(CameraSpec {
+            width: w,
+            height: h,
+            model,
+        });
         scene.unit = "um".to_owned();
         scene.levels = self.levels;
         if self.textured {
@@ -376,7 +404,11 @@ impl Nanopositioner {
             tilt_axis_deg: 0.0,
         };
         let plane: Pose<frame::World, frame::Camera> = plane_at.to_pose([0.0, 0.0])?;
-        scene.background = Background { level: Some(self.levels.dark), pose: Some(plane_at), texture: None };
+        scene.background = Background {
+            level: Some(self.levels.dark),
+            pose: Some(plane_at),
+            texture: None,
+        };
         let d = self.displacement(index);
         let rect = |x: f64, y: f64, width: f64, height: f64, level: f64, material: Material| {
             Object::Rect(RectObject {
@@ -388,9 +420,25 @@ impl Nanopositioner {
             })
         };
         let trench = (0.15 * self.levels.dark).max(0.0);
-        scene.objects.push(rect(0.0, -230.0, 440.0, 460.0, trench, Material::Plain));
-        scene.objects.push(rect(d, -330.0, 50.0, 280.0, self.levels.dark, Material::Ground));
-        scene.objects.push(rect(d, -120.0, 330.0, 150.0, self.levels.dark, Material::Ground));
+        scene
+            .objects
+            .push(rect(0.0, -230.0, 440.0, 460.0, trench, Material::Plain));
+        scene.objects.push(rect(
+            d,
+            -330.0,
+            50.0,
+            280.0,
+            self.levels.dark,
+            Material::Ground,
+        ));
+        scene.objects.push(rect(
+            d,
+            -120.0,
+            330.0,
+            150.0,
+            self.levels.dark,
+            Material::Ground,
+        ));
         let side = 6.0 * self.cell_um;
         let marker = |id: u16, x: f64, y: f64| {
             Object::Marker(MarkerObject {
@@ -418,7 +466,10 @@ impl Nanopositioner {
 
 /// The noise seed of frame `index` of a sequence with base seed `seed`.
 pub fn frame_seed(seed: u64, index: usize) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (index as u64).wrapping_mul(0xD1B5_4A32_D192_ED03).wrapping_add(1)
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (index as u64)
+            .wrapping_mul(0xD1B5_4A32_D192_ED03)
+            .wrapping_add(1)
 }
 
 /// Many markers at random positions and orientations on one plane, without overlap.
@@ -479,7 +530,10 @@ impl MultiMarker {
         check_positive("side_px", lo)?;
         check_positive("side_px", hi)?;
         if lo > hi {
-            return Err(SynthError::InvalidParameter { name: "side_px", reason: format!("{lo} > {hi}") });
+            return Err(SynthError::InvalidParameter {
+                name: "side_px",
+                reason: format!("{lo} > {hi}"),
+            });
         }
         let ids: Vec<u16> = match &self.ids {
             Some(v) if v.len() == self.count => v.clone(),
@@ -489,7 +543,9 @@ impl MultiMarker {
                     reason: format!("{} IDs for {} markers", v.len(), self.count),
                 });
             }
-            None => (0..self.count).map(|i| (i % (usize::from(MAX_ID) + 1)) as u16).collect(),
+            None => (0..self.count)
+                .map(|i| (i % (usize::from(MAX_ID) + 1)) as u16)
+                .collect(),
         };
         let f = 2000.0;
         let mut scene = Scene::new(CameraSpec::pinhole(self.width, self.height, f));
@@ -501,7 +557,11 @@ impl MultiMarker {
         };
         let plane: Pose<frame::World, frame::Camera> = plane_at.to_pose([0.0, 0.0])?;
         let (_, ground) = scene.levels.metal_ground(self.polarity);
-        scene.background = Background { level: Some(ground), pose: Some(plane_at), texture: None };
+        scene.background = Background {
+            level: Some(ground),
+            pose: Some(plane_at),
+            texture: None,
+        };
         if self.textured {
             scene.materials = Materials::silicon_gold_um();
         }
@@ -512,7 +572,11 @@ impl MultiMarker {
         for &id in &ids {
             let mut ok = false;
             for _ in 0..2000 {
-                let side = if hi > lo { rng.random_range(lo..hi) } else { lo };
+                let side = if hi > lo {
+                    rng.random_range(lo..hi)
+                } else {
+                    lo
+                };
                 // Circumscribed radius including the one-cell quiet zone, plus a gap.
                 let r = side * (8.0 / 6.0) * std::f64::consts::FRAC_1_SQRT_2 + 4.0;
                 if 2.0 * r >= w || 2.0 * r >= h {
@@ -520,7 +584,10 @@ impl MultiMarker {
                 }
                 let x = rng.random_range(r - w / 2.0..w / 2.0 - r);
                 let y = rng.random_range(r - h / 2.0..h / 2.0 - r);
-                if placed.iter().all(|&(px, py, pr)| (px - x).hypot(py - y) > pr + r) {
+                if placed
+                    .iter()
+                    .all(|&(px, py, pr)| (px - x).hypot(py - y) > pr + r)
+                {
                     let angle = rng.random_range(0.0..360.0);
                     placed.push((x, y, r));
                     scene.objects.push(Object::Marker(MarkerObject {
@@ -586,7 +653,15 @@ pub struct Clutter {
 
 impl Default for Clutter {
     fn default() -> Self {
-        Self { kind: ClutterKind::Mixed, width: 640, height: 480, count: 40, blur: 0.8, noise: 2.0, seed: 0 }
+        Self {
+            kind: ClutterKind::Mixed,
+            width: 640,
+            height: 480,
+            count: 40,
+            blur: 0.8,
+            noise: 2.0,
+            seed: 0,
+        }
     }
 }
 
@@ -602,7 +677,11 @@ impl Clutter {
         scene.unit = "px".to_owned();
         let plane_at = Placement::facing([0.0, 0.0, f]);
         let plane: Pose<frame::World, frame::Camera> = plane_at.to_pose([0.0, 0.0])?;
-        scene.background = Background { level: Some(scene.levels.dark), pose: Some(plane_at), texture: None };
+        scene.background = Background {
+            level: Some(scene.levels.dark),
+            pose: Some(plane_at),
+            texture: None,
+        };
         scene.texture_seed = self.seed;
         let mut rng = StdRng::seed_from_u64(self.seed);
         let (w, h) = (f64::from(self.width), f64::from(self.height));
@@ -610,8 +689,18 @@ impl Clutter {
         let noise = matches!(self.kind, ClutterKind::Noise | ClutterKind::Mixed);
         scene.materials = if noise {
             Materials {
-                ground: Texture { amplitude: 0.35, scale: 12.0, speckle: 0.15, speckle_scale: 1.5 },
-                metal: Texture { amplitude: 0.15, scale: 6.0, speckle: 0.08, speckle_scale: 1.0 },
+                ground: Texture {
+                    amplitude: 0.35,
+                    scale: 12.0,
+                    speckle: 0.15,
+                    speckle_scale: 1.5,
+                },
+                metal: Texture {
+                    amplitude: 0.15,
+                    scale: 6.0,
+                    speckle: 0.08,
+                    speckle_scale: 1.0,
+                },
             }
         } else {
             Materials::default()
@@ -625,7 +714,10 @@ impl Clutter {
             for k in -n / 2..=n / 2 {
                 let offset = k as f64 * pitch;
                 let (s, c) = angle.to_radians().sin_cos();
-                for (dx, dy, rot) in [(c * offset, s * offset, angle + 90.0), (-s * offset, c * offset, angle)] {
+                for (dx, dy, rot) in [
+                    (c * offset, s * offset, angle + 90.0),
+                    (-s * offset, c * offset, angle),
+                ] {
                     scene.objects.push(Object::Rect(RectObject {
                         width: span,
                         height: line,
@@ -639,13 +731,21 @@ impl Clutter {
         if matches!(self.kind, ClutterKind::Rectangles | ClutterKind::Mixed) {
             for _ in 0..self.count {
                 let rw = rng.random_range(8.0..120.0);
-                let rh = if rng.random_bool(0.4) { rw } else { rng.random_range(8.0..120.0) };
+                let rh = if rng.random_bool(0.4) {
+                    rw
+                } else {
+                    rng.random_range(8.0..120.0)
+                };
                 let level = rng.random_range(0.0..1.0) * (bright - dark) * 1.2 + 0.9 * dark;
                 scene.objects.push(Object::Rect(RectObject {
                     width: rw,
                     height: rh,
                     level,
-                    material: if rng.random_bool(0.5) { Material::Metal } else { Material::Plain },
+                    material: if rng.random_bool(0.5) {
+                        Material::Metal
+                    } else {
+                        Material::Plain
+                    },
                     pose: place_on_plane(
                         &plane,
                         rng.random_range(-w / 2.0..w / 2.0),
@@ -697,14 +797,24 @@ impl Default for ChessboardViews {
     fn default() -> Self {
         let model = CameraModel::new(
             Intrinsics::new(800.0, 800.0, 322.0, 237.5),
-            Distortion { k1: -0.25, k2: 0.08, p1: 0.0008, p2: -0.0005, k3: 0.0 },
+            Distortion {
+                k1: -0.25,
+                k2: 0.08,
+                p1: 0.0008,
+                p2: -0.0005,
+                k3: 0.0,
+            },
         );
         Self {
             cols: 9,
             rows: 6,
             square: 25.0,
             unit: "mm".to_owned(),
-            camera: CameraSpec { width: 640, height: 480, model },
+            camera: CameraSpec {
+                width: 640,
+                height: 480,
+                model,
+            },
             count: 12,
             max_tilt_deg: 40.0,
             fill: [0.45, 0.75],
@@ -735,7 +845,11 @@ impl ChessboardViews {
         for view in 0..self.count {
             let mut found = None;
             for _ in 0..500 {
-                let fill = if hi > lo { rng.random_range(lo..hi) } else { lo };
+                let fill = if hi > lo {
+                    rng.random_range(lo..hi)
+                } else {
+                    lo
+                };
                 let z = k.fx * board_w / (fill * f64::from(self.camera.width));
                 let tilt = rng.random_range(0.0..=self.max_tilt_deg.min(80.0));
                 let axis = rng.random_range(0.0..360.0);
@@ -776,12 +890,22 @@ impl ChessboardViews {
 
 /// Whether the whole board, margin included, projects inside the image.
 fn board_fits(scene: &Scene) -> Result<bool> {
-    let Some(Object::Chessboard(c)) = scene.objects.first() else { return Ok(false) };
+    let Some(Object::Chessboard(c)) = scene.objects.first() else {
+        return Ok(false);
+    };
     let pose = c.board_pose()?;
     let s = c.square;
     let m = (1.0 + c.margin) * s;
-    let (x0, y0, x1, y1) = (-m, -m, f64::from(c.cols - 1) * s + m, f64::from(c.rows - 1) * s + m);
-    let (w, h) = (f64::from(scene.camera.width), f64::from(scene.camera.height));
+    let (x0, y0, x1, y1) = (
+        -m,
+        -m,
+        f64::from(c.cols - 1) * s + m,
+        f64::from(c.rows - 1) * s + m,
+    );
+    let (w, h) = (
+        f64::from(scene.camera.width),
+        f64::from(scene.camera.height),
+    );
     let steps = 8;
     for t in 0..=steps {
         let a = f64::from(t) / f64::from(steps);
@@ -792,7 +916,9 @@ fn board_fits(scene: &Scene) -> Result<bool> {
             [x1, y0 + a * (y1 - y0)],
         ] {
             let pc = pose.transform_point(&nalgebra::Point3::new(p[0], p[1], 0.0));
-            let Ok(px) = scene.camera.model.project(&pc) else { return Ok(false) };
+            let Ok(px) = scene.camera.model.project(&pc) else {
+                return Ok(false);
+            };
             let inside = px.x >= 2.0 && px.y >= 2.0 && px.x <= w - 3.0 && px.y <= h - 3.0;
             if !inside {
                 return Ok(false);

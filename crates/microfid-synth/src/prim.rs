@@ -2,9 +2,9 @@
 //! (plane → camera), a rectangular support and a piecewise-constant pattern made of
 //! axis-aligned rectangles in the plane.
 
+use microfid_camera::CameraModel;
 use microfid_camera::{Pose, frame};
 use microfid_codec::{Grid, encode};
-use microfid_camera::CameraModel;
 use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::error::Result;
@@ -46,9 +46,22 @@ pub(crate) struct Piece {
 #[derive(Debug, Clone)]
 pub(crate) enum Kind {
     /// A marker: `grid` cells of side `cell`, a ground band of width `quiet` around.
-    Marker { grid: Grid, cell: f64, quiet: f64, metal: f64, ground: f64 },
+    Marker {
+        grid: Grid,
+        cell: f64,
+        quiet: f64,
+        metal: f64,
+        ground: f64,
+    },
     /// A chessboard (see `ChessboardObject`).
-    Chess { cols: i64, rows: i64, square: f64, margin: f64, dark: f64, bright: f64 },
+    Chess {
+        cols: i64,
+        rows: i64,
+        square: f64,
+        margin: f64,
+        dark: f64,
+        bright: f64,
+    },
     /// A flat rectangle `[0, w] × [0, h]`.
     Rect { level: f64, material: Material },
     /// The infinite background plane.
@@ -80,7 +93,13 @@ pub(crate) struct Prim {
 pub(crate) type Label = u8;
 
 impl Prim {
-    fn new<F>(pose: &Pose<F, frame::Camera>, kind: Kind, support: Option<Rect>, scene: &Scene, seed: u64) -> Self {
+    fn new<F>(
+        pose: &Pose<F, frame::Camera>,
+        kind: Kind,
+        support: Option<Rect>,
+        scene: &Scene,
+        seed: u64,
+    ) -> Self {
         let r = *pose.rotation().matrix();
         let t = *pose.translation();
         let n: Vector3<f64> = r.column(2).into();
@@ -102,15 +121,27 @@ impl Prim {
     /// with a margin of 2 pixels plus 1 % of the box size for the curvature of distorted edges.
     fn with_bounds(mut self, camera: &CameraModel) -> Self {
         let Some(s) = self.support else { return self };
-        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         let steps = 64;
         for k in 0..=steps {
             let a = f64::from(k) / f64::from(steps);
             let (u, v) = (s.u0 + a * (s.u1 - s.u0), s.v0 + a * (s.v1 - s.v0));
             for p in [[u, s.v0], [u, s.v1], [s.u0, v], [s.u1, v]] {
                 let pc = self.r.column(0) * p[0] + self.r.column(1) * p[1] + self.t;
-                let Ok(px) = camera.project(&Point3::from(pc)) else { return self };
-                b = [b[0].min(px.x), b[1].min(px.y), b[2].max(px.x), b[3].max(px.y)];
+                let Ok(px) = camera.project(&Point3::from(pc)) else {
+                    return self;
+                };
+                b = [
+                    b[0].min(px.x),
+                    b[1].min(px.y),
+                    b[2].max(px.x),
+                    b[3].max(px.y),
+                ];
             }
         }
         let margin = 2.0 + 0.01 * (b[2] - b[0]).max(b[3] - b[1]);
@@ -121,7 +152,8 @@ impl Prim {
     /// Whether the image point `(x, y)` may see this primitive.
     #[inline]
     pub fn may_cover(&self, x: f64, y: f64) -> bool {
-        self.bounds.is_none_or(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+        self.bounds
+            .is_none_or(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
     }
 
     /// Intersects the ray through ideal normalised coordinates `q` with the plane; returns the
@@ -158,16 +190,32 @@ impl Prim {
     /// The region at a covered plane point: material label, level and material.
     pub fn region(&self, uv: [f64; 2]) -> (Label, f64, Material) {
         match &self.kind {
-            Kind::Marker { grid, cell, metal, ground, .. } => {
+            Kind::Marker {
+                grid,
+                cell,
+                metal,
+                ground,
+                ..
+            } => {
                 let i = (uv[0] / cell).floor();
                 let j = (uv[1] / cell).floor();
-                if (0.0..6.0).contains(&i) && (0.0..6.0).contains(&j) && grid.get(i as usize, j as usize) {
+                if (0.0..6.0).contains(&i)
+                    && (0.0..6.0).contains(&j)
+                    && grid.get(i as usize, j as usize)
+                {
                     (1, *metal, Material::Metal)
                 } else {
                     (0, *ground, Material::Ground)
                 }
             }
-            Kind::Chess { cols, rows, square, dark, bright, .. } => {
+            Kind::Chess {
+                cols,
+                rows,
+                square,
+                dark,
+                bright,
+                ..
+            } => {
                 let a = (uv[0] / square).floor();
                 let b = (uv[1] / square).floor();
                 let inside = (-1.0..*cols as f64).contains(&a) && (-1.0..*rows as f64).contains(&b);
@@ -197,11 +245,21 @@ impl Prim {
     pub fn pieces(&self, bbox: &Rect, out: &mut Vec<Piece>) {
         let mut push = |rect: Rect, level: f64, material: Material| {
             if rect.overlaps(bbox) {
-                out.push(Piece { rect, level, material });
+                out.push(Piece {
+                    rect,
+                    level,
+                    material,
+                });
             }
         };
         match &self.kind {
-            Kind::Marker { grid, cell, quiet, metal, ground } => {
+            Kind::Marker {
+                grid,
+                cell,
+                quiet,
+                metal,
+                ground,
+            } => {
                 let s = 6.0 * cell;
                 let q = *quiet;
                 if q > 0.0 {
@@ -228,14 +286,29 @@ impl Prim {
                     }
                 }
             }
-            Kind::Chess { cols, rows, square, margin, dark, bright } => {
+            Kind::Chess {
+                cols,
+                rows,
+                square,
+                margin,
+                dark,
+                bright,
+            } => {
                 let s = *square;
                 let (x0, x1) = (-s, *cols as f64 * s);
                 let (y0, y1) = (-s, *rows as f64 * s);
                 let m = margin * s;
                 if m > 0.0 {
-                    push(Rect::new(x0 - m, y0 - m, x1 + m, y0), *bright, Material::Metal);
-                    push(Rect::new(x0 - m, y1, x1 + m, y1 + m), *bright, Material::Metal);
+                    push(
+                        Rect::new(x0 - m, y0 - m, x1 + m, y0),
+                        *bright,
+                        Material::Metal,
+                    );
+                    push(
+                        Rect::new(x0 - m, y1, x1 + m, y1 + m),
+                        *bright,
+                        Material::Metal,
+                    );
                     push(Rect::new(x0 - m, y0, x0, y1), *bright, Material::Metal);
                     push(Rect::new(x1, y0, x1 + m, y1), *bright, Material::Metal);
                 }
@@ -243,7 +316,12 @@ impl Prim {
                 let (b0, b1) = cell_range(bbox.v0, bbox.v1, s, -1, rows - 1);
                 for b in b0..=b1 {
                     for a in a0..=a1 {
-                        let r = Rect::new(a as f64 * s, b as f64 * s, (a + 1) as f64 * s, (b + 1) as f64 * s);
+                        let r = Rect::new(
+                            a as f64 * s,
+                            b as f64 * s,
+                            (a + 1) as f64 * s,
+                            (b + 1) as f64 * s,
+                        );
                         if (a + b).rem_euclid(2) == 0 {
                             push(r, *dark, Material::Ground);
                         } else {
@@ -281,7 +359,9 @@ pub(crate) fn compile(scene: &Scene) -> Result<Vec<Prim>> {
         .to_pose::<frame::World>([0.0, 0.0])?;
     let mut bg = Prim::new(
         &bg_pose,
-        Kind::Background { level: scene.background.level.unwrap_or(scene.levels.dark) },
+        Kind::Background {
+            level: scene.background.level.unwrap_or(scene.levels.dark),
+        },
         None,
         scene,
         scene.texture_seed,
@@ -317,13 +397,22 @@ pub(crate) fn compile(scene: &Scene) -> Result<Vec<Prim>> {
                     dark: scene.levels.dark,
                     bright: scene.levels.bright,
                 };
-                prims.push(Prim::new(&pose, kind, Some(support), scene, seed).with_bounds(&scene.camera.model));
+                prims.push(
+                    Prim::new(&pose, kind, Some(support), scene, seed)
+                        .with_bounds(&scene.camera.model),
+                );
             }
             Object::Rect(r) => {
                 let pose = r.rect_pose()?;
-                let kind = Kind::Rect { level: r.level, material: r.material };
+                let kind = Kind::Rect {
+                    level: r.level,
+                    material: r.material,
+                };
                 let support = Rect::new(0.0, 0.0, r.width, r.height);
-                prims.push(Prim::new(&pose, kind, Some(support), scene, seed).with_bounds(&scene.camera.model));
+                prims.push(
+                    Prim::new(&pose, kind, Some(support), scene, seed)
+                        .with_bounds(&scene.camera.model),
+                );
             }
         }
     }
@@ -336,7 +425,13 @@ fn marker_prim(scene: &Scene, m: &crate::scene::MarkerObject, seed: u64) -> Resu
     let cell = m.side / 6.0;
     let quiet = m.quiet_zone * cell;
     let (metal, ground) = scene.levels.metal_ground(m.polarity);
-    let kind = Kind::Marker { grid, cell, quiet, metal, ground };
+    let kind = Kind::Marker {
+        grid,
+        cell,
+        quiet,
+        metal,
+        ground,
+    };
     let support = Rect::new(-quiet, -quiet, m.side + quiet, m.side + quiet);
     Ok(Prim::new(&pose, kind, Some(support), scene, seed).with_bounds(&scene.camera.model))
 }

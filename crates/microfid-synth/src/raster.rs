@@ -31,7 +31,10 @@ impl Poly {
 
     /// Clips against the half-plane `s · p[axis] >= s · c` (Sutherland–Hodgman).
     fn clip(&self, axis: usize, c: f64, s: f64) -> Self {
-        let mut out = Self { pts: [[0.0; 2]; 12], n: 0 };
+        let mut out = Self {
+            pts: [[0.0; 2]; 12],
+            n: 0,
+        };
         if self.n == 0 {
             return out;
         }
@@ -54,7 +57,10 @@ impl Poly {
     }
 
     fn clip_rect(&self, r: &Rect) -> Self {
-        self.clip(0, r.u0, 1.0).clip(0, r.u1, -1.0).clip(1, r.v0, 1.0).clip(1, r.v1, -1.0)
+        self.clip(0, r.u0, 1.0)
+            .clip(0, r.u1, -1.0)
+            .clip(1, r.v0, 1.0)
+            .clip(1, r.v1, -1.0)
     }
 }
 
@@ -71,7 +77,12 @@ fn area(pts: &[[f64; 2]]) -> f64 {
 }
 
 fn bbox(pts: &[[f64; 2]]) -> Rect {
-    let mut r = Rect { u0: f64::INFINITY, v0: f64::INFINITY, u1: f64::NEG_INFINITY, v1: f64::NEG_INFINITY };
+    let mut r = Rect {
+        u0: f64::INFINITY,
+        v0: f64::INFINITY,
+        u1: f64::NEG_INFINITY,
+        v1: f64::NEG_INFINITY,
+    };
     for p in pts {
         r.u0 = r.u0.min(p[0]);
         r.u1 = r.u1.max(p[0]);
@@ -92,7 +103,10 @@ fn sample_ray(prims: &[Prim], x: f64, y: f64, q: Option<[f64; 2]>) -> (u32, f64)
             && prim.covers(uv)
         {
             let (label, level, material): (Label, f64, _) = prim.region(uv);
-            return (((index as u32) << 1) | u32::from(label), prim.shade(uv, level, material));
+            return (
+                ((index as u32) << 1) | u32::from(label),
+                prim.shade(uv, level, material),
+            );
         }
     }
     (NOTHING, 0.0)
@@ -100,7 +114,10 @@ fn sample_ray(prims: &[Prim], x: f64, y: f64, q: Option<[f64; 2]>) -> (u32, f64)
 
 /// Ideal normalised coordinates of a pixel position, or `None` where undistortion fails.
 fn ray(camera: &CameraModel, x: f64, y: f64) -> Option<[f64; 2]> {
-    camera.pixel_to_normalized(nalgebra::Point2::new(x, y)).ok().map(|p| [p.x, p.y])
+    camera
+        .pixel_to_normalized(nalgebra::Point2::new(x, y))
+        .ok()
+        .map(|p| [p.x, p.y])
 }
 
 /// Renders the ideal radiance (grey levels, before illumination, blur and noise), row-major.
@@ -131,7 +148,12 @@ pub(crate) fn render(
             .into_par_iter()
             .map(|k| {
                 let (x, y) = (k % width, k / width);
-                let l = [grid[y * gw + x].1, grid[y * gw + x + 1].1, grid[(y + 1) * gw + x].1, grid[(y + 1) * gw + x + 1].1];
+                let l = [
+                    grid[y * gw + x].1,
+                    grid[y * gw + x + 1].1,
+                    grid[(y + 1) * gw + x].1,
+                    grid[(y + 1) * gw + x + 1].1,
+                ];
                 l.iter().any(|&v| v != l[0] || v == NOTHING)
             })
             .collect();
@@ -152,7 +174,12 @@ pub(crate) fn render(
     out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let mut pieces = Vec::with_capacity(64);
         for (x, px) in row.iter_mut().enumerate() {
-            let c = [grid[y * gw + x], grid[y * gw + x + 1], grid[(y + 1) * gw + x + 1], grid[(y + 1) * gw + x]];
+            let c = [
+                grid[y * gw + x],
+                grid[y * gw + x + 1],
+                grid[(y + 1) * gw + x + 1],
+                grid[(y + 1) * gw + x],
+            ];
             if !edge[y * width + x] {
                 *px = 0.25 * (c[0].2 + c[1].2 + c[2].2 + c[3].2);
                 continue;
@@ -186,7 +213,13 @@ pub(crate) fn supersample(prims: &[Prim], camera: &CameraModel, x: f64, y: f64, 
 /// Coverage of primitive `prim` over the pixel footprint `foot` (plane coordinates) whose
 /// image has normalised area `an`, restricted to `clip` (the support) if given: returns
 /// `(Σ fraction × shaded level, Σ fraction)`.
-fn integrate(prim: &Prim, foot: &Poly, an: f64, clip: Option<&Rect>, pieces: &mut Vec<Piece>) -> (f64, f64) {
+fn integrate(
+    prim: &Prim,
+    foot: &Poly,
+    an: f64,
+    clip: Option<&Rect>,
+    pieces: &mut Vec<Piece>,
+) -> (f64, f64) {
     let foot = match clip {
         Some(r) => foot.clip_rect(r),
         None => *foot,
@@ -211,7 +244,11 @@ fn integrate(prim: &Prim, foot: &Poly, an: f64, clip: Option<&Rect>, pieces: &mu
         }
         let frac = area(&img[..poly.n]) / an;
         let inv = 1.0 / poly.n as f64;
-        let shaded = prim.shade([centroid[0] * inv, centroid[1] * inv], piece.level, piece.material);
+        let shaded = prim.shade(
+            [centroid[0] * inv, centroid[1] * inv],
+            piece.level,
+            piece.material,
+        );
         value += frac * shaded;
         cover += frac;
     }
@@ -221,7 +258,13 @@ fn integrate(prim: &Prim, foot: &Poly, an: f64, clip: Option<&Rect>, pieces: &mu
 /// Exact area coverage of one pixel whose corners have ideal normalised coordinates `q`
 /// (clockwise on screen from the top-left). `None` when two primitives' outlines cross the
 /// pixel (the caller supersamples) or a corner ray misses a plane.
-fn analytic_pixel(prims: &[Prim], x: f64, y: f64, q: &[[f64; 2]; 4], pieces: &mut Vec<Piece>) -> Option<f64> {
+fn analytic_pixel(
+    prims: &[Prim],
+    x: f64,
+    y: f64,
+    q: &[[f64; 2]; 4],
+    pieces: &mut Vec<Piece>,
+) -> Option<f64> {
     let an = area(q);
     if an.is_nan() || an <= 0.0 {
         return None;

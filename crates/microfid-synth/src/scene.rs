@@ -49,13 +49,20 @@ impl CameraSpec {
     pub fn pinhole(width: u32, height: u32, f: f64) -> Self {
         let cx = (f64::from(width) - 1.0) / 2.0;
         let cy = (f64::from(height) - 1.0) / 2.0;
-        Self { width, height, model: CameraModel::pinhole(f, f, cx, cy) }
+        Self {
+            width,
+            height,
+            model: CameraModel::pinhole(f, f, cx, cy),
+        }
     }
 
     /// Checks the image size and the camera model.
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
-            return Err(SynthError::InvalidImageSize { width: self.width, height: self.height });
+            return Err(SynthError::InvalidImageSize {
+                width: self.width,
+                height: self.height,
+            });
         }
         self.model.validate()?;
         Ok(())
@@ -100,7 +107,12 @@ pub enum Placement {
 impl Placement {
     /// Face-on, upright, the object's centre at `center` (camera frame).
     pub fn facing(center: [f64; 3]) -> Self {
-        Self::Facing { center, rotation_deg: 0.0, tilt_deg: 0.0, tilt_axis_deg: 0.0 }
+        Self::Facing {
+            center,
+            rotation_deg: 0.0,
+            tilt_deg: 0.0,
+            tilt_axis_deg: 0.0,
+        }
     }
 
     /// The pose object → camera, given the object's centre `center_obj` in its own frame
@@ -111,16 +123,28 @@ impl Placement {
                 for v in rvec.iter().chain(tvec.iter()) {
                     check_finite("pose", *v)?;
                 }
-                Ok(Pose::from_rvec_tvec(&Vector3::from(rvec), &Vector3::from(tvec)))
+                Ok(Pose::from_rvec_tvec(
+                    &Vector3::from(rvec),
+                    &Vector3::from(tvec),
+                ))
             }
-            Self::Facing { center, rotation_deg, tilt_deg, tilt_axis_deg } => {
-                for v in center.iter().chain([rotation_deg, tilt_deg, tilt_axis_deg].iter()) {
+            Self::Facing {
+                center,
+                rotation_deg,
+                tilt_deg,
+                tilt_axis_deg,
+            } => {
+                for v in center
+                    .iter()
+                    .chain([rotation_deg, tilt_deg, tilt_axis_deg].iter())
+                {
                     check_finite("pose", *v)?;
                 }
                 let upright = Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(
                     &Vector3::new(1.0, -1.0, -1.0),
                 ));
-                let spin = Rotation3::from_axis_angle(&Vector3::z_axis(), rotation_deg.to_radians());
+                let spin =
+                    Rotation3::from_axis_angle(&Vector3::z_axis(), rotation_deg.to_radians());
                 let b = tilt_axis_deg.to_radians();
                 let axis = Unit::new_normalize(Vector3::new(b.cos(), -b.sin(), 0.0));
                 let tilt = Rotation3::from_axis_angle(&axis, tilt_deg.to_radians());
@@ -273,14 +297,20 @@ pub struct Levels {
 
 impl Default for Levels {
     fn default() -> Self {
-        Self { dark: 60.0, bright: 200.0 }
+        Self {
+            dark: 60.0,
+            bright: 200.0,
+        }
     }
 }
 
 impl Levels {
     /// Low contrast: 40 grey levels between dark and bright (100 and 140).
     pub fn low_contrast() -> Self {
-        Self { dark: 100.0, bright: 140.0 }
+        Self {
+            dark: 100.0,
+            bright: 140.0,
+        }
     }
 
     /// `(metal, ground)` levels of a marker of `polarity`: the border is the metal.
@@ -309,8 +339,18 @@ impl Materials {
     /// grain on gold.
     pub fn silicon_gold_um() -> Self {
         Self {
-            ground: Texture { amplitude: 0.06, scale: 15.0, speckle: 0.04, speckle_scale: 1.5 },
-            metal: Texture { amplitude: 0.03, scale: 6.0, speckle: 0.02, speckle_scale: 1.0 },
+            ground: Texture {
+                amplitude: 0.06,
+                scale: 15.0,
+                speckle: 0.04,
+                speckle_scale: 1.5,
+            },
+            metal: Texture {
+                amplitude: 0.03,
+                scale: 6.0,
+                speckle: 0.02,
+                speckle_scale: 1.0,
+            },
         }
     }
 }
@@ -395,7 +435,11 @@ pub struct Sampling {
 
 impl Default for Sampling {
     fn default() -> Self {
-        Self { mode: SamplingMode::Analytic, n: 8, adaptive: true }
+        Self {
+            mode: SamplingMode::Analytic,
+            n: 8,
+            adaptive: true,
+        }
     }
 }
 
@@ -573,7 +617,8 @@ impl SheetObject {
         self.markers
             .iter()
             .map(|m| {
-                let spin = Rotation3::from_axis_angle(&Vector3::z_axis(), m.rotation_deg.to_radians());
+                let spin =
+                    Rotation3::from_axis_angle(&Vector3::z_axis(), m.rotation_deg.to_radians());
                 let c = Vector3::new(m.side / 2.0, m.side / 2.0, 0.0);
                 let on_sheet: Pose<frame::Marker, frame::Board> =
                     Pose::new(spin, Vector3::new(m.x, m.y, 0.0) - spin * c);
@@ -585,7 +630,10 @@ impl SheetObject {
                     side: m.side,
                     polarity: self.polarity,
                     quiet_zone: self.quiet_zone,
-                    pose: Placement::Rodrigues { rvec: [r.x, r.y, r.z], tvec: [t.x, t.y, t.z] },
+                    pose: Placement::Rodrigues {
+                        rvec: [r.x, r.y, r.z],
+                        tvec: [t.x, t.y, t.z],
+                    },
                 })
             })
             .collect()

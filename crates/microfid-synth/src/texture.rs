@@ -34,7 +34,12 @@ impl Default for Texture {
 impl Texture {
     /// A uniform surface (no modulation).
     pub const fn none() -> Self {
-        Self { amplitude: 0.0, scale: 1.0, speckle: 0.0, speckle_scale: 1.0 }
+        Self {
+            amplitude: 0.0,
+            scale: 1.0,
+            speckle: 0.0,
+            speckle_scale: 1.0,
+        }
     }
 
     /// Whether this texture changes anything.
@@ -55,7 +60,8 @@ impl Texture {
         let mut f = 1.0;
         if self.amplitude != 0.0 {
             let (x, y) = (u / self.scale, v / self.scale);
-            let n = 0.65 * value_noise(x, y, seed) + 0.35 * value_noise(2.03 * x, 2.03 * y, seed ^ 0x9e37);
+            let n = 0.65 * value_noise(x, y, seed)
+                + 0.35 * value_noise(2.03 * x, 2.03 * y, seed ^ 0x9e37);
             f += self.amplitude * n;
         }
         if self.speckle != 0.0 {
@@ -107,7 +113,12 @@ mod tests {
     #[test]
     fn none_is_identity_and_noise_is_bounded_and_deterministic() {
         assert_eq!(Texture::none().factor(3.2, -7.1, 5), 1.0);
-        let t = Texture { amplitude: 0.1, scale: 4.0, speckle: 0.05, speckle_scale: 0.5 };
+        let t = Texture {
+            amplitude: 0.1,
+            scale: 4.0,
+            speckle: 0.05,
+            speckle_scale: 0.5,
+        };
         let mut sum = 0.0;
         let n = 10_000;
         for k in 0..n {
@@ -118,7 +129,10 @@ mod tests {
             sum += f;
         }
         let mean = sum / n as f64;
-        assert!((mean - 1.0).abs() < 0.02, "texture mean {mean} should be about 1");
+        assert!(
+            (mean - 1.0).abs() < 0.02,
+            "texture mean {mean} should be about 1"
+        );
         assert_ne!(t.factor(1.3, 2.7, 11), t.factor(1.3, 2.7, 12));
     }
 }

@@ -127,7 +127,13 @@ fn inside(p: &Point2<f64>, w: u32, h: u32) -> bool {
     p.x >= -0.5 && p.y >= -0.5 && p.x <= f64::from(w) - 0.5 && p.y <= f64::from(h) - 0.5
 }
 
-fn marker_truth(camera: &CameraModel, w: u32, h: u32, m: &MarkerObject, object: usize) -> Result<MarkerTruth> {
+fn marker_truth(
+    camera: &CameraModel,
+    w: u32,
+    h: u32,
+    m: &MarkerObject,
+    object: usize,
+) -> Result<MarkerTruth> {
     let pose = m.marker_pose()?;
     let s = m.side;
     let obj = [
@@ -140,7 +146,9 @@ fn marker_truth(camera: &CameraModel, w: u32, h: u32, m: &MarkerObject, object: 
     let c = Point3::new(s / 2.0, s / 2.0, 0.0);
     let center = camera.project(&pose.transform_point(&c))?;
     let ahead = camera.project(&pose.transform_point(&(c + Vector3::new(1e-3 * s, 0.0, 0.0))))?;
-    let angle = (-(ahead.y - center.y)).atan2(ahead.x - center.x).to_degrees();
+    let angle = (-(ahead.y - center.y))
+        .atan2(ahead.x - center.x)
+        .to_degrees();
     let rotation = ((angle / 90.0).round() as i64).rem_euclid(4) as u8;
     let r = pose.rvec();
     let t = pose.tvec();

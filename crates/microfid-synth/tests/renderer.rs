@@ -1,9 +1,13 @@
 //! Tests of the renderer itself: coverage, pixel convention, codec agreement, noise,
 //! determinism, output scaling and the presets' ground truth.
 
+#![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
+
 use microfid_camera::{CameraModel, Distortion, Intrinsics};
 use microfid_codec::{Grid, decode_grid};
-use microfid_synth::presets::{ChessboardViews, Clutter, MultiMarker, Nanopositioner, SingleMarker, Waveform};
+use microfid_synth::presets::{
+    ChessboardViews, Clutter, MultiMarker, Nanopositioner, SingleMarker, Waveform,
+};
 use microfid_synth::{
     Background, CameraSpec, FloatImage, MarkerObject, Material, Object, Placement, RectObject,
     Sampling, SamplingMode, Scene,
@@ -16,7 +20,11 @@ const BRIGHT: f64 = 200.0;
 /// 1000 so one plane unit is one pixel.
 fn flat_scene(width: u32, height: u32) -> Scene {
     let mut scene = Scene::new(CameraSpec::pinhole(width, height, 1000.0));
-    scene.background = Background { level: Some(DARK), pose: Some(Placement::facing([0.0, 0.0, 1000.0])), texture: None };
+    scene.background = Background {
+        level: Some(DARK),
+        pose: Some(Placement::facing([0.0, 0.0, 1000.0])),
+        texture: None,
+    };
     scene
 }
 
@@ -47,13 +55,26 @@ fn px(img: &FloatImage, x: u32, y: u32) -> f64 {
 fn edge_through_pixel_centres_gives_the_mean_level() {
     for mode in [SamplingMode::Analytic, SamplingMode::Supersample] {
         let mut scene = flat_scene(32, 32);
-        scene.sampling = Sampling { mode, n: 8, adaptive: true };
+        scene.sampling = Sampling {
+            mode,
+            n: 8,
+            adaptive: true,
+        };
         half_plane(&mut scene, 10.0, 0.0);
         let img = scene.render_image().unwrap();
         for y in 0..32 {
-            assert!((px(&img, 9, y) - DARK).abs() < 1e-9, "{mode:?}: left of the edge");
-            assert!((px(&img, 10, y) - 0.5 * (DARK + BRIGHT)).abs() < 1e-9, "{mode:?}: on the edge");
-            assert!((px(&img, 11, y) - BRIGHT).abs() < 1e-9, "{mode:?}: right of the edge");
+            assert!(
+                (px(&img, 9, y) - DARK).abs() < 1e-9,
+                "{mode:?}: left of the edge"
+            );
+            assert!(
+                (px(&img, 10, y) - 0.5 * (DARK + BRIGHT)).abs() < 1e-9,
+                "{mode:?}: on the edge"
+            );
+            assert!(
+                (px(&img, 11, y) - BRIGHT).abs() < 1e-9,
+                "{mode:?}: right of the edge"
+            );
         }
     }
 }
@@ -65,12 +86,24 @@ fn fractional_coverage_is_exact_analytically_and_within_one_over_n_supersampled(
     let mut scene = flat_scene(32, 32);
     half_plane(&mut scene, 10.3, 0.0);
     let analytic = scene.render_image().unwrap();
-    assert!((px(&analytic, 10, 16) - expected).abs() < 1e-9, "{}", px(&analytic, 10, 16));
+    assert!(
+        (px(&analytic, 10, 16) - expected).abs() < 1e-9,
+        "{}",
+        px(&analytic, 10, 16)
+    );
     let n = 8;
-    scene.sampling = Sampling { mode: SamplingMode::Supersample, n, adaptive: true };
+    scene.sampling = Sampling {
+        mode: SamplingMode::Supersample,
+        n,
+        adaptive: true,
+    };
     let sampled = scene.render_image().unwrap();
     let bound = (BRIGHT - DARK) / f64::from(n);
-    assert!((px(&sampled, 10, 16) - expected).abs() <= bound, "{}", px(&sampled, 10, 16));
+    assert!(
+        (px(&sampled, 10, 16) - expected).abs() <= bound,
+        "{}",
+        px(&sampled, 10, 16)
+    );
 }
 
 #[test]
@@ -78,18 +111,33 @@ fn analytic_agrees_with_dense_supersampling_under_tilt_rotation_and_distortion()
     let mut scene = flat_scene(40, 40);
     scene.camera.model = CameraModel::new(
         Intrinsics::new(900.0, 910.0, 19.2, 20.7),
-        Distortion { k1: -0.3, k2: 0.1, p1: 0.002, p2: -0.001, k3: 0.0 },
+        Distortion {
+            k1: -0.3,
+            k2: 0.1,
+            p1: 0.002,
+            p2: -0.001,
+            k3: 0.0,
+        },
     );
     scene.objects.push(Object::Marker(MarkerObject {
         id: 1234,
         side: 30.0,
         polarity: microfid_codec::Polarity::Bright,
         quiet_zone: 0.0,
-        pose: Placement::Facing { center: [0.3, -0.2, 1000.0], rotation_deg: 17.0, tilt_deg: 35.0, tilt_axis_deg: 20.0 },
+        pose: Placement::Facing {
+            center: [0.3, -0.2, 1000.0],
+            rotation_deg: 17.0,
+            tilt_deg: 35.0,
+            tilt_axis_deg: 20.0,
+        },
     }));
     let analytic = scene.render_image().unwrap();
     let n = 32;
-    scene.sampling = Sampling { mode: SamplingMode::Supersample, n, adaptive: false };
+    scene.sampling = Sampling {
+        mode: SamplingMode::Supersample,
+        n,
+        adaptive: false,
+    };
     let sampled = scene.render_image().unwrap();
     let mut edge_pixels = 0;
     let mut max_diff: f64 = 0.0;
@@ -102,7 +150,10 @@ fn analytic_agrees_with_dense_supersampling_under_tilt_rotation_and_distortion()
     assert!(edge_pixels > 100, "only {edge_pixels} edge pixels");
     // A straight edge crosses at most 2n of the n² subsamples' cells in a pixel; the regular
     // grid's coverage error stays well within 2/n of the contrast.
-    assert!(max_diff <= 2.0 * (BRIGHT - DARK) / f64::from(n), "max difference {max_diff}");
+    assert!(
+        max_diff <= 2.0 * (BRIGHT - DARK) / f64::from(n),
+        "max difference {max_diff}"
+    );
 }
 
 #[test]
@@ -122,7 +173,10 @@ fn corner_truth_follows_the_pixel_convention_and_edges_cross_half_way_there() {
     let m = &truth.markers[0];
     let expected = [[20.0, 100.0], [92.0, 100.0], [92.0, 28.0], [20.0, 28.0]];
     for (got, want) in m.corners.iter().zip(expected) {
-        assert!((got[0] - want[0]).abs() < 1e-6 && (got[1] - want[1]).abs() < 1e-6, "{got:?} vs {want:?}");
+        assert!(
+            (got[0] - want[0]).abs() < 1e-6 && (got[1] - want[1]).abs() < 1e-6,
+            "{got:?} vs {want:?}"
+        );
     }
     assert!((m.center[0] - 56.0).abs() < 1e-6 && (m.center[1] - 64.0).abs() < 1e-6);
     assert_eq!(m.rotation, 0);
@@ -140,11 +194,17 @@ fn corner_truth_follows_the_pixel_convention_and_edges_cross_half_way_there() {
         // Row 94: the middle of the bottom border row (y in [88, 100]); left edge at x = 20.
         let row: Vec<f64> = (0..128).map(|x| px(&img, x, 94)).collect();
         let x = crossing(&row);
-        assert!((x - 20.0).abs() < 1e-6, "blur {blur}: left edge crosses at {x}");
+        assert!(
+            (x - 20.0).abs() < 1e-6,
+            "blur {blur}: left edge crosses at {x}"
+        );
         // Column 62: the middle of cell i = 3 of the top border row; top edge at y = 28.
         let col: Vec<f64> = (0..128).map(|y| px(&img, 62, y)).collect();
         let y = crossing(&col);
-        assert!((y - 28.0).abs() < 1e-6, "blur {blur}: top edge crosses at {y}");
+        assert!(
+            (y - 28.0).abs() < 1e-6,
+            "blur {blur}: top edge crosses at {y}"
+        );
     }
 }
 
@@ -162,7 +222,14 @@ fn sample_cells(img: &FloatImage, corners: &[[f64; 2]; 4]) -> Grid {
 
 #[test]
 fn codec_decodes_cells_sampled_from_rendered_markers_and_rotation_is_right() {
-    for (id, rotation_deg, k) in [(20u16, 0.0, 0u8), (2, 90.0, 1), (1000, 180.0, 2), (77, 270.0, 3), (5, 40.0, 0), (6, 50.0, 1)] {
+    for (id, rotation_deg, k) in [
+        (20u16, 0.0, 0u8),
+        (2, 90.0, 1),
+        (1000, 180.0, 2),
+        (77, 270.0, 3),
+        (5, 40.0, 0),
+        (6, 50.0, 1),
+    ] {
         let scene = Scene::single_marker(id, 48.0, 0.0, rotation_deg, 0.0, 0.0, 0).unwrap();
         let frame = scene.render().unwrap();
         let m = &frame.truth.markers[0];
@@ -171,9 +238,13 @@ fn codec_decodes_cells_sampled_from_rendered_markers_and_rotation_is_right() {
         assert_eq!(decode_grid(&grid), Ok(id), "ID {id} at {rotation_deg}°");
     }
     // Dark polarity: S cells are dark.
-    let scene = SingleMarker { id: 300, polarity: microfid_codec::Polarity::Dark, ..SingleMarker::default() }
-        .scene()
-        .unwrap();
+    let scene = SingleMarker {
+        id: 300,
+        polarity: microfid_codec::Polarity::Dark,
+        ..SingleMarker::default()
+    }
+    .scene()
+    .unwrap();
     let frame = scene.render().unwrap();
     let bright = sample_cells(&frame.image, &frame.truth.markers[0].corners);
     let s = Grid::from_fn(|i, j| !bright.get(i, j));
@@ -188,9 +259,14 @@ fn tilt_moves_corners_as_the_camera_model_says() {
     // left/right extents stay symmetric about the centre column.
     let bottom = m.corners[1][0] - m.corners[0][0];
     let top = m.corners[2][0] - m.corners[3][0];
-    assert!((bottom - top).abs() > 1.0, "perspective should make {bottom} != {top}");
+    assert!(
+        (bottom - top).abs() > 1.0,
+        "perspective should make {bottom} != {top}"
+    );
     let cam = scene.camera.model;
-    let p = m.pose().transform_point(&nalgebra::Point3::new(48.0, 48.0, 0.0));
+    let p = m
+        .pose()
+        .transform_point(&nalgebra::Point3::new(48.0, 48.0, 0.0));
     let proj = cam.project(&p).unwrap();
     assert!((proj.x - m.corners[2][0]).abs() < 1e-9 && (proj.y - m.corners[2][1]).abs() < 1e-9);
 }
@@ -212,14 +288,27 @@ fn noise_statistics_over_a_flat_patch() {
     let img = scene.render_image().unwrap();
     let mean = img.data.iter().sum::<f64>() / n;
     let sd = (img.data.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    assert!((sd - 50f64.sqrt()).abs() < 0.3, "shot noise sd {sd}, expected {}", 50f64.sqrt());
+    assert!(
+        (sd - 50f64.sqrt()).abs() < 0.3,
+        "shot noise sd {sd}, expected {}",
+        50f64.sqrt()
+    );
 }
 
 #[test]
 fn same_seed_same_image_other_seed_other_noise() {
-    let a = Scene::single_marker(20, 40.0, 10.0, 5.0, 1.0, 3.0, 7).unwrap().render().unwrap();
-    let b = Scene::single_marker(20, 40.0, 10.0, 5.0, 1.0, 3.0, 7).unwrap().render().unwrap();
-    let c = Scene::single_marker(20, 40.0, 10.0, 5.0, 1.0, 3.0, 8).unwrap().render().unwrap();
+    let a = Scene::single_marker(20, 40.0, 10.0, 5.0, 1.0, 3.0, 7)
+        .unwrap()
+        .render()
+        .unwrap();
+    let b = Scene::single_marker(20, 40.0, 10.0, 5.0, 1.0, 3.0, 7)
+        .unwrap()
+        .render()
+        .unwrap();
+    let c = Scene::single_marker(20, 40.0, 10.0, 5.0, 1.0, 3.0, 8)
+        .unwrap()
+        .render()
+        .unwrap();
     assert_eq!(a.image.to_gray8(), b.image.to_gray8());
     assert_eq!(a.image.data, b.image.data);
     assert_ne!(a.image.to_gray8(), c.image.to_gray8());
@@ -233,18 +322,28 @@ fn sixteen_bit_output_is_257_times_the_grey_level() {
     let g8 = img.to_gray8();
     let g16 = img.to_gray16();
     for (k, v) in img.data.iter().enumerate() {
-        let (x, y) = ((k % img.width as usize) as u32, (k / img.width as usize) as u32);
+        let (x, y) = (
+            (k % img.width as usize) as u32,
+            (k / img.width as usize) as u32,
+        );
         let a = f64::from(g16.get_pixel(x, y)[0]);
         let b = f64::from(g8.get_pixel(x, y)[0]);
         assert!((a - 257.0 * v).abs() <= 0.5 + 1e-9, "16-bit {a} for {v}");
         assert!((b - v).abs() <= 0.5 + 1e-9, "8-bit {b} for {v}");
     }
-    assert!(g16.pixels().any(|p| p[0] % 257 != 0), "16 bits keep fractional grey levels");
+    assert!(
+        g16.pixels().any(|p| p[0] % 257 != 0),
+        "16 bits keep fractional grey levels"
+    );
 }
 
 #[test]
 fn nanopositioner_ground_truth_matches_the_paper_geometry() {
-    let nano = Nanopositioner { noise: 0.0, blur: 0.0, ..Nanopositioner::default() };
+    let nano = Nanopositioner {
+        noise: 0.0,
+        blur: 0.0,
+        ..Nanopositioner::default()
+    };
     let f0 = nano.frame(0).unwrap().ground_truth().unwrap();
     let f5 = nano.frame(5).unwrap().ground_truth().unwrap();
     let f10 = nano.frame(10).unwrap().ground_truth().unwrap();
@@ -257,7 +356,11 @@ fn nanopositioner_ground_truth_matches_the_paper_geometry() {
     let dx = f10.marker(a).unwrap().center[0] - f0.marker(a).unwrap().center[0];
     assert!((dx * 0.74 - 17.731).abs() < 1e-6, "A moved {dx} px");
     assert_eq!(f10.marker(b).unwrap().center, pb, "B is fixed");
-    assert!(f0.markers.iter().all(|m| m.in_image && m.facing && m.rotation == 0));
+    assert!(
+        f0.markers
+            .iter()
+            .all(|m| m.in_image && m.facing && m.rotation == 0)
+    );
     assert_eq!((f0.width, f0.height), (1600, 1200));
 }
 
@@ -274,9 +377,15 @@ fn waveforms() {
 
 #[test]
 fn multi_marker_clutter_and_chessboard_presets() {
-    let scene = MultiMarker { count: 6, width: 640, height: 480, side_px: [30.0, 50.0], ..MultiMarker::default() }
-        .scene()
-        .unwrap();
+    let scene = MultiMarker {
+        count: 6,
+        width: 640,
+        height: 480,
+        side_px: [30.0, 50.0],
+        ..MultiMarker::default()
+    }
+    .scene()
+    .unwrap();
     let truth = scene.ground_truth().unwrap();
     assert_eq!(truth.markers.len(), 6);
     assert!(truth.markers.iter().all(|m| m.in_image));
@@ -289,7 +398,12 @@ fn multi_marker_clutter_and_chessboard_presets() {
     let clutter = Clutter::default().scene().unwrap();
     let t = clutter.ground_truth().unwrap();
     assert!(t.markers.is_empty() && t.chessboards.is_empty());
-    let views = ChessboardViews { count: 3, ..ChessboardViews::default() }.scenes().unwrap();
+    let views = ChessboardViews {
+        count: 3,
+        ..ChessboardViews::default()
+    }
+    .scenes()
+    .unwrap();
     assert_eq!(views.len(), 3);
     for v in &views {
         let t = v.ground_truth().unwrap();
@@ -321,9 +435,12 @@ fn example_scene_descriptions_parse_and_render() {
     let mut count = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "json") && !path.to_string_lossy().ends_with(".truth.json") {
+        if path.extension().is_some_and(|e| e == "json")
+            && !path.to_string_lossy().ends_with(".truth.json")
+        {
             let text = std::fs::read_to_string(&path).unwrap();
-            let mut scene: Scene = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+            let mut scene: Scene =
+                serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"));
             // Keep the test fast: render a reduced copy.
             scene.camera.width = scene.camera.width.min(320);
             scene.camera.height = scene.camera.height.min(240);

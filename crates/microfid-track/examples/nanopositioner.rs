@@ -4,7 +4,7 @@
 //! truth. The numbers in `docs/tracking.md` come from this program:
 //!
 //! ```text
-//! cargo run --release -p microfid-track --example nanopositioner -- displacement [FRAMES] [NOISE] [BLUR] [TILT_DEG] [similarity|affine]
+//! cargo run --release -p microfid-track --example nanopositioner -- displacement [FRAMES] [NOISE] [BLUR] [TILT_DEG] [similarity|affine] [triangle|static]
 //! cargo run --release -p microfid-track --example nanopositioner -- jitter [FRAMES] [NOISE] [BLUR]
 //! cargo run --release -p microfid-track --example nanopositioner -- sweep [FRAMES]
 //! cargo run --release -p microfid-track --example nanopositioner -- count [FRAMES] [MARKERS]
@@ -63,10 +63,15 @@ fn track(images: &[GrayImage]) -> Result<Vec<Vec<Detection>>, Error> {
 
 fn displacement(args: &[String]) -> Result<(), Error> {
     let frames = arg(args, 2, 40usize);
+    let waveform = match args.get(7).map(String::as_str) {
+        Some("static") => Waveform::Static,
+        _ => Waveform::Triangle,
+    };
     let p = Nanopositioner {
         noise: arg(args, 3, 3.0),
         blur: arg(args, 4, 1.0),
         tilt_deg: arg(args, 5, 0.0),
+        waveform,
         ..Nanopositioner::default()
     };
     let model = match args.get(6).map(String::as_str) {
@@ -96,11 +101,12 @@ fn displacement(args: &[String]) -> Result<(), Error> {
     let max = errs.iter().fold(0.0f64, |a, e| a.max(e.abs()));
     let (mr, tr) = (m.range.unwrap_or(0.0), t.range.unwrap_or(1.0));
     println!(
-        "nanopositioner: {} frames measured of {frames}, noise σ {} blur σ {} tilt {}°, {model:?}",
+        "nanopositioner: {} frames measured of {frames}, noise σ {} blur σ {} tilt {}°, {model:?}, {:?}",
         meas.len(),
         p.noise,
         p.blur,
-        p.tilt_deg
+        p.tilt_deg,
+        p.waveform
     );
     println!(
         "  motion (range): measured {mr:.4} µm, true {tr:.4} µm, error {:.4} µm = {:.4} % of the motion",
@@ -114,6 +120,32 @@ fn displacement(args: &[String]) -> Result<(), Error> {
         100.0 * rms / tr,
         100.0 * max / tr
     );
+    // The gain error: the least-squares slope of measured against true displacement, minus 1
+    // (robust to the noise that inflates a max − min range).
+    let (mt, mm) = (
+        truth.iter().sum::<f64>() / truth.len().max(1) as f64,
+        meas.iter().sum::<f64>() / meas.len().max(1) as f64,
+    );
+    let sxy: f64 = truth
+        .iter()
+        .zip(&meas)
+        .map(|(t, v)| (t - mt) * (v - mm))
+        .sum();
+    let sxx: f64 = truth.iter().map(|t| (t - mt) * (t - mt)).sum();
+    if sxx > 0.0 {
+        let slope = sxy / sxx;
+        println!(
+            "  gain (slope measured/true): {slope:.6} → motion error {:.4} % ({:.2} nm over {tr:.3} µm)",
+            100.0 * (slope - 1.0),
+            (slope - 1.0) * tr * 1e3
+        );
+    }
+    let es = Summary::of(&errs);
+    println!(
+        "  error std over frames (the sensor's jitter): {:.2} nm; measured displacement std {:.2} nm",
+        es.std.unwrap_or(f64::NAN) * 1e3,
+        m.std.unwrap_or(f64::NAN) * 1e3
+    );
     let sc = Summary::of(&scales);
     println!(
         "  scale: mean {:.6} µm/px (true {:.6} at the plane), std {:.2e}",
@@ -126,18 +158,30 @@ fn displacement(args: &[String]) -> Result<(), Error> {
 
 /// Centres per frame from detections.
 fn centres(dets: &[Vec<Detection>]) -> Vec<BTreeMap<u16, Point2<f64>>> {
-    dets.iter().map(|f| f.iter().map(|d| (d.id, d.center)).collect()).collect()
+    dets.iter()
+        .map(|f| f.iter().map(|d| (d.id, d.center)).collect())
+        .collect()
 }
 
 fn jitter_once(frames: usize, noise: f64, blur: f64) -> Result<(), Error> {
-    let p = Nanopositioner { waveform: Waveform::Static, noise, blur, ..Nanopositioner::default() };
+    let p = Nanopositioner {
+        waveform: Waveform::Static,
+        noise,
+        blur,
+        ..Nanopositioner::default()
+    };
     let images = render(&p, frames)?;
     let dets = track(&images)?;
     let r = analyze_jitter(&centres(&dets), 1.0);
     let k = p.um_per_px * 1e3; // nm per px
     print!("noise σ {noise:>4} blur σ {blur:>4}: per marker");
     for m in &r.markers {
-        print!(" {}: {:.1} nm ({}/{frames})", m.id, m.spread.sigma * k, m.spread.samples);
+        print!(
+            " {}: {:.1} nm ({}/{frames})",
+            m.id,
+            m.spread.sigma * k,
+            m.spread.samples
+        );
     }
     print!(" | averaged over");
     for c in &r.by_count {
@@ -171,7 +215,9 @@ fn count(args: &[String]) -> Result<(), Error> {
         .collect::<Result<_, Error>>()?;
     let dets = track(&images)?;
     let r = analyze_jitter(&centres(&dets), 1.0);
-    println!("{n} static markers 60-70 px, noise σ 3, blur σ 1, {frames} frames (px; ×740 for nm at 0.74 µm/px):");
+    println!(
+        "{n} static markers 60-70 px, noise σ 3, blur σ 1, {frames} frames (px; ×740 for nm at 0.74 µm/px):"
+    );
     for c in &r.by_count {
         println!(
             "  {} marker(s): σ {:.4} px ({:.1} nm at 0.74 µm/px), subsets {}, range {:.4}-{:.4}",
@@ -196,9 +242,15 @@ fn main() -> Result<(), Error> {
         Some("jitter") => jitter_once(arg(&args, 2, 40), arg(&args, 3, 3.0), arg(&args, 4, 1.0)),
         Some("sweep") => {
             let frames = arg(&args, 2, 30);
-            for (noise, blur) in
-                [(0.0, 1.0), (1.0, 1.0), (3.0, 1.0), (6.0, 1.0), (10.0, 1.0), (3.0, 0.5), (3.0, 2.0)]
-            {
+            for (noise, blur) in [
+                (0.0, 1.0),
+                (1.0, 1.0),
+                (3.0, 1.0),
+                (6.0, 1.0),
+                (10.0, 1.0),
+                (3.0, 0.5),
+                (3.0, 2.0),
+            ] {
                 jitter_once(frames, noise, blur)?;
             }
             Ok(())

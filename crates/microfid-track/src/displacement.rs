@@ -121,13 +121,13 @@ impl DisplacementConfig {
                 message: "must be positive".into(),
             });
         }
-        if let Axis::ImageAngle(a) = self.axis {
-            if !a.is_finite() {
-                return Err(TrackError::InvalidParameter {
-                    name: "axis",
-                    message: "angle must be finite".into(),
-                });
-            }
+        if let Axis::ImageAngle(a) = self.axis
+            && !a.is_finite()
+        {
+            return Err(TrackError::InvalidParameter {
+                name: "axis",
+                message: "angle must be finite".into(),
+            });
         }
         Ok(())
     }
@@ -179,7 +179,10 @@ impl DisplacementSensor {
     /// A sensor with no reference frame yet.
     pub fn new(config: DisplacementConfig) -> Result<Self> {
         config.validate()?;
-        Ok(Self { config, reference: None })
+        Ok(Self {
+            config,
+            reference: None,
+        })
     }
 
     /// The parameters.
@@ -197,15 +200,23 @@ impl DisplacementSensor {
     /// A missing marker is not an error: the sample lists it in `missing`. `B` and `C`
     /// collapsing onto each other on the image is an error
     /// ([`TrackError::DegenerateReference`]); so is a degenerate fit.
-    pub fn measure(&mut self, index: usize, detections: &[Detection]) -> Result<DisplacementSample> {
+    pub fn measure(
+        &mut self,
+        index: usize,
+        detections: &[Detection],
+    ) -> Result<DisplacementSample> {
         let cfg = self.config;
         let find = |id: u16| detections.iter().find(|d| d.id == id);
         let (a, b, c) = (find(cfg.a), find(cfg.b), find(cfg.c));
-        let missing: Vec<u16> = [(cfg.a, a.is_some()), (cfg.b, b.is_some()), (cfg.c, c.is_some())]
-            .iter()
-            .filter(|(_, seen)| !seen)
-            .map(|&(id, _)| id)
-            .collect();
+        let missing: Vec<u16> = [
+            (cfg.a, a.is_some()),
+            (cfg.b, b.is_some()),
+            (cfg.c, c.is_some()),
+        ]
+        .iter()
+        .filter(|(_, seen)| !seen)
+        .map(|&(id, _)| id)
+        .collect();
         let mut sample = DisplacementSample {
             displacement: None,
             scale: None,
@@ -214,11 +225,18 @@ impl DisplacementSensor {
             fit_residual_px: None,
             reference_distance_px: None,
         };
-        let (Some(b), Some(c)) = (b, c) else { return Ok(sample) };
+        let (Some(b), Some(c)) = (b, c) else {
+            return Ok(sample);
+        };
         let d_px = (c.center - b.center).norm();
         sample.reference_distance_px = Some(d_px);
-        if !(d_px >= MIN_REFERENCE_DISTANCE_PX) {
-            return Err(TrackError::DegenerateReference { b: cfg.b, c: cfg.c, distance_px: d_px });
+        // NaN (from non-finite corners) counts as degenerate too.
+        if d_px.is_nan() || d_px < MIN_REFERENCE_DISTANCE_PX {
+            return Err(TrackError::DegenerateReference {
+                b: cfg.b,
+                c: cfg.c,
+                distance_px: d_px,
+            });
         }
         let image: Vec<Point2<f64>> = b.corners.iter().chain(c.corners.iter()).copied().collect();
         if self.reference.is_none() {
@@ -229,12 +247,16 @@ impl DisplacementSensor {
             };
             self.reference = Some(self.make_reference(index, a, b, c, &image)?);
         }
-        let Some(reference) = &self.reference else { return Ok(sample) };
+        let Some(reference) = &self.reference else {
+            return Ok(sample);
+        };
         let fit = Affine2::fit(cfg.model, &reference.template, &image)?;
         sample.scale = Some(1.0 / fit.scale());
         sample.fit_residual_px = Some(fit.rms_residual(&reference.template, &image));
         let Some(a) = a else { return Ok(sample) };
-        let inv = fit.inverse().ok_or(TrackError::DegenerateFit("singular template fit"))?;
+        let inv = fit
+            .inverse()
+            .ok_or(TrackError::DegenerateFit("singular template fit"))?;
         let p = inv.apply(&a.center);
         sample.position = Some([p.x, p.y]);
         sample.displacement = Some((p - reference.a0).dot(&reference.axis));
@@ -286,8 +308,15 @@ impl DisplacementSensor {
         };
         let axis = to_plane.apply_vector(&axis_image).normalize();
         let fit = Affine2::fit(cfg.model, &template, image)?;
-        let inv = fit.inverse().ok_or(TrackError::DegenerateFit("singular template fit"))?;
-        Ok(Reference { frame: index, template, axis, a0: inv.apply(&a.center) })
+        let inv = fit
+            .inverse()
+            .ok_or(TrackError::DegenerateFit("singular template fit"))?;
+        Ok(Reference {
+            frame: index,
+            template,
+            axis,
+            a0: inv.apply(&a.center),
+        })
     }
 }
 
@@ -299,7 +328,11 @@ fn ideal_square(d: &Detection, side_px: f64) -> [Point2<f64>; 4] {
     // X direction from the two X edges, plus the two Y edges turned 90° clockwise on screen.
     let turn = |v: Vector2<f64>| Vector2::new(-v.y, v.x);
     let x = (k[1] - k[0]) + (k[2] - k[3]) + turn(k[3] - k[0]) + turn(k[2] - k[1]);
-    let x = if x.norm() > 0.0 { x.normalize() } else { Vector2::new(1.0, 0.0) };
+    let x = if x.norm() > 0.0 {
+        x.normalize()
+    } else {
+        Vector2::new(1.0, 0.0)
+    };
     let y = Vector2::new(x.y, -x.x);
     let h = side_px / 2.0;
     [(-h, -h), (h, -h), (h, h), (-h, h)].map(|(u, v)| d.center + x * u + y * v)
@@ -353,7 +386,10 @@ mod tests {
         assert!((first.scale.unwrap() - 0.74).abs() < 1e-12);
         for shift in [1.0, 12.5, 23.96] {
             let m = s.measure(1, &scene(shift)).unwrap();
-            assert!((m.displacement.unwrap() - shift * 0.74).abs() < 1e-9, "{m:?}");
+            assert!(
+                (m.displacement.unwrap() - shift * 0.74).abs() < 1e-9,
+                "{m:?}"
+            );
             assert!(m.fit_residual_px.unwrap() < 1e-9);
         }
     }
@@ -436,6 +472,10 @@ mod tests {
             s.measure(3, &collapsed),
             Err(TrackError::DegenerateReference { .. })
         ));
+        // The bad frame leaves the sensor usable: the next frame is measured as before.
+        let m = s.measure(4, &scene(5.0)).unwrap();
+        assert!((m.displacement.unwrap() - 5.0 * 0.74).abs() < 1e-9, "{m:?}");
+        assert!(m.missing.is_empty());
         assert!(DisplacementSensor::new(DisplacementConfig::new(1, 1, 2, 5.0)).is_err());
         assert!(DisplacementSensor::new(DisplacementConfig::new(1, 2, 3, -5.0)).is_err());
     }

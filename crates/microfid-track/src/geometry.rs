@@ -35,7 +35,10 @@ pub enum PlaneModel {
 impl Affine2 {
     /// The identity transform.
     pub fn identity() -> Self {
-        Self { linear: Matrix2::identity(), translation: Vector2::zeros() }
+        Self {
+            linear: Matrix2::identity(),
+            translation: Vector2::zeros(),
+        }
     }
 
     /// Applies the transform to a point.
@@ -51,7 +54,10 @@ impl Affine2 {
     /// The inverse transform, or `None` when the linear part is singular.
     pub fn inverse(&self) -> Option<Self> {
         let inv = self.linear.try_inverse()?;
-        Some(Self { linear: inv, translation: -(inv * self.translation) })
+        Some(Self {
+            linear: inv,
+            translation: -(inv * self.translation),
+        })
     }
 
     /// The mean scale, `sqrt(|det linear|)`: destination units per source unit.
@@ -89,7 +95,10 @@ impl Affine2 {
         }
         let (a, b) = (a / norm, b / norm);
         let linear = Matrix2::new(a, -b, b, a);
-        Ok(Self { linear, translation: cd - linear * cs })
+        Ok(Self {
+            linear,
+            translation: cd - linear * cs,
+        })
     }
 
     /// Least-squares affine map from `src` to `dst`. Needs at least three non-collinear
@@ -111,7 +120,10 @@ impl Affine2 {
             .try_inverse()
             .ok_or(TrackError::DegenerateFit("source points are collinear"))?;
         let linear = sqp * inv;
-        Ok(Self { linear, translation: cd - linear * cs })
+        Ok(Self {
+            linear,
+            translation: cd - linear * cs,
+        })
     }
 
     /// Root-mean-square residual `|apply(src) − dst|` of the correspondences, in destination
@@ -120,7 +132,11 @@ impl Affine2 {
         if src.is_empty() {
             return 0.0;
         }
-        let sum: f64 = src.iter().zip(dst).map(|(p, q)| (self.apply(p) - q).norm_squared()).sum();
+        let sum: f64 = src
+            .iter()
+            .zip(dst)
+            .map(|(p, q)| (self.apply(p) - q).norm_squared())
+            .sum();
         (sum / src.len().min(dst.len()) as f64).sqrt()
     }
 }
@@ -197,7 +213,9 @@ mod tests {
     fn degenerate_inputs_are_errors() {
         let p = vec![Point2::new(1.0, 1.0); 4];
         assert!(Affine2::fit_similarity(&p, &p).is_err());
-        let line: Vec<_> = (0..4).map(|i| Point2::new(f64::from(i), 2.0 * f64::from(i))).collect();
+        let line: Vec<_> = (0..4)
+            .map(|i| Point2::new(f64::from(i), 2.0 * f64::from(i)))
+            .collect();
         assert!(Affine2::fit_affine(&line, &line).is_err());
         assert!(Affine2::fit_similarity(&line[..1], &line[..1]).is_err());
     }

@@ -150,7 +150,13 @@ pub fn analyze(frames: &[BTreeMap<u16, Point2<f64>>], tau0: f64) -> JitterReport
             ..*x
         })
         .collect();
-    JitterReport { frames: frames.len(), tau0, markers, by_count, allan_all }
+    JitterReport {
+        frames: frames.len(),
+        tau0,
+        markers,
+        by_count,
+        allan_all,
+    }
 }
 
 /// The mean centre of the markers `ids` in each frame where all of them are seen.
@@ -163,7 +169,9 @@ pub fn averaged(frames: &[BTreeMap<u16, Point2<f64>>], ids: &[u16]) -> Vec<Point
         .filter_map(|f| {
             let pts: Option<Vec<_>> = ids.iter().map(|id| f.get(id)).collect();
             let pts = pts?;
-            let sum = pts.iter().fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords);
+            let sum = pts
+                .iter()
+                .fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords);
             Some(Point2::from(sum / pts.len() as f64))
         })
         .collect()
@@ -192,14 +200,20 @@ fn subsets(ids: &[u16], k: usize, cap: usize) -> Vec<Vec<u16>> {
         return all;
     }
     let step = all.len() as f64 / cap as f64;
-    (0..cap).filter_map(|i| all.get((i as f64 * step) as usize).cloned()).collect()
+    (0..cap)
+        .filter_map(|i| all.get((i as f64 * step) as usize).cloned())
+        .collect()
 }
 
 /// The estimated frame interval: the median difference of consecutive known times (seconds),
 /// or `None` when fewer than two times are known or they do not increase.
 pub fn frame_interval(times: &[Option<f64>]) -> Option<f64> {
     let t: Vec<f64> = times.iter().flatten().copied().collect();
-    let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
+    let mut d: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| *d > 0.0)
+        .collect();
     if d.is_empty() {
         return None;
     }
@@ -218,7 +232,9 @@ mod tests {
             // Sum of 12 uniforms − 6: approximately N(0, 1).
             (0..12)
                 .map(|_| {
-                    s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
                     (s >> 11) as f64 / (1u64 << 53) as f64
                 })
                 .sum::<f64>()
@@ -243,7 +259,11 @@ mod tests {
         let r = analyze(&frames, 0.1);
         assert_eq!(r.markers.len(), 4);
         for m in &r.markers {
-            assert!((m.spread.sigma / sigma - 1.0).abs() < 0.06, "{:?}", m.spread);
+            assert!(
+                (m.spread.sigma / sigma - 1.0).abs() < 0.06,
+                "{:?}",
+                m.spread
+            );
             assert!((m.allan_x[0].deviation / sigma - 1.0).abs() < 0.08);
         }
         assert_eq!(r.by_count.len(), 4);
@@ -270,7 +290,10 @@ mod tests {
         assert_eq!(r.markers[1].spread.samples, 3);
         assert_eq!(r.markers[1].spread.sigma, 0.0);
         assert_eq!(averaged(&frames, &[1, 2]).len(), 3);
-        assert_eq!(frame_interval(&[Some(0.0), None, Some(0.5), Some(1.0), Some(1.6)]), Some(0.5));
+        assert_eq!(
+            frame_interval(&[Some(0.0), None, Some(0.5), Some(1.0), Some(1.6)]),
+            Some(0.5)
+        );
         assert_eq!(frame_interval(&[Some(1.0)]), None);
         assert_eq!(subsets(&[1, 2, 3, 4, 5], 2, 4).len(), 4);
     }

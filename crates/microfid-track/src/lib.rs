@@ -33,10 +33,14 @@ pub use displacement::{Axis, DisplacementConfig, DisplacementSample, Displacemen
 pub use error::{Result, TrackError};
 pub use geometry::{Affine2, PlaneModel};
 pub use jitter::{JitterReport, analyze as analyze_jitter};
-pub use monitor::{InPlaneModel, MonitorOptions, MonitorRecord, MonitoredMarker, RelativeInPlane, RelativePose};
+pub use monitor::{
+    InPlaneModel, MonitorOptions, MonitorRecord, MonitoredMarker, RelativeInPlane, RelativePose,
+};
 pub use offline::{FrameOutcome, OfflineOptions, track_files};
 pub use output::{LineWriter, Sink};
 pub use sequence::{FrameInput, TimeBase, Timestamps, WatchDir};
 pub use stats::{AllanPoint, Summary};
 pub use stream::FrameStreamReader;
-pub use tracker::{EventKind, MarkerDetector, SearchRegion, TrackEvent, TrackedFrame, Tracker, TrackerConfig};
+pub use tracker::{
+    EventKind, MarkerDetector, SearchRegion, TrackEvent, TrackedFrame, Tracker, TrackerConfig,
+};

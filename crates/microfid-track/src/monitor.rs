@@ -94,7 +94,11 @@ pub fn relative_in_plane(
     marker_size: Option<f64>,
 ) -> Option<RelativeInPlane> {
     let c = map.apply(&marker.center)?;
-    let k: Vec<Point2<f64>> = marker.corners.iter().map(|p| map.apply(p)).collect::<Option<_>>()?;
+    let k: Vec<Point2<f64>> = marker
+        .corners
+        .iter()
+        .map(|p| map.apply(p))
+        .collect::<Option<_>>()?;
     // The X direction from the two X edges plus the two Y edges turned 90° clockwise (the
     // plane frame is right-handed, so Y is X turned counter-clockwise).
     let cw = |v: Vector2<f64>| Vector2::new(v.y, -v.x);
@@ -234,7 +238,10 @@ pub fn monitor_record(
         time,
         reference: options.reference,
         reference_seen: map.is_some(),
-        unit: options.marker_size.as_ref().map_or_else(|| "cells".to_owned(), |(_, u)| u.clone()),
+        unit: options
+            .marker_size
+            .as_ref()
+            .map_or_else(|| "cells".to_owned(), |(_, u)| u.clone()),
         markers,
         markers_seen: detections.iter().map(|d| d.id).collect(),
         events,
@@ -253,7 +260,17 @@ mod tests {
         // Counter-clockwise on screen (y down) is the matrix [c s; −s c].
         let r = nalgebra::Matrix2::new(c, s, -s, c);
         let t = d.center.coords - r * d.center.coords;
-        let h = Matrix3::new(r[(0, 0)], r[(0, 1)], t.x, r[(1, 0)], r[(1, 1)], t.y, 0.0, 0.0, 1.0);
+        let h = Matrix3::new(
+            r[(0, 0)],
+            r[(0, 1)],
+            t.x,
+            r[(1, 0)],
+            r[(1, 1)],
+            t.y,
+            0.0,
+            0.0,
+            1.0,
+        );
         Detection {
             corners: d.corners.map(|p| Point2::from(r * p.coords + t)),
             homography: h * d.homography,
@@ -273,19 +290,28 @@ mod tests {
             assert!((rel.position_cells[0] - 13.0).abs() < 1e-9, "{rel:?}");
             assert!((rel.position_cells[1] - 13.0).abs() < 1e-9);
             assert!((rel.position.unwrap()[0] - 65.0).abs() < 1e-9);
-            assert!((rel.rotation_deg - 30.0).abs() < 1e-9, "{}", rel.rotation_deg);
+            assert!(
+                (rel.rotation_deg - 30.0).abs() < 1e-9,
+                "{}",
+                rel.rotation_deg
+            );
         }
-        let own = relative_in_plane(&PlaneMap::new(&r, InPlaneModel::Affine).unwrap(), &r, None)
-            .unwrap();
+        let own =
+            relative_in_plane(&PlaneMap::new(&r, InPlaneModel::Affine).unwrap(), &r, None).unwrap();
         assert!((own.position_cells[0] - 3.0).abs() < 1e-12 && own.rotation_deg.abs() < 1e-9);
         let upside = turned(&m, 150.0);
         let map = PlaneMap::new(&r, InPlaneModel::Affine).unwrap();
-        assert!((relative_in_plane(&map, &upside, None).unwrap().rotation_deg - 180.0).abs() < 1e-9);
+        assert!(
+            (relative_in_plane(&map, &upside, None).unwrap().rotation_deg - 180.0).abs() < 1e-9
+        );
     }
 
     #[test]
     fn record_without_reference_is_empty() {
-        let dets = vec![detection(16, 10.0, 100.0, 60.0), detection(1, 200.0, 100.0, 60.0)];
+        let dets = vec![
+            detection(16, 10.0, 100.0, 60.0),
+            detection(1, 200.0, 100.0, 60.0),
+        ];
         let mut opts = MonitorOptions {
             reference: 1,
             model: InPlaneModel::Affine,

@@ -39,11 +39,19 @@ pub struct OfflineOptions {
     pub parallel: bool,
     /// Chunks per rayon thread (more balances better, fewer searches whole frames less).
     pub chunks_per_thread: usize,
+    /// Shortest chunk, frames: every chunk starts with a whole-frame search, so chunks much
+    /// shorter than this would spend their time detecting rather than tracking.
+    pub min_chunk_frames: usize,
 }
 
 impl Default for OfflineOptions {
     fn default() -> Self {
-        Self { tracker: TrackerConfig::default(), parallel: true, chunks_per_thread: 4 }
+        Self {
+            tracker: TrackerConfig::default(),
+            parallel: true,
+            chunks_per_thread: 4,
+            min_chunk_frames: 16,
+        }
     }
 }
 
@@ -70,7 +78,11 @@ where
     } else {
         1
     };
-    let len = frames.len().div_ceil(chunks).max(1);
+    let len = frames
+        .len()
+        .div_ceil(chunks)
+        .max(options.min_chunk_frames)
+        .max(1);
     let run_chunk = |(c, chunk): (usize, &[FrameInput])| -> Result<Vec<FrameOutcome>> {
         let detector = make_detector().map_err(|e| TrackError::Detector(e.to_string()))?;
         let mut tracker = Tracker::new(detector, options.tracker)?;
@@ -127,12 +139,13 @@ fn renumber(outcomes: &mut [FrameOutcome]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tracker::tests::{Scripted, detection, frame};
     use crate::tracker::EventKind;
+    use crate::tracker::tests::{Scripted, detection, frame};
 
     #[test]
     fn parallel_equals_sequential_and_keeps_order() {
-        let dir = std::env::temp_dir().join(format!("microfid-track-offline-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("microfid-track-offline-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let n = 24;
         let mut inputs = Vec::new();
@@ -151,13 +164,27 @@ mod tests {
                 s
             })
             .collect();
-        let make = || Ok::<_, String>(Scripted { scenes: scenes.clone(), calls: vec![] });
+        let make = || {
+            Ok::<_, String>(Scripted {
+                scenes: scenes.clone(),
+                calls: vec![],
+            })
+        };
         let count = AtomicUsize::new(0);
         let progress = |k: usize| {
             count.fetch_max(k, Ordering::Relaxed);
         };
-        let par = track_files(&inputs, make, OfflineOptions::default(), &progress).unwrap();
-        let seq_opts = OfflineOptions { parallel: false, ..Default::default() };
+        // Chunks of 4 frames, so that the 25 frames span several chunks and threads.
+        let par_opts = OfflineOptions {
+            min_chunk_frames: 4,
+            chunks_per_thread: 8,
+            ..Default::default()
+        };
+        let par = track_files(&inputs, make, par_opts, &progress).unwrap();
+        let seq_opts = OfflineOptions {
+            parallel: false,
+            ..Default::default()
+        };
         let seq = track_files(&inputs, make, seq_opts, &|_| {}).unwrap();
         assert_eq!(count.load(Ordering::Relaxed), n + 1);
         assert_eq!(par.len(), n + 1);

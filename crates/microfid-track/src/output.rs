@@ -38,7 +38,11 @@ impl Sink {
             .to_socket_addrs()?
             .next()
             .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "no address"))?;
-        let local = if target.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" };
+        let local = if target.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        };
         let socket = UdpSocket::bind(local)?;
         socket.connect(target)?;
         Ok(Self::Udp(socket))
@@ -55,7 +59,10 @@ impl Sink {
     pub fn tcp_listen(addr: impl ToSocketAddrs) -> std::io::Result<Self> {
         let listener = TcpListener::bind(addr)?;
         listener.set_nonblocking(true)?;
-        Ok(Self::TcpServer { listener, clients: Vec::new() })
+        Ok(Self::TcpServer {
+            listener,
+            clients: Vec::new(),
+        })
     }
 
     fn send(&mut self, line: &str) -> std::io::Result<()> {
@@ -79,7 +86,9 @@ impl Sink {
                     }
                 }
                 clients.retain_mut(|c| {
-                    c.write_all(line.as_bytes()).and_then(|()| c.write_all(b"\n")).is_ok()
+                    c.write_all(line.as_bytes())
+                        .and_then(|()| c.write_all(b"\n"))
+                        .is_ok()
                 });
                 Ok(())
             }
@@ -111,7 +120,11 @@ impl LineWriter {
     pub fn spawn(sinks: Vec<Sink>, capacity: usize) -> Self {
         let (tx, rx) = sync_channel::<String>(capacity.max(1));
         let handle = std::thread::spawn(move || write_loop(sinks, &rx));
-        Self { tx: Some(tx), handle: Some(handle), stats: WriterStats::default() }
+        Self {
+            tx: Some(tx),
+            handle: Some(handle),
+            stats: WriterStats::default(),
+        }
     }
 
     /// Queues a line without blocking; returns false (and counts it) when it was dropped.
@@ -211,7 +224,9 @@ mod tests {
         udp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
         let tcp = TcpListener::bind("127.0.0.1:0").unwrap();
         let server = Sink::tcp_listen("127.0.0.1:0").unwrap();
-        let Sink::TcpServer { listener, .. } = &server else { unreachable!() };
+        let Sink::TcpServer { listener, .. } = &server else {
+            unreachable!()
+        };
         let server_addr = listener.local_addr().unwrap();
         let client = TcpStream::connect(server_addr).unwrap();
         let sinks = vec![
@@ -231,7 +246,9 @@ mod tests {
         conn.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
         let lines: Vec<String> = BufReader::new(conn).lines().map(Result::unwrap).collect();
         assert_eq!(lines, vec!["{\"a\":1}", "{\"a\":2}"]);
-        client.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
         let lines: Vec<String> = BufReader::new(client).lines().map(Result::unwrap).collect();
         assert_eq!(lines, vec!["{\"a\":1}", "{\"a\":2}"]);
     }

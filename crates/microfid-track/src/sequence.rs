@@ -36,7 +36,11 @@ impl FrameInput {
     /// A frame named after its path, without a time.
     pub fn new(path: impl Into<PathBuf>) -> Self {
         let path = path.into();
-        Self { name: path.display().to_string(), path, time: None }
+        Self {
+            name: path.display().to_string(),
+            path,
+            time: None,
+        }
     }
 }
 
@@ -44,8 +48,10 @@ impl FrameInput {
 ///
 /// Colour frames are converted with the usual luma weights, 16-bit frames scaled to 8 bits.
 pub fn load_gray(path: &Path) -> Result<GrayImage> {
-    let bytes =
-        std::fs::read(path).map_err(|source| TrackError::Io { path: path.to_owned(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| TrackError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
     decode_gray(&bytes, &path.display().to_string())
 }
 
@@ -53,7 +59,10 @@ pub fn load_gray(path: &Path) -> Result<GrayImage> {
 pub fn decode_gray(bytes: &[u8], name: &str) -> Result<GrayImage> {
     image::load_from_memory(bytes)
         .map(|img| img.to_luma8())
-        .map_err(|e| TrackError::Decode { name: name.to_owned(), message: e.to_string() })
+        .map_err(|e| TrackError::Decode {
+            name: name.to_owned(),
+            message: e.to_string(),
+        })
 }
 
 /// Frame times from a sidecar file, keyed by file name and/or frame index.
@@ -72,11 +81,22 @@ impl Timestamps {
     /// - JSON: an object `{"f0001.png": 0.0, …}`, an array of numbers (times by index), or an
     ///   array of objects `{"frame": "f0001.png" | 0, "time": 0.0}`.
     pub fn from_sidecar(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| TrackError::Io { path: path.to_owned(), source })?;
-        let bad = |message: String| TrackError::Sidecar { path: path.to_owned(), message };
-        let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
-        if is_json { Self::parse_json(&text).map_err(bad) } else { Self::parse_csv(&text).map_err(bad) }
+        let text = std::fs::read_to_string(path).map_err(|source| TrackError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let bad = |message: String| TrackError::Sidecar {
+            path: path.to_owned(),
+            message,
+        };
+        let is_json = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("json"));
+        if is_json {
+            Self::parse_json(&text).map_err(bad)
+        } else {
+            Self::parse_csv(&text).map_err(bad)
+        }
     }
 
     /// Parses the CSV form (see [`Timestamps::from_sidecar`]).
@@ -109,7 +129,9 @@ impl Timestamps {
         match value {
             serde_json::Value::Object(map) => {
                 for (k, v) in map {
-                    let t = v.as_f64().ok_or_else(|| format!("time of `{k}` is not a number"))?;
+                    let t = v
+                        .as_f64()
+                        .ok_or_else(|| format!("time of `{k}` is not a number"))?;
                     out.insert(&k, t);
                 }
             }
@@ -156,12 +178,17 @@ impl Timestamps {
 
     /// The time of frame `index` named `name` (file name preferred over index).
     pub fn lookup(&self, index: usize, name: &str) -> Option<f64> {
-        self.by_name.get(&file_name(name)).or_else(|| self.by_index.get(&index)).copied()
+        self.by_name
+            .get(&file_name(name))
+            .or_else(|| self.by_index.get(&index))
+            .copied()
     }
 }
 
 fn file_name(s: &str) -> String {
-    Path::new(s).file_name().map_or_else(|| s.to_owned(), |n| n.to_string_lossy().into_owned())
+    Path::new(s)
+        .file_name()
+        .map_or_else(|| s.to_owned(), |n| n.to_string_lossy().into_owned())
 }
 
 /// How to give frames their times (see the module documentation for the precedence).
@@ -268,21 +295,24 @@ impl WatchDir {
     }
 
     fn list(&self) -> Result<Vec<(PathBuf, u64)>> {
-        let rd = std::fs::read_dir(&self.dir)
-            .map_err(|source| TrackError::Io { path: self.dir.clone(), source })?;
+        let rd = std::fs::read_dir(&self.dir).map_err(|source| TrackError::Io {
+            path: self.dir.clone(),
+            source,
+        })?;
         let mut out = Vec::new();
         for entry in rd.flatten() {
             let path = entry.path();
-            let is_frame = path.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                FRAME_EXTENSIONS.iter().any(|x| x.eq_ignore_ascii_case(e))
-            });
+            let is_frame = path
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| FRAME_EXTENSIONS.iter().any(|x| x.eq_ignore_ascii_case(e)));
             if !is_frame {
                 continue;
             }
-            if let Ok(meta) = entry.metadata() {
-                if meta.is_file() {
-                    out.push((path, meta.len()));
-                }
+            if let Ok(meta) = entry.metadata()
+                && meta.is_file()
+            {
+                out.push((path, meta.len()));
             }
         }
         out.sort();
@@ -322,7 +352,11 @@ impl WatchDir {
             if !ready.is_empty() {
                 return Ok(ready);
             }
-            if stop() || self.idle_timeout.is_some_and(|t| self.last_new.elapsed() >= t) {
+            if stop()
+                || self
+                    .idle_timeout
+                    .is_some_and(|t| self.last_new.elapsed() >= t)
+            {
                 return Ok(Vec::new());
             }
             std::thread::sleep(self.poll_interval);
@@ -336,8 +370,8 @@ mod tests {
 
     #[test]
     fn csv_and_json_sidecars() {
-        let t = Timestamps::parse_csv("frame,time\n# c\nf0.png,0.5\ndir/f1.png, 1.25\n7,3\n")
-            .unwrap();
+        let t =
+            Timestamps::parse_csv("frame,time\n# c\nf0.png,0.5\ndir/f1.png, 1.25\n7,3\n").unwrap();
         assert_eq!(t.lookup(0, "other/f0.png"), Some(0.5));
         assert_eq!(t.lookup(1, "f1.png"), Some(1.25));
         assert_eq!(t.lookup(7, "x.png"), Some(3.0));
@@ -347,8 +381,9 @@ mod tests {
         assert_eq!(j.lookup(9, "a.png"), Some(1.5));
         let j = Timestamps::parse_json("[0.0, 0.1, 0.2]").unwrap();
         assert_eq!(j.lookup(2, "z"), Some(0.2));
-        let j = Timestamps::parse_json(r#"[{"frame": "b.png", "time": 2}, {"frame": 4, "time": 3}]"#)
-            .unwrap();
+        let j =
+            Timestamps::parse_json(r#"[{"frame": "b.png", "time": 2}, {"frame": 4, "time": 3}]"#)
+                .unwrap();
         assert_eq!(j.lookup(0, "b.png"), Some(2.0));
         assert_eq!(j.lookup(4, "q"), Some(3.0));
         assert!(Timestamps::parse_json(r#"{"a": "x"}"#).is_err());
@@ -365,10 +400,21 @@ mod tests {
         tb.assign(&mut frames);
         assert_eq!(frames[0].time, None);
         assert_eq!(frames[1].time, Some(9.0));
-        let tb = TimeBase { sidecar: None, fps: Some(4.0), use_mtime: true };
+        let tb = TimeBase {
+            sidecar: None,
+            fps: Some(4.0),
+            use_mtime: true,
+        };
         tb.assign(&mut frames);
         assert_eq!(frames[1].time, Some(0.25));
-        assert!(TimeBase { fps: Some(0.0), ..TimeBase::default() }.validate().is_err());
+        assert!(
+            TimeBase {
+                fps: Some(0.0),
+                ..TimeBase::default()
+            }
+            .validate()
+            .is_err()
+        );
     }
 
     #[test]
@@ -385,7 +431,10 @@ mod tests {
         // First poll sees the file; the second (same size) releases it.
         assert!(w.poll().unwrap().is_empty());
         assert_eq!(w.poll().unwrap(), vec![dir.join("f1.png")]);
-        assert!(w.wait(&|| false).unwrap().is_empty(), "idle timeout ends the watch");
+        assert!(
+            w.wait(&|| false).unwrap().is_empty(),
+            "idle timeout ends the watch"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

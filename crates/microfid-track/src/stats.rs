@@ -83,7 +83,7 @@ pub fn overlapping_allan(y: &[f64], tau0: f64) -> Vec<AllanPoint> {
     }
     let mut out = Vec::new();
     let mut m = 1usize;
-    while n >= 2 * m + 1 {
+    while n > 2 * m {
         let terms = n - 2 * m + 1;
         let mf = m as f64;
         let mut sum = 0.0;
@@ -122,7 +122,9 @@ mod tests {
     #[test]
     fn allan_of_alternating_series_matches_hand_computation() {
         // y = +1, −1, +1, … : for m = 1 every difference is ±2, so σ² = 4 / 2 = 2.
-        let y: Vec<f64> = (0..9).map(|i| if i % 2 == 0 { 1.0 } else { -1.0 }).collect();
+        let y: Vec<f64> = (0..9)
+            .map(|i| if i % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
         let a = overlapping_allan(&y, 0.5);
         assert_eq!(a[0].m, 1);
         assert_eq!(a[0].terms, 8);
@@ -139,14 +141,21 @@ mod tests {
         let mut state = 12345u64;
         let y: Vec<f64> = (0..20000)
             .map(|_| {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 12f64.sqrt()
             })
             .collect();
         let a = overlapping_allan(&y, 1.0);
         for p in a.iter().take(6) {
             let expected = 1.0 / (p.m as f64).sqrt();
-            assert!((p.deviation / expected - 1.0).abs() < 0.1, "m={} {}", p.m, p.deviation);
+            assert!(
+                (p.deviation / expected - 1.0).abs() < 0.1,
+                "m={} {}",
+                p.m,
+                p.deviation
+            );
         }
         // A linear drift makes the deviation grow with m.
         let drift: Vec<f64> = (0..1000).map(|i| f64::from(i) * 0.01).collect();

@@ -1,10 +1,16 @@
-//! Frames piped as one byte stream: concatenated binary PGM (`P5`) and/or PNG files.
+//! Frames piped as one byte stream: concatenated binary PNM (`P5` PGM, `P6` PPM, `P7` PAM)
+//! and/or PNG files.
 //!
 //! A camera program can write frames to `microfid monitor -` one after the other, with no
-//! framing of its own: the reader finds each frame's end from the format itself — a PGM's
-//! header gives its width, height and sample depth, a PNG ends with its `IEND` chunk.
-//! Whitespace between frames is skipped. The end of the stream at a frame boundary ends the
-//! sequence; the end of the stream inside a frame is an error.
+//! framing of its own: the reader finds each frame's end from the format itself — a PNM
+//! header gives its width, height, depth and sample size, a PNG ends with its `IEND` chunk.
+//! (`P7` matters in practice: the `image` crate writes a `.pgm` file as a PAM.) Whitespace
+//! between frames is skipped. The end of the stream at a frame boundary ends the sequence;
+//! the end of the stream inside a frame is an error.
+//!
+//! After a framing error (a corrupt header, foreign bytes between frames),
+//! [`FrameStreamReader::recover`] skips forward to the next frame that can be cut out whole,
+//! so one bad frame does not end a live stream.
 
 use std::io::{BufRead, ErrorKind};
 
@@ -17,6 +23,10 @@ const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
 pub enum StreamFormat {
     /// Binary PGM (`P5`), 8 or 16 bits per sample.
     Pgm,
+    /// Binary PPM (`P6`), 8 or 16 bits per sample (converted to gray when decoded).
+    Ppm,
+    /// PAM (`P7`), any depth, 8 or 16 bits per sample.
+    Pam,
     /// PNG.
     Png,
 }
@@ -45,7 +55,11 @@ impl<R: BufRead> FrameStreamReader<R> {
     /// Wraps a buffered reader (e.g. `stdin().lock()`). Frames larger than 512 MiB are
     /// rejected as corrupt.
     pub fn new(inner: R) -> Self {
-        Self { inner, offset: 0, max_frame_bytes: 512 << 20 }
+        Self {
+            inner,
+            offset: 0,
+            max_frame_bytes: 512 << 20,
+        }
     }
 
     /// Reads the next frame; `Ok(None)` at the end of the stream.
@@ -53,7 +67,9 @@ impl<R: BufRead> FrameStreamReader<R> {
         // Skip whitespace between frames.
         loop {
             let buf = self.fill()?;
-            let Some(&first) = buf.first() else { return Ok(None) };
+            let Some(&first) = buf.first() else {
+                return Ok(None);
+            };
             if first.is_ascii_whitespace() {
                 self.inner.consume(1);
                 self.offset += 1;
@@ -65,10 +81,7 @@ impl<R: BufRead> FrameStreamReader<R> {
         let mut bytes = Vec::new();
         let first = self.fill()?.first().copied().unwrap_or(0);
         let format = match first {
-            b'P' => {
-                self.read_pgm(&mut bytes, start)?;
-                StreamFormat::Pgm
-            }
+            b'P' => self.read_pnm(&mut bytes, start)?,
             0x89 => {
                 self.read_png(&mut bytes, start)?;
                 StreamFormat::Png
@@ -80,7 +93,65 @@ impl<R: BufRead> FrameStreamReader<R> {
                 });
             }
         };
-        Ok(Some(RawFrame { offset: start, format, bytes }))
+        Ok(Some(RawFrame {
+            offset: start,
+            format,
+            bytes,
+        }))
+    }
+
+    /// Byte offset of the next unread byte from the start of the stream.
+    pub fn offset(&self) -> u64 {
+        self.offset
+    }
+
+    /// Resynchronises after an error of [`next_frame`](Self::next_frame): skips at least one
+    /// byte, then forward to the next byte that can start a frame (`P` or PNG's `0x89`), and
+    /// returns the first frame that can be cut out whole from there; candidates that turn out
+    /// not to be frames are skipped silently (the returned frame's `offset` tells how much
+    /// was skipped). `Ok(None)` at the end of the stream; an I/O error of the underlying
+    /// reader is returned.
+    ///
+    /// A false candidate inside foreign bytes (e.g. `P5 20 20 255` by chance) may swallow the
+    /// bytes its header claims; real frames after it are found again.
+    pub fn recover(&mut self) -> Result<Option<RawFrame>> {
+        loop {
+            if !self.skip_to_candidate()? {
+                return Ok(None);
+            }
+            match self.next_frame() {
+                Ok(frame) => return Ok(frame),
+                Err(_) => continue, // Not a frame after all: keep looking.
+            }
+        }
+    }
+
+    /// Consumes one byte, then every byte up to the next `P` or `0x89`; false at the end.
+    fn skip_to_candidate(&mut self) -> Result<bool> {
+        let mut first = true;
+        loop {
+            let buf = self.fill()?;
+            if buf.is_empty() {
+                return Ok(false);
+            }
+            let skip = if first { 1 } else { 0 };
+            first = false;
+            let at = buf[skip.min(buf.len())..]
+                .iter()
+                .position(|&b| b == b'P' || b == 0x89);
+            match at {
+                Some(k) => {
+                    self.inner.consume(skip + k);
+                    self.offset += (skip + k) as u64;
+                    return Ok(true);
+                }
+                None => {
+                    let n = buf.len();
+                    self.inner.consume(n);
+                    self.offset += n as u64;
+                }
+            }
+        }
     }
 
     fn fill(&mut self) -> Result<&[u8]> {
@@ -89,19 +160,27 @@ impl<R: BufRead> FrameStreamReader<R> {
                 Ok(_) => break,
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => {
-                    return Err(TrackError::Stream { offset: self.offset, message: e.to_string() });
+                    return Err(TrackError::Stream {
+                        offset: self.offset,
+                        message: e.to_string(),
+                    });
                 }
             }
         }
         // The data is buffered now; this second call does not read.
         let offset = self.offset;
-        self.inner
-            .fill_buf()
-            .map_err(|e| TrackError::Stream { offset, message: e.to_string() })
+        self.inner.fill_buf().map_err(|e| TrackError::Stream {
+            offset,
+            message: e.to_string(),
+        })
     }
 
     fn read_byte(&mut self, start: u64) -> Result<u8> {
-        let b = self.fill()?.first().copied().ok_or_else(|| truncated(start))?;
+        let b = self
+            .fill()?
+            .first()
+            .copied()
+            .ok_or_else(|| truncated(start))?;
         self.inner.consume(1);
         self.offset += 1;
         Ok(b)
@@ -163,34 +242,100 @@ impl<R: BufRead> FrameStreamReader<R> {
         Ok(value)
     }
 
-    fn read_pgm(&mut self, out: &mut Vec<u8>, start: u64) -> Result<()> {
+    /// Reads a binary PNM frame (`P5`, `P6` or `P7`) into `out`.
+    fn read_pnm(&mut self, out: &mut Vec<u8>, start: u64) -> Result<StreamFormat> {
         let p = self.read_byte(start)?;
-        let five = self.read_byte(start)?;
-        out.extend_from_slice(&[p, five]);
-        if five != b'5' {
-            return Err(bad_pgm(start, "only binary PGM (P5) frames can be streamed"));
+        let kind = self.read_byte(start)?;
+        out.extend_from_slice(&[p, kind]);
+        let (format, width, height, depth, maxval) = match kind {
+            b'5' | b'6' => {
+                // Each token ends with exactly one whitespace byte, consumed by `pgm_token`;
+                // after the maximum value that byte is the single separator before the raster.
+                let width = self.pgm_token(out, start)?;
+                let height = self.pgm_token(out, start)?;
+                let maxval = self.pgm_token(out, start)?;
+                if kind == b'5' {
+                    (StreamFormat::Pgm, width, height, 1, maxval)
+                } else {
+                    (StreamFormat::Ppm, width, height, 3, maxval)
+                }
+            }
+            b'7' => {
+                let (w, h, d, m) = self.pam_header(out, start)?;
+                (StreamFormat::Pam, w, h, d, m)
+            }
+            _ => {
+                return Err(bad_pgm(
+                    start,
+                    "only binary PNM (P5, P6, P7) frames can be streamed (not plain-text P1-P4)",
+                ));
+            }
+        };
+        if width == 0 || height == 0 || depth == 0 || depth > 4 || maxval == 0 || maxval > 65535 {
+            return Err(bad_pgm(start, "bad width, height, depth or maximum value"));
         }
-        // Each token ends with exactly one whitespace byte, consumed by `pgm_token`; after the
-        // maximum value that byte is the single separator before the raster.
-        let width = self.pgm_token(out, start)?;
-        let height = self.pgm_token(out, start)?;
-        let maxval = self.pgm_token(out, start)?;
-        if width == 0 || height == 0 || maxval == 0 || maxval > 65535 {
-            return Err(bad_pgm(start, "bad width, height or maximum value"));
-        }
-        let depth = if maxval < 256 { 1 } else { 2 };
+        let sample = if maxval < 256 { 1 } else { 2 };
         let size = width
             .checked_mul(height)
             .and_then(|n| n.checked_mul(depth))
+            .and_then(|n| n.checked_mul(sample))
             .and_then(|n| usize::try_from(n).ok())
             .ok_or_else(|| bad_pgm(start, "image too large"))?;
-        self.read_exact_into(out, size, start)
+        self.read_exact_into(out, size, start)?;
+        Ok(format)
+    }
+
+    /// Reads a PAM header after `P7` (lines `KEY value` up to `ENDHDR`, `#` comments) into
+    /// `out`: (width, height, depth, maxval).
+    fn pam_header(&mut self, out: &mut Vec<u8>, start: u64) -> Result<(u64, u64, u64, u64)> {
+        const MAX_HEADER: usize = 4096;
+        let (mut w, mut h, mut d, mut m) = (None, None, None, None);
+        let mut line = Vec::new();
+        loop {
+            let b = self.read_byte(start)?;
+            out.push(b);
+            if out.len() > MAX_HEADER {
+                return Err(bad_pgm(start, "PAM header too long"));
+            }
+            if b != b'\n' {
+                line.push(b);
+                continue;
+            }
+            let text = String::from_utf8_lossy(&line).into_owned();
+            line.clear();
+            let text = text.trim();
+            if text.is_empty() || text.starts_with('#') {
+                continue;
+            }
+            let mut it = text.split_ascii_whitespace();
+            let key = it.next().unwrap_or("");
+            let value = it.next().and_then(|v| v.parse::<u64>().ok());
+            match key {
+                "ENDHDR" => break,
+                "WIDTH" => w = value,
+                "HEIGHT" => h = value,
+                "DEPTH" => d = value,
+                "MAXVAL" => m = value,
+                "TUPLTYPE" => {}
+                _ => return Err(bad_pgm(start, "unknown PAM header line")),
+            }
+        }
+        match (w, h, d, m) {
+            (Some(w), Some(h), Some(d), Some(m)) => Ok((w, h, d, m)),
+            _ => Err(bad_pgm(
+                start,
+                "PAM header lacks WIDTH, HEIGHT, DEPTH or MAXVAL",
+            )),
+        }
     }
 
     fn read_png(&mut self, out: &mut Vec<u8>, start: u64) -> Result<()> {
         self.read_exact_into(out, 8, start)?;
         if out[..8] != PNG_SIGNATURE {
-            return Err(TrackError::Stream { offset: start, message: "bad PNG signature".into() });
+            return Err(TrackError::Stream {
+                offset: start,
+                message: "bad PNG signature".into(),
+            });
         }
         loop {
             let at = out.len();
@@ -215,11 +360,17 @@ impl<R: BufRead> Iterator for FrameStreamReader<R> {
 }
 
 fn truncated(start: u64) -> TrackError {
-    TrackError::Stream { offset: start, message: "stream ended inside a frame".into() }
+    TrackError::Stream {
+        offset: start,
+        message: "stream ended inside a frame".into(),
+    }
 }
 
 fn bad_pgm(start: u64, message: &str) -> TrackError {
-    TrackError::Stream { offset: start, message: format!("PGM: {message}") }
+    TrackError::Stream {
+        offset: start,
+        message: format!("PNM: {message}"),
+    }
 }
 
 #[cfg(test)]
@@ -236,7 +387,12 @@ mod tests {
 
     fn pgm_bytes(img: &GrayImage, comment: bool) -> Vec<u8> {
         let mut out = if comment {
-            format!("P5\n# made by a test\n{} {}\n255\n", img.width(), img.height()).into_bytes()
+            format!(
+                "P5\n# made by a test\n{} {}\n255\n",
+                img.width(),
+                img.height()
+            )
+            .into_bytes()
         } else {
             format!("P5 {} {} 255\n", img.width(), img.height()).into_bytes()
         };
@@ -267,6 +423,78 @@ mod tests {
         assert_eq!(decoded[1], b);
         assert_eq!(decoded[2], b);
         assert_eq!(frames[1].offset, pgm_bytes(&a, true).len() as u64);
+    }
+
+    /// What `image` writes for `frame.save("x.pgm")`: a PAM (`P7`) file.
+    fn pam_bytes(img: &GrayImage) -> Vec<u8> {
+        let mut out = Cursor::new(Vec::new());
+        img.write_to(&mut out, ImageFormat::Pnm).unwrap();
+        out.into_inner()
+    }
+
+    #[test]
+    fn pam_and_ppm_frames_as_written_by_the_image_crate() {
+        let a = GrayImage::from_fn(9, 4, |x, y| Luma([(x * 20 + y * 3) as u8]));
+        let pam = pam_bytes(&a);
+        assert!(
+            pam.starts_with(b"P7"),
+            "the image crate writes PAM for .pgm"
+        );
+        let rgb = image::RgbImage::from_fn(3, 2, |x, _| image::Rgb([x as u8 * 50, 10, 200]));
+        let mut ppm = b"P6\n3 2\n255\n".to_vec();
+        ppm.extend_from_slice(rgb.as_raw());
+        let mut stream = pam.clone();
+        stream.extend(&ppm);
+        stream.extend(&pam);
+        let frames: Vec<_> = FrameStreamReader::new(Cursor::new(stream))
+            .collect::<Result<Vec<_>>>()
+            .unwrap();
+        let formats: Vec<_> = frames.iter().map(|f| f.format).collect();
+        assert_eq!(
+            formats,
+            vec![StreamFormat::Pam, StreamFormat::Ppm, StreamFormat::Pam]
+        );
+        assert_eq!(frames[0].bytes, pam);
+        assert_eq!(frames[1].bytes, ppm);
+        let decoded = image::load_from_memory(&frames[2].bytes)
+            .unwrap()
+            .to_luma8();
+        assert_eq!(decoded, a);
+        let rgb_back = image::load_from_memory(&frames[1].bytes).unwrap().to_rgb8();
+        assert_eq!(rgb_back, rgb);
+    }
+
+    #[test]
+    fn recover_skips_foreign_bytes_and_corrupt_headers() {
+        let a = GrayImage::from_fn(8, 6, |x, y| Luma([(x * 7 + y * 11) as u8]));
+        let b = GrayImage::from_fn(5, 5, |x, _| Luma([x as u8 * 40]));
+        let mut stream = pgm_bytes(&a, false);
+        let garbage_at = stream.len() as u64;
+        // Foreign bytes with false frame starts ('P' not followed by a PNM header, a PNG
+        // signature followed by a chunk length too large to be real).
+        stream.extend_from_slice(b"junk P9 PP5x \x89PNG\r\n\x1a\nnot really");
+        let png_at = stream.len() as u64;
+        stream.extend(png_bytes(&b));
+        stream.extend(pam_bytes(&a));
+        let mut r = FrameStreamReader::new(Cursor::new(stream));
+        assert_eq!(r.next_frame().unwrap().unwrap().format, StreamFormat::Pgm);
+        let err = r.next_frame().unwrap_err();
+        assert!(
+            matches!(err, TrackError::Stream { offset, .. } if offset == garbage_at),
+            "{err}"
+        );
+        let f = r.recover().unwrap().unwrap();
+        assert_eq!((f.format, f.offset), (StreamFormat::Png, png_at));
+        assert_eq!(image::load_from_memory(&f.bytes).unwrap().to_luma8(), b);
+        assert_eq!(r.next_frame().unwrap().unwrap().format, StreamFormat::Pam);
+        assert!(r.next_frame().unwrap().is_none());
+        assert!(r.recover().unwrap().is_none(), "nothing left to recover");
+        // A frame truncated by the end of the stream: nothing to recover.
+        let mut t = pgm_bytes(&a, true);
+        t.truncate(t.len() - 1);
+        let mut r = FrameStreamReader::new(Cursor::new(t));
+        assert!(r.next_frame().is_err());
+        assert!(r.recover().unwrap().is_none());
     }
 
     #[test]

@@ -2,8 +2,10 @@
 //!
 //! The [`Tracker`] predicts every visible marker's box in the next frame (last corners moved by
 //! the last centre velocity, grown by a margin), runs the detector only inside those boxes, and
-//! falls back to the whole frame when an expected marker is not found there, when a marker is
-//! lost, or every `full_frame_interval` frames (to pick up newcomers). It reports when markers
+//! falls back to the whole frame when an expected marker is not found there, when a confirmed
+//! marker is lost, or every `full_frame_interval` frames (to pick up newcomers). A recently lost
+//! marker's last box is searched too, so a marker seen only once is still reacquired where it
+//! was. It reports when markers
 //! are first acquired, dropped and reacquired.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -38,7 +40,12 @@ impl SearchRegion {
         let clip = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as u32;
         let (ax, ay) = (clip(x0.floor(), width), clip(y0.floor(), height));
         let (bx, by) = (clip(x1.ceil() + 1.0, width), clip(y1.ceil() + 1.0, height));
-        (bx > ax && by > ay).then_some(Self { x: ax, y: ay, width: bx - ax, height: by - ay })
+        (bx > ax && by > ay).then_some(Self {
+            x: ax,
+            y: ay,
+            width: bx - ax,
+            height: by - ay,
+        })
     }
 
     /// Whether two boxes overlap.
@@ -55,7 +62,12 @@ impl SearchRegion {
         let y = self.y.min(o.y);
         let x1 = (self.x + self.width).max(o.x + o.width);
         let y1 = (self.y + self.height).max(o.y + o.height);
-        Self { x, y, width: x1 - x, height: y1 - y }
+        Self {
+            x,
+            y,
+            width: x1 - x,
+            height: y1 - y,
+        }
     }
 
     /// Area in pixels.
@@ -79,8 +91,21 @@ impl MarkerDetector for microfid_detect::Detector {
     }
 
     fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
-        let SearchRegion { x, y, width, height } = region;
-        self.detect_in_region(image, microfid_detect::Region { x, y, width, height })
+        let SearchRegion {
+            x,
+            y,
+            width,
+            height,
+        } = region;
+        self.detect_in_region(
+            image,
+            microfid_detect::Region {
+                x,
+                y,
+                width,
+                height,
+            },
+        )
     }
 }
 
@@ -206,14 +231,18 @@ impl EventLog {
     pub fn update(&mut self, frame: usize, seen: &BTreeSet<u16>) -> Vec<TrackEvent> {
         let mut events = Vec::new();
         for &id in self.visible.difference(seen) {
-            events.push(TrackEvent { frame, id, kind: EventKind::Dropped });
+            events.push(TrackEvent {
+                frame,
+                id,
+                kind: EventKind::Dropped,
+            });
         }
         for &id in seen.difference(&self.visible) {
             let kind = match self.last_seen.get(&id) {
                 None => EventKind::Acquired,
-                Some(&last) => {
-                    EventKind::Reacquired { missed_frames: frame.saturating_sub(last + 1) }
-                }
+                Some(&last) => EventKind::Reacquired {
+                    missed_frames: frame.saturating_sub(last + 1),
+                },
             };
             events.push(TrackEvent { frame, id, kind });
         }
@@ -227,7 +256,10 @@ impl EventLog {
 
     /// IDs that have been seen at some time but are not visible now.
     pub fn lost(&self) -> impl Iterator<Item = u16> + '_ {
-        self.last_seen.keys().copied().filter(|id| !self.visible.contains(id))
+        self.last_seen
+            .keys()
+            .copied()
+            .filter(|id| !self.visible.contains(id))
     }
 }
 
@@ -311,11 +343,22 @@ impl<D: MarkerDetector> Tracker<D> {
         let since_full = self.last_full.map_or(usize::MAX, |f| index - f);
         let mut full = !self.config.windowed
             || expected.is_empty()
-            || (self.config.full_frame_interval > 0 && since_full >= self.config.full_frame_interval)
+            || (self.config.full_frame_interval > 0
+                && since_full >= self.config.full_frame_interval)
             || (any_lost && since_full >= self.config.reacquire_interval);
         let mut found = Vec::new();
         if !full {
-            for region in self.regions(&expected, image.width(), image.height()) {
+            // Also look where recently lost markers were last seen (cheap, and the only
+            // search for a lost marker too new to be chased over the whole frame).
+            let window = self.config.reacquire_window;
+            let recent: Vec<u16> = self
+                .tracks
+                .iter()
+                .filter(|(_, t)| t.last_frame + 1 < index && index - t.last_frame <= window)
+                .map(|(&id, _)| id)
+                .collect();
+            let searched: Vec<u16> = expected.iter().chain(&recent).copied().collect();
+            for region in self.regions(&searched, image.width(), image.height()) {
                 found.extend(self.detector.detect_region(image, region));
             }
             let ids: BTreeSet<u16> = found.iter().map(|d| d.id).collect();
@@ -335,12 +378,24 @@ impl<D: MarkerDetector> Tracker<D> {
                 Some(t) => (Vector2::zeros(), t.hits + 1),
                 None => (Vector2::zeros(), 1),
             };
-            self.tracks
-                .insert(d.id, Track { last: d.clone(), last_frame: index, velocity, hits });
+            self.tracks.insert(
+                d.id,
+                Track {
+                    last: d.clone(),
+                    last_frame: index,
+                    velocity,
+                    hits,
+                },
+            );
         }
         let seen: BTreeSet<u16> = detections.iter().map(|d| d.id).collect();
         let events = self.log.update(index, &seen);
-        TrackedFrame { index, detections, events, full_search: full }
+        TrackedFrame {
+            index,
+            detections,
+            events,
+            full_search: full,
+        }
     }
 
     /// The predicted search boxes of `ids`, merged where they overlap.
@@ -448,7 +503,11 @@ pub(crate) mod tests {
         fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
             let f = image.get_pixel(0, 0).0[0] as usize;
             self.calls.push((f, Some(region)));
-            self.scenes[f].iter().filter(|d| Self::inside(d, &region)).cloned().collect()
+            self.scenes[f]
+                .iter()
+                .filter(|d| Self::inside(d, &region))
+                .cloned()
+                .collect()
         }
     }
 
@@ -471,7 +530,10 @@ pub(crate) mod tests {
                 s
             })
             .collect();
-        let det = Scripted { scenes, calls: Vec::new() };
+        let det = Scripted {
+            scenes,
+            calls: Vec::new(),
+        };
         let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
         let out: Vec<TrackedFrame> = (0..6).map(|i| tracker.process(&frame(i))).collect();
         assert!(out[0].full_search);
@@ -481,20 +543,44 @@ pub(crate) mod tests {
         assert_eq!(
             out[0].events,
             vec![
-                TrackEvent { frame: 0, id: 1, kind: EventKind::Acquired },
-                TrackEvent { frame: 0, id: 2, kind: EventKind::Acquired }
+                TrackEvent {
+                    frame: 0,
+                    id: 1,
+                    kind: EventKind::Acquired
+                },
+                TrackEvent {
+                    frame: 0,
+                    id: 2,
+                    kind: EventKind::Acquired
+                }
             ]
         );
-        assert_eq!(out[2].events, vec![TrackEvent { frame: 2, id: 2, kind: EventKind::Dropped }]);
+        assert_eq!(
+            out[2].events,
+            vec![TrackEvent {
+                frame: 2,
+                id: 2,
+                kind: EventKind::Dropped
+            }]
+        );
         assert!(out[3].events.is_empty());
         assert_eq!(
             out[4].events,
-            vec![TrackEvent { frame: 4, id: 2, kind: EventKind::Reacquired { missed_frames: 2 } }]
+            vec![TrackEvent {
+                frame: 4,
+                id: 2,
+                kind: EventKind::Reacquired { missed_frames: 2 }
+            }]
         );
         assert!(!out[5].full_search);
         // The region searched in frame 5 for marker 1 is centred on the predicted position.
         let calls = &tracker.detector_mut().calls;
-        let r = calls.iter().find(|(f, r)| *f == 5 && r.is_some()).unwrap().1.unwrap();
+        let r = calls
+            .iter()
+            .find(|(f, r)| *f == 5 && r.is_some())
+            .unwrap()
+            .1
+            .unwrap();
         let cx = f64::from(r.x) + f64::from(r.width) / 2.0;
         assert!((cx - (50.0 + 25.0 + 15.0)).abs() < 2.0, "box centre {cx}");
         let c = tracker.tracks()[&1].velocity;
@@ -517,28 +603,110 @@ pub(crate) mod tests {
                 s
             })
             .collect();
-        let det = Scripted { scenes, calls: Vec::new() };
+        let det = Scripted {
+            scenes,
+            calls: Vec::new(),
+        };
         let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
         let out: Vec<TrackedFrame> = (0..5).map(|i| tracker.process(&frame(i))).collect();
-        assert_eq!(out[0].detections.len(), 2, "low-confidence marker 9 ignored");
+        assert_eq!(
+            out[0].detections.len(),
+            2,
+            "low-confidence marker 9 ignored"
+        );
         assert!(out[1].full_search, "expected marker 7 missing from its box");
-        assert_eq!(out[1].events, vec![TrackEvent { frame: 1, id: 7, kind: EventKind::Dropped }]);
-        assert!(out[2..].iter().all(|f| !f.full_search), "one-off marker 7 is not chased");
+        assert_eq!(
+            out[1].events,
+            vec![TrackEvent {
+                frame: 1,
+                id: 7,
+                kind: EventKind::Dropped
+            }]
+        );
+        assert!(
+            out[2..].iter().all(|f| !f.full_search),
+            "one-off marker 7 is not chased"
+        );
+    }
+
+    #[test]
+    fn a_marker_seen_once_is_reacquired_in_its_last_box() {
+        // Marker 3 is seen in frame 0 only, missing in 1–2, back (moved 6 px) in 3.
+        let scenes: Vec<Vec<Detection>> = (0..4)
+            .map(|i| {
+                let mut s = vec![detection(1, 50.0, 100.0, 30.0)];
+                if i == 0 || i == 3 {
+                    s.push(detection(3, 200.0 + 2.0 * i as f64, 150.0, 30.0));
+                }
+                s
+            })
+            .collect();
+        let det = Scripted {
+            scenes,
+            calls: Vec::new(),
+        };
+        let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
+        let out: Vec<TrackedFrame> = (0..4).map(|i| tracker.process(&frame(i))).collect();
+        assert!(
+            !out[2].full_search && !out[3].full_search,
+            "unconfirmed: not chased"
+        );
+        assert_eq!(out[3].detections.len(), 2, "found in its last box");
+        assert_eq!(
+            out[3].events,
+            vec![TrackEvent {
+                frame: 3,
+                id: 3,
+                kind: EventKind::Reacquired { missed_frames: 2 }
+            }]
+        );
     }
 
     #[test]
     fn regions_are_clipped_and_merged() {
-        assert_eq!(SearchRegion::covering(-5.0, -5.0, 3.2, 2.0, 10, 10).unwrap().x, 0);
+        assert_eq!(
+            SearchRegion::covering(-5.0, -5.0, 3.2, 2.0, 10, 10)
+                .unwrap()
+                .x,
+            0
+        );
         assert!(SearchRegion::covering(20.0, 20.0, 30.0, 30.0, 10, 10).is_none());
         assert!(SearchRegion::covering(f64::NAN, 0.0, 1.0, 1.0, 10, 10).is_none());
-        let scenes = vec![vec![detection(1, 50.0, 100.0, 30.0), detection(2, 60.0, 110.0, 30.0)]; 2];
-        let det = Scripted { scenes, calls: Vec::new() };
+        let scenes = vec![
+            vec![
+                detection(1, 50.0, 100.0, 30.0),
+                detection(2, 60.0, 110.0, 30.0)
+            ];
+            2
+        ];
+        let det = Scripted {
+            scenes,
+            calls: Vec::new(),
+        };
         let mut tracker = Tracker::new(det, TrackerConfig::default()).unwrap();
         tracker.process(&frame(0));
         let f1 = tracker.process(&frame(1));
-        assert_eq!(f1.detections.len(), 2, "found once each despite overlapping boxes");
-        let regions = tracker.detector_mut().calls.iter().filter(|c| c.1.is_some()).count();
+        assert_eq!(
+            f1.detections.len(),
+            2,
+            "found once each despite overlapping boxes"
+        );
+        let regions = tracker
+            .detector_mut()
+            .calls
+            .iter()
+            .filter(|c| c.1.is_some())
+            .count();
         assert_eq!(regions, 1);
-        assert!(Tracker::new(tracker.detector, TrackerConfig { reacquire_interval: 0, ..Default::default() }).is_err());
+        assert!(
+            Tracker::new(
+                tracker.detector,
+                TrackerConfig {
+                    reacquire_interval: 0,
+                    ..Default::default()
+                }
+            )
+            .is_err()
+        );
     }
 }

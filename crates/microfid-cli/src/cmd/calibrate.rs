@@ -6,7 +6,14 @@
 //! calibrated (Zhang's closed form + Levenberg–Marquardt, `microfid-calib`) and printed as a
 //! human summary, or as one JSON object with `--json`. `--output` writes the same object to
 //! the calibration file that `detect --calib` reads; `--opencv-yaml` writes OpenCV
-//! `FileStorage` YAML; `--report DIR` draws residual vectors per view and a coverage map.
+//! `FileStorage` YAML; `--report DIR` draws residual vectors per view and a coverage map
+//! (`residuals_<image>.png`, `coverage.png`, and `report.json` with the arrow scale).
+//!
+//! Views of different sizes are an error ([`CalibError::MismatchedImageSize`]), as are fewer
+//! than 3 usable views, non-finite or degenerate correspondences and non-convergence (the
+//! solver's typed errors, with the number of usable views as context). Warnings about weakly
+//! constrained data (few views, near-parallel views, poor coverage) go to stderr and into the
+//! JSON (`warnings`, `warning_details`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -15,9 +22,9 @@ use anyhow::{Context, bail};
 use image::{GrayImage, Rgb, RgbImage};
 use microfid_artwork::Layout;
 use microfid_calib::{
-    Calibration, CalibrationFlags, CalibrationOptions, CalibrationResult, ChessboardConfig,
-    ChessboardSpec, MarkerObservation, ViewPoints, ViewReport, calibrate, find_chessboard,
-    marker_board_view,
+    CalibError, Calibration, CalibrationFlags, CalibrationOptions, CalibrationResult,
+    ChessboardConfig, ChessboardSpec, MarkerObservation, ViewPoints, ViewReport, calibrate,
+    find_chessboard, marker_board_view,
 };
 use microfid_detect::{Detector, DetectorConfig};
 use nalgebra::Point2;
@@ -188,16 +195,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             }
             Ok(img) => {
                 let dims = img.dimensions();
-                let r = match size {
-                    Some(s) if s != dims => Found::Unused(format!(
-                        "image is {} x {} but the first image is {} x {}",
-                        dims.0, dims.1, s.0, s.1
-                    )),
-                    _ => {
-                        size = Some(dims);
-                        source.find(&img)
-                    }
-                };
+                if let Some(expected) = size.filter(|s| *s != dims) {
+                    // One camera, one sensor: a view of another size is a user error (another
+                    // camera, binning or crop), never silently dropped.
+                    bar.finish_and_clear();
+                    return Err(anyhow::Error::new(CalibError::MismatchedImageSize {
+                        index: found.len(),
+                        expected,
+                        got: dims,
+                    })
+                    .context(format!("{name}: all views must have the same size")));
+                }
+                size = Some(dims);
+                let r = source.find(&img);
                 gray_images.push(args.report.is_some().then_some(img));
                 r
             }
@@ -482,6 +492,26 @@ fn write_report(
     }
     let path = dir.join("coverage.png");
     cov.save(&path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    // What the pictures show, in numbers (the arrows have no legend).
+    let index = json!({
+        "coverage": "coverage.png",
+        "residual_arrow_scale": scale,
+        "residual_arrow_scale_note": "arrow length in image pixels per pixel of residual (projected − observed)",
+        "max_residual_px": max_res,
+        "views": used.iter().enumerate().map(|(k, &i)| {
+            let stem = Path::new(&found[i].0)
+                .file_stem()
+                .map_or_else(|| format!("view{i}"), |s| s.to_string_lossy().into_owned());
+            json!({
+                "image": found[i].0,
+                "picture": format!("residuals_{stem}.png"),
+                "rms": result.view_rms.get(k),
+            })
+        }).collect::<Vec<_>>(),
+    });
+    let path = dir.join("report.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&index)? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }

@@ -343,6 +343,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             if let Some(w) = &warning {
                 line["warning"] = json!(w);
             }
+            if !tracked.events.is_empty() {
+                line["events"] = json!(tracked.events);
+            }
             writeln!(out, "{line}")?;
         } else {
             let d = displacement.map_or_else(|| "-".to_owned(), |d| format!("{d:.4}"));
@@ -355,6 +358,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             }
             if let Some(e) = &error {
                 note.push_str(&format!(" (error: {e})"));
+            }
+            if let Some(w) = &warning {
+                note.push_str(&format!(" (warning: {w})"));
+            }
+            for e in &tracked.events {
+                if !matches!(e.kind, microfid_track::EventKind::Acquired) || o.index > 0 {
+                    note.push_str(&format!(" ({} {})", e.id, event_name(&e.kind)));
+                }
             }
             writeln!(
                 out,
@@ -418,6 +429,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// A track event in words, for the human-readable output.
+pub(crate) fn event_name(kind: &microfid_track::EventKind) -> String {
+    match kind {
+        microfid_track::EventKind::Acquired => "acquired".to_owned(),
+        microfid_track::EventKind::Dropped => "dropped".to_owned(),
+        microfid_track::EventKind::Reacquired { missed_frames } => {
+            format!("reacquired after {missed_frames} frame(s)")
+        }
+    }
 }
 
 fn csv_field(s: &str) -> String {

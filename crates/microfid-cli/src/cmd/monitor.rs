@@ -3,7 +3,8 @@
 //!
 //! Frames come from a list of files, a folder watched for new files (`--watch DIR`, polled;
 //! ends after `--idle-timeout` seconds without a new frame, or on Ctrl-C), or stdin (`-`:
-//! concatenated binary PGM / PNG frames; ends at end of stream). One JSON message per frame
+//! concatenated binary PGM/PPM/PAM or PNG frames; ends at end of stream; after a corrupt frame
+//! the stream is resynchronised at the next whole frame). One JSON message per frame
 //! goes to stdout (`--json`; a short human-readable line otherwise) and, always as JSON, to
 //! every `--udp HOST:PORT` peer (one datagram per message), to a control program listening at
 //! `--tcp ADDR` (this command connects; newline-terminated messages) and to every client
@@ -27,7 +28,7 @@ use microfid_track::{
     FrameStreamReader, InPlaneModel, LineWriter, MonitorOptions, Sink, Tracker, WatchDir,
 };
 
-use super::displacement::{FrameArgs, expand_frames};
+use super::displacement::{FrameArgs, event_name, expand_frames};
 use crate::units::Length;
 
 /// Options of `microfid monitor`.
@@ -95,7 +96,11 @@ struct Arrival {
 fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Arrival>> {
     let (tx, rx) = sync_channel::<Arrival>(2);
     if let Some(dir) = &args.watch {
-        let mut watch = WatchDir::new(dir, args.include_existing)?;
+        let mut watch = WatchDir::new(dir, args.include_existing)
+            .with_context(|| format!("--watch {}", dir.display()))?;
+        // Files that appear from now on are new frames; say so, so that a script can wait
+        // for this line before it starts writing frames.
+        eprintln!("microfid: watching {}", dir.display());
         watch.idle_timeout =
             (args.idle_timeout > 0.0).then(|| Duration::from_secs_f64(args.idle_timeout));
         std::thread::spawn(move || {
@@ -140,19 +145,44 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Arrival
             let stdin = std::io::stdin();
             let lock: Box<dyn BufRead> = Box::new(stdin.lock());
             let mut reader = FrameStreamReader::new(lock);
+            let mut recovered = None;
             for n in 0.. {
                 let name = format!("stdin#{n}");
-                let raw = match reader.next_frame() {
+                let next = match recovered.take() {
+                    Some(raw) => Ok(Some(raw)),
+                    None => reader.next_frame(),
+                };
+                let raw = match next {
                     Ok(Some(raw)) => raw,
                     Ok(None) => return,
                     Err(e) => {
-                        // The stream cannot be resynchronised after a framing error.
-                        let _ = tx.send(Arrival {
+                        // Report the bad frame, then look for the next frame that can be cut
+                        // out whole, so one bad frame does not end a live stream.
+                        let at = reader.offset();
+                        let sent = tx.send(Arrival {
                             name,
                             arrived: Instant::now(),
                             image: Err(e.into()),
                         });
-                        return;
+                        if sent.is_err() {
+                            return;
+                        }
+                        match reader.recover() {
+                            Ok(Some(raw)) => {
+                                eprintln!(
+                                    "microfid: warning: stdin: skipped {} byte(s); next frame at byte {}",
+                                    raw.offset.saturating_sub(at),
+                                    raw.offset
+                                );
+                                recovered = Some(raw);
+                            }
+                            Ok(None) => return,
+                            Err(e) => {
+                                eprintln!("microfid: error: stdin: {e}");
+                                return;
+                            }
+                        }
+                        continue;
                     }
                 };
                 let arrived = Instant::now();
@@ -221,10 +251,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     if let Some(a) = &args.tcp_listen {
         let s = Sink::tcp_listen(a.as_str()).with_context(|| format!("--tcp-listen {a}"))?;
-        if let Sink::TcpServer { listener, .. } = &s {
-            if let Ok(addr) = listener.local_addr() {
-                eprintln!("microfid: listening on {addr}");
-            }
+        if let Sink::TcpServer { listener, .. } = &s
+            && let Ok(addr) = listener.local_addr()
+        {
+            eprintln!("microfid: listening on {addr}");
         }
         sinks.push(s);
     }
@@ -289,7 +319,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 ));
             }
             for e in &record.events {
-                text.push_str(&format!(" {{{} {:?}}}", e.id, e.kind));
+                text.push_str(&format!(" {{{} {}}}", e.id, event_name(&e.kind)));
             }
             console.send(text);
         }

@@ -73,10 +73,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         match &o.result {
             Ok(t) => {
                 let f: BTreeMap<u16, _> = t.detections.iter().map(|d| (d.id, d.center)).collect();
-                if let Some((b, c)) = reference {
-                    if let (Some(pb), Some(pc)) = (f.get(&b), f.get(&c)) {
-                        bc_px.push((pc - pb).norm());
-                    }
+                if let Some((b, c)) = reference
+                    && let (Some(pb), Some(pc)) = (f.get(&b), f.get(&c))
+                {
+                    bc_px.push((pc - pb).norm());
                 }
                 frames.push(f);
                 times.push(o.time);

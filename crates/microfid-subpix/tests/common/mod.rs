@@ -1,6 +1,7 @@
 //! Test-only ground-truth images: polygons rendered by exact pixel-area coverage, Gaussian
 //! blur, deterministic Gaussian noise, 8-bit quantisation. Shared by the tests, the
 //! `accuracy` example and the criterion bench (`#[path]` include).
+
 #![allow(dead_code, clippy::unwrap_used)]
 
 use image::{GrayImage, Luma};
