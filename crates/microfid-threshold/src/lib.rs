@@ -3,7 +3,7 @@
 //! The first stages of the microfid detector, in pure Rust:
 //!
 //! * [`to_gray`] / [`to_gray_into`]: any supported [`image::DynamicImage`] (8/16-bit grey,
-//!   RGB, RGBA, 32-bit float RGB[A]) to [`image::GrayImage`]. 8-bit colour is bit-exact with
+//!   RGB, RGBA, 32-bit float RGB and RGBA) to [`image::GrayImage`]. 8-bit colour is bit-exact with
 //!   `cv2.cvtColor(RGB2GRAY)`; 16-bit frames are scaled to 8 bits by [`Gray16Scaling`]
 //!   (default: the frame's min..max range).
 //! * [`BoxFilter`] / [`box_filter`]: normalised box filter, bit-exact with `cv::boxFilter`.
