@@ -351,6 +351,10 @@ fn decode_quad(
     config: &DetectorConfig,
 ) -> Option<Detection> {
     let cell_px = quad.mean_side() / 6.0;
+    let border_bright = polarity == Polarity::Bright;
+    if config.refine_corners && !plausible_border(image, quad, border_bright, config) {
+        return None;
+    }
     let corners = if config.refine_corners {
         let mut params = QuadRefineParams::for_cell_size(cell_px);
         params.polarity = Some(match polarity {
@@ -378,7 +382,6 @@ fn decode_quad(
         }),
         max_border_errors: config.border_tolerance,
     };
-    let border_bright = polarity == Polarity::Bright;
     let equalized = equalize(&cells, &reading, border_bright);
     let (decoded, reading) = match decode(&equalized.bright, &options) {
         Ok(d) => (d, equalized),
@@ -406,6 +409,39 @@ fn decode_quad(
         polarity,
         homography: hm,
     })
+}
+
+/// Border cells (of 20) that may read wrong on the unrefined quad before a candidate is
+/// dropped without refinement.
+const PREFILTER_MAX_BORDER_ERRORS: usize = 6;
+
+/// A cheap look at a candidate before the costly edge refinement: reads the cells through the
+/// unrefined quad (2 × 2 samples per cell) and keeps the candidate only if the cells separate
+/// into two classes of at least `min_cell_contrast` and at most
+/// [`PREFILTER_MAX_BORDER_ERRORS`] border cells have the wrong colour. Texture rectangles and
+/// other non-markers fail this; real markers pass with corners a pixel or more off.
+fn plausible_border(
+    image: &GrayImage,
+    quad: &Quad,
+    border_bright: bool,
+    config: &DetectorConfig,
+) -> bool {
+    let Ok(h) = homography_dlt(&CELL_SQUARE, &quad.corners) else {
+        return false;
+    };
+    let Some(cells) = sample_cells(image, &h, 2) else {
+        return false;
+    };
+    let reading = classify(&cells);
+    if reading.contrast < config.min_cell_contrast {
+        return false;
+    }
+    let wrong = (0..6)
+        .flat_map(|r| (0..6).map(move |c| (r, c)))
+        .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5)
+        .filter(|&(r, c)| reading.bright[r][c] != border_bright)
+        .count();
+    wrong <= PREFILTER_MAX_BORDER_ERRORS
 }
 
 /// The marker's rotation as the spec defines it: the counter-clockwise on-screen angle of its
