@@ -40,6 +40,7 @@ fn photos_match_opencv_corners_and_calibration() {
     let (mut ours_found, mut cv_found, mut worst) = (0, 0, 0.0f64);
     let (mut drifted_total, mut worst_drifted) = (0, 0.0f64);
     let mut views = Vec::new();
+    let mut missed = Vec::new();
     for view in data["views"].as_array().unwrap() {
         let name = view["image"].as_str().unwrap();
         let img = image::open(dir.join(name))
@@ -53,6 +54,9 @@ fn photos_match_opencv_corners_and_calibration() {
                 "{name}: not found by us ({:?}), OpenCV found = {cv}",
                 ours.err()
             );
+            if cv {
+                missed.push(name.to_owned());
+            }
             continue;
         };
         ours_found += 1;
@@ -104,6 +108,10 @@ fn photos_match_opencv_corners_and_calibration() {
         "found: ours {ours_found}, OpenCV {cv_found}; worst corner difference {worst:.4} px; \
          {drifted_total} drifted OpenCV corners, ours within {worst_drifted:.4} px of OpenCV's \
          5-px result there"
+    );
+    assert!(
+        missed.is_empty(),
+        "boards OpenCV found and we did not: {missed:?}"
     );
     assert!(
         ours_found >= cv_found,
