@@ -347,12 +347,10 @@ fn monitor_streams_to_udp_and_tcp_on_loopback() {
     );
 }
 
-#[test]
-fn monitor_reads_a_pgm_png_stream_on_stdin() {
-    let f = frames();
-    let mut stream = std::fs::read(&f.still[0]).unwrap(); // PGM
-    stream.extend(std::fs::read(&f.moving[1]).unwrap()); // PNG
-    stream.extend(std::fs::read(&f.still[2]).unwrap());
+/// Runs `monitor --json --reference B --fps 5 -` on `stream` as stdin and returns its output
+/// and stderr. Stdin is fed from another thread so that a child which stops reading cannot
+/// deadlock the test; a write error (the child stopped reading) fails with its stderr.
+fn monitor_stdin(stream: Vec<u8>) -> (std::process::Output, String) {
     let mut child = Command::new(BIN)
         .args([
             "monitor",
@@ -368,17 +366,25 @@ fn monitor_reads_a_pgm_png_stream_on_stdin() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Feed stdin from another thread so that a child which stops reading cannot deadlock the
-    // test, and so that its stderr is shown when it does.
     let mut stdin = child.stdin.take().unwrap();
     let writer = std::thread::spawn(move || stdin.write_all(&stream));
     let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     writer
         .join()
         .unwrap()
-        .unwrap_or_else(|e| panic!("writing the stream: {e}; stderr: {stderr}"));
+        .unwrap_or_else(|e| panic!("monitor stopped reading its stdin: {e}; stderr: {stderr}"));
+    (out, stderr)
+}
+
+#[test]
+fn monitor_reads_a_pgm_png_stream_on_stdin() {
+    let f = frames();
+    let mut stream = std::fs::read(&f.still[0]).unwrap(); // PGM
+    stream.extend(std::fs::read(&f.moving[1]).unwrap()); // PNG
+    stream.extend(std::fs::read(&f.still[2]).unwrap());
+    let (out, stderr) = monitor_stdin(stream);
+    assert!(out.status.success(), "{stderr}");
     let lines = json_lines(&out.stdout);
     assert_eq!(lines.len(), 3);
     for (i, l) in lines.iter().enumerate() {
@@ -464,29 +470,7 @@ fn monitor_reports_a_corrupt_frame_in_the_stdin_stream_and_processes_the_rest() 
     stream.extend(std::fs::read(&f.corrupt).unwrap());
     stream.extend(std::fs::read(&f.moving[1]).unwrap());
     stream.extend(std::fs::read(&f.still[2]).unwrap()); // PAM
-    let mut child = Command::new(BIN)
-        .args([
-            "monitor",
-            "--json",
-            "--reference",
-            &B.to_string(),
-            "--fps",
-            "5",
-            "-",
-        ])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stdin = child.stdin.take().unwrap();
-    let writer = std::thread::spawn(move || stdin.write_all(&stream));
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    writer
-        .join()
-        .unwrap()
-        .unwrap_or_else(|e| panic!("monitor stopped reading: {e}; {stderr}"));
+    let (out, stderr) = monitor_stdin(stream);
     assert_eq!(
         out.status.code(),
         Some(1),
