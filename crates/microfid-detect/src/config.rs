@@ -81,6 +81,11 @@ pub struct DetectorConfig {
     /// candidates whose "edges" are not edges: halos around other markers, texture, clutter.
     /// 0 disables the check.
     pub min_ground_contrast: f64,
+    /// Smallest cell-reading confidence ([`Detection::confidence`](crate::Detection), in
+    /// [0, 1]) of a reported marker. Reads this marginal are where wrong IDs come from: in the
+    /// crowded frames of `docs/accuracy.md` the one wrong ID had 0.007, while no correct one of
+    /// 9704 was below 0.02.
+    pub min_confidence: f64,
     /// Use rayon inside a frame (threshold bands, candidates). Turn off when frames are
     /// already processed in parallel, or to measure single-core cost. Needs the `rayon`
     /// feature; without it detection is always single-threaded.
@@ -104,6 +109,7 @@ impl Default for DetectorConfig {
             min_cell_contrast: 10.0,
             border_tolerance: 0,
             min_ground_contrast: 0.3,
+            min_confidence: 0.02,
             parallel: true,
         }
     }
@@ -191,6 +197,12 @@ impl DetectorConfig {
             return bad(
                 "min_ground_contrast",
                 format!("must be in [0, 1], got {}", self.min_ground_contrast),
+            );
+        }
+        if !finite_in(self.min_confidence, 0.0, 1.0) {
+            return bad(
+                "min_confidence",
+                format!("must be in [0, 1], got {}", self.min_confidence),
             );
         }
         if self.border_tolerance > 4 {

@@ -387,6 +387,9 @@ fn decode_quad(
         Ok(d) => (d, equalized),
         Err(_) => (decode(&reading.bright, &options).ok()?, reading),
     };
+    if reading.confidence < config.min_confidence {
+        return None;
+    }
     if config.min_ground_contrast > 0.0 {
         let step = ground_contrast(image, &h, &cells, &reading, border_bright)?;
         if step < config.min_ground_contrast {
