@@ -4,6 +4,7 @@
 //! cargo run --release -p microfid-detect --example accuracy            # full tables
 //! cargo run --release -p microfid-detect --example accuracy -- --quick # a fast look
 //! cargo run --release -p microfid-detect --example accuracy -- --markers 200
+//! cargo run --release -p microfid-detect --example accuracy -- --crowded-seed 17000
 //! ```
 //!
 //! Prints the markdown tables of `docs/accuracy.md`. Every condition draws random IDs,
@@ -176,6 +177,13 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(if quick { 60 } else { 400 });
+    // `--crowded-seed S`: seed base of the crowded frames (default 7000), for hold-out runs.
+    let crowded_seed: u64 = args
+        .iter()
+        .position(|a| a == "--crowded-seed")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(7_000);
     let polarity_name = |p: CodecPolarity| {
         if p == CodecPolarity::Bright {
             "bright"
@@ -256,7 +264,7 @@ fn main() {
         .map_init(
             || Detector::new(DetectorConfig::default()).expect("default config is valid"),
             |detector, k| {
-                let mut rng = StdRng::seed_from_u64(7_000 + k as u64);
+                let mut rng = StdRng::seed_from_u64(crowded_seed + k as u64);
                 let spec = MultiMarker {
                     count: 12,
                     ids: Some((0..12).map(|_| rng.random_range(0..=2047)).collect()),
