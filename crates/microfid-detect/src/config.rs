@@ -144,66 +144,77 @@ impl DetectorConfig {
             }
             _ => {}
         }
-        let finite_in = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
-        if !finite_in(self.threshold_offset, 0.0, 255.0) {
-            return bad(
+        // Real-valued parameters: (name, value, smallest, largest, what the error says).
+        let ranges: [(&'static str, f64, f64, f64, &str); 10] = [
+            (
                 "threshold_offset",
-                format!("must be in [0, 255], got {}", self.threshold_offset),
-            );
-        }
-        if !finite_in(self.polygon_epsilon_rate, 1e-4, 0.25) {
-            return bad(
+                self.threshold_offset,
+                0.0,
+                255.0,
+                "must be in [0, 255]",
+            ),
+            (
                 "polygon_epsilon_rate",
-                format!("must be in [1e-4, 0.25], got {}", self.polygon_epsilon_rate),
-            );
-        }
-        if !finite_in(self.min_side_px, 4.0, 1e6) {
-            return bad(
-                "min_side_px",
-                format!("must be ≥ 4 px, got {}", self.min_side_px),
-            );
-        }
-        if !finite_in(self.max_perimeter_rate, 0.01, 4.0) {
-            return bad(
+                self.polygon_epsilon_rate,
+                1e-4,
+                0.25,
+                "must be in [1e-4, 0.25]",
+            ),
+            ("min_side_px", self.min_side_px, 4.0, 1e6, "must be ≥ 4 px"),
+            (
                 "max_perimeter_rate",
-                format!("must be in [0.01, 4], got {}", self.max_perimeter_rate),
-            );
-        }
-        if !finite_in(self.min_border_distance_px, 0.0, 1e6) {
-            return bad(
+                self.max_perimeter_rate,
+                0.01,
+                4.0,
+                "must be in [0.01, 4]",
+            ),
+            (
                 "min_border_distance_px",
-                format!("must be ≥ 0, got {}", self.min_border_distance_px),
-            );
-        }
-        if !finite_in(self.max_area_mismatch, 0.0, 1.0) {
-            return bad(
+                self.min_border_distance_px,
+                0.0,
+                1e6,
+                "must be ≥ 0",
+            ),
+            (
                 "max_area_mismatch",
-                format!("must be in [0, 1], got {}", self.max_area_mismatch),
-            );
-        }
-        if !finite_in(self.max_center_offset, 0.0, 1.0) {
-            return bad(
+                self.max_area_mismatch,
+                0.0,
+                1.0,
+                "must be in [0, 1]",
+            ),
+            (
                 "max_center_offset",
-                format!("must be in [0, 1], got {}", self.max_center_offset),
-            );
-        }
-        if !finite_in(self.min_cell_contrast, 0.0, 255.0) {
-            return bad(
+                self.max_center_offset,
+                0.0,
+                1.0,
+                "must be in [0, 1]",
+            ),
+            (
                 "min_cell_contrast",
-                format!("must be in [0, 255], got {}", self.min_cell_contrast),
-            );
-        }
-        if !finite_in(self.min_ground_contrast, 0.0, 1.0) {
-            return bad(
+                self.min_cell_contrast,
+                0.0,
+                255.0,
+                "must be in [0, 255]",
+            ),
+            (
                 "min_ground_contrast",
-                format!("must be in [0, 1], got {}", self.min_ground_contrast),
-            );
-        }
-        if !finite_in(self.min_confidence, 0.0, 1.0) {
-            return bad(
+                self.min_ground_contrast,
+                0.0,
+                1.0,
+                "must be in [0, 1]",
+            ),
+            (
                 "min_confidence",
-                format!("must be in [0, 1], got {}", self.min_confidence),
-            );
+                self.min_confidence,
+                0.0,
+                1.0,
+                "must be in [0, 1]",
+            ),
+        ];
+        for (name, value, lo, hi, rule) in ranges {
+            if !(value.is_finite() && value >= lo && value <= hi) {
+                return bad(name, format!("{rule}, got {value}"));
+            }
         }
         if self.border_tolerance > 4 {
             return bad(
@@ -212,5 +223,49 @@ impl DetectorConfig {
             );
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A change that makes one parameter invalid.
+    type Spoil = fn(&mut DetectorConfig);
+
+    fn rejected_field(config: &DetectorConfig) -> Option<&'static str> {
+        match config.validate() {
+            Err(DetectError::InvalidConfig { name, .. }) => Some(name),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn defaults_are_valid_and_each_bad_parameter_is_named() {
+        assert!(DetectorConfig::default().validate().is_ok());
+        let even = DetectorConfig {
+            threshold_block_size: 30,
+            ..DetectorConfig::default()
+        };
+        assert_eq!(rejected_field(&even), Some("threshold_block_size"));
+        let cases: [(&str, Spoil); 10] = [
+            ("threshold_offset", |c| c.threshold_offset = -1.0),
+            ("polygon_epsilon_rate", |c| c.polygon_epsilon_rate = 0.5),
+            ("min_side_px", |c| c.min_side_px = 2.0),
+            ("max_perimeter_rate", |c| c.max_perimeter_rate = f64::NAN),
+            ("min_border_distance_px", |c| {
+                c.min_border_distance_px = -0.5
+            }),
+            ("max_area_mismatch", |c| c.max_area_mismatch = 1.5),
+            ("max_center_offset", |c| c.max_center_offset = f64::INFINITY),
+            ("min_cell_contrast", |c| c.min_cell_contrast = 300.0),
+            ("min_ground_contrast", |c| c.min_ground_contrast = -0.1),
+            ("min_confidence", |c| c.min_confidence = f64::NAN),
+        ];
+        for (name, spoil) in cases {
+            let mut c = DetectorConfig::default();
+            spoil(&mut c);
+            assert_eq!(rejected_field(&c), Some(name));
+        }
     }
 }
