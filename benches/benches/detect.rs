@@ -6,11 +6,20 @@
 //!
 //! Frames: 640 × 480, 1600 × 1200 with 1, 5 and 12 markers, and 2592 × 1944 with 5 markers;
 //! markers of 40–90 px, textured silicon/gold, blur σ 0.8 px, noise σ 2. Stages are timed
-//! separately (adaptive threshold, contour tracing of its mask; single-threaded) and the whole
-//! detection single-threaded (`detect/full/1-thread`) and with rayon on both cores.
+//! separately (adaptive threshold to one mask, contour tracing of that mask; single-threaded)
+//! and the whole detection single-threaded (`detect/full/1-thread`) and with rayon on both
+//! cores (`detect/full/rayon`).
+//!
+//! The single-threaded groups measure the **CPU time of the benchmark thread**
+//! ([`ThreadCpuTime`]), not wall time: the machines are shared, and time the thread spends
+//! descheduled is then not counted (cache and SMT contention still are). The rayon group
+//! measures wall time, as CPU time of one thread says nothing about a parallel run.
 
 #![allow(missing_docs)] // criterion_group! generates undocumented functions.
 
+use std::time::Duration;
+
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::GrayImage;
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};
@@ -42,7 +51,44 @@ fn frames() -> Vec<(String, GrayImage)> {
     ]
 }
 
-fn bench_detect(c: &mut Criterion) {
+/// Criterion measurement: CPU time consumed by the calling thread
+/// (`CLOCK_THREAD_CPUTIME_ID` through the `cpu-time` crate).
+pub struct ThreadCpuTime {
+    /// Only lends its duration formatter.
+    wall: WallTime,
+}
+
+impl Default for ThreadCpuTime {
+    fn default() -> Self {
+        Self { wall: WallTime }
+    }
+}
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = cpu_time::ThreadTime;
+    type Value = Duration;
+
+    fn start(&self) -> Self::Intermediate {
+        cpu_time::ThreadTime::now()
+    }
+    fn end(&self, start: Self::Intermediate) -> Self::Value {
+        start.elapsed()
+    }
+    fn add(&self, v1: &Self::Value, v2: &Self::Value) -> Self::Value {
+        *v1 + *v2
+    }
+    fn zero(&self) -> Self::Value {
+        Duration::ZERO
+    }
+    fn to_f64(&self, value: &Self::Value) -> f64 {
+        value.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        self.wall.formatter()
+    }
+}
+
+fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
     let frames = frames();
     let config = DetectorConfig::default();
 
@@ -77,25 +123,40 @@ fn bench_detect(c: &mut Criterion) {
     }
     g.finish();
 
-    for (group, parallel) in [("detect/full/1-thread", false), ("detect/full/rayon", true)] {
-        let mut g = c.benchmark_group(group);
-        for (name, img) in &frames {
-            let cfg = DetectorConfig {
-                parallel,
-                ..config.clone()
-            };
-            let mut detector = Detector::new(cfg).expect("default config is valid");
-            g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
-                b.iter(|| detector.detect(img).len());
-            });
-        }
-        g.finish();
+    let mut g = c.benchmark_group("detect/full/1-thread");
+    for (name, img) in &frames {
+        let cfg = DetectorConfig {
+            parallel: false,
+            ..config.clone()
+        };
+        let mut detector = Detector::new(cfg).expect("default config is valid");
+        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
+            b.iter(|| detector.detect(img).len());
+        });
     }
+    g.finish();
+}
+
+fn bench_detect_parallel(c: &mut Criterion) {
+    let mut g = c.benchmark_group("detect/full/rayon");
+    for (name, img) in &frames() {
+        let mut detector =
+            Detector::new(DetectorConfig::default()).expect("default config is valid");
+        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
+            b.iter(|| detector.detect(img).len());
+        });
+    }
+    g.finish();
 }
 
 criterion_group! {
-    name = benches;
-    config = Criterion::default().sample_size(20);
+    name = single_thread;
+    config = Criterion::default().with_measurement(ThreadCpuTime::default()).sample_size(20);
     targets = bench_detect
 }
-criterion_main!(benches);
+criterion_group! {
+    name = parallel;
+    config = Criterion::default().sample_size(20);
+    targets = bench_detect_parallel
+}
+criterion_main!(single_thread, parallel);

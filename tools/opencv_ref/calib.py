@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """OpenCV reference outputs for microfid-calib (run by hand, never by CI).
 
-    /work/cvenv/bin/python tools/opencv_ref/calib.py [--datasets ../shared/datasets]
+    .venv-opencv/bin/python tools/opencv_reference.py calib [--datasets ../shared/datasets]
+
+(the documented driver, run from the repository root; see docs/opencv-parity.md. It passes
+the options after the stage name to this script.)
 
 Writes, relative to the repository root:
 
@@ -18,7 +21,7 @@ With --synth DIR (instead of writing the reference files): OpenCV on the synthet
 microfid-calib's synthetic_eval example rendered into DIR, side by side with microfid:
 
     cargo run --release -p microfid-calib --example synthetic_eval -- DIR [VIEWS] [NOISE] [SEED]
-    /work/cvenv/bin/python tools/opencv_ref/calib.py --synth DIR [--json OUT.json]
+    .venv-opencv/bin/python tools/opencv_reference.py calib --synth DIR [--json OUT.json]
 
 DIR holds view*.png, truth.json (the renderer's camera, distortion and exact corners) and
 ours.json (microfid's corners and calibration). Printed for OpenCV (findChessboardCorners with

@@ -2,7 +2,10 @@
 """OpenCV on the synthetic chessboard views written by microfid-calib's `synthetic_eval` example.
 
     cargo run --release -p microfid-calib --example synthetic_eval -- /tmp/calib-synth 18 2.0 7
-    /work/cvenv/bin/python tools/opencv_ref/calib_synth.py /tmp/calib-synth
+    .venv-opencv/bin/python tools/opencv_ref/calib_synth.py /tmp/calib-synth
+
+(.venv-opencv is the venv of docs/opencv-parity.md, from tools/requirements.txt; this script
+is not a stage of tools/opencv_reference.py and writes nothing to testdata/.)
 
 Reads DIR/truth.json and DIR/view*.png, runs cv2.findChessboardCorners + cv2.cornerSubPix
 ((11, 11) half window) + cv2.calibrateCamera (flags 0), prints the same accuracy figures as the

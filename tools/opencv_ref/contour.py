@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """OpenCV reference outputs for microfid-contour (run by hand, never by CI).
 
-Usage (from the repository root):
+Run through the documented driver, from the repository root (see docs/opencv-parity.md):
 
-    /work/cvenv/bin/python tools/opencv_ref/contour.py
+    .venv-opencv/bin/python tools/opencv_reference.py contour
 
 Writes binary test images (8-bit PNG, 0 = background, 255 = foreground) to
 ``testdata/contour/<name>.png`` and, for each image, OpenCV's results to
@@ -23,6 +23,16 @@ Writes binary test images (8-bit PNG, 0 = background, 255 = foreground) to
 * ``perimeter``: ``cv2.arcLength(c, True)`` and ``cv2.contourArea(c, oriented=True)`` of every
   (LIST, NONE) contour, for the helper functions.
 
+* ``detector/<frame>.json`` with ``detector/<frame>_{bright,dark}.png``: the marker detector's
+  polygon rule on the frames rendered by microfid-synth in ``testdata/golden/`` (read only). The
+  masks are OpenCV's versions of the detector's two masks (``adaptiveThreshold`` MEAN_C, block
+  31: bright = THRESH_BINARY with C = -7, dark = THRESH_BINARY_INV with C = 8; see
+  ``crates/microfid-detect/src/detector.rs``); for every ``RETR_EXTERNAL`` /
+  ``CHAIN_APPROX_NONE`` contour of each mask that the detector simplifies (``collect_quads``:
+  between ``min_points`` and ``max_points`` points) the file stores its index, the epsilon
+  ``0.05 * len(contour)`` and ``cv2.approxPolyDP(contour, epsilon, True)``; all contours of the
+  mask are covered by their count, point count and FNV-1a digest (as for ``digest``).
+
 The Rust test (``crates/microfid-contour/tests/opencv_parity.rs``) reads the PNGs and JSON files;
 it never needs Python or OpenCV.
 """
@@ -37,6 +47,8 @@ import numpy as np
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 IMG_DIR = os.path.join(ROOT, "testdata", "contour")
 OUT_DIR = os.path.join(ROOT, "testdata", "opencv", "contour")
+# The real photos, next to the repository root.
+SHARED = os.path.join(ROOT, "..", "shared", "datasets", "opencv-left")
 
 MODES = {
     "EXTERNAL": cv2.RETR_EXTERNAL,
@@ -133,7 +145,7 @@ def random_blobs(seed, h, w, sigma, thresh):
 
 
 def photo(file="left01.jpg", block=15, c=7, y0=120, x0=160):
-    src = os.path.join("/work/shared/datasets/opencv-left", file)
+    src = os.path.join(SHARED, file)
     gray = cv2.imread(src, cv2.IMREAD_GRAYSCALE)
     if gray is None:
         raise SystemExit(f"cannot read {src}")
@@ -248,6 +260,83 @@ def digest_reference(name, img):
     print(f"{name}: {img.shape[1]}x{img.shape[0]}, digest, {out['digest'][1]['contours']} contours")
 
 
+# The marker detector's settings (crates/microfid-detect/src/config.rs defaults).
+DETECTOR_BLOCK = 31
+DETECTOR_OFFSET = 7
+DETECTOR_EPS_RATE = 0.05
+DETECTOR_MIN_SIDE_PX = 12.0
+DETECTOR_MAX_PERIMETER_RATE = 1.0
+GOLDEN = ["many-markers", "nominal-60px", "small-16px", "tilt-60", "large-200px-dark",
+          "blurry-noisy", "clutter"]
+
+
+def detector_reference(frame):
+    """The detector's approxPolyDP rule on OpenCV's versions of its masks of a golden frame."""
+    src_path = os.path.join(ROOT, "testdata", "golden", frame + ".png")
+    gray = cv2.imread(src_path, cv2.IMREAD_UNCHANGED)
+    if gray is None or gray.ndim != 2:
+        raise SystemExit(f"cannot read {src_path} as an 8-bit grey PNG")
+    det_dir = os.path.join(OUT_DIR, "detector")
+    os.makedirs(det_dir, exist_ok=True)
+    out = {
+        "opencv_version": cv2.__version__,
+        "frame": f"testdata/golden/{frame}.png",
+        "rule": {"retrieval": "EXTERNAL", "approx": "NONE", "closed": True,
+                 "epsilon": f"{DETECTOR_EPS_RATE} * number of contour points",
+                 "epsilon_rate": DETECTOR_EPS_RATE},
+        "masks": [],
+    }
+    for polarity, ttype, c in [("bright", cv2.THRESH_BINARY, -DETECTOR_OFFSET),
+                               ("dark", cv2.THRESH_BINARY_INV, DETECTOR_OFFSET + 1)]:
+        mask = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, ttype,
+                                     DETECTOR_BLOCK, c)
+        name = f"{frame}_{polarity}.png"
+        cv2.imwrite(os.path.join(det_dir, name), mask, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        contours, hierarchy = cv2.findContours(mask.copy(), cv2.RETR_EXTERNAL,
+                                               cv2.CHAIN_APPROX_NONE)
+        h = [] if hierarchy is None else hierarchy.reshape(-1, 4).tolist()
+        values = [len(contours)]
+        for cnt, row in zip(contours, h):
+            values.append(len(cnt))
+            values.extend(flat(cnt))
+            values.extend(row)
+        # The detector's size window (collect_quads: min_points, max_points, integer casts).
+        min_points = int(4.0 * DETECTOR_MIN_SIDE_PX * 0.7)
+        max_points = int(DETECTOR_MAX_PERIMETER_RATE * 2.0 * (mask.shape[0] + mask.shape[1]) * 1.5)
+        indices, epsilons, results = [], [], []
+        for i, cnt in enumerate(contours):
+            if not min_points <= len(cnt) <= max_points:
+                continue
+            e = DETECTOR_EPS_RATE * len(cnt)
+            indices.append(i)
+            epsilons.append(float(e))
+            results.append(flat(cv2.approxPolyDP(cnt, e, True)))
+        out["masks"].append({
+            "polarity": polarity,
+            "threshold": {"method": "MEAN_C", "type": "BINARY" if ttype == cv2.THRESH_BINARY
+                          else "BINARY_INV", "block_size": DETECTOR_BLOCK, "c": float(c)},
+            "image": f"testdata/opencv/contour/detector/{name}",
+            "width": int(mask.shape[1]),
+            "height": int(mask.shape[0]),
+            "contours": len(contours),
+            "points": int(sum(len(c) for c in contours)),
+            "fnv1a": f"{fnv1a(values):016x}",
+            "min_points": min_points,
+            "max_points": max_points,
+            "indices": indices,
+            "epsilons": epsilons,
+            "results": results,
+        })
+    path = os.path.join(det_dir, frame + ".json")
+    with open(path, "w") as f:
+        json.dump(out, f, separators=(",", ":"))
+    quads = sum(len(r) == 8 for m in out["masks"] for r in m["results"])
+    n = sum(len(m["results"]) for m in out["masks"])
+    total = sum(m["contours"] for m in out["masks"])
+    print(f"detector/{frame}: {total} contours, {n} in the size window, {quads} quads, "
+          f"{os.path.getsize(path)} bytes")
+
+
 def main():
     os.makedirs(IMG_DIR, exist_ok=True)
     os.makedirs(OUT_DIR, exist_ok=True)
@@ -268,10 +357,12 @@ def main():
 
     digest_reference("synthetic_640x480", synthetic_frame(640, 480, 640))
     full = cv2.adaptiveThreshold(
-        cv2.imread("/work/shared/datasets/opencv-left/left03.jpg", cv2.IMREAD_GRAYSCALE),
+        cv2.imread(os.path.join(SHARED, "left03.jpg"), cv2.IMREAD_GRAYSCALE),
         255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, 7, 3,
     )
     digest_reference("photo_full", full)
+    for frame in GOLDEN:
+        detector_reference(frame)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,9 @@
 benches/benches/contour.rs (same LCG, same drawing order, so the frames are identical; the
 contour counts printed here match the ones the bench prints).
 
-Usage: /work/cvenv/bin/python tools/opencv_ref/contour_timing.py [--threads N]
+Usage: .venv-opencv/bin/python tools/opencv_ref/contour_timing.py [--threads N]
+(.venv-opencv is the venv of docs/opencv-parity.md, from tools/requirements.txt; this script
+is not a stage of tools/opencv_reference.py and writes nothing to testdata/.)
 Reports the median of repeated runs in milliseconds.
 """
 

@@ -1,13 +1,33 @@
 #!/usr/bin/env python3
 """OpenCV reference data for microfid-camera and microfid-pose.
 
-Run by hand (never by CI) with the project venv:
+Run by hand (never by CI), through the documented driver, from the repository root (see
+docs/opencv-parity.md):
 
-    /work/cvenv/bin/python tools/opencv_ref/pose.py
+    .venv-opencv/bin/python tools/opencv_reference.py pose
 
 Writes testdata/opencv/pose/*.json. Every input (cameras, poses, points, noise) is generated
 here with a fixed seed and saved next to OpenCV's outputs, so the Rust tests need neither
 Python nor OpenCV. Matrices are stored row-major as nested lists.
+
+Homography: cv2.findHomography(method=0) on more than 4 points always runs its LM refinement
+(modules/calib3d/src/fundam.cpp: the kernel, then createLMSolver(..., 10)); OpenCV exposes no
+unrefined least-squares homography. Two numpy references of the unrefined solution are
+therefore stored next to findHomography's output:
+
+* "dlt_opencv_kernel": a numpy restatement of OpenCV's kernel (HomographyEstimatorCallback::
+  runKernel: float32 inputs; per-axis normalisation by the centroid and the mean absolute
+  deviation; eigenvector of LᵀL with the smallest eigenvalue; denormalised; H[2,2] = 1). The
+  script checks it against findHomography where the LM cannot move it (4 points, and the
+  exactly consistent cases below).
+* "dlt_hartley": the textbook normalised DLT that microfid_pose::homography_dlt computes
+  (isotropic Hartley normalisation: centroid, mean distance √2; right singular vector of the
+  2N x 9 system for the smallest singular value; H[2,2] = 1).
+
+The algebraic least-squares minimiser depends on the normalisation, so on inconsistent data
+the two differ (by up to 1e-2 relative with 0.5 px noise). The "exact" cases have projective
+data that is exactly representable in float32 (every w = h31 x + h32 y + 1 is a power of two),
+so all three coincide with the true homography up to rounding.
 """
 
 import json
@@ -53,6 +73,65 @@ def facing_rvec(tilt_deg):
     return cv2.Rodrigues(tilt @ face @ spin)[0].ravel()
 
 
+def opencv_kernel(src, dst):
+    """numpy restatement of OpenCV's findHomography kernel (see the module docs)."""
+    big_m = src.astype(np.float32).astype(np.float64)
+    m = dst.astype(np.float32).astype(np.float64)
+    n = len(big_m)
+    c_big, c_small = big_m.mean(axis=0), m.mean(axis=0)
+    s_big = n / np.abs(big_m - c_big).sum(axis=0)
+    s_small = n / np.abs(m - c_small).sum(axis=0)
+    xs, xd = (big_m - c_big) * s_big, (m - c_small) * s_small
+    rows = []
+    for (x_, y_), (u, v) in zip(xs, xd):
+        rows.append([x_, y_, 1, 0, 0, 0, -u * x_, -u * y_, -u])
+        rows.append([0, 0, 0, x_, y_, 1, -v * x_, -v * y_, -v])
+    big_l = np.array(rows)
+    _, vecs = np.linalg.eigh(big_l.T @ big_l)
+    h0 = vecs[:, 0].reshape(3, 3)
+    inv_norm = np.array([[1 / s_small[0], 0, c_small[0]], [0, 1 / s_small[1], c_small[1]], [0, 0, 1]])
+    norm2 = np.array([[s_big[0], 0, -c_big[0] * s_big[0]], [0, s_big[1], -c_big[1] * s_big[1]], [0, 0, 1]])
+    h = inv_norm @ h0 @ norm2
+    return h / h[2, 2]
+
+
+def hartley_dlt(src, dst):
+    """The isotropic Hartley-normalised DLT (what microfid_pose::homography_dlt computes)."""
+    def norm(p):
+        c = p.mean(axis=0)
+        s = np.sqrt(2.0) / np.linalg.norm(p - c, axis=1).mean()
+        return np.array([[s, 0, -s * c[0]], [0, s, -s * c[1]], [0, 0, 1.0]]), (p - c) * s
+    t_src, ps = norm(src)
+    t_dst, pd = norm(dst)
+    rows = []
+    for (x, y), (u, v) in zip(ps, pd):
+        rows.append([-x, -y, -1, 0, 0, 0, u * x, u * y, u])
+        rows.append([0, 0, 0, -x, -y, -1, v * x, v * y, v])
+    _, _, vt = np.linalg.svd(np.array(rows))
+    h = np.linalg.inv(t_dst) @ vt[-1].reshape(3, 3) @ t_src
+    return h / h[2, 2]
+
+
+def rel_diff(a, b):
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+def exact_case(erng, n):
+    """n points with float32-exact projective images: w = 1 + (p x + q y) / 16 is a power of 2."""
+    p, q = erng.choice([-3, -2, -1, 1, 2, 3], 2)
+    h = np.array([[erng.integers(20, 60) / 4, erng.integers(-12, 12) / 4, float(erng.integers(100, 500))],
+                  [erng.integers(-12, 12) / 4, erng.integers(20, 60) / 4, float(erng.integers(100, 500))],
+                  [p / 16, q / 16, 1.0]])
+    grid = [(x, y) for x in range(-12, 25) for y in range(-12, 25)]
+    ok = [g for g in grid if (1 + (p * g[0] + q * g[1]) / 16) in (0.25, 0.5, 1.0, 2.0, 4.0)]
+    src = np.array([ok[i] for i in erng.choice(len(ok), n, replace=False)], float)
+    hom = (h @ np.column_stack([src, np.ones(n)]).T).T
+    dst = hom[:, :2] / hom[:, 2:]
+    assert np.array_equal(dst.astype(np.float32).astype(np.float64), dst), "not float32-exact"
+    assert np.linalg.matrix_rank(np.column_stack([src, np.ones(n)])) == 3
+    return h, src, dst
+
+
 def homographies():
     cases = []
     for n, noise in [(4, 0.0)] * 4 + [(20, 0.0)] * 3 + [(20, 0.5)] * 3:
@@ -70,8 +149,32 @@ def homographies():
         src = src.astype(np.float32).astype(np.float64)
         dst = dst.astype(np.float32).astype(np.float64)
         found, _ = cv2.findHomography(src, dst, 0)
-        cases.append({"src": src.tolist(), "dst": dst.tolist(), "noise_px": noise, "findHomography": found.tolist()})
-    dump("homography.json", {"cases": cases})
+        kern = opencv_kernel(src, dst)
+        if n == 4:
+            assert rel_diff(kern, found) < 1e-12, rel_diff(kern, found)
+        cases.append({"kind": "random", "src": src.tolist(), "dst": dst.tolist(), "noise_px": noise,
+                      "findHomography": found.tolist(), "dlt_opencv_kernel": kern.tolist(),
+                      "dlt_hartley": hartley_dlt(src, dst).tolist()})
+    # A separate generator, so that the cases above (and the other files) keep their values.
+    erng = np.random.default_rng(SEED + 1)
+    for n in (8, 20, 40):
+        h, src, dst = exact_case(erng, n)
+        found, _ = cv2.findHomography(src, dst, 0)
+        kern = opencv_kernel(src, dst)
+        # The mirror of OpenCV's kernel is checked where the LM cannot move the solution.
+        assert rel_diff(kern, found) < 1e-12, rel_diff(kern, found)
+        assert rel_diff(found, h) < 1e-12, rel_diff(found, h)
+        cases.append({"kind": "exact", "src": src.tolist(), "dst": dst.tolist(), "noise_px": 0.0,
+                      "true_h": h.tolist(), "findHomography": found.tolist(),
+                      "dlt_opencv_kernel": kern.tolist(), "dlt_hartley": hartley_dlt(src, dst).tolist()})
+    for c in cases:
+        k, f = np.array(c["dlt_opencv_kernel"]), np.array(c["findHomography"])
+        print(f"  homography {c['kind']:6} n={len(c['src']):2d} noise {c['noise_px']}: "
+              f"|kernel - findHomography| {rel_diff(k, f):.1e}, "
+              f"|hartley - kernel| {rel_diff(np.array(c['dlt_hartley']), k):.1e}")
+    dump("homography.json", {"cases": cases,
+                             "note": "dlt_opencv_kernel and dlt_hartley are numpy, not OpenCV "
+                                     "outputs (see tools/opencv_ref/pose.py)"})
 
 
 def projection():
@@ -121,10 +224,13 @@ def pnp_case(obj, k, d, rvec, tvec, noise, flags):
     n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, k, d, flags=flags)
     sols = [{"rvec": rvecs[i].ravel().tolist(), "tvec": tvecs[i].ravel().tolist(),
              "reprojection_error": float(np.asarray(errs).ravel()[i])} for i in range(n)]
+    # What solvePnPGeneric hands to IPPE / IPPE_SQUARE: cv::undistortPoints (5 iterations).
+    normalized = cv2.undistortPoints(img.reshape(-1, 1, 2), k, d).reshape(-1, 2)
     r0, t0 = rvecs[0].copy(), tvecs[0].copy()
     rr, tr = cv2.solvePnPRefineLM(obj, img, k, d, r0, t0, LM_CRIT)
     return {**cam_json(k, d), "true_rvec": rvec.tolist(), "true_tvec": tvec.tolist(), "noise_px": noise,
             "object_points": obj.tolist(), "image_points": img.tolist(), "solutions": sols,
+            "normalized_points_undistortPoints": normalized.tolist(),
             "refined_best": {"rvec": rr.ravel().tolist(), "tvec": tr.ravel().tolist()}}
 
 

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """OpenCV reference data for microfid-subpix's cornerSubPix parity test.
 
-Run by hand (never by CI) from the repository root:
+Run by hand (never by CI), through the documented driver, from the repository root (see
+docs/opencv-parity.md):
 
-    /work/cvenv/bin/python tools/opencv_ref/subpix.py
+    .venv-opencv/bin/python tools/opencv_reference.py subpix
 
 Writes test images to testdata/subpix/*.png and, for each image, the start points, the
 cornerSubPix parameters and OpenCV's refined points to testdata/opencv/subpix/<name>.json.

@@ -1,20 +1,29 @@
 #!/usr/bin/env python3
 """OpenCV reference outputs for microfid-threshold (run by hand, never by CI).
 
-Usage (from anywhere):
+Run through the documented driver, from the repository root (see docs/opencv-parity.md):
 
-    /work/cvenv/bin/python tools/opencv_ref/threshold.py
+    .venv-opencv/bin/python tools/opencv_reference.py threshold
 
 Writes
   testdata/threshold/            small synthetic inputs generated here (deterministic seed)
   testdata/opencv/threshold/     OpenCV outputs (PNG) and manifest.json
 
 The Rust parity tests (crates/microfid-threshold/tests/opencv_parity.rs) read manifest.json
-and compare every entry. Real photos are read from ../shared/datasets/opencv-left/ relative
-to the repository root; they are decoded by OpenCV here and by the `image` crate in the
-tests, so the manifest stores a checksum (FNV-1a 64 of the decoded pixel bytes) of OpenCV's
-decoding to detect a decoder mismatch. They do differ (libjpeg-turbo vs zune-jpeg), so OpenCV's
-decoding of the thresholded crop is committed too and is the exact parity input.
+and compare every entry. Adaptive-threshold inputs:
+
+* testdata/threshold/pattern_160x120.png, a numpy-drawn pattern (full case matrix);
+* testdata/golden/many-markers.png, a frame rendered by microfid-synth (committed by the golden
+  suite, only read here): a selection of cases plus the detector's own setting;
+* the real photos left01.jpg and left12.jpg from ../shared/datasets/opencv-left/ relative to
+  the repository root: the full case matrix on a 320 x 240 crop, and a selection of cases plus
+  the detector's setting on the full 640 x 480 frame. They are decoded by OpenCV here and by
+  the `image` crate in the tests; the decoders differ (libjpeg-turbo vs zune-jpeg), so OpenCV's
+  decoding of the full frame is committed as testdata/threshold/<photo>_opencv_decoded.png and
+  is the exact parity input (the manifest stores its FNV-1a 64 checksum).
+
+The full case matrix is not run on the 640 x 480 frames because the outputs of the noisy frames
+barely compress (about 24 kB per case), so 80 cases would commit about 2 MB per frame.
 
 Binary outputs are stored bit-packed: one 8-bit PNG holds up to 8 binary results, bit `i`
 of a pixel is 1 where result `i` (listed in the manifest entry "cases") is non-zero. All
@@ -100,14 +109,32 @@ def write_png(path: str, img: np.ndarray) -> None:
         raise RuntimeError(f"cannot write {path}")
 
 
-def packed_threshold_entries(name: str, src: np.ndarray, input_desc: dict) -> list:
-    """All METHODS x BLOCKS x CS x TYPES adaptive thresholds, 8 per packed PNG."""
-    cases = []
-    for method in METHODS:
-        for block in BLOCKS:
-            for c in CS:
-                for ttype in TYPES:
-                    cases.append({"method": method, "block_size": block, "c": c, "type": ttype})
+def full_matrix() -> list:
+    """Every METHODS x BLOCKS x CS x TYPES case."""
+    return [{"method": m, "block_size": b, "c": c, "type": t}
+            for m in METHODS for b in BLOCKS for c in CS for t in TYPES]
+
+
+# A selection for the 640 x 480 (and larger) frames: both methods and types, several block
+# sizes and offsets.
+SELECTED = [{"method": m, "block_size": b, "c": c, "type": t}
+            for m in METHODS for (b, c) in [(5, -3.0), (11, 2.5), (31, 0.0), (51, 7.0)]
+            for t in TYPES]
+
+# The marker detector's threshold (crates/microfid-detect/src/config.rs: one MEAN local mean,
+# block 31, threshold_offset 7). The bright mask `src - mean > 7` is THRESH_BINARY with C = -7;
+# the dark mask `mean - src > 7` is THRESH_BINARY_INV with C = 8 (OpenCV's BINARY_INV with
+# C = 7 selects `mean - src >= 7`, one grey level more). All three are recorded.
+DETECTOR = [{"method": "mean", "block_size": 31, "c": -7.0, "type": "binary", "detector": "bright"},
+            {"method": "mean", "block_size": 31, "c": 7.0, "type": "binary_inv"},
+            {"method": "mean", "block_size": 31, "c": 8.0, "type": "binary_inv", "detector": "dark"},
+            {"method": "gaussian", "block_size": 31, "c": -7.0, "type": "binary"},
+            {"method": "gaussian", "block_size": 31, "c": 7.0, "type": "binary_inv"}]
+
+
+def packed_threshold_entries(name: str, src: np.ndarray, input_desc: dict, cases: list) -> list:
+    """The given adaptive-threshold cases, 8 per packed PNG."""
+    cases = [dict(c) for c in cases]
     entries = []
     for k in range(0, len(cases), 8):
         chunk = cases[k: k + 8]
@@ -161,27 +188,38 @@ def main() -> None:
 
     # ---------------------------------------------------------------- adaptive threshold
     pattern_desc = {"path": rel(pattern_path), "kind": "png", "fnv1a64": fnv1a64_np(pattern)}
-    manifest["adaptive"] += packed_threshold_entries("pattern", pattern, pattern_desc)
+    manifest["adaptive"] += packed_threshold_entries("pattern", pattern, pattern_desc,
+                                                     full_matrix())
+    # A frame rendered by microfid-synth (the golden suite's 12-marker scene, read only).
+    golden_path = os.path.join(ROOT, "testdata", "golden", "many-markers.png")
+    golden = cv2.imread(golden_path, cv2.IMREAD_UNCHANGED)
+    if golden is None or golden.ndim != 2 or golden.dtype != np.uint8:
+        raise FileNotFoundError(f"{golden_path}: expected an 8-bit grey PNG")
+    golden_desc = {"path": rel(golden_path), "kind": "png", "fnv1a64": fnv1a64_np(golden),
+                   "rendered_by": "microfid-synth (testdata/golden, UPDATE_GOLDEN=1)"}
+    manifest["adaptive"] += packed_threshold_entries("many_markers", golden, golden_desc,
+                                                     SELECTED + DETECTOR)
     for photo in ["left01.jpg", "left12.jpg"]:
+        stem = photo.split(".")[0]
         ppath = os.path.join(SHARED, photo)
         img = cv2.imread(ppath, cv2.IMREAD_GRAYSCALE)
         if img is None:
             raise FileNotFoundError(ppath)
-        # Keep the committed outputs small: threshold a 320 x 240 crop of the decoded photo
-        # (the crop is the input; the Rust test crops its own decoding the same way).
-        cx, cy, cw, ch = 160, 120, 320, 240
+        # JPEG decoders differ in the last bits (libjpeg-turbo here, zune-jpeg in the `image`
+        # crate), so OpenCV's decoding of the full frame is committed as the exact input; the
+        # Rust test also decodes the JPEG from ../shared and checks it is close to it.
+        dec_path = os.path.join(IN_DIR, stem + "_opencv_decoded.png")
+        write_png(dec_path, img)
         desc = {"path": "../shared/datasets/opencv-left/" + photo, "kind": "jpeg_gray",
                 "fnv1a64": fnv1a64_np(img), "width": img.shape[1], "height": img.shape[0],
-                "crop": [cx, cy, cw, ch]}
+                "decoded": rel(dec_path), "decoded_fnv1a64": fnv1a64_np(img)}
+        manifest["adaptive"] += packed_threshold_entries(stem + "_full", img, desc,
+                                                         SELECTED + DETECTOR)
+        # The full case matrix on a 320 x 240 crop (keeps the committed outputs small).
+        cx, cy, cw, ch = 160, 120, 320, 240
         crop = np.ascontiguousarray(img[cy: cy + ch, cx: cx + cw])
-        # JPEG decoders differ in the last bits (libjpeg-turbo here, zune-jpeg in the `image`
-        # crate), so OpenCV's decoding of the crop is committed as the exact input; the Rust
-        # test also decodes the JPEG from ../shared and checks it is close to this crop.
-        crop_path = os.path.join(IN_DIR, photo.split(".")[0] + "_crop_opencv_decoded.png")
-        write_png(crop_path, crop)
-        desc["decoded_crop"] = rel(crop_path)
-        desc["decoded_crop_fnv1a64"] = fnv1a64_np(crop)
-        manifest["adaptive"] += packed_threshold_entries(photo.split(".")[0], crop, desc)
+        crop_desc = dict(desc, crop=[cx, cy, cw, ch])
+        manifest["adaptive"] += packed_threshold_entries(stem, crop, crop_desc, full_matrix())
 
     # ---------------------------------------------------------------- grayscale
     for path, code, arr in [(color_path, cv2.COLOR_RGB2GRAY, color_rgb),

@@ -2,7 +2,10 @@
 """Times cv2.adaptiveThreshold and cv2.cvtColor on the frame sizes of the Rust bench
 (benches/benches/threshold.rs), for a side-by-side comparison. Optional, run by hand:
 
-    /work/cvenv/bin/python tools/opencv_ref/threshold_timing.py [--threads N]
+    .venv-opencv/bin/python tools/opencv_ref/threshold_timing.py [--threads N]
+
+(.venv-opencv is the venv of docs/opencv-parity.md, from tools/requirements.txt; this script
+is not a stage of tools/opencv_reference.py and writes nothing to testdata/.)
 
 The frames are generated with the same formula as the Rust bench (vignetted background, dark
 squares, hash noise). Prints the median of repeated runs in milliseconds.

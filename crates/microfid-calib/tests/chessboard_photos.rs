@@ -18,6 +18,7 @@ use std::path::PathBuf;
 use microfid_calib::{
     CalibrationOptions, ChessboardConfig, ChessboardSpec, ViewPoints, calibrate, find_chessboard,
 };
+use microfid_testkit::assert_pinned_opencv;
 use nalgebra::Point2;
 use serde_json::Value;
 
@@ -35,6 +36,11 @@ fn photos_match_opencv_corners_and_calibration() {
     );
     let text = std::fs::read_to_string(root().join("testdata/opencv/calib/left.json")).unwrap();
     let data: Value = serde_json::from_str(&text).unwrap();
+    assert_pinned_opencv(
+        data["cv2_version"].as_str(),
+        "testdata/opencv/calib/left.json",
+        "calib",
+    );
     let spec = ChessboardSpec::new(9, 6, 1.0).unwrap();
     let config = ChessboardConfig::default();
     let (mut ours_found, mut cv_found, mut worst) = (0, 0, 0.0f64);

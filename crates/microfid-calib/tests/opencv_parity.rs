@@ -3,12 +3,14 @@
 //! References are written by `tools/opencv_ref/calib.py` to `testdata/opencv/calib/`:
 //! `synthetic.json` (a known camera, noisy projections) and `left.json` (OpenCV's own
 //! `findChessboardCorners` + `cornerSubPix` corners on the 13 `left*.jpg` sample photos).
-//! Given the same corners and flags, our solver must reach OpenCV's optimum.
+//! Given the same corners and flags, our solver must reach OpenCV's optimum. Regenerate with
+//! `.venv-opencv/bin/python tools/opencv_reference.py calib` (docs/opencv-parity.md).
 #![allow(clippy::unwrap_used)] // Tests may unwrap.
 
 use std::path::PathBuf;
 
 use microfid_calib::{CalibrationFlags, CalibrationOptions, ViewPoints, calibrate};
+use microfid_testkit::assert_pinned_opencv;
 use nalgebra::{Point2, Point3};
 use serde_json::Value;
 
@@ -18,6 +20,14 @@ fn load(name: &str) -> Value {
         .join(name);
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn references_record_pinned_opencv_version() {
+    for name in ["synthetic.json", "left.json"] {
+        let file = format!("testdata/opencv/calib/{name}");
+        assert_pinned_opencv(load(name)["cv2_version"].as_str(), &file, "calib");
+    }
 }
 
 fn f(v: &Value) -> f64 {
@@ -130,7 +140,7 @@ fn compare_all(data: &Value, views: &[ViewPoints]) {
                 );
             }
         }
-        // Standard deviations: OpenCV evaluates JᵀJ one step before the optimum, so allow 1 %.
+        // Standard deviations: within SIGMA_REL_TOL (plus 1e-12 for parameters OpenCV fixes).
         let sd = &cv["std_devs"];
         let ours = [
             ("fy", r.std_devs.fy),
@@ -142,23 +152,80 @@ fn compare_all(data: &Value, views: &[ViewPoints]) {
             ("p2", r.std_devs.p2),
             ("k3", r.std_devs.k3),
         ];
+        let mut worst_in: f64 = 0.0;
         for (key, ours) in ours {
             let theirs = f(&sd[key]);
+            if theirs > 0.0 {
+                worst_in = worst_in.max((ours - theirs).abs() / theirs);
+            }
             assert!(
-                (ours - theirs).abs() <= 0.01 * theirs + 1e-12,
+                (ours - theirs).abs() <= SIGMA_REL_TOL * theirs + 1e-12,
                 "{name}: σ {key} {ours} vs {theirs}"
             );
         }
-        if !options.flags.fix_aspect_ratio {
-            let theirs = f(&sd["fx"]);
+        if options.flags.fix_aspect_ratio {
+            // fx = a·fy is not a free parameter: OpenCV reports σ(fx) = 0, microfid a·σ(fy),
+            // which must be a times OpenCV's σ(fy) within the same 1 %.
+            assert_eq!(
+                f(&sd["fx"]),
+                0.0,
+                "{name}: OpenCV's σ fx under fix_aspect_ratio"
+            );
+            let a = r.camera.intrinsics.fx / r.camera.intrinsics.fy;
             assert!(
-                (r.std_devs.fx - theirs).abs() <= 0.01 * theirs,
+                (r.std_devs.fx - a * r.std_devs.fy).abs() <= 1e-12 * r.std_devs.fx,
+                "{name}: σ fx {} is not a·σ fy = {}",
+                r.std_devs.fx,
+                a * r.std_devs.fy
+            );
+            let theirs = a * f(&sd["fy"]);
+            worst_in = worst_in.max((r.std_devs.fx - theirs).abs() / theirs);
+            assert!(
+                (r.std_devs.fx - theirs).abs() <= SIGMA_REL_TOL * theirs,
+                "{name}: σ fx {} vs a·σ fy (OpenCV) {theirs}",
+                r.std_devs.fx
+            );
+        } else {
+            let theirs = f(&sd["fx"]);
+            worst_in = worst_in.max((r.std_devs.fx - theirs).abs() / theirs);
+            assert!(
+                (r.std_devs.fx - theirs).abs() <= SIGMA_REL_TOL * theirs,
                 "{name}: σ fx {} vs {theirs}",
                 r.std_devs.fx
             );
         }
+        // Extrinsic standard deviations (calibrateCameraExtended's stdDeviationsExtrinsics:
+        // [rx, ry, rz, tx, ty, tz] per view), same tolerance.
+        let ex: Vec<f64> = cv["std_devs_extrinsics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(f)
+            .collect();
+        assert_eq!(ex.len(), 6 * r.pose_std_devs.len(), "{name}");
+        let mut worst: f64 = 0.0;
+        for (i, sds) in r.pose_std_devs.iter().enumerate() {
+            for (c, &ours) in sds.iter().enumerate() {
+                let theirs = ex[6 * i + c];
+                let rel = (ours - theirs).abs() / theirs;
+                worst = worst.max(rel);
+                assert!(
+                    rel <= SIGMA_REL_TOL,
+                    "{name}: view {i} extrinsic σ[{c}] {ours} vs {theirs} ({rel:.2e})"
+                );
+            }
+        }
+        println!(
+            "{name}: worst relative difference of the σ: intrinsics {worst_in:.2e}, \
+             extrinsics {worst:.2e}"
+        );
     }
 }
+
+/// Standard deviations, relative. OpenCV takes JᵀJ at its last LM iterate rather than at the
+/// exact optimum; with the tight criteria of the references (200 iterations, DBL_EPSILON) both
+/// sides have converged and the measured worst difference is 6.1e-8 (docs/opencv-parity.md).
+const SIGMA_REL_TOL: f64 = 1e-6;
 
 #[test]
 fn synthetic_correspondences_reach_opencv_optimum() {

@@ -1,10 +1,12 @@
-//! Parity with OpenCV 4.12 (`tools/opencv_ref/pose.py` → `testdata/opencv/pose/`).
+//! Parity with OpenCV 4.12 (`tools/opencv_ref/pose.py` → `testdata/opencv/pose/`, run
+//! through `tools/opencv_reference.py pose`).
 
 #![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
 
 use microfid_camera::{
     CameraModel, Pose, frame, matrix_to_rvec, rvec_to_matrix, rvec_to_matrix_jacobian,
 };
+use microfid_testkit::assert_pinned_opencv;
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 use serde_json::Value;
 
@@ -15,6 +17,14 @@ fn load(name: &str) -> Value {
     );
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn references_record_pinned_opencv_version() {
+    for name in ["projection.json", "undistortion.json"] {
+        let file = format!("testdata/opencv/pose/{name}");
+        assert_pinned_opencv(load(name)["opencv_version"].as_str(), &file, "pose");
+    }
 }
 
 fn f(v: &Value) -> f64 {

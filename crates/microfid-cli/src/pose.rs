@@ -8,7 +8,7 @@ use image::RgbImage;
 use microfid_camera::frame::Marker;
 use microfid_camera::{CameraModel, Pose};
 use microfid_detect::Detection;
-use microfid_pose::{PlanarPose, solve_square_marker};
+use microfid_pose::{CornerNoise, PlanarPose, assess_square_marker, solve_square_marker};
 use nalgebra::Point3;
 use serde_json::{Value, json};
 
@@ -70,8 +70,9 @@ impl PoseEstimator {
         solve_square_marker(&self.camera, self.side, &d.corners).ok()
     }
 
-    /// Adds `pose` (with `alternative`) to each marker's JSON and, with a reference ID,
-    /// `relative_to_reference` (the marker's pose in the reference marker's frame).
+    /// Adds `pose` (with `alternative`, `error_ratio` and `ambiguity`) to each marker's JSON
+    /// and, with a reference ID, `relative_to_reference` (the marker's pose in the reference
+    /// marker's frame).
     pub fn annotate(
         &self,
         found: &[Detection],
@@ -110,6 +111,26 @@ impl PoseEstimator {
             } else {
                 Value::Null
             };
+            // Which IPPE solution is true, weighed by the detector's corner-noise model
+            // (`docs/pose.md`): `clear` is the calibrated decision, `chi2_gap` twice the log
+            // likelihood ratio (null without a distinct alternative).
+            if let Ok(a) = assess_square_marker(
+                &self.camera,
+                self.side,
+                &d.corners,
+                p,
+                &CornerNoise::microfid_detector(),
+            ) {
+                obj["ambiguity"] = json!({
+                    "chi2_gap": if a.chi2_gap.is_finite() {
+                        json!(round_to(a.chi2_gap, 3))
+                    } else {
+                        Value::Null
+                    },
+                    "p_alternative": round_to(a.p_alternative(), 6),
+                    "clear": a.is_clear(),
+                });
+            }
             m["pose"] = obj;
             if let (Some(id), Some(r)) = (reference, reference_pose)
                 && d.id != id

@@ -1,6 +1,9 @@
 //! Parity with OpenCV 4.x: `cv2.findContours`, `cv2.approxPolyDP`, `cv2.arcLength` and
 //! `cv2.contourArea` on the committed binary images in `testdata/contour/`, against the
-//! outputs committed in `testdata/opencv/contour/` by `tools/opencv_ref/contour.py`.
+//! outputs committed in `testdata/opencv/contour/` by `tools/opencv_ref/contour.py` (run
+//! through `tools/opencv_reference.py contour`). `testdata/opencv/contour/detector/` holds the
+//! marker detector's polygon rule (ε = 0.05 × contour points, `RETR_EXTERNAL` /
+//! `CHAIN_APPROX_NONE`) on OpenCV's versions of the detector's masks of the golden frames.
 
 #![allow(clippy::unwrap_used)] // Test/measurement code: a failed unwrap is a failed run.
 
@@ -9,6 +12,7 @@ use std::path::{Path, PathBuf};
 use microfid_contour::{
     ApproxMethod, ContourTracer, Point, RetrievalMode, approx_poly_dp, arc_length, signed_area,
 };
+use microfid_testkit::assert_pinned_opencv;
 use serde_json::Value;
 
 fn repo_root() -> PathBuf {
@@ -30,16 +34,37 @@ fn digest_files() -> Vec<PathBuf> {
         .collect()
 }
 
-fn all_files() -> Vec<PathBuf> {
-    let dir = repo_root().join("testdata/opencv/contour");
+/// The `.json` files directly in `testdata/<sub>`, sorted.
+fn json_files(sub: &str) -> Vec<PathBuf> {
+    let dir = repo_root().join("testdata").join(sub);
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "json"))
         .collect();
     files.sort();
+    files
+}
+
+fn all_files() -> Vec<PathBuf> {
+    let files = json_files("opencv/contour");
     assert!(files.len() >= 10, "expected the committed reference files");
     files
+}
+
+fn detector_files() -> Vec<PathBuf> {
+    json_files("opencv/contour/detector")
+}
+
+#[test]
+fn references_record_pinned_opencv_version() {
+    let files: Vec<PathBuf> = all_files().into_iter().chain(detector_files()).collect();
+    for path in &files {
+        let json: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let file = path.display().to_string();
+        assert_pinned_opencv(json["opencv_version"].as_str(), &file, "contour");
+    }
+    assert!(files.len() >= 25, "only {} reference files", files.len());
 }
 
 fn points(flat: &Value) -> Vec<Point> {
@@ -118,12 +143,6 @@ fn find_contours_matches_opencv() {
     let mut failures = Vec::new();
     for path in reference_files() {
         let case = load(&path);
-        assert!(
-            case.json["opencv_version"]
-                .as_str()
-                .unwrap()
-                .starts_with('4')
-        );
         for run in case.json["find"].as_array().unwrap() {
             let (m, a) = (
                 run["mode"].as_str().unwrap(),
@@ -299,4 +318,109 @@ fn large_images_match_opencv_digests() {
             );
         }
     }
+}
+
+/// The detector's own rule (`crates/microfid-detect/src/detector.rs` `collect_quads`): closed
+/// `approx_poly_dp` with ε = `polygon_epsilon_rate` (0.05) × the number of points of every
+/// `RETR_EXTERNAL` / `CHAIN_APPROX_NONE` contour in its size window, on OpenCV's masks of the
+/// golden frames. The contours themselves must match OpenCV's (count, point count, digest).
+#[test]
+fn detector_polygon_rule_matches_opencv() {
+    let files = detector_files();
+    assert!(files.len() >= 7, "expected the 7 golden frames");
+    let mut tracer = ContourTracer::new();
+    let (mut checked, mut quads) = (0usize, 0usize);
+    let mut failures = Vec::new();
+    for path in files {
+        let json: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let rate = json["rule"]["epsilon_rate"].as_f64().unwrap();
+        assert_eq!(
+            rate,
+            0.05,
+            "{}: the detector's polygon_epsilon_rate",
+            path.display()
+        );
+        for mask in json["masks"].as_array().unwrap() {
+            let png = repo_root().join(mask["image"].as_str().unwrap());
+            let image = image::open(&png)
+                .unwrap_or_else(|e| panic!("{}: {e}", png.display()))
+                .into_luma8();
+            let tag = format!(
+                "{} {}",
+                json["frame"].as_str().unwrap(),
+                mask["polarity"].as_str().unwrap()
+            );
+            assert_eq!(
+                image.width() as u64,
+                mask["width"].as_u64().unwrap(),
+                "{tag}"
+            );
+            let contours = tracer
+                .trace(&image, RetrievalMode::External, ApproxMethod::None)
+                .unwrap()
+                .to_vec();
+            let mut values = vec![contours.len() as i32];
+            for c in &contours {
+                values.push(c.points.len() as i32);
+                values.extend(c.points.iter().flat_map(|p| [p.x, p.y]));
+                values.extend(c.hierarchy());
+            }
+            assert_eq!(
+                contours.len() as u64,
+                mask["contours"].as_u64().unwrap(),
+                "{tag}: contour count"
+            );
+            assert_eq!(
+                format!("{:016x}", fnv1a(&values)),
+                mask["fnv1a"].as_str().unwrap(),
+                "{tag}: same count, different contours"
+            );
+            // The size window of collect_quads, recomputed from the recorded bounds.
+            let (lo, hi) = (
+                mask["min_points"].as_u64().unwrap() as usize,
+                mask["max_points"].as_u64().unwrap() as usize,
+            );
+            let ours_indices: Vec<usize> = contours
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| (lo..=hi).contains(&c.points.len()))
+                .map(|(i, _)| i)
+                .collect();
+            let theirs_indices: Vec<usize> = mask["indices"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap() as usize)
+                .collect();
+            assert_eq!(
+                ours_indices, theirs_indices,
+                "{tag}: contours in the size window"
+            );
+            let eps = mask["epsilons"].as_array().unwrap();
+            let results = mask["results"].as_array().unwrap();
+            for (k, &i) in theirs_indices.iter().enumerate() {
+                let c = &contours[i].points;
+                let e = rate * c.len() as f64;
+                assert_eq!(e, eps[k].as_f64().unwrap(), "{tag} contour {i}: epsilon");
+                let ours = approx_poly_dp(c, e, true).unwrap();
+                let theirs = points(&results[k]);
+                if let Some(d) = first_point_difference(&ours, &theirs) {
+                    failures.push(format!("{tag} contour {i} eps={e}: {d}"));
+                }
+                quads += usize::from(theirs.len() == 4);
+                checked += 1;
+            }
+        }
+    }
+    println!("detector rule: {checked} polygons, {quads} with four vertices");
+    assert!(
+        failures.is_empty(),
+        "{} of {checked} polygons differ:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+    assert!(
+        checked >= 300 && quads >= 200,
+        "{checked} polygons, {quads} quads"
+    );
 }

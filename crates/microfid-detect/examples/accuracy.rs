@@ -3,6 +3,7 @@
 //! ```sh
 //! cargo run --release -p microfid-detect --example accuracy            # full tables
 //! cargo run --release -p microfid-detect --example accuracy -- --quick # a fast look
+//! cargo run --release -p microfid-detect --example accuracy -- --only nominal,tilt # some sections
 //! cargo run --release -p microfid-detect --example accuracy -- --markers 200
 //! cargo run --release -p microfid-detect --example accuracy -- --crowded-seed 17000
 //! ```
@@ -113,7 +114,19 @@ fn score(found: &[Detection], truths: &[&MarkerTruth], stats: &mut Stats) {
             }
             stats.center_sq.push((d.center - tc).norm_squared());
         }
-        stats.wrong_id += near.iter().filter(|d| d.id != t.id).count();
+        for d in near.iter().filter(|d| d.id != t.id) {
+            stats.wrong_id += 1;
+            // On stderr, so the tables stay clean: what the next investigation needs.
+            eprintln!(
+                "wrong ID {} (confidence {:.4}, side {:.1} px) on a true ID-{} marker at ({:.1}, {:.1})",
+                d.id,
+                d.confidence,
+                d.side_px(),
+                t.id,
+                tc.x,
+                tc.y
+            );
+        }
     }
 }
 
@@ -184,6 +197,14 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(7_000);
+    // `--only a,b`: run only these sections (nominal, size, blur, noise, tilt, hardest,
+    // crowded, clutter); default all.
+    let only: Option<Vec<String>> = args
+        .iter()
+        .position(|a| a == "--only")
+        .and_then(|i| args.get(i + 1))
+        .map(|v| v.split(',').map(str::to_string).collect());
+    let want = |section: &str| only.as_ref().is_none_or(|o| o.iter().any(|s| s == section));
     let polarity_name = |p: CodecPolarity| {
         if p == CodecPolarity::Bright {
             "bright"
@@ -192,150 +213,173 @@ fn main() {
         }
     };
 
-    header("Nominal: 60 px, tilt 0–60°, blur σ 1 px, noise σ 4");
-    for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
-        let c = Condition {
-            polarity: p,
-            ..Condition::nominal()
-        };
+    if want("nominal") {
+        header("Nominal: 60 px, tilt 0–60°, blur σ 1 px, noise σ 4");
+        for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+            let c = Condition {
+                polarity: p,
+                ..Condition::nominal()
+            };
+            println!(
+                "{}",
+                run_condition(c, n, 1).row(&format!("{} border", polarity_name(p)))
+            );
+        }
+    }
+
+    if want("size") {
+        header("Marker size (tilt 0–60°, blur 1, noise 4)");
+        for side in [14.0, 20.0, 30.0, 60.0, 120.0] {
+            let c = Condition {
+                side_px: side,
+                ..Condition::nominal()
+            };
+            println!("{}", run_condition(c, n, 2).row(&format!("{side} px")));
+        }
+    }
+
+    if want("blur") {
+        header("Blur (60 px, tilt 0–60°, noise 4)");
+        for blur in [0.5, 1.0, 1.5, 2.0] {
+            let c = Condition {
+                blur,
+                ..Condition::nominal()
+            };
+            println!("{}", run_condition(c, n, 3).row(&format!("σ {blur} px")));
+        }
+    }
+
+    if want("noise") {
+        header("Noise (60 px, tilt 0–60°, blur 1)");
+        for noise in [0.0, 2.0, 4.0, 8.0] {
+            let c = Condition {
+                noise,
+                ..Condition::nominal()
+            };
+            println!("{}", run_condition(c, n, 4).row(&format!("σ {noise}")));
+        }
+    }
+
+    if want("tilt") {
+        header("Tilt (60 px, blur 1, noise 4)");
+        for tilt in [0.0, 30.0, 45.0, 60.0] {
+            // Exactly this tilt: a range of width zero is not allowed, so draw from [t, t + 0.01).
+            let c = Condition {
+                tilt_max: tilt + 0.01,
+                ..Condition::nominal()
+            };
+            println!("{}", run_condition(c, n, 5).row(&format!("{tilt}°")));
+        }
+    }
+
+    if want("hardest") {
+        header("Hardest detection condition: 14 px, tilt 0–60°, blur 1.5, noise 8, contrast 40");
+        for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+            let c = Condition {
+                side_px: 14.0,
+                blur: 1.5,
+                noise: 8.0,
+                low_contrast: true,
+                polarity: p,
+                ..Condition::nominal()
+            };
+            println!(
+                "{}",
+                run_condition(c, 2 * n, 6).row(&format!("{} border", polarity_name(p)))
+            );
+        }
+    }
+
+    if want("crowded") {
+        // Wrong IDs over many markers: crowded frames of small, random markers.
+        let frames = if quick { 40 } else { 840 };
+        let id_stats = (0..frames)
+            .into_par_iter()
+            .map_init(
+                || Detector::new(DetectorConfig::default()).expect("default config is valid"),
+                |detector, k| {
+                    let mut rng = StdRng::seed_from_u64(crowded_seed + k as u64);
+                    let spec = MultiMarker {
+                        count: 12,
+                        ids: Some((0..12).map(|_| rng.random_range(0..=2047)).collect()),
+                        side_px: [16.0, 60.0],
+                        width: 800,
+                        height: 600,
+                        tilt_deg: rng.random_range(0.0..60.0),
+                        polarity: if k % 2 == 0 {
+                            CodecPolarity::Bright
+                        } else {
+                            CodecPolarity::Dark
+                        },
+                        blur: rng.random_range(0.5..1.5),
+                        noise: rng.random_range(0.0..8.0),
+                        textured: true,
+                        seed: rng.random(),
+                    };
+                    let mut stats = Stats::default();
+                    let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
+                        return stats;
+                    };
+                    let found = detector.detect(&rendered.image.to_gray8());
+                    let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
+                    let before = stats.wrong_id;
+                    score(&found, &truths, &mut stats);
+                    if stats.wrong_id > before {
+                        eprintln!(
+                            "  ^ crowded frame k = {k} (seed {})",
+                            crowded_seed + k as u64
+                        );
+                    }
+                    // Detections near no marker at all are wrong IDs too.
+                    stats.wrong_id += found
+                        .iter()
+                        .filter(|d| {
+                            truths
+                                .iter()
+                                .all(|t| (t.center_point() - d.center).norm() > 0.5 * d.side_px())
+                        })
+                        .count();
+                    stats
+                },
+            )
+            .reduce(Stats::default, Stats::merge);
+        header(
+            "Crowded frames: 12 markers of 16–60 px, tilt 0–60°, blur 0.5–1.5, noise 0–8, textured, 800 × 600",
+        );
+        println!("{}", id_stats.row(&format!("{frames} frames")));
+    }
+
+    if want("clutter") {
+        // False positives on marker-free clutter.
+        let clutter_frames = if quick { 60 } else { 1000 };
+        let fp: usize = (0..clutter_frames)
+            .into_par_iter()
+            .map_init(
+                || Detector::new(DetectorConfig::default()).expect("default config is valid"),
+                |detector, k| {
+                    let kind = [
+                        ClutterKind::Rectangles,
+                        ClutterKind::Grid,
+                        ClutterKind::Noise,
+                        ClutterKind::Mixed,
+                    ][k % 4];
+                    let spec = Clutter {
+                        kind,
+                        seed: 90_000 + k as u64,
+                        noise: 4.0,
+                        ..Clutter::default()
+                    };
+                    spec.scene()
+                        .and_then(|s| s.render())
+                        .map(|r| detector.detect(&r.image.to_gray8()).len())
+                        .unwrap_or(0)
+                },
+            )
+            .sum();
+        println!("\n### False positives on marker-free frames\n");
         println!(
-            "{}",
-            run_condition(c, n, 1).row(&format!("{} border", polarity_name(p)))
+            "{fp} detections in {clutter_frames} clutter frames (rectangles, grids, texture, mixed; 640 × 480, noise 4): {:.2} per 1000 frames",
+            1000.0 * fp as f64 / clutter_frames as f64
         );
     }
-
-    header("Marker size (tilt 0–60°, blur 1, noise 4)");
-    for side in [14.0, 20.0, 30.0, 60.0, 120.0] {
-        let c = Condition {
-            side_px: side,
-            ..Condition::nominal()
-        };
-        println!("{}", run_condition(c, n, 2).row(&format!("{side} px")));
-    }
-
-    header("Blur (60 px, tilt 0–60°, noise 4)");
-    for blur in [0.5, 1.0, 1.5, 2.0] {
-        let c = Condition {
-            blur,
-            ..Condition::nominal()
-        };
-        println!("{}", run_condition(c, n, 3).row(&format!("σ {blur} px")));
-    }
-
-    header("Noise (60 px, tilt 0–60°, blur 1)");
-    for noise in [0.0, 2.0, 4.0, 8.0] {
-        let c = Condition {
-            noise,
-            ..Condition::nominal()
-        };
-        println!("{}", run_condition(c, n, 4).row(&format!("σ {noise}")));
-    }
-
-    header("Tilt (60 px, blur 1, noise 4)");
-    for tilt in [0.0, 30.0, 45.0, 60.0] {
-        // Exactly this tilt: a range of width zero is not allowed, so draw from [t, t + 0.01).
-        let c = Condition {
-            tilt_max: tilt + 0.01,
-            ..Condition::nominal()
-        };
-        println!("{}", run_condition(c, n, 5).row(&format!("{tilt}°")));
-    }
-
-    header("Hardest detection condition: 14 px, tilt 0–60°, blur 1.5, noise 8, contrast 40");
-    for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
-        let c = Condition {
-            side_px: 14.0,
-            blur: 1.5,
-            noise: 8.0,
-            low_contrast: true,
-            polarity: p,
-            ..Condition::nominal()
-        };
-        println!(
-            "{}",
-            run_condition(c, 2 * n, 6).row(&format!("{} border", polarity_name(p)))
-        );
-    }
-
-    // Wrong IDs over many markers: crowded frames of small, random markers.
-    let frames = if quick { 40 } else { 840 };
-    let id_stats = (0..frames)
-        .into_par_iter()
-        .map_init(
-            || Detector::new(DetectorConfig::default()).expect("default config is valid"),
-            |detector, k| {
-                let mut rng = StdRng::seed_from_u64(crowded_seed + k as u64);
-                let spec = MultiMarker {
-                    count: 12,
-                    ids: Some((0..12).map(|_| rng.random_range(0..=2047)).collect()),
-                    side_px: [16.0, 60.0],
-                    width: 800,
-                    height: 600,
-                    tilt_deg: rng.random_range(0.0..60.0),
-                    polarity: if k % 2 == 0 {
-                        CodecPolarity::Bright
-                    } else {
-                        CodecPolarity::Dark
-                    },
-                    blur: rng.random_range(0.5..1.5),
-                    noise: rng.random_range(0.0..8.0),
-                    textured: true,
-                    seed: rng.random(),
-                };
-                let mut stats = Stats::default();
-                let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
-                    return stats;
-                };
-                let found = detector.detect(&rendered.image.to_gray8());
-                let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
-                score(&found, &truths, &mut stats);
-                // Detections near no marker at all are wrong IDs too.
-                stats.wrong_id += found
-                    .iter()
-                    .filter(|d| {
-                        truths
-                            .iter()
-                            .all(|t| (t.center_point() - d.center).norm() > 0.5 * d.side_px())
-                    })
-                    .count();
-                stats
-            },
-        )
-        .reduce(Stats::default, Stats::merge);
-    header(
-        "Crowded frames: 12 markers of 16–60 px, tilt 0–60°, blur 0.5–1.5, noise 0–8, textured, 800 × 600",
-    );
-    println!("{}", id_stats.row(&format!("{frames} frames")));
-
-    // False positives on marker-free clutter.
-    let clutter_frames = if quick { 60 } else { 1000 };
-    let fp: usize = (0..clutter_frames)
-        .into_par_iter()
-        .map_init(
-            || Detector::new(DetectorConfig::default()).expect("default config is valid"),
-            |detector, k| {
-                let kind = [
-                    ClutterKind::Rectangles,
-                    ClutterKind::Grid,
-                    ClutterKind::Noise,
-                    ClutterKind::Mixed,
-                ][k % 4];
-                let spec = Clutter {
-                    kind,
-                    seed: 90_000 + k as u64,
-                    noise: 4.0,
-                    ..Clutter::default()
-                };
-                spec.scene()
-                    .and_then(|s| s.render())
-                    .map(|r| detector.detect(&r.image.to_gray8()).len())
-                    .unwrap_or(0)
-            },
-        )
-        .sum();
-    println!("\n### False positives on marker-free frames\n");
-    println!(
-        "{fp} detections in {clutter_frames} clutter frames (rectangles, grids, texture, mixed; 640 × 480, noise 4): {:.2} per 1000 frames",
-        1000.0 * fp as f64 / clutter_frames as f64
-    );
 }

@@ -1,20 +1,30 @@
-//! Pose accuracy on rendered markers through the real detector (issue 6).
+//! Pose accuracy on rendered markers through the real detector, and how reliable each test
+//! of the two-solution ambiguity is (issue 6).
 //!
 //! ```sh
-//! cargo run --release -p microfid-detect --example pose_rendered            # 200 frames per row
-//! cargo run --release -p microfid-detect --example pose_rendered -- --quick # 40 frames per row
+//! cargo run --release -j 1 -p microfid-detect --example pose_rendered            # 200 frames per row
+//! cargo run --release -j 1 -p microfid-detect --example pose_rendered -- --quick # 40 frames per row
+//! # hold-out seed, other frame count / cameras, raw per-frame CSV:
+//! cargo run --release -j 1 -p microfid-detect --example pose_rendered -- \
+//!     --seed 9000000 --frames 200 --focal 1000,20000,50000 --dump frames.csv
 //! ```
 //!
 //! Renders one 60 px marker per frame (`SingleMarker`: blur σ 1 px, read noise σ 4 grey levels,
-//! random ID, in-plane rotation and subpixel offset, fixed seeds), detects it with the default
-//! `Detector`, solves its pose with `solve_square_marker` from the detected corners and the
-//! truth's side, and compares with the renderer's ground-truth pose. Two cameras: the preset's
-//! f = 1000 px, and a near-affine f = 20000 px (marker 20 × farther, same size on the image).
-//! Prints a markdown table for `docs/pose.md`.
+//! random ID, in-plane rotation and subpixel offset, seeds from `--seed`, default 6000000),
+//! detects it with the default `Detector`, solves its pose with `solve_square_marker` from the
+//! detected corners and the truth's side, and compares with the renderer's ground-truth pose.
+//! Cameras (`--focal`, default 1000, 20000, 50000 px): the preset's f = 1000 px, and
+//! near-affine ones with the marker moved `f / 1000` × farther (same size on the image).
+//! Prints two markdown tables for `docs/pose.md`: accuracy, and the decision tests
+//! (`error_ratio`, the isotropic `chi2_gap`, and `assess_square_marker` with
+//! `CornerNoise::microfid_detector()`, whose `is_clear()` is the recommended rule).
+//! `--dump` writes one CSV line per detected frame: f, tilt, seed, cx, cy, side, the detected
+//! and true corners (x, y each), rvec/tvec of best, alternative (= best if none) and truth,
+//! both RMS errors, correct (0/1), the edge-line χ² gap and best χ².
 #![allow(clippy::unwrap_used)]
 
 use microfid_detect::{Detection, Detector, DetectorConfig};
-use microfid_pose::solve_square_marker;
+use microfid_pose::{Ambiguity, CornerNoise, assess_square_marker, solve_square_marker};
 use microfid_synth::presets::SingleMarker;
 use microfid_synth::{CameraSpec, Object, Placement, Scene};
 use nalgebra::Vector3;
@@ -23,11 +33,12 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
 /// Per-coordinate corner noise σ (px) assumed for `chi2_gap`: the detector's measured corner
-/// RMS at this condition (0.033 px Euclidean, `docs/accuracy.md`) divided by √2.
+/// RMS at this condition with its earlier per-edge fits (0.033 px Euclidean,
+/// `docs/accuracy.md`) divided by √2, kept for comparison with the earlier runs.
 const SIGMA_PX: f64 = 0.033 / std::f64::consts::SQRT_2;
 
 /// What one detected frame measured.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Frame {
     rot_deg: f64,
     rel_t: f64,
@@ -36,7 +47,11 @@ struct Frame {
     single: bool,
     ratio: f64,
     gap: f64,
+    /// `assess_square_marker(.., CornerNoise::microfid_detector())`.
+    ambiguity: Ambiguity,
     corner_sq: f64,
+    /// One CSV line of raw data for `--dump`.
+    csv: String,
 }
 
 /// The preset's scene, optionally moved to a camera of focal length `f` (same image size): the
@@ -93,6 +108,38 @@ fn run_frame(detector: &mut Detector, tilt: f64, f: f64, seed: u64) -> Option<Fr
         .alternative
         .is_none_or(|alt| rot <= alt.pose.rotation_angle_to(&true_pose));
     let t_true = Vector3::from(truth.tvec);
+    let ambiguity = assess_square_marker(
+        &scene.camera.model,
+        truth.side,
+        &det.corners,
+        &solved,
+        &CornerNoise::microfid_detector(),
+    )
+    .unwrap();
+    let k = &scene.camera.model.intrinsics;
+    let mut csv = format!("{f},{tilt},{seed},{},{},{}", k.cx, k.cy, truth.side);
+    for p in det.corners.iter().chain(truth.corner_points().iter()) {
+        csv += &format!(",{},{}", p.x, p.y);
+    }
+    let alt = solved.alternative.unwrap_or(solved.best);
+    for v in [
+        solved.best.pose.rvec(),
+        solved.best.pose.tvec(),
+        alt.pose.rvec(),
+        alt.pose.tvec(),
+        Vector3::from(truth.rvec),
+        t_true,
+    ] {
+        csv += &format!(",{},{},{}", v.x, v.y, v.z);
+    }
+    csv += &format!(
+        ",{},{},{},{},{}",
+        solved.best.rms_error_px,
+        alt.rms_error_px,
+        u8::from(correct),
+        ambiguity.chi2_gap,
+        ambiguity.best_chi2
+    );
     Some(Frame {
         rot_deg: rot.to_degrees(),
         rel_t: (solved.best.pose.tvec() - t_true).norm() / t_true.norm(),
@@ -100,7 +147,9 @@ fn run_frame(detector: &mut Detector, tilt: f64, f: f64, seed: u64) -> Option<Fr
         single: solved.alternative.is_none(),
         ratio: solved.error_ratio,
         gap: solved.chi2_gap(SIGMA_PX),
+        ambiguity,
         corner_sq,
+        csv,
     })
 }
 
@@ -132,9 +181,41 @@ fn restricted(frames: &[Frame], test: impl Fn(&Frame) -> bool) -> String {
     }
 }
 
+/// Command-line options (see the module docs).
+struct Options {
+    frames: u64,
+    seed: u64,
+    focals: Vec<f64>,
+    dump: Option<std::path::PathBuf>,
+}
+
+fn options() -> Options {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let value = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1).cloned())
+    };
+    let quick = args.iter().any(|a| a == "--quick");
+    Options {
+        frames: value("--frames")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(if quick { 40 } else { 200 }),
+        seed: value("--seed")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(6_000_000),
+        focals: value("--focal")
+            .map(|v| v.split(',').map(|x| x.parse().unwrap()).collect())
+            .unwrap_or_else(|| vec![1000.0, 20000.0, 50000.0]),
+        dump: value("--dump").map(Into::into),
+    }
+}
+
 fn main() {
-    let quick = std::env::args().any(|a| a == "--quick");
-    let n: u64 = if quick { 40 } else { 200 };
+    let opts = options();
+    let n = opts.frames;
+    let mut dump = Vec::new();
+    let mut decisions = Vec::new();
     println!(
         "{n} frames per row; 60 px marker, blur σ 1 px, noise σ 4; χ² gap with σ = {SIGMA_PX:.4} px\n"
     );
@@ -142,9 +223,9 @@ fn main() {
         "| f px | tilt ° | detected | rot median ° | rot RMS ° | median \\|Δt\\|/\\|t\\| | corner RMS px | single solution | correct | ratio ≥ 2: share, correct | ratio ≥ 4 | χ² gap ≥ 10 |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
-    for (fi, f) in [1000.0, 20000.0].into_iter().enumerate() {
+    for (fi, &f) in opts.focals.iter().enumerate() {
         for (ti, tilt) in [0.0, 15.0, 30.0, 45.0, 60.0].into_iter().enumerate() {
-            let base = 6_000_000 + 100_000 * fi as u64 + 10_000 * ti as u64;
+            let base = opts.seed + 100_000 * fi as u64 + 10_000 * ti as u64;
             let frames: Vec<Frame> = (0..n)
                 .into_par_iter()
                 .map_init(
@@ -153,6 +234,7 @@ fn main() {
                 )
                 .flatten()
                 .collect();
+            dump.extend(frames.iter().map(|f| f.csv.clone()));
             let m = frames.len().max(1) as f64;
             let mut rot: Vec<f64> = frames.iter().map(|f| f.rot_deg).collect();
             let rot_rms = (rot.iter().map(|r| r * r).sum::<f64>() / m).sqrt();
@@ -172,6 +254,33 @@ fn main() {
                 restricted(&frames, |f| f.ratio >= 4.0),
                 restricted(&frames, |f| f.gap >= 10.0),
             );
+            let clear: Vec<&Frame> = frames.iter().filter(|f| f.ambiguity.is_clear()).collect();
+            let finite: Vec<f64> = frames
+                .iter()
+                .map(|f| f.ambiguity.best_chi2)
+                .filter(|c| c.is_finite())
+                .collect();
+            decisions.push(format!(
+                "| {f:.0} | {tilt:.0} | {correct:.1} % | {} | {} | **{}** | {} of {} | {:.2} | {} | {:.2} |",
+                restricted(&frames, |f| f.ratio >= 4.0),
+                restricted(&frames, |f| f.gap >= 10.0),
+                restricted(&frames, |f| f.ambiguity.is_clear()),
+                clear.iter().filter(|f| !f.correct).count(),
+                clear.len(),
+                clear.iter().map(|f| f.ambiguity.p_alternative()).sum::<f64>() + 0.0,
+                restricted(&frames, |f| f.ambiguity.is_clear_at(10.0)),
+                finite.iter().sum::<f64>() / finite.len().max(1) as f64,
+            ));
         }
+    }
+    println!(
+        "\n| f px | tilt ° | correct | ratio ≥ 4: share, correct | χ² gap (σ = {SIGMA_PX:.4} px) ≥ 10 | `is_clear()`: share, correct | wrong of clear | Σ p_alternative over clear | edge-line gap ≥ 10 | mean best χ² (expect 2) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for line in decisions {
+        println!("{line}");
+    }
+    if let Some(path) = opts.dump {
+        std::fs::write(path, dump.join("\n") + "\n").unwrap();
     }
 }

@@ -86,9 +86,10 @@ pub struct DetectorConfig {
     /// crowded frames of `docs/accuracy.md` the one wrong ID had 0.007, while no correct one of
     /// 9704 was below 0.02.
     pub min_confidence: f64,
-    /// Use rayon inside a frame (threshold bands, candidates). Turn off when frames are
-    /// already processed in parallel, or to measure single-core cost. Needs the `rayon`
-    /// feature; without it detection is always single-threaded.
+    /// Use rayon inside a frame (smoothing and threshold bands, and the candidates' refinement
+    /// and decoding). Turn off when frames are already processed in parallel, or to measure
+    /// single-core cost. Needs the `rayon` feature; without it detection is always
+    /// single-threaded. Results are the same either way.
     pub parallel: bool,
 }
 

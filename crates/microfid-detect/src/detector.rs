@@ -92,21 +92,24 @@ impl Detector {
         };
         let smoother = match config.smoothing {
             Smoothing::None => Smoother::None,
-            Smoothing::Box { size } => {
-                Smoother::Box(BoxFilter::new(size, size).map_err(|e| stage(&e))?)
-            }
-            Smoothing::Gaussian { sigma } => {
-                Smoother::Gaussian(GaussianBlur::new(0, f64::from(sigma)).map_err(|e| {
-                    DetectError::InvalidConfig {
+            Smoothing::Box { size } => Smoother::Box(
+                BoxFilter::new(size, size)
+                    .map_err(|e| stage(&e))?
+                    .with_parallel(config.parallel),
+            ),
+            Smoothing::Gaussian { sigma } => Smoother::Gaussian(
+                GaussianBlur::new(0, f64::from(sigma))
+                    .map_err(|e| DetectError::InvalidConfig {
                         name: "smoothing",
                         reason: e.to_string(),
-                    }
-                })?)
-            }
+                    })?
+                    .with_parallel(config.parallel),
+            ),
         };
         let threshold =
             AdaptiveThreshold::new(AdaptiveParams::mean(config.threshold_block_size, 0.0))
-                .map_err(|e| stage(&e))?;
+                .map_err(|e| stage(&e))?
+                .with_parallel(config.parallel);
         Ok(Self {
             config,
             smoother,
@@ -232,11 +235,21 @@ impl Detector {
             );
         }
         self.stats.quads = quads.len();
-        for (quad, polarity) in quads {
-            if let Some(det) = decode_quad(image, &quad, polarity, &self.config) {
-                self.stats.decoded += 1;
-                out.push(det);
-            }
+        let config = &self.config;
+        let decode =
+            |(quad, polarity): &(Quad, Polarity)| decode_quad(image, quad, *polarity, config);
+        #[cfg(feature = "rayon")]
+        let decoded: Vec<Option<Detection>> = if config.parallel {
+            use rayon::prelude::*;
+            quads.par_iter().map(decode).collect()
+        } else {
+            quads.iter().map(decode).collect()
+        };
+        #[cfg(not(feature = "rayon"))]
+        let decoded: Vec<Option<Detection>> = quads.iter().map(decode).collect();
+        for det in decoded.into_iter().flatten() {
+            self.stats.decoded += 1;
+            out.push(det);
         }
     }
 }

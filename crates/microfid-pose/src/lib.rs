@@ -1,6 +1,6 @@
 //! Homographies and planar pose for microfid: normalised DLT, IPPE with both solutions,
-//! Levenberg–Marquardt refinement through the full camera model, pose covariance and relative
-//! poses between markers.
+//! Levenberg–Marquardt refinement through the full camera model, a calibrated test of which
+//! solution is true ([`assess_ambiguity`]), pose covariance and relative poses between markers.
 //!
 //! # Conventions
 //!
@@ -40,12 +40,16 @@ macro_rules! impl_copy {
 }
 pub(crate) use impl_copy;
 
+mod ambiguity;
 mod covariance;
 mod error;
 mod homography;
 mod ippe;
 mod pnp;
 
+pub use ambiguity::{
+    Ambiguity, CLEAR_CHI2_GAP, CornerNoise, EdgeLineNoise, assess_ambiguity, assess_square_marker,
+};
 pub use covariance::{
     PoseWithCovariance, RelativeMarkerPose, pose_covariance, relative_marker_pose, relative_pose,
 };

@@ -76,7 +76,8 @@ pub struct PlanarPose<F = Marker> {
 impl<F> PlanarPose<F> {
     /// True when the alternative explains the data almost as well as the best pose:
     /// `error_ratio < min_ratio` (e.g. 4). With four corners this test is unreliable in
-    /// near-affine views; prefer [`PlanarPose::chi2_gap`] when the corner noise is known.
+    /// near-affine views (measured: frames with a ratio ≥ 4 chose the true pose in as few as
+    /// 25 % of cases); use [`crate::assess_ambiguity`] and [`crate::Ambiguity::is_clear`].
     pub fn is_ambiguous(&self, min_ratio: f64) -> bool {
         self.error_ratio < min_ratio
     }
@@ -86,8 +87,11 @@ impl<F> PlanarPose<F> {
     /// divided by `sigma_px²` (`f64::INFINITY` without a distinct alternative).
     ///
     /// Unlike [`PlanarPose::error_ratio`] this does not explode when the best fit happens to be
-    /// nearly exact, so with a known noise level it is the better test: under Gaussian noise,
-    /// a gap of ≥ 10 makes the choice clear (see `docs/pose.md` for measured reliability).
+    /// nearly exact. It is exact for independent isotropic Gaussian noise of `sigma_px`; the
+    /// detector's corners are not (they are intersections of fitted edge lines), and on them
+    /// frames with a gap ≥ 10 chose wrongly up to 15 % of the time in near-affine views. For
+    /// detected markers use [`crate::assess_ambiguity`] with
+    /// [`crate::CornerNoise::microfid_detector`] (`docs/pose.md`).
     pub fn chi2_gap(&self, sigma_px: f64) -> f64 {
         match self.alternative {
             Some(alt) => {
@@ -153,7 +157,8 @@ fn plane_frame(object: &[Point3<f64>]) -> Result<PlaneFrame, PoseError> {
     })
 }
 
-fn validate(object: &[Point3<f64>], image: &[Point2<f64>]) -> Result<(), PoseError> {
+/// Checks correspondences: equal lengths, at least 4, all finite.
+pub(crate) fn validate(object: &[Point3<f64>], image: &[Point2<f64>]) -> Result<(), PoseError> {
     if object.len() != image.len() {
         return Err(PoseError::LengthMismatch {
             left: object.len(),
@@ -308,6 +313,23 @@ pub struct RefinedPose<F> {
     pub iterations: usize,
 }
 
+/// The pixel of object point `x` under `pose` and its 2 × 6 Jacobian with respect to the
+/// perturbation `(δ, dt)`, `R ← exp([δ]ₓ) R`, `t ← t + dt` (camera frame).
+pub(crate) fn point_jacobian<F>(
+    camera: &CameraModel,
+    pose: &Pose<F, Camera>,
+    x: &Point3<f64>,
+) -> Result<(Point2<f64>, nalgebra::Matrix2x6<f64>), PoseError> {
+    // Rotated point with rvec = 0: d_rvec is then the derivative w.r.t. δ.
+    let rotated = Point3::from(pose.rotation() * x.coords);
+    let (px, jac) =
+        camera.project_with_jacobian(&Vector3::zeros(), pose.translation(), &rotated)?;
+    let mut j = nalgebra::Matrix2x6::zeros();
+    j.fixed_view_mut::<2, 3>(0, 0).copy_from(&jac.d_rvec);
+    j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jac.d_tvec);
+    Ok((px, j))
+}
+
 /// Pixel residuals and the Gauss–Newton system `(JᵀJ, Jᵀr, Σ|r|²)` of a pose, with the rotation
 /// perturbed on the left in camera coordinates: `R ← exp([δ]ₓ) R`, `t ← t + dt`.
 pub(crate) fn normal_equations<F>(
@@ -319,14 +341,8 @@ pub(crate) fn normal_equations<F>(
     let mut jtj = Matrix6::zeros();
     let mut jtr = Vector6::zeros();
     let mut cost = 0.0;
-    let zero = Vector3::zeros();
     for (i, x) in object.iter().enumerate() {
-        // Rotated point with rvec = 0: d_rvec is then the derivative w.r.t. δ.
-        let rotated = Point3::from(pose.rotation() * x.coords);
-        let (px, jac) = camera.project_with_jacobian(&zero, pose.translation(), &rotated)?;
-        let mut j = nalgebra::Matrix2x6::zeros();
-        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&jac.d_rvec);
-        j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jac.d_tvec);
+        let (px, j) = point_jacobian(camera, pose, x)?;
         jtj += j.transpose() * j;
         if let Some(image) = image {
             let r = px - image[i];

@@ -4,13 +4,15 @@
 
 use microfid_camera::frame::{Board, Camera, Marker};
 use microfid_camera::{CameraModel, Distortion, Pose, rvec_to_matrix};
+use microfid_pose::CornerNoise::EdgeLines;
 use microfid_pose::{
-    PnpConfig, PoseError, PoseWithCovariance, apply_homography, homography_dlt, invert_homography,
+    CLEAR_CHI2_GAP, CornerNoise, EdgeLineNoise, PnpConfig, PoseError, PoseWithCovariance,
+    apply_homography, assess_ambiguity, assess_square_marker, homography_dlt, invert_homography,
     pose_covariance, refine_homography, refine_pose, relative_marker_pose, relative_pose,
     reprojection_rms, solve_planar_pnp, solve_planar_pnp_with, solve_square_marker,
     square_marker_points,
 };
-use nalgebra::{Matrix3, Matrix6, Point2, Point3, Rotation3, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Point2, Point3, Rotation3, Vector2, Vector3, Vector6};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -531,4 +533,271 @@ fn pnp_rotation_is_proper() {
         assert!((m.determinant() - 1.0).abs() < 1e-12);
         assert!((m.transpose() * m - Matrix3::identity()).norm() < 1e-12);
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Ambiguity test with a corner-noise model (`assess_ambiguity`).
+
+/// A 60 px marker (side 1) seen by a camera of focal length `f` px, tilted by `tilt_deg`.
+fn sixty_px_marker(f: f64, tilt_deg: f64) -> (CameraModel, Pose<Marker, Camera>) {
+    let camera = CameraModel::pinhole(f, f, 319.5, 239.5);
+    let depth = f / 60.0;
+    let pose = facing_pose(
+        Vector3::new(0.1, -0.05, 1.0) * depth,
+        tilt_deg.to_radians(),
+        0.4,
+        0.3,
+    );
+    (camera, pose)
+}
+
+fn detector_noise() -> CornerNoise {
+    CornerNoise::microfid_detector()
+}
+
+#[test]
+fn ambiguity_is_clear_for_strong_perspective_and_not_for_near_affine_views() {
+    // Noise-free corners: the best fit is exact, and the gap is the alternative's misfit in
+    // units of the modelled corner noise.
+    let (camera, truth) = sixty_px_marker(1000.0, 60.0);
+    let corners = corners_of(&camera, &truth, 1.0);
+    let solved = solve_square_marker(&camera, 1.0, &corners).unwrap();
+    let a = assess_square_marker(&camera, 1.0, &corners, &solved, &detector_noise()).unwrap();
+    assert!(a.best_chi2 < 1e-9, "{a:?}");
+    assert!(a.chi2_gap > 1000.0, "{a:?}");
+    assert!(a.is_clear() && a.best_fits() && a.p_alternative() < 1e-100);
+    assert_eq!(a.degrees_of_freedom, 2);
+
+    // The same tilt near-affine (f = 50000 px, marker 833 sides away): both solutions explain
+    // the corners to well within the noise, so the test must not call it clear.
+    let (camera, truth) = sixty_px_marker(50_000.0, 30.0);
+    let corners = corners_of(&camera, &truth, 1.0);
+    let solved = solve_square_marker(&camera, 1.0, &corners).unwrap();
+    let a = assess_square_marker(&camera, 1.0, &corners, &solved, &detector_noise()).unwrap();
+    assert!(solved.alternative.is_some());
+    assert!(a.chi2_gap >= 0.0 && a.chi2_gap < CLEAR_CHI2_GAP, "{a:?}");
+    assert!(!a.is_clear() && a.p_alternative() > 0.01);
+    // The old ratio calls this noise-free frame "clear" for any threshold: it cannot tell.
+    assert!(solved.error_ratio > 1e3);
+
+    // Symmetric case: the two solutions swap roles when the corners are those of the
+    // alternative; the gap is the same size either way (within the linearisation).
+    let alt = solved.alternative.unwrap().pose;
+    let swapped = corners_of(&camera, &alt, 1.0);
+    let solved2 = solve_square_marker(&camera, 1.0, &swapped).unwrap();
+    let a2 = assess_square_marker(&camera, 1.0, &swapped, &solved2, &detector_noise()).unwrap();
+    assert!(solved2.best.pose.rotation_angle_to(&alt) < 1e-6);
+    assert!(
+        (a2.chi2_gap - a.chi2_gap).abs() < 0.05 * a.chi2_gap,
+        "{a2:?} vs {a:?}"
+    );
+
+    // An exactly fronto-parallel marker has one solution: nothing to confuse.
+    let camera = CameraModel::pinhole(1000.0, 1000.0, 319.5, 239.5);
+    let truth = facing_pose(Vector3::new(0.0, 0.0, 1000.0 / 60.0), 0.0, 0.0, 0.3);
+    let corners = corners_of(&camera, &truth, 1.0);
+    let solved = solve_square_marker(&camera, 1.0, &corners).unwrap();
+    let a = assess_square_marker(&camera, 1.0, &corners, &solved, &detector_noise()).unwrap();
+    assert!(solved.alternative.is_none());
+    assert_eq!(a.chi2_gap, f64::INFINITY);
+    assert!(a.is_clear() && a.p_alternative() == 0.0);
+}
+
+#[test]
+fn ambiguity_gap_grows_with_tilt_and_shrinks_with_focal_length() {
+    let gap = |f: f64, tilt: f64| {
+        let (camera, truth) = sixty_px_marker(f, tilt);
+        let corners = corners_of(&camera, &truth, 1.0);
+        let solved = solve_square_marker(&camera, 1.0, &corners).unwrap();
+        assess_square_marker(&camera, 1.0, &corners, &solved, &detector_noise())
+            .unwrap()
+            .chi2_gap
+    };
+    let near_affine: Vec<f64> = [15.0, 30.0, 45.0]
+        .iter()
+        .map(|&t| gap(20_000.0, t))
+        .collect();
+    assert!(
+        near_affine.windows(2).all(|w| w[1] > w[0]),
+        "{near_affine:?}"
+    );
+    for tilt in [15.0, 30.0, 45.0] {
+        let (g1, g2, g3) = (gap(1000.0, tilt), gap(20_000.0, tilt), gap(50_000.0, tilt));
+        assert!(g1 > g2 && g2 > g3, "tilt {tilt}: {g1} {g2} {g3}");
+        // Noise-free, the gap is the squared perspective signal: ∝ 1/z² at fixed image size.
+        let ratio = g2 / g3;
+        assert!(
+            (ratio / 6.25 - 1.0).abs() < 0.1,
+            "tilt {tilt}: ratio {ratio}"
+        );
+    }
+}
+
+#[test]
+fn ambiguity_is_calibrated_under_its_own_noise_model() {
+    // Corners with noise drawn from the model's own covariance: the best χ² has mean 2 and the
+    // clear frames choose the true pose (a 45° marker, near-affine f = 30000 px, where about
+    // half the frames are clear and about 4 % of all frames choose wrongly).
+    let (camera, truth) = sixty_px_marker(30_000.0, 45.0);
+    let exact = corners_of(&camera, &truth, 1.0);
+    let noise = detector_noise();
+    let cov = noise.covariance(&exact).unwrap();
+    let chol = cov.clone().cholesky().unwrap();
+    let mut rng = StdRng::seed_from_u64(66);
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let (trials, mut clear, mut clear_wrong, mut wrong, mut chi2_sum) = (400u32, 0u32, 0, 0, 0.0);
+    for _ in 0..trials {
+        let z = nalgebra::DVector::from_fn(8, |_, _| normal.sample(&mut rng));
+        let e = chol.l() * z;
+        let corners: [Point2<f64>; 4] =
+            std::array::from_fn(|i| exact[i] + Vector2::new(e[2 * i], e[2 * i + 1]));
+        let solved = solve_square_marker(&camera, 1.0, &corners).unwrap();
+        let a = assess_square_marker(&camera, 1.0, &corners, &solved, &noise).unwrap();
+        let alt_angle = solved
+            .alternative
+            .map_or(f64::INFINITY, |alt| alt.pose.rotation_angle_to(&truth));
+        let correct = solved.best.pose.rotation_angle_to(&truth) <= alt_angle;
+        chi2_sum += a.best_chi2;
+        wrong += u32::from(!correct);
+        if a.is_clear() {
+            clear += 1;
+            clear_wrong += u32::from(!correct);
+        }
+    }
+    let mean_chi2 = chi2_sum / f64::from(trials);
+    assert!((mean_chi2 - 2.0).abs() < 0.3, "mean best χ² {mean_chi2}");
+    assert!(
+        wrong > 10,
+        "only {wrong} wrong choices: the case is not ambiguous enough"
+    );
+    assert!(
+        clear > trials / 5 && clear < trials,
+        "{clear} of {trials} clear"
+    );
+    assert!(
+        clear_wrong * 100 <= clear,
+        "{clear_wrong} wrong of {clear} clear"
+    );
+}
+
+#[test]
+fn corner_noise_models_are_consistent() {
+    let (camera, truth) = sixty_px_marker(1000.0, 50.0);
+    let corners = corners_of(&camera, &truth, 1.0);
+    let EdgeLines(model) = detector_noise() else {
+        panic!("the detector model is an edge-line model")
+    };
+    let cov = EdgeLines(model).covariance(&corners).unwrap();
+    assert!((cov.clone() - cov.transpose()).norm() < 1e-15);
+    assert!(cov.clone().symmetric_eigen().eigenvalues.min() > 0.0);
+    // The corners of a foreshortened (short) edge are the noisier ones.
+    let var = |i: usize| cov[(2 * i, 2 * i)] + cov[(2 * i + 1, 2 * i + 1)];
+    let sides: Vec<f64> = (0..4)
+        .map(|i| (corners[(i + 1) % 4] - corners[i]).norm())
+        .collect();
+    let mean_var = (0..4).map(var).sum::<f64>() / 4.0;
+    assert!(
+        mean_var.sqrt() > 0.02 && mean_var.sqrt() < 0.06,
+        "{mean_var}"
+    );
+    let shortest = (0..4)
+        .min_by(|&a, &b| sides[a].total_cmp(&sides[b]))
+        .unwrap();
+    let longest = (0..4)
+        .max_by(|&a, &b| sides[a].total_cmp(&sides[b]))
+        .unwrap();
+    assert!(var(shortest) > var(longest), "{sides:?}");
+
+    // Isotropic: σ² I, and the gap scales as 1/σ².
+    let iso = |s: f64| CornerNoise::Isotropic { sigma_px: s };
+    let c = iso(0.1).covariance(&corners).unwrap();
+    assert!((c - nalgebra::DMatrix::identity(8, 8) * 0.01).norm() < 1e-15);
+    let noisy: [Point2<f64>; 4] = std::array::from_fn(|i| {
+        corners[i] + Vector2::new([0.03, -0.02, 0.01, 0.0][i], [0.0, 0.02, -0.03, 0.01][i])
+    });
+    let solved = solve_square_marker(&camera, 1.0, &noisy).unwrap();
+    let g = |noise: CornerNoise| {
+        assess_square_marker(&camera, 1.0, &noisy, &solved, &noise)
+            .unwrap()
+            .chi2_gap
+    };
+    let (g1, g2) = (g(iso(0.05)), g(iso(0.1)));
+    assert!((g1 / g2 - 4.0).abs() < 1e-9, "{g1} {g2}");
+    // With isotropic noise the gap is `PlanarPose::chi2_gap` (both fits are unweighted LS).
+    assert!((g1 / solved.chi2_gap(0.05) - 1.0).abs() < 1e-6);
+    // The edge offsets do not affect the decision (they keep opposite edges parallel).
+    let offsets = |k: f64| {
+        EdgeLines(EdgeLineNoise {
+            sigma_offset: model.sigma_offset * k,
+            ..model
+        })
+    };
+    let (a, b) = (g(offsets(1.0)), g(offsets(3.0)));
+    assert!((a / b - 1.0).abs() < 0.02, "{a} {b}");
+    // `scaled` multiplies every σ: the gap scales as 1/k².
+    let half = g(detector_noise().scaled(0.5).unwrap());
+    assert!((half / a / 4.0 - 1.0).abs() < 1e-9, "{half} {a}");
+    assert!(detector_noise().scaled(0.0).is_err());
+    // … while the slopes do, as 1/σ².
+    let slopes = EdgeLines(EdgeLineNoise {
+        sigma_slope: model.sigma_slope * 2.0,
+        ..model
+    });
+    assert!((a / g(slopes) / 4.0 - 1.0).abs() < 0.05);
+}
+
+#[test]
+fn ambiguity_errors_are_typed() {
+    let (camera, truth) = sixty_px_marker(1000.0, 30.0);
+    let corners = corners_of(&camera, &truth, 1.0);
+    let solved = solve_square_marker(&camera, 1.0, &corners).unwrap();
+    let object = square_marker_points(1.0);
+    let noise = detector_noise();
+    let invalid = |r: Result<microfid_pose::Ambiguity, PoseError>| {
+        matches!(r, Err(PoseError::InvalidParameter { .. }))
+    };
+    assert!(invalid(assess_square_marker(
+        &camera, 0.0, &corners, &solved, &noise
+    )));
+    assert!(invalid(assess_square_marker(
+        &camera,
+        1.0,
+        &corners,
+        &solved,
+        &CornerNoise::Isotropic { sigma_px: -1.0 }
+    )));
+    let bad_model = EdgeLines(EdgeLineNoise {
+        margin_fraction: 0.5,
+        sigma_offset: 0.1,
+        sigma_slope: 0.1,
+    });
+    assert!(invalid(assess_square_marker(
+        &camera, 1.0, &corners, &solved, &bad_model
+    )));
+    // Edge-line noise needs whole quads.
+    let five: Vec<Point2<f64>> = corners.iter().copied().chain([corners[0]]).collect();
+    assert!(matches!(
+        noise.covariance(&five),
+        Err(PoseError::InvalidParameter { .. })
+    ));
+    assert!(matches!(
+        assess_ambiguity(&camera, &object[..3], &corners[..3], &solved, &noise),
+        Err(PoseError::TooFewPoints { .. })
+    ));
+    assert!(matches!(
+        assess_ambiguity(&camera, &object, &corners[..3], &solved, &noise),
+        Err(PoseError::LengthMismatch { .. })
+    ));
+    let mut nan = corners;
+    nan[2].x = f64::NAN;
+    assert!(matches!(
+        assess_square_marker(&camera, 1.0, &nan, &solved, &noise),
+        Err(PoseError::NonFinite { .. })
+    ));
+    let mut flat = corners;
+    flat[1] = flat[0];
+    assert!(matches!(
+        noise.covariance(&flat),
+        Err(PoseError::Degenerate { .. })
+    ));
 }

@@ -40,10 +40,7 @@ fn main() {
                     let cell = side / 6.0;
                     let size = (side * 1.8 + 24.0).round() as u32;
                     let params = QuadRefineParams::for_cell_size(cell);
-                    let params_prof = QuadRefineParams {
-                        edge_model: false,
-                        ..params
-                    };
+                    let params_prof = QuadRefineParams::profiles_only(cell);
                     let win = ((0.8 * cell).round() as u32).clamp(2, 10);
                     let csp =
                         CornerSubPix::new((win, win), None, TermCriteria::new(30, 0.001)).unwrap();

@@ -18,8 +18,8 @@ mod corner;
 mod error;
 mod interp;
 mod line;
-mod model;
 mod quad;
+mod quadmodel;
 
 /// Re-exported so callers need no direct `nalgebra` dependency for points.
 pub use nalgebra::Point2;

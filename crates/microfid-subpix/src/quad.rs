@@ -4,13 +4,15 @@
 //! edge. On each profile the edge is located to a fraction of a pixel as the centroid of the
 //! derivative lobe of the expected polarity; the located points of an edge are fitted with a
 //! gradient-weighted total-least-squares line (with robust outlier rejection), and
-//! neighbouring lines are intersected to give the corners. The whole procedure is repeated
+//! neighbouring lines are intersected to give the corners. The procedure can be repeated
 //! with profiles centred on the refined edges, which removes the bias of profiles that were
-//! off-centre in the first pass.
+//! off-centre in the first pass. Only the straight middle part of every edge is profiled (a
+//! margin at each corner is skipped), so the rounding of the corner tips by blur does not
+//! pull the corners inwards, which is what limits corner-based methods on L-shaped corners.
 //!
-//! Only the straight middle part of every edge is used (a margin at each corner is skipped),
-//! so the rounding of the corner tips by blur does not pull the corners inwards, which is
-//! what limits corner-based methods on L-shaped corners.
+//! By default the profile lines are then only the start of a joint fit of a blurred-quad
+//! model to the raw pixels along the whole boundary (see `quadmodel.rs`), whose lines give
+//! the corners.
 
 use image::GrayImage;
 use nalgebra::{Point2, Vector2};
@@ -18,7 +20,7 @@ use nalgebra::{Point2, Vector2};
 use crate::error::SubpixError;
 use crate::interp::bilinear;
 use crate::line::{Line, fit_line_tls};
-use crate::model::{Band, fit_edge_model};
+use crate::quadmodel::{Ring, fit_quad_model};
 
 /// Smallest sine of the angle between neighbouring edge lines that still gives a corner.
 const MIN_CORNER_SIN: f64 = 1e-3;
@@ -26,6 +28,32 @@ const MIN_CORNER_SIN: f64 = 1e-3;
 const OUTLIER_FLOOR_PX: f64 = 0.05;
 /// Smallest edge length (pixels) of a quad that can be refined.
 const MIN_EDGE_PX: f64 = 3.0;
+/// The edge model's ring reaches at most this many (estimated) blur sigmas …
+const RING_REACH_SIGMAS: f64 = 3.0;
+/// … plus this many pixels to either side of the boundary (and never beyond
+/// `model_inner_range` / `half_range`).
+const RING_REACH_PX: f64 = 1.5;
+/// Radius, in blur sigmas, of the disc left out of the edge model around a corner whose angle
+/// is far from 90° …
+const CORNER_EXCLUSION_SIGMAS: f64 = 2.0;
+/// … reached at this |cos| of the corner angle (about 78° or 102°); the radius shrinks in
+/// proportion below it, to zero at a right angle, where the model is exact.
+const CORNER_EXCLUSION_FULL_COS: f64 = 0.2;
+
+/// Radius (px) of the disc around corner `i` that the edge model leaves out. The product of
+/// blurred half-planes is the exact blurred image of a right-angled corner only; on the
+/// acute and obtuse corners of strongly tilted markers it is biased within a couple of blur
+/// sigmas of the tip (at 60° tilt and f = 1000 px the corner RMS was 0.064 px with the tips,
+/// 0.035 px without; `pose_rendered` example).
+fn corner_exclusion_px(corners: &[Point2<f64>; 4], i: usize, sigma: f64) -> f64 {
+    let a = corners[(i + 3) % 4] - corners[i];
+    let b = corners[(i + 1) % 4] - corners[i];
+    let cos = (a.dot(&b) / (a.norm() * b.norm())).abs();
+    if !cos.is_finite() {
+        return 0.0;
+    }
+    CORNER_EXCLUSION_SIGMAS * sigma * (cos / CORNER_EXCLUSION_FULL_COS).min(1.0)
+}
 
 /// Which side of the quad's edges is bright.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,31 +98,39 @@ pub struct QuadRefineParams {
     pub max_corner_shift: f64,
     /// The polarity to look for, or `None` to decide from the image.
     pub polarity: Option<Polarity>,
-    /// After the profile passes, fit a blurred-step model (line, blur, two grey levels) to
-    /// the raw pixels of a band of half width `half_range` along each edge, by
-    /// Levenberg–Marquardt, and intersect those lines instead. This is the maximum-likelihood
-    /// edge under Gaussian noise and roughly halves the corner error on noisy images; it
-    /// also reports the blur ([`EdgeFit::blur_sigma`]).
+    /// After the profile passes, fit a blurred-quad model (four lines, one blur, two grey
+    /// levels: the product of the four blurred half-planes) jointly to the raw pixels of a
+    /// ring along the whole boundary, by Levenberg–Marquardt, and intersect those lines
+    /// instead. This is the maximum-likelihood quad under Gaussian noise; it uses every edge
+    /// over its full length (corners included, unlike the profiles) and roughly halves the
+    /// corner error on noisy images. It also reports the blur ([`EdgeFit::blur_sigma`]).
     pub edge_model: bool,
-    /// With [`QuadRefineParams::edge_model`]: how far inside the quad (pixels) the model band
-    /// reaches; the band reaches `half_range` outwards. Keep it well inside the border
+    /// With [`QuadRefineParams::edge_model`]: how far inside the quad (pixels) the model ring
+    /// reaches; the ring reaches `half_range` outwards. Keep it well inside the border
     /// (about half a cell) so the blur of interior cells' edges stays out of the fit.
     pub model_inner_range: f64,
 }
 
 impl QuadRefineParams {
     /// Parameters for a marker whose cells (and so whose border width) measure `cell_px`
-    /// pixels on the image: profile half range `0.75 · cell_px` (at least 1.5 px), step
-    /// 0.25 px, one profile per pixel, corner margin equal to the half range (at least 2 px),
-    /// two passes.
+    /// pixels on the image, with the edge model (the default and most accurate refiner):
+    /// profile half range `0.75 · cell_px` (at least 1.5 px), step `half_range / 8` within
+    /// 0.25–0.5 px, one profile every `0.2 · cell_px` within 1–2 px, corner margin equal to
+    /// the half range (at least 2 px); one profile pass to start the model, two for cells
+    /// under 5 px.
+    ///
+    /// The profiles only start the model: on 60 px markers finer or repeated profiles change
+    /// its corners by < 0.001 px RMS and cost a third of the time; on small markers (14–20 px)
+    /// the model's ring is narrow and a good start matters (coarse single-pass profiles lost
+    /// 5–16 % of the detections there).
     pub fn for_cell_size(cell_px: f64) -> Self {
         let half_range = (0.75 * cell_px).max(1.5);
         Self {
             half_range,
-            step: 0.25,
-            spacing: 1.0,
+            step: (half_range / 8.0).clamp(0.25, 0.5),
+            spacing: (0.2 * cell_px).clamp(1.0, 2.0),
             corner_margin: half_range.max(2.0),
-            iterations: 2,
+            iterations: if cell_px < 5.0 { 2 } else { 1 },
             lobe_fraction: 0.2,
             outlier_k: 3.0,
             min_samples: 5,
@@ -103,6 +139,20 @@ impl QuadRefineParams {
             polarity: None,
             edge_model: true,
             model_inner_range: (0.5 * cell_px).max(1.0),
+        }
+    }
+
+    /// Parameters for refining by the intensity profiles alone (no edge model; about twice
+    /// the corner error under noise, but no iterative fit): as
+    /// [`QuadRefineParams::for_cell_size`] with step 0.25 px, one profile per pixel and two
+    /// passes (the second centres the profiles on the first pass's edges).
+    pub fn profiles_only(cell_px: f64) -> Self {
+        Self {
+            step: 0.25,
+            spacing: 1.0,
+            iterations: 2,
+            edge_model: false,
+            ..Self::for_cell_size(cell_px)
         }
     }
 
@@ -260,34 +310,44 @@ pub fn refine_quad(
         reason: "must be at least 1".into(),
     })?;
     if params.edge_model {
+        let lines = edges.map(|e| e.line);
+        let (inner, outer) = (0..4).fold((0.0, 0.0), |(a, b), edge| {
+            let (i, o) = profiles.levels(edge);
+            (a + 0.25 * i, b + 0.25 * o)
+        });
+        let (contrast, gradient) = edges.iter().fold((0.0, 0.0), |(c, g), e| {
+            (c + 0.25 * e.contrast, g + 0.25 * e.gradient)
+        });
+        let sigma0 = (contrast / (gradient * (2.0 * std::f64::consts::PI).sqrt()))
+            .clamp(0.3, 0.5 * params.half_range);
+        // Pixels farther than a few blur sigmas from the edge only inform the two levels:
+        // limit the ring to them (no measurable loss of accuracy, half the pixels).
+        let reach = RING_REACH_SIGMAS * sigma0 + RING_REACH_PX;
+        let ring = Ring {
+            inner: params.model_inner_range.min(reach),
+            outer: params.half_range.min(reach),
+            corner_exclusion_sq: std::array::from_fn(|i| {
+                let r = corner_exclusion_px(&corners, i, sigma0);
+                r * r
+            }),
+        };
+        let m = fit_quad_model(image, &lines, &corners, ring, sigma0, inner, outer).ok_or(
+            SubpixError::TooFewEdgeSamples {
+                edge: 0,
+                found: 0,
+                needed: 48,
+            },
+        )?;
         let geometry = edge_geometry(&corners, orientation)?;
-        for (edge, (fit, g)) in edges.iter_mut().zip(&geometry).enumerate() {
-            let band = Band {
-                start: g.start,
-                dir: g.dir,
-                s_min: params.corner_margin,
-                s_max: g.length - params.corner_margin,
-                inner: params.model_inner_range,
-                outer: params.half_range,
-            };
-            let (inner, outer) = profiles.levels(edge);
-            let sigma0 = (fit.contrast / (fit.gradient * (2.0 * std::f64::consts::PI).sqrt()))
-                .clamp(0.3, 0.5 * params.half_range);
-            let m = fit_edge_model(image, &band, &fit.line, sigma0, inner, outer).ok_or(
-                SubpixError::TooFewEdgeSamples {
-                    edge,
-                    found: 0,
-                    needed: 12,
-                },
-            )?;
-            let line = if m.line.normal.dot(&g.normal) < 0.0 {
-                m.line.flipped()
+        for (edge, fit) in edges.iter_mut().enumerate() {
+            let line = m.lines[edge];
+            fit.line = if line.normal.dot(&geometry[edge].normal) < 0.0 {
+                line.flipped()
             } else {
-                m.line
+                line
             };
-            fit.line = line;
             fit.blur_sigma = Some(m.sigma);
-            fit.model_rms = Some(m.rms);
+            fit.model_rms = Some(m.edge_rms[edge]);
             fit.contrast = match polarity {
                 Polarity::BrightInside => -m.step,
                 Polarity::DarkInside => m.step,

@@ -90,7 +90,8 @@ fn edge_model_is_accurate_without_noise() {
         assert!((c - 150.0).abs() < 15.0, "contrast {c}");
     }
     assert!(r.residual.iter().all(|&v| v < 0.1), "{:?}", r.residual);
-    assert!(r.samples.iter().all(|&s| s >= 30), "{:?}", r.samples);
+    // ~23 profiles per edge (45 px between the corner margins, one every 2 px): most kept.
+    assert!(r.samples.iter().all(|&s| s >= 15), "{:?}", r.samples);
 }
 
 #[test]
@@ -112,10 +113,7 @@ fn edge_model_is_accurate_with_noise_both_polarities() {
 
 #[test]
 fn profile_only_refinement_is_accurate_too() {
-    let params = QuadRefineParams {
-        edge_model: false,
-        ..QuadRefineParams::for_cell_size(10.0)
-    };
+    let params = QuadRefineParams::profiles_only(10.0);
     let r = run(6, 60.0, false, &RING_CELLS, 1.0, 0.0, params);
     let e = rms(&r.edge);
     println!("profile-only, 60 px, blur 1, noise 0: RMS {e:.4} px");

@@ -1,10 +1,12 @@
 //! Parity with OpenCV 4.12's `cv2.cornerSubPix` on the committed reference data
-//! (`testdata/opencv/subpix/*.json`, written by `tools/opencv_ref/subpix.py`).
+//! (`testdata/opencv/subpix/*.json`, written by `tools/opencv_ref/subpix.py`, run through
+//! `tools/opencv_reference.py subpix`).
 #![allow(clippy::unwrap_used)] // Test/measurement code: a failure should panic loudly.
 
 use std::path::PathBuf;
 
 use microfid_subpix::{CornerSubPix, TermCriteria};
+use microfid_testkit::assert_pinned_opencv;
 use nalgebra::Point2;
 use serde::Deserialize;
 
@@ -40,10 +42,10 @@ fn check_file(stem: &str) -> (usize, f64) {
         .join(format!("{stem}.json"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
     let file: RefFile = serde_json::from_str(&text).unwrap();
-    assert!(
-        file.opencv_version.starts_with('4'),
-        "unexpected OpenCV {}",
-        file.opencv_version
+    assert_pinned_opencv(
+        Some(&file.opencv_version),
+        &path.display().to_string(),
+        "subpix",
     );
     let img = image::open(testdata().join("subpix").join(&file.image))
         .unwrap()

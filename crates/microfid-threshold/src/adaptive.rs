@@ -149,6 +149,34 @@ impl AdaptiveParams {
         }
         tab
     }
+
+    /// The comparison that [`AdaptiveParams::lookup_table`] tabulates, as branch-free
+    /// arithmetic the compiler can vectorise.
+    pub(crate) fn rule(&self) -> Rule {
+        Rule {
+            // Binary passes when diff > -idelta; inverted binary is its complement.
+            t: -(self.idelta().clamp(-511, 511) as i16),
+            invert: self.threshold_type == ThresholdType::BinaryInv,
+            max: self.max_value,
+        }
+    }
+}
+
+/// `max` where `(src − mean > t) != invert`, else 0 (equal to OpenCV's lookup table).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Rule {
+    t: i16,
+    invert: bool,
+    max: u8,
+}
+
+impl Rule {
+    /// The output for source value `v` and local mean `m`.
+    #[inline(always)]
+    pub(crate) fn apply(self, v: u8, m: u8) -> u8 {
+        let pass = (i16::from(v) - i16::from(m) > self.t) != self.invert;
+        if pass { self.max } else { 0 }
+    }
 }
 
 /// The mean engine of a method.
@@ -177,7 +205,6 @@ enum Engine {
 #[derive(Debug, Clone)]
 pub struct AdaptiveThreshold {
     params: AdaptiveParams,
-    tab: [u8; 511],
     parallel: bool,
     engine: Engine,
 }
@@ -195,7 +222,6 @@ impl AdaptiveThreshold {
         };
         Ok(Self {
             params,
-            tab: params.lookup_table(),
             parallel: true,
             engine,
         })
@@ -264,7 +290,7 @@ impl AdaptiveThreshold {
         check_same_size(src.dimensions(), dst.dimensions())?;
         let w = src.width() as usize;
         let src_raw: &[u8] = src.as_raw();
-        let tab = &self.tab;
+        let rule = self.params.rule();
         let out: &mut [u8] = dst;
         let parallel = self.parallel;
         match &mut self.engine {
@@ -275,14 +301,9 @@ impl AdaptiveThreshold {
                 sums.run(src, kx, ky, out, parallel, |y, s, out_row| {
                     let src_row = &src_raw[y * w..(y + 1) * w];
                     if threshold {
-                        for ((o, &v), &sum) in out_row.iter_mut().zip(src_row).zip(s) {
-                            let m = div.apply(sum);
-                            *o = tab[usize::from(v) + 255 - usize::from(m)];
-                        }
+                        div.apply_row(s, out_row, |x, m| rule.apply(src_row[x], m));
                     } else {
-                        for (o, &sum) in out_row.iter_mut().zip(s) {
-                            *o = div.apply(sum);
-                        }
+                        div.apply_row(s, out_row, |_, m| m);
                     }
                 });
             }
@@ -291,7 +312,7 @@ impl AdaptiveThreshold {
                     if threshold {
                         let src_row = &src_raw[y * w..(y + 1) * w];
                         for (o, &v) in row.iter_mut().zip(src_row) {
-                            *o = tab[usize::from(v) + 255 - usize::from(*o)];
+                            *o = rule.apply(v, *o);
                         }
                     }
                 });
@@ -352,6 +373,22 @@ mod tests {
             for k in 4..8 {
                 thr.apply_into(&frame(k), &mut dst).unwrap();
                 assert_eq!(fingerprint(&thr), before, "scratch re-allocated for {p:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn rule_equals_lookup_table() {
+        for c in [-600.0, -7.0, -2.5, 0.0, 0.4, 3.0, 7.0, 254.5, 600.0] {
+            for ty in [ThresholdType::Binary, ThresholdType::BinaryInv] {
+                let p = AdaptiveParams::mean(3, c).with_type(ty);
+                let (tab, rule) = (p.lookup_table(), p.rule());
+                for v in 0..=255_u8 {
+                    for m in 0..=255_u8 {
+                        let i = usize::from(v) + 255 - usize::from(m);
+                        assert_eq!(rule.apply(v, m), tab[i], "C={c} {ty:?} v={v} m={m}");
+                    }
+                }
             }
         }
     }

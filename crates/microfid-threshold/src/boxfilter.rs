@@ -56,17 +56,46 @@ impl Divider {
         }
     }
 
-    /// The 8-bit mean of a window sum.
-    #[inline(always)]
+    /// The 8-bit mean of a window sum (one value; the filters use [`Divider::apply_row`]).
+    #[cfg(test)]
     pub(crate) fn apply(self, s: u32) -> u8 {
         match self {
             Divider::One => s.min(255) as u8,
             Divider::Fixed { ds, dd } => (((s + dd) * ds) >> 23).min(255) as u8,
+            Divider::Float { scale } => round_half_even_u8(s as i32 as f32 * scale),
+        }
+    }
+
+    /// [`Divider::apply`] over a row: `out[x] = op(x, mean(sums[x]))`. The divider is matched
+    /// once per row so every arm is a straight loop the compiler can vectorise.
+    #[inline(always)]
+    pub(crate) fn apply_row<F: Fn(usize, u8) -> u8>(self, sums: &[u32], out: &mut [u8], op: F) {
+        let it = out.iter_mut().zip(sums).enumerate();
+        match self {
+            Divider::One => it.for_each(|(x, (o, &s))| *o = op(x, s.min(255) as u8)),
+            Divider::Fixed { ds, dd } => {
+                it.for_each(|(x, (o, &s))| *o = op(x, (((s + dd) * ds) >> 23).min(255) as u8));
+            }
             Divider::Float { scale } => {
-                (s as f32 * scale).round_ties_even().clamp(0.0, 255.0) as u8
+                it.for_each(|(x, (o, &s))| *o = op(x, round_half_even_u8(s as i32 as f32 * scale)));
             }
         }
     }
+}
+
+/// Rounds a non-negative `f32` half to even and saturates to 8 bits.
+///
+/// `f32::round_ties_even` is a library call on baseline x86-64 (no SSE4.1), which made it the
+/// most expensive step of the box filter; adding and subtracting 2²³ rounds to an integer with
+/// ties to even in the default rounding mode (exact for `0 <= v < 2²²`), in two instructions
+/// that vectorise.
+#[inline(always)]
+fn round_half_even_u8(v: f32) -> u8 {
+    const MAGIC: f32 = 8_388_608.0; // 2^23
+    // In [2^23, 2^23 + 255] every f32 is an integer and its low mantissa byte is that integer
+    // minus 2^23, so the bits give the rounded value directly (saturating `as` casts from
+    // `f32` do not vectorise).
+    (v.clamp(0.0, 255.0) + MAGIC).to_bits() as u8
 }
 
 /// Effective window after OpenCV's 1-row / 1-column rule.
@@ -80,28 +109,29 @@ pub(crate) fn effective_window(width: u32, height: u32, kx: u32, ky: u32) -> (u3
 /// Scratch memory of the running-sum engine, reused across calls.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct BoxSums {
-    /// Horizontal window sums, one `u32` per pixel.
-    rows: Vec<u32>,
-    /// Per-band column accumulators (`width` per band).
-    acc: Vec<u32>,
-    /// Zero-sized per-band tokens for the horizontal pass (never allocates).
-    unit: Vec<()>,
+    /// Per band: column sums (`width`), the replicated-border padded copy of them
+    /// (`width + kx - 1`) and the finished window sums of one row (`width`).
+    scratch: Vec<u32>,
 }
 
 impl BoxSums {
     /// Addresses and capacities of the scratch buffers (to test that they are reused).
     #[cfg(test)]
     pub(crate) fn scratch_fingerprint(&self) -> Vec<(usize, usize)> {
-        vec![
-            (self.rows.as_ptr() as usize, self.rows.capacity()),
-            (self.acc.as_ptr() as usize, self.acc.capacity()),
-        ]
+        vec![(self.scratch.as_ptr() as usize, self.scratch.capacity())]
     }
 
     /// Computes the `kx × ky` window sums of `src` and hands every output row to
     /// `finish(y, sums, out_row)`, where `out` holds `width` elements per row.
     ///
     /// `kx`, `ky` must be odd (validated by callers).
+    ///
+    /// Vertical first: every band keeps one running sum per column (`u32`, updated by adding
+    /// the row entering the window and subtracting the row leaving it, a loop the compiler
+    /// vectorises), and each output row is the horizontal running sum of those column sums
+    /// over a replicated-border padded copy. The source is read twice per pixel and no
+    /// full-frame intermediate is written, so the cost per pixel is independent of the window
+    /// and the working set of a band stays in cache.
     pub(crate) fn run<F>(
         &mut self,
         src: &GrayImage,
@@ -115,59 +145,38 @@ impl BoxSums {
     {
         let w = src.width() as usize;
         let h = src.height() as usize;
-        let rx = (kx / 2) as isize;
+        let rx = (kx / 2) as usize;
         let ry = (ky / 2) as isize;
         let src_raw: &[u8] = src.as_raw();
+        let row = |y: usize| &src_raw[y * w..(y + 1) * w];
 
-        // Horizontal running sums.
-        resize_scratch(&mut self.rows, w * h);
-        resize_scratch(&mut self.unit, band_count_with(h, BAND_ROWS));
-        for_each_band(
-            &mut self.rows,
-            w,
-            BAND_ROWS,
-            &mut self.unit,
-            0,
-            parallel,
-            |y0, band, _| {
-                for (dy, out_row) in band.chunks_mut(w).enumerate() {
-                    let y = y0 + dy;
-                    row_sums(&src_raw[y * w..(y + 1) * w], rx, out_row);
-                }
-            },
-        );
-
-        // Vertical running sums over bands tall enough to amortise their initialisation.
+        // Bands tall enough to amortise the initialisation of their column sums.
         let band_rows = BAND_ROWS.max(2 * ky as usize);
         let bands = band_count_with(h, band_rows);
-        resize_scratch(&mut self.acc, bands * w);
-        let rows: &[u32] = &self.rows;
+        let per_band = 3 * w + 2 * rx;
+        resize_scratch(&mut self.scratch, bands * per_band);
         for_each_band(
             out,
             w,
             band_rows,
-            &mut self.acc,
-            w,
+            &mut self.scratch,
+            per_band,
             parallel,
-            |y0, band, acc| {
-                acc.fill(0);
+            |y0, band, scratch| {
+                let (cols, rest) = scratch.split_at_mut(w);
+                let (padded, sums) = rest.split_at_mut(w + 2 * rx);
+                cols.fill(0);
                 for j in -ry..=ry {
-                    let yy = clamp_index(y0 as isize + j, h);
-                    for (a, &v) in acc.iter_mut().zip(&rows[yy * w..(yy + 1) * w]) {
-                        *a += v;
-                    }
+                    add_row(cols, row(clamp_index(y0 as isize + j, h)));
                 }
                 for (dy, out_row) in band.chunks_mut(w).enumerate() {
                     let y = y0 + dy;
-                    finish(y, acc, out_row);
-                    if y + 1 < h {
+                    horizontal_sums(cols, rx, padded, sums);
+                    finish(y, sums, out_row);
+                    if dy + 1 < band_rows && y + 1 < h {
                         let add = clamp_index(y as isize + ry + 1, h);
                         let sub = clamp_index(y as isize - ry, h);
-                        let add_row = &rows[add * w..(add + 1) * w];
-                        let sub_row = &rows[sub * w..(sub + 1) * w];
-                        for ((a, &p), &m) in acc.iter_mut().zip(add_row).zip(sub_row) {
-                            *a = *a + p - m;
-                        }
+                        slide_row(cols, row(add), row(sub));
                     }
                 }
             },
@@ -175,18 +184,41 @@ impl BoxSums {
     }
 }
 
-/// Horizontal window sums of one row (`2 * r + 1` taps, replicated border).
-fn row_sums(src: &[u8], r: isize, out: &mut [u32]) {
-    let w = src.len();
-    let mut s: u32 = 0;
-    for i in -r..=r {
-        s += u32::from(src[clamp_index(i, w)]);
+/// `cols[x] += src[x]`.
+#[inline]
+fn add_row(cols: &mut [u32], src: &[u8]) {
+    for (c, &v) in cols.iter_mut().zip(src) {
+        *c += u32::from(v);
     }
-    for (x, o) in out.iter_mut().enumerate() {
+}
+
+/// `cols[x] += add[x] − sub[x]` (never negative: `sub` is inside the window).
+#[inline]
+fn slide_row(cols: &mut [u32], add: &[u8], sub: &[u8]) {
+    for ((c, &a), &s) in cols.iter_mut().zip(add).zip(sub) {
+        *c = *c + u32::from(a) - u32::from(s);
+    }
+}
+
+/// Horizontal `2 * r + 1`-tap window sums of the column sums `cols` into `out`, with the
+/// replicated border (`padded` has room for `cols.len() + 2 * r` values).
+#[inline]
+fn horizontal_sums(cols: &[u32], r: usize, padded: &mut [u32], out: &mut [u32]) {
+    let w = cols.len();
+    let (Some(&first), Some(&last)) = (cols.first(), cols.last()) else {
+        return;
+    };
+    padded[..r].fill(first);
+    padded[r..r + w].copy_from_slice(cols);
+    padded[r + w..].fill(last);
+    let k = 2 * r + 1;
+    let mut s: u32 = padded[..k].iter().sum();
+    // out[x] = sum(padded[x .. x + k]): padded[x + k] enters, padded[x] leaves.
+    for ((o, &enter), &leave) in out.iter_mut().zip(&padded[k..]).zip(padded.iter()) {
         *o = s;
-        let xi = x as isize;
-        s = s + u32::from(src[clamp_index(xi + r + 1, w)]) - u32::from(src[clamp_index(xi - r, w)]);
+        s = s + enter - leave;
     }
+    out[w - 1] = s;
 }
 
 /// A reusable normalised box filter (`cv::boxFilter` on 8-bit images, replicated border).
@@ -241,9 +273,7 @@ impl BoxFilter {
         let out: &mut [u8] = dst;
         self.sums
             .run(src, kx, ky, out, self.parallel, |_, sums, out_row| {
-                for (o, &s) in out_row.iter_mut().zip(sums) {
-                    *o = div.apply(s);
-                }
+                div.apply_row(sums, out_row, |_, m| m);
             });
         Ok(())
     }

@@ -1,13 +1,16 @@
 //! Parity with OpenCV 4.12 outputs committed in `testdata/opencv/threshold/` (written by
-//! `tools/opencv_ref/threshold.py`). The real photos are read from
-//! `../shared/datasets/opencv-left/` relative to the workspace root; the test fails (does not
-//! skip) when they are missing.
+//! `tools/opencv_ref/threshold.py`, run through `tools/opencv_reference.py threshold`). The
+//! adaptive-threshold inputs are a numpy-drawn pattern, a frame rendered by `microfid-synth`
+//! (`testdata/golden/many-markers.png`) and the real photos `left01.jpg` / `left12.jpg`
+//! (full frames and crops). The photos are read from `../shared/datasets/opencv-left/`
+//! relative to the workspace root; the test fails (does not skip) when they are missing.
 
 #![allow(clippy::unwrap_used)] // tests may unwrap (helpers outside #[test] fns included)
 
 use std::path::{Path, PathBuf};
 
 use image::GrayImage;
+use microfid_testkit::assert_pinned_opencv;
 use microfid_threshold::{
     AdaptiveMethod, AdaptiveParams, AdaptiveThreshold, Gray16Scaling, ThresholdType, box_filter,
     gaussian_blur, gaussian_kernel, gaussian_kernel_f32, to_gray,
@@ -23,6 +26,15 @@ fn manifest() -> Value {
     let text = std::fs::read_to_string(&path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn reference_records_pinned_opencv_version() {
+    assert_pinned_opencv(
+        manifest()["opencv_version"].as_str(),
+        "testdata/opencv/threshold/manifest.json",
+        "threshold",
+    );
 }
 
 fn load_gray(rel: &str) -> GrayImage {
@@ -51,11 +63,12 @@ fn fnv1a64(data: &[u8]) -> String {
 ///
 /// PNG inputs are used as they are. For the real photos, JPEG decoders differ in the last bits
 /// (OpenCV uses libjpeg-turbo, the `image` crate zune-jpeg), so the exact parity input is
-/// OpenCV's decoding of the crop, committed next to the outputs; the photo itself is read from
-/// `../shared` and our decoding must agree with the committed crop up to decoder noise.
+/// OpenCV's decoding of the full frame, committed as PNG (`decoded`), cropped to `crop` when
+/// the entry has one. The photo itself is read from `../shared` and our decoding must agree
+/// with the committed frame up to decoder noise.
 fn adaptive_input(input: &Value) -> GrayImage {
     let path = input["path"].as_str().unwrap();
-    let Some(crop_path) = input.get("decoded_crop") else {
+    let Some(decoded_path) = input.get("decoded") else {
         let img = load_gray(path);
         assert_eq!(
             fnv1a64(img.as_raw()),
@@ -64,11 +77,11 @@ fn adaptive_input(input: &Value) -> GrayImage {
         );
         return img;
     };
-    let committed = load_gray(crop_path.as_str().unwrap());
+    let committed = load_gray(decoded_path.as_str().unwrap());
     assert_eq!(
         fnv1a64(committed.as_raw()),
-        input["decoded_crop_fnv1a64"].as_str().unwrap(),
-        "committed crop {crop_path} was modified"
+        input["decoded_fnv1a64"].as_str().unwrap(),
+        "committed decoding {decoded_path} was modified"
     );
     let photo = load_gray(path);
     assert_eq!(
@@ -78,29 +91,42 @@ fn adaptive_input(input: &Value) -> GrayImage {
             input["height"].as_u64().unwrap() as u32
         )
     );
-    let c: Vec<u32> = input["crop"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_u64().unwrap() as u32)
-        .collect();
-    let ours = image::imageops::crop_imm(&photo, c[0], c[1], c[2], c[3]).to_image();
-    assert_eq!(ours.dimensions(), committed.dimensions());
-    let diffs: Vec<i32> = ours
+    assert_eq!(photo.dimensions(), committed.dimensions());
+    let diffs: Vec<i32> = photo
         .pixels()
         .zip(committed.pixels())
         .map(|(a, b)| (i32::from(a[0]) - i32::from(b[0])).abs())
         .collect();
     let max = diffs.iter().copied().max().unwrap_or(0);
     let mean = diffs.iter().map(|&d| f64::from(d)).sum::<f64>() / diffs.len() as f64;
-    println!(
-        "{path}: image-crate vs OpenCV JPEG decoding: max |diff| {max}, mean |diff| {mean:.4}"
-    );
     assert!(
         max <= 2 && mean < 0.05,
         "{path}: our JPEG decoding is far from OpenCV's (max {max}, mean {mean})"
     );
-    committed
+    match input.get("crop") {
+        None => committed,
+        Some(crop) => {
+            let c: Vec<u32> = crop
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap() as u32)
+                .collect();
+            image::imageops::crop_imm(&committed, c[0], c[1], c[2], c[3]).to_image()
+        }
+    }
+}
+
+/// The marker detector's masks from one local mean (`crates/microfid-detect/src/detector.rs`
+/// `masks_from_mean`, private there, restated here): bright where `src − mean > ⌊offset⌋`,
+/// dark where `mean − src > ⌊offset⌋`.
+fn detector_mask(src: &GrayImage, mean: &GrayImage, offset: f64, bright: bool) -> GrayImage {
+    let off = offset.floor() as i16;
+    GrayImage::from_fn(src.width(), src.height(), |x, y| {
+        let d = i16::from(src.get_pixel(x, y)[0]) - i16::from(mean.get_pixel(x, y)[0]);
+        let d = if bright { d } else { -d };
+        image::Luma([if d > off { 255 } else { 0 }])
+    })
 }
 
 fn first_difference(a: &GrayImage, b: &GrayImage) -> Option<(u32, u32, u8, u8)> {
@@ -117,8 +143,15 @@ fn adaptive_threshold_parity() {
     let mut gauss_diff = 0_usize;
     let mut gauss_total = 0_usize;
     let mut cases = 0;
+    let mut inputs = std::collections::BTreeSet::new();
+    let mut detector_masks = 0;
     for entry in m["adaptive"].as_array().unwrap() {
         let src = adaptive_input(&entry["input"]);
+        inputs.insert(format!(
+            "{} {:?}",
+            entry["input"]["path"].as_str().unwrap(),
+            entry["input"].get("crop")
+        ));
         let packed = load_gray(entry["output"].as_str().unwrap());
         assert_eq!(packed.dimensions(), src.dimensions());
         let max_value = entry["max_value"].as_u64().unwrap() as u8;
@@ -154,7 +187,32 @@ fn adaptive_threshold_parity() {
             let mut thr = AdaptiveThreshold::new(params).unwrap();
             let ours = thr.apply(&src).unwrap();
             cases += 1;
-            let label = format!("{} {:?}", entry["input"]["path"], params);
+            let label = format!(
+                "{} (crop {:?}) {:?}",
+                entry["input"]["path"],
+                entry["input"].get("crop"),
+                params
+            );
+            if let Some(which) = case.get("detector").and_then(Value::as_str) {
+                // The detector's own mask (MEAN, block 31, offset 7) from our local mean must
+                // be exactly this OpenCV case: bright = BINARY with C = −7, dark = BINARY_INV
+                // with C = 8.
+                let bright = which == "bright";
+                let offset = if bright { -params.c } else { params.c - 1.0 };
+                assert_eq!(params.block_size, 31, "{label}");
+                let mut mean = GrayImage::new(src.width(), src.height());
+                AdaptiveThreshold::new(AdaptiveParams::mean(params.block_size, 0.0))
+                    .unwrap()
+                    .local_mean_into(&src, &mut mean)
+                    .unwrap();
+                let mask = detector_mask(&src, &mean, offset, bright);
+                if let Some(d) = first_difference(&mask, &expected) {
+                    failures.push(format!(
+                        "detector {which} mask (offset {offset}) differs from OpenCV for {label} at {d:?}"
+                    ));
+                }
+                detector_masks += 1;
+            }
             match method {
                 AdaptiveMethod::Mean => {
                     if let Some((x, y, o, e)) = first_difference(&ours, &expected) {
@@ -191,7 +249,21 @@ fn adaptive_threshold_parity() {
         "adaptive parity: {cases} cases; GAUSSIAN_C differing pixels {gauss_diff} of {gauss_total} ({:.5} %)",
         100.0 * gauss_diff as f64 / gauss_total.max(1) as f64
     );
-    assert!(cases >= 240, "expected the full case matrix, got {cases}");
+    println!(
+        "{} inputs, {detector_masks} detector masks checked",
+        inputs.len()
+    );
+    assert!(
+        cases >= 300,
+        "expected the full case matrix plus the frame cases, got {cases}"
+    );
+    // Pattern, rendered frame, two photo crops and two full photos.
+    assert!(inputs.len() >= 6, "inputs: {inputs:?}");
+    // Bright and dark mask on the rendered frame and both full photos.
+    assert!(
+        detector_masks >= 6,
+        "only {detector_masks} detector masks checked"
+    );
     assert!(
         failures.is_empty(),
         "{} failures:\n{}",
