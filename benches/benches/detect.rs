@@ -11,81 +11,27 @@
 //! cores (`detect/full/rayon`).
 //!
 //! The single-threaded groups measure the **CPU time of the benchmark thread**
-//! ([`ThreadCpuTime`]), not wall time: the machines are shared, and time the thread spends
+//! (`microfid_benches::ThreadCpuTime`), not wall time: the machines are shared, and time the thread spends
 //! descheduled is then not counted (cache and SMT contention still are). The rayon group
 //! measures wall time, as CPU time of one thread says nothing about a parallel run.
 
 #![allow(missing_docs)] // criterion_group! generates undocumented functions.
 
-use std::time::Duration;
-
-use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::GrayImage;
+use microfid_benches::{DETECT_FRAMES, ThreadCpuTime, detect_frame};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};
 use microfid_detect::{Detector, DetectorConfig};
-use microfid_synth::presets::MultiMarker;
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold};
 
-fn frame(width: u32, height: u32, count: usize) -> GrayImage {
-    let spec = MultiMarker {
-        count,
-        width,
-        height,
-        seed: 5,
-        ..MultiMarker::default()
-    };
-    spec.scene()
-        .and_then(|s| s.render())
-        .map(|r| r.image.to_gray8())
-        .expect("the benchmark scene renders")
-}
-
 fn frames() -> Vec<(String, GrayImage)> {
-    vec![
-        ("640x480/1".into(), frame(640, 480, 1)),
-        ("1600x1200/1".into(), frame(1600, 1200, 1)),
-        ("1600x1200/5".into(), frame(1600, 1200, 5)),
-        ("1600x1200/12".into(), frame(1600, 1200, 12)),
-        ("2592x1944/5".into(), frame(2592, 1944, 5)),
-    ]
-}
-
-/// Criterion measurement: CPU time consumed by the calling thread
-/// (`CLOCK_THREAD_CPUTIME_ID` through the `cpu-time` crate).
-pub struct ThreadCpuTime {
-    /// Only lends its duration formatter.
-    wall: WallTime,
-}
-
-impl Default for ThreadCpuTime {
-    fn default() -> Self {
-        Self { wall: WallTime }
-    }
-}
-
-impl Measurement for ThreadCpuTime {
-    type Intermediate = cpu_time::ThreadTime;
-    type Value = Duration;
-
-    fn start(&self) -> Self::Intermediate {
-        cpu_time::ThreadTime::now()
-    }
-    fn end(&self, start: Self::Intermediate) -> Self::Value {
-        start.elapsed()
-    }
-    fn add(&self, v1: &Self::Value, v2: &Self::Value) -> Self::Value {
-        *v1 + *v2
-    }
-    fn zero(&self) -> Self::Value {
-        Duration::ZERO
-    }
-    fn to_f64(&self, value: &Self::Value) -> f64 {
-        value.as_nanos() as f64
-    }
-    fn formatter(&self) -> &dyn ValueFormatter {
-        self.wall.formatter()
-    }
+    DETECT_FRAMES
+        .iter()
+        .map(|&(name, w, h, n)| {
+            let (img, _) = detect_frame(w, h, n).expect("the benchmark scene renders");
+            (name.to_string(), img)
+        })
+        .collect()
 }
 
 fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {

@@ -17,39 +17,8 @@ use std::error::Error;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use image::GrayImage;
+use microfid_benches::{DETECT_FRAMES, DETECT_SEED, detect_frame, detect_preset};
 use microfid_detect::{Detector, DetectorConfig};
-use microfid_synth::GroundTruth;
-use microfid_synth::presets::MultiMarker;
-
-/// The bench's frames: name, width, height, marker count (keep in step with `detect.rs`).
-const FRAMES: [(&str, u32, u32, usize); 5] = [
-    ("640x480/1", 640, 480, 1),
-    ("1600x1200/1", 1600, 1200, 1),
-    ("1600x1200/5", 1600, 1200, 5),
-    ("1600x1200/12", 1600, 1200, 12),
-    ("2592x1944/5", 2592, 1944, 5),
-];
-
-/// The seed of every bench frame.
-const SEED: u64 = 5;
-
-/// Renders one frame exactly as `detect.rs` does.
-fn frame(
-    width: u32,
-    height: u32,
-    count: usize,
-) -> Result<(GrayImage, GroundTruth), Box<dyn Error>> {
-    let spec = MultiMarker {
-        count,
-        width,
-        height,
-        seed: SEED,
-        ..MultiMarker::default()
-    };
-    let rendered = spec.scene()?.render()?;
-    Ok((rendered.image.to_gray8(), rendered.truth))
-}
 
 /// A JSON string literal (the names here are plain ASCII, but escape anyway).
 fn json_str(s: &str) -> String {
@@ -80,15 +49,15 @@ fn main() -> Result<(), Box<dyn Error>> {
         .map(PathBuf::from)
         .ok_or("usage: bench_frames OUT_DIR")?;
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-    let preset = MultiMarker::default();
+    let preset = detect_preset(0, 0, 0);
     let mut detector = Detector::new(DetectorConfig {
         parallel: false,
         ..DetectorConfig::default()
     })?;
 
     let mut entries = Vec::new();
-    for (name, width, height, count) in FRAMES {
-        let (img, truth) = frame(width, height, count)?;
+    for (name, width, height, count) in DETECT_FRAMES {
+        let (img, truth) = detect_frame(width, height, count)?;
         let file = format!("{}.png", name.replace('/', "_"));
         let path = dir.join(&file);
         img.save(&path)
@@ -119,7 +88,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     }
     let manifest = format!(
         "{{\n  \"bench\": \"benches/benches/detect.rs\",\n  \
-         \"preset\": {{\"kind\": \"MultiMarker\", \"seed\": {SEED}, \"side_px\": [{}, {}], \
+         \"preset\": {{\"kind\": \"MultiMarker\", \"seed\": {DETECT_SEED}, \"side_px\": [{}, {}], \
          \"blur\": {}, \"noise\": {}, \"textured\": {}, \"tilt_deg\": {}}},\n  \
          \"frames\": [\n{}\n  ]\n}}\n",
         preset.side_px[0],

@@ -1,1 +1,89 @@
-//! Criterion benchmarks spanning the microfid crates; see `benches/`.
+//! Shared pieces of the microfid benchmarks: the rendered frames of the detection bench and a
+//! criterion measurement of thread CPU time.
+//!
+//! The detection bench (`benches/detect.rs`), the `bench_frames` example (which writes the same
+//! frames as PNG for the OpenCV timing script) and the `stage_times` example (per-stage wall
+//! time of the detector) all take their frames from [`detect_frame`], so they time exactly the
+//! same pixels.
+
+use std::time::Duration;
+
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use image::GrayImage;
+use microfid_synth::presets::MultiMarker;
+use microfid_synth::{GroundTruth, SynthError};
+
+/// The detection bench's frames: name, width, height, marker count.
+pub const DETECT_FRAMES: [(&str, u32, u32, usize); 5] = [
+    ("640x480/1", 640, 480, 1),
+    ("1600x1200/1", 1600, 1200, 1),
+    ("1600x1200/5", 1600, 1200, 5),
+    ("1600x1200/12", 1600, 1200, 12),
+    ("2592x1944/5", 2592, 1944, 5),
+];
+
+/// The seed of every detection bench frame.
+pub const DETECT_SEED: u64 = 5;
+
+/// The preset behind every detection bench frame, for `width × height` with `count` markers:
+/// `MultiMarker` with seed [`DETECT_SEED`] and the preset's defaults otherwise (markers of
+/// 40–90 px, textured silicon/gold, blur σ 0.8 px, noise σ 2 grey levels).
+pub fn detect_preset(width: u32, height: u32, count: usize) -> MultiMarker {
+    MultiMarker {
+        count,
+        width,
+        height,
+        seed: DETECT_SEED,
+        ..MultiMarker::default()
+    }
+}
+
+/// Renders one detection bench frame (8-bit) with its ground truth.
+pub fn detect_frame(
+    width: u32,
+    height: u32,
+    count: usize,
+) -> Result<(GrayImage, GroundTruth), SynthError> {
+    let rendered = detect_preset(width, height, count).scene()?.render()?;
+    Ok((rendered.image.to_gray8(), rendered.truth))
+}
+
+/// Criterion measurement: CPU time consumed by the calling thread
+/// (`CLOCK_THREAD_CPUTIME_ID` through the `cpu-time` crate).
+///
+/// These machines are shared: time the thread spends descheduled is not counted (cache and SMT
+/// contention still are). Meaningless for work on other threads (rayon): use wall time there.
+pub struct ThreadCpuTime {
+    /// Only lends its duration formatter.
+    wall: WallTime,
+}
+
+impl Default for ThreadCpuTime {
+    fn default() -> Self {
+        Self { wall: WallTime }
+    }
+}
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = cpu_time::ThreadTime;
+    type Value = Duration;
+
+    fn start(&self) -> Self::Intermediate {
+        cpu_time::ThreadTime::now()
+    }
+    fn end(&self, start: Self::Intermediate) -> Self::Value {
+        start.elapsed()
+    }
+    fn add(&self, v1: &Self::Value, v2: &Self::Value) -> Self::Value {
+        *v1 + *v2
+    }
+    fn zero(&self) -> Self::Value {
+        Duration::ZERO
+    }
+    fn to_f64(&self, value: &Self::Value) -> f64 {
+        value.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        self.wall.formatter()
+    }
+}

@@ -1,5 +1,7 @@
 //! The detector: owns every buffer and runs the whole pipeline frame after frame.
 
+use std::time::{Duration, Instant};
+
 use image::GrayImage;
 use microfid_codec::{DecodeOptions, Polarity as CodecPolarity, decode};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
@@ -41,15 +43,25 @@ impl Region {
     }
 }
 
-/// Counts of what each stage kept in the last frame, for tuning and diagnostics.
+/// Counts of what each stage kept in the last frame, and the wall time each stage took, for
+/// tuning and diagnostics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FrameStats {
     /// Outer contours traced (both polarities).
     pub contours: usize,
     /// Contours that passed the quad checks.
     pub quads: usize,
+    /// Quads that passed the cheap border check and had their corners refined.
+    pub refined: usize,
     /// Quads that decoded to a marker (before removing duplicates).
     pub decoded: usize,
+    /// Wall time of smoothing, the local mean and the masks.
+    pub threshold_time: Duration,
+    /// Wall time of contour tracing, polygon simplification and the quad checks.
+    pub contour_time: Duration,
+    /// Wall time of corner refinement and decoding (all candidates, on the rayon pool when
+    /// `parallel`).
+    pub decode_time: Duration,
 }
 
 enum Smoother {
@@ -59,7 +71,7 @@ enum Smoother {
 }
 
 /// The marker detector. Create it once with [`Detector::new`] and call [`Detector::detect`] on
-/// every frame: the buffers for the smoothed image, the local mean, the binary masks and the
+/// every frame: the buffers for the smoothed image, the binary masks and the
 /// contour tracer are kept and reused, so steady-state detection does not allocate per pixel.
 pub struct Detector {
     config: DetectorConfig,
@@ -67,7 +79,6 @@ pub struct Detector {
     threshold: AdaptiveThreshold,
     tracer: ContourTracer,
     smoothed: GrayImage,
-    mean: GrayImage,
     bright_mask: GrayImage,
     dark_mask: GrayImage,
     region: GrayImage,
@@ -116,7 +127,6 @@ impl Detector {
             threshold,
             tracer: ContourTracer::new(),
             smoothed: GrayImage::new(0, 0),
-            mean: GrayImage::new(0, 0),
             bright_mask: GrayImage::new(0, 0),
             dark_mask: GrayImage::new(0, 0),
             region: GrayImage::new(0, 0),
@@ -189,18 +199,15 @@ impl Detector {
     }
 
     fn run(&mut self, image: &GrayImage, out: &mut Vec<Detection>) {
+        let t0 = Instant::now();
         let (w, h) = image.dimensions();
         resize(&mut self.smoothed, w, h);
-        resize(&mut self.mean, w, h);
         let smoothed_ok = match &mut self.smoother {
             Smoother::None => false,
             Smoother::Box(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
             Smoother::Gaussian(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
         };
         let src = if smoothed_ok { &self.smoothed } else { image };
-        if self.threshold.local_mean_into(src, &mut self.mean).is_err() {
-            return;
-        }
         let want_bright = self.config.polarity != PolarityMode::Dark;
         let want_dark = self.config.polarity != PolarityMode::Bright;
         if want_bright {
@@ -209,13 +216,20 @@ impl Detector {
         if want_dark {
             resize(&mut self.dark_mask, w, h);
         }
-        masks_from_mean(
-            src,
-            &self.mean,
-            self.config.threshold_offset,
-            want_bright.then_some(&mut self.bright_mask),
-            want_dark.then_some(&mut self.dark_mask),
-        );
+        if self
+            .threshold
+            .polarity_masks_into(
+                src,
+                self.config.threshold_offset,
+                want_bright.then_some(&mut self.bright_mask),
+                want_dark.then_some(&mut self.dark_mask),
+            )
+            .is_err()
+        {
+            return;
+        }
+        let t1 = Instant::now();
+        self.stats.threshold_time = t1 - t0;
         let mut quads = Vec::new();
         for (wanted, polarity) in [(want_bright, Polarity::Bright), (want_dark, Polarity::Dark)] {
             if !wanted {
@@ -235,22 +249,32 @@ impl Detector {
             );
         }
         self.stats.quads = quads.len();
+        let t2 = Instant::now();
+        self.stats.contour_time = t2 - t1;
         let config = &self.config;
         let decode =
             |(quad, polarity): &(Quad, Polarity)| decode_quad(image, quad, *polarity, config);
         #[cfg(feature = "rayon")]
-        let decoded: Vec<Option<Detection>> = if config.parallel {
+        let decoded: Vec<Outcome> = if config.parallel {
             use rayon::prelude::*;
             quads.par_iter().map(decode).collect()
         } else {
             quads.iter().map(decode).collect()
         };
         #[cfg(not(feature = "rayon"))]
-        let decoded: Vec<Option<Detection>> = quads.iter().map(decode).collect();
-        for det in decoded.into_iter().flatten() {
-            self.stats.decoded += 1;
-            out.push(det);
+        let decoded: Vec<Outcome> = quads.iter().map(decode).collect();
+        for outcome in decoded {
+            match outcome {
+                Outcome::Rejected => {}
+                Outcome::Refined(None) => self.stats.refined += 1,
+                Outcome::Refined(Some(det)) => {
+                    self.stats.refined += 1;
+                    self.stats.decoded += 1;
+                    out.push(det);
+                }
+            }
         }
+        self.stats.decode_time = t2.elapsed();
     }
 }
 
@@ -270,49 +294,6 @@ fn copy_region(image: &GrayImage, r: Region, dst: &mut GrayImage) {
     for (row, out_row) in dst.chunks_exact_mut(rw).enumerate() {
         let start = (r.y as usize + row) * sw + r.x as usize;
         out_row.copy_from_slice(&src[start..start + rw]);
-    }
-}
-
-/// Writes the two binary masks from one local mean: bright where `src − mean > offset`, dark
-/// where `mean − src > offset` (255 = foreground).
-fn masks_from_mean(
-    src: &GrayImage,
-    mean: &GrayImage,
-    offset: f64,
-    bright: Option<&mut GrayImage>,
-    dark: Option<&mut GrayImage>,
-) {
-    // Integer comparison: `d > offset` for integer d is `d > floor(offset)`.
-    let off = offset.floor() as i16;
-    let s = src.as_raw();
-    let m = mean.as_raw();
-    match (bright, dark) {
-        (Some(b), Some(d)) => {
-            for (((bo, dk), &v), &mv) in b.iter_mut().zip(d.iter_mut()).zip(s).zip(m) {
-                let diff = i16::from(v) - i16::from(mv);
-                *bo = if diff > off { 255 } else { 0 };
-                *dk = if -diff > off { 255 } else { 0 };
-            }
-        }
-        (Some(b), None) => {
-            for ((bo, &v), &mv) in b.iter_mut().zip(s).zip(m) {
-                *bo = if i16::from(v) - i16::from(mv) > off {
-                    255
-                } else {
-                    0
-                };
-            }
-        }
-        (None, Some(d)) => {
-            for ((dk, &v), &mv) in d.iter_mut().zip(s).zip(m) {
-                *dk = if i16::from(mv) - i16::from(v) > off {
-                    255
-                } else {
-                    0
-                };
-            }
-        }
-        (None, None) => {}
     }
 }
 
@@ -356,8 +337,30 @@ const CELL_SQUARE: [Point2<f64>; 4] = [
     Point2::new(0.0, 6.0),
 ];
 
-/// Refines, unwarps and decodes one candidate.
+/// What became of one quad candidate.
+enum Outcome {
+    /// Dropped by the cheap border check before refinement.
+    Rejected,
+    /// Refined (or taken as is when refinement is off), then decoded or not.
+    Refined(Option<Detection>),
+}
+
+/// Checks, refines, unwarps and decodes one candidate.
 fn decode_quad(
+    image: &GrayImage,
+    quad: &Quad,
+    polarity: Polarity,
+    config: &DetectorConfig,
+) -> Outcome {
+    let border_bright = polarity == Polarity::Bright;
+    if config.refine_corners && !plausible_border(image, quad, border_bright, config) {
+        return Outcome::Rejected;
+    }
+    Outcome::Refined(refine_and_decode(image, quad, polarity, config))
+}
+
+/// Refines the corners of a candidate that passed the border check, unwarps and decodes it.
+fn refine_and_decode(
     image: &GrayImage,
     quad: &Quad,
     polarity: Polarity,
@@ -365,9 +368,6 @@ fn decode_quad(
 ) -> Option<Detection> {
     let cell_px = quad.mean_side() / 6.0;
     let border_bright = polarity == Polarity::Bright;
-    if config.refine_corners && !plausible_border(image, quad, border_bright, config) {
-        return None;
-    }
     let corners = if config.refine_corners {
         let mut params = QuadRefineParams::for_cell_size(cell_px);
         params.polarity = Some(match polarity {
@@ -431,11 +431,21 @@ fn decode_quad(
 /// dropped without refinement.
 const PREFILTER_MAX_BORDER_ERRORS: usize = 6;
 
+/// Cells (on the quad's shortest side) from which the unrefined corners read every cell
+/// reliably, so that a candidate must already decode before it is refined.
+const PREDECODE_MIN_CELL_PX: f64 = 8.0;
+
 /// A cheap look at a candidate before the costly edge refinement: reads the cells through the
 /// unrefined quad (2 × 2 samples per cell) and keeps the candidate only if the cells separate
 /// into two classes of at least `min_cell_contrast` and at most
 /// [`PREFILTER_MAX_BORDER_ERRORS`] border cells have the wrong colour. Texture rectangles and
 /// other non-markers fail this; real markers pass with corners a pixel or more off.
+///
+/// Quads whose shortest side has cells of at least [`PREDECODE_MIN_CELL_PX`] must also decode
+/// (orientation and parity, the same border tolerance): their unrefined corners are within a
+/// pixel or two, a fifth of a cell, so every sample lands inside its cell. This drops the
+/// frames around markers (a dark moat around a bright marker reads as a dark border) without
+/// the refinement that would cost them twice a marker's (they fit badly and long).
 fn plausible_border(
     image: &GrayImage,
     quad: &Quad,
@@ -457,7 +467,21 @@ fn plausible_border(
         .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5)
         .filter(|&(r, c)| reading.bright[r][c] != border_bright)
         .count();
-    wrong <= PREFILTER_MAX_BORDER_ERRORS
+    if wrong > PREFILTER_MAX_BORDER_ERRORS {
+        return false;
+    }
+    if quad.min_side() / 6.0 < PREDECODE_MIN_CELL_PX {
+        return true;
+    }
+    let options = DecodeOptions {
+        polarity: Some(if border_bright {
+            CodecPolarity::Bright
+        } else {
+            CodecPolarity::Dark
+        }),
+        max_border_errors: PREFILTER_MAX_BORDER_ERRORS as u8,
+    };
+    decode(&reading.bright, &options).is_ok()
 }
 
 /// The marker's rotation as the spec defines it: the counter-clockwise on-screen angle of its

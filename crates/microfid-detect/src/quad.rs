@@ -32,6 +32,13 @@ impl Quad {
         self.perimeter / 4.0
     }
 
+    /// Shortest side length in pixels.
+    pub fn min_side(&self) -> f64 {
+        (0..4)
+            .map(|i| (self.corners[(i + 1) % 4] - self.corners[i]).norm())
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Intersection of the diagonals, the image of the centre for any projective view.
     pub fn diagonal_center(&self) -> Option<Point2<f64>> {
         line_intersection(

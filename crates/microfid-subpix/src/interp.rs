@@ -15,8 +15,8 @@ use image::GrayImage;
 pub fn bilinear(image: &GrayImage, x: f64, y: f64) -> f64 {
     let (w, h) = image.dimensions();
     let data = image.as_raw();
-    let fx = x.floor();
-    let fy = y.floor();
+    let fx = floor(x);
+    let fy = floor(y);
     let a = x - fx;
     let b = y - fy;
     let x0 = clamp_index(fx, w);
@@ -28,6 +28,15 @@ pub fn bilinear(image: &GrayImage, x: f64, y: f64) -> f64 {
     let top = p(x0, y0) + a * (p(x1, y0) - p(x0, y0));
     let bottom = p(x0, y1) + a * (p(x1, y1) - p(x0, y1));
     top + b * (bottom - top)
+}
+
+/// `v.floor()` without the libm call that `f64::floor` is on baseline x86-64 (no SSE4.1):
+/// truncation, then one step down for negative non-integers. Exact for `|v| < 2⁶³`; NaN gives
+/// 0 (the saturating cast), which the border clamp then treats as the first pixel.
+#[inline(always)]
+pub(crate) fn floor(v: f64) -> f64 {
+    let t = v as i64 as f64;
+    if t > v { t - 1.0 } else { t }
 }
 
 /// Clamps an integral-valued coordinate to a valid index `0..len` (replicated border).
@@ -110,6 +119,26 @@ pub fn rect_sub_pix(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_matches_std() {
+        for v in [
+            -3.5,
+            -3.0,
+            -2.999,
+            -0.5,
+            -0.0,
+            0.0,
+            0.25,
+            1.0,
+            1.999_999,
+            2.5,
+            1e9 + 0.5,
+            -1e12 - 0.25,
+        ] {
+            assert_eq!(floor(v), v.floor(), "{v}");
+        }
+    }
 
     fn ramp() -> GrayImage {
         GrayImage::from_fn(8, 6, |x, y| image::Luma([(10 * x + 3 * y) as u8]))

@@ -40,7 +40,11 @@ const Z_CUTOFF: f64 = 5.0;
 const MAX_EVALUATIONS: usize = 16;
 /// The fit stops when an accepted step moves every line by less than this (pixels, at the
 /// ends of its edge): far below the corner accuracy of ~0.01 px.
-const STEP_TOLERANCE_PX: f64 = 1e-4;
+const STEP_TOLERANCE_PX: f64 = 1e-3;
+/// Rings of at least this many pixels start the fit on half of them ([`Pixels::checkerboard`]).
+const COARSE_MIN_PIXELS: usize = 1200;
+/// The half-ring stage ends when an accepted step moves every line by less than this (pixels).
+const COARSE_TOLERANCE_PX: f64 = 0.1;
 /// Fewest ring pixels for a fit.
 const MIN_PIXELS: usize = 48;
 
@@ -75,6 +79,27 @@ struct Pixels {
     x: Vec<f64>,
     y: Vec<f64>,
     v: Vec<f64>,
+}
+
+impl Pixels {
+    /// Every other pixel in a checkerboard pattern (`x + y` even), same centroid origin.
+    fn checkerboard(&self) -> Self {
+        let mut out = Self::default();
+        let (Some(&x0), Some(&y0)) = (self.x.first(), self.y.first()) else {
+            return out;
+        };
+        for ((&x, &y), &v) in self.x.iter().zip(&self.y).zip(&self.v) {
+            // Coordinates are integers minus the (shared) centroid: test the parity of the
+            // integer pixel position, recovered exactly by rounding against the first pixel.
+            let (dx, dy) = (x - x0, y - y0);
+            if ((dx + dy).round() as i64).rem_euclid(2) == 0 {
+                out.x.push(x);
+                out.y.push(y);
+                out.v.push(v);
+            }
+        }
+        out
+    }
 }
 
 /// `exp(-z²/2)` and the standard normal CDF `Φ(z)` from one exponential: Abramowitz–Stegun
@@ -126,7 +151,12 @@ pub(crate) fn fit_quad_model(
         .map(|i| 0.5 * (corners[(i + 1) % 4] - corners[i]).norm())
         .fold(0.0, f64::max);
     let sigma_max = ring.inner.max(ring.outer);
-    let mut here = evaluate(&px, &theta);
+    // Large rings start on every other pixel (a checkerboard, so every edge keeps its
+    // sampling) and switch to all pixels once the steps are small: the optimum is that of the
+    // full ring, reached with about a third fewer full evaluations.
+    let coarse = (px.v.len() >= COARSE_MIN_PIXELS).then(|| px.checkerboard());
+    let mut active = coarse.as_ref().unwrap_or(&px);
+    let mut here = evaluate(active, &theta);
     let mut lambda = 1e-3;
     for _ in 1..MAX_EVALUATIONS {
         let mut a = here.jtj;
@@ -142,7 +172,7 @@ pub(crate) fn fit_quad_model(
             lambda *= 10.0;
             continue;
         }
-        let there = evaluate(&px, &cand);
+        let there = evaluate(active, &cand);
         if there.cost > here.cost {
             lambda *= 10.0;
             if lambda > 1e10 {
@@ -156,8 +186,13 @@ pub(crate) fn fit_quad_model(
         theta = cand;
         here = there;
         lambda = (lambda * 0.1).max(1e-9);
-        if moved < STEP_TOLERANCE_PX {
-            break;
+        if std::ptr::eq(active, &px) {
+            if moved < STEP_TOLERANCE_PX {
+                break;
+            }
+        } else if moved < COARSE_TOLERANCE_PX {
+            active = &px;
+            here = evaluate(active, &theta);
         }
     }
     finish(&px, &theta, &p0)

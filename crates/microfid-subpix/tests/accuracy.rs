@@ -1,6 +1,6 @@
 //! Ground-truth accuracy of the quad refiners on exactly rendered marker-like quads
 //! (exact pixel-area coverage, Gaussian blur, Gaussian noise, 8-bit quantisation).
-//! The full table is printed by `cargo run --release -p microfid-subpix --example accuracy`.
+//! The full table is printed by `cargo run --release -p microfid-subpix --example corner_accuracy`.
 #![allow(clippy::unwrap_used)] // Test/measurement code: a failure should panic loudly.
 
 mod common;
@@ -90,8 +90,8 @@ fn edge_model_is_accurate_without_noise() {
         assert!((c - 150.0).abs() < 15.0, "contrast {c}");
     }
     assert!(r.residual.iter().all(|&v| v < 0.1), "{:?}", r.residual);
-    // ~23 profiles per edge (45 px between the corner margins, one every 2 px): most kept.
-    assert!(r.samples.iter().all(|&s| s >= 15), "{:?}", r.samples);
+    // ~16 profiles per edge (45 px between the corner margins, one every 3 px): most kept.
+    assert!(r.samples.iter().all(|&s| s >= 12), "{:?}", r.samples);
 }
 
 #[test]

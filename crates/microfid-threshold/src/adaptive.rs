@@ -175,7 +175,8 @@ impl Rule {
     #[inline(always)]
     pub(crate) fn apply(self, v: u8, m: u8) -> u8 {
         let pass = (i16::from(v) - i16::from(m) > self.t) != self.invert;
-        if pass { self.max } else { 0 }
+        // All ones or zero, masked: a select the compiler keeps in vector registers.
+        u8::from(pass).wrapping_neg() & self.max
     }
 }
 
@@ -280,6 +281,111 @@ impl AdaptiveThreshold {
         self.run(src, dst, false)
     }
 
+    /// Both polarities of a symmetric threshold in one pass over the image: `bright` gets
+    /// `max_value` where `src − mean > offset`, `dark` where `mean − src > offset` (grey
+    /// levels; `mean` the 8-bit local mean of [`AdaptiveThreshold::local_mean_into`]). A
+    /// detector that looks for bright-on-dark and dark-on-bright markers at once needs both;
+    /// computing them together saves a pass over the frame and the mean image.
+    ///
+    /// Uses the method, block size and `max_value` of the parameters; `c` and
+    /// `threshold_type` are replaced by the symmetric `offset`. In OpenCV's terms, with
+    /// `o = floor(offset)`: `bright` is `adaptiveThreshold(THRESH_BINARY, C = −o)` and `dark`
+    /// is `adaptiveThreshold(THRESH_BINARY_INV, C = o + 1)`. Either output may be `None`.
+    ///
+    /// ```
+    /// use image::GrayImage;
+    /// use microfid_threshold::{AdaptiveParams, AdaptiveThreshold};
+    ///
+    /// let frame = GrayImage::from_fn(64, 48, |x, y| image::Luma([((x * 7 + y * 3) % 256) as u8]));
+    /// let mut thr = AdaptiveThreshold::new(AdaptiveParams::mean(15, 0.0))?;
+    /// let (mut bright, mut dark) = (GrayImage::new(64, 48), GrayImage::new(64, 48));
+    /// thr.polarity_masks_into(&frame, 5.0, Some(&mut bright), Some(&mut dark))?;
+    /// // A pixel cannot be both brighter and darker than its mean by more than 5.
+    /// assert!(bright.pixels().zip(dark.pixels()).all(|(b, d)| b[0] == 0 || d[0] == 0));
+    /// # Ok::<(), microfid_threshold::ThresholdError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`ThresholdError::EmptyImage`], [`ThresholdError::SizeMismatch`] (for either output),
+    /// [`ThresholdError::NonFiniteC`] for a non-finite `offset`.
+    pub fn polarity_masks_into(
+        &mut self,
+        src: &GrayImage,
+        offset: f64,
+        bright: Option<&mut GrayImage>,
+        dark: Option<&mut GrayImage>,
+    ) -> Result<(), ThresholdError> {
+        if !offset.is_finite() {
+            return Err(ThresholdError::NonFiniteC(offset));
+        }
+        check_not_empty(src.width(), src.height())?;
+        for out in [&bright, &dark].into_iter().flatten() {
+            check_same_size(src.dimensions(), out.dimensions())?;
+        }
+        let o = offset.floor().clamp(-512.0, 512.0);
+        let rule = |c: f64, threshold_type| {
+            AdaptiveParams {
+                c,
+                threshold_type,
+                ..self.params
+            }
+            .rule()
+        };
+        match (bright, dark) {
+            (Some(b), Some(d)) => self.run_pair(src, o as i16, b, d),
+            (Some(b), None) => self.run_rule(src, b, Some(rule(-o, ThresholdType::Binary))),
+            (None, Some(d)) => self.run_rule(src, d, Some(rule(o + 1.0, ThresholdType::BinaryInv))),
+            (None, None) => {}
+        }
+        Ok(())
+    }
+
+    /// Writes `src − mean > offset` into `bright` and `mean − src > offset` into `dark` in one
+    /// pass (sizes checked by the caller; `|offset| ≤ 512`).
+    fn run_pair(
+        &mut self,
+        src: &GrayImage,
+        offset: i16,
+        bright: &mut GrayImage,
+        dark: &mut GrayImage,
+    ) {
+        let w = src.width() as usize;
+        let src_raw: &[u8] = src.as_raw();
+        let parallel = self.parallel;
+        let max = self.params.max_value;
+        // The mean row goes into the dark row first, then both comparisons read it there
+        // (two plain comparisons of one difference: the loop vectorises).
+        let split = |src_row: &[u8], b_row: &mut [u8], d_row: &mut [u8]| {
+            for ((&v, b), d) in src_row.iter().zip(b_row.iter_mut()).zip(d_row.iter_mut()) {
+                let diff = i16::from(v) - i16::from(*d);
+                *b = u8::from(diff > offset).wrapping_neg() & max;
+                *d = u8::from(-diff > offset).wrapping_neg() & max;
+            }
+        };
+        match &mut self.engine {
+            Engine::Mean(sums) => {
+                let b = self.params.block_size;
+                let (kx, ky) = effective_window(src.width(), src.height(), b, b);
+                let div = Divider::new(kx * ky);
+                let (out_b, out_d): (&mut [u8], &mut [u8]) = (bright, dark);
+                sums.run_pair(src, kx, ky, out_b, out_d, parallel, |y, s, b_row, d_row| {
+                    div.apply_row(s, d_row, |_, m| m);
+                    split(&src_raw[y * w..(y + 1) * w], b_row, d_row);
+                });
+            }
+            Engine::Gaussian(_) => {
+                self.run_rule(src, dark, None);
+                for ((src_row, b_row), d_row) in src_raw
+                    .chunks_exact(w)
+                    .zip(bright.chunks_exact_mut(w))
+                    .zip(dark.chunks_exact_mut(w))
+                {
+                    split(src_row, b_row, d_row);
+                }
+            }
+        }
+    }
+
     fn run(
         &mut self,
         src: &GrayImage,
@@ -288,9 +394,16 @@ impl AdaptiveThreshold {
     ) -> Result<(), ThresholdError> {
         check_not_empty(src.width(), src.height())?;
         check_same_size(src.dimensions(), dst.dimensions())?;
+        let rule = self.params.rule();
+        self.run_rule(src, dst, threshold.then_some(rule));
+        Ok(())
+    }
+
+    /// Writes `rule` applied to the local mean into `dst`, or the mean itself for `None`
+    /// (sizes checked by the caller).
+    fn run_rule(&mut self, src: &GrayImage, dst: &mut GrayImage, rule: Option<Rule>) {
         let w = src.width() as usize;
         let src_raw: &[u8] = src.as_raw();
-        let rule = self.params.rule();
         let out: &mut [u8] = dst;
         let parallel = self.parallel;
         match &mut self.engine {
@@ -300,7 +413,7 @@ impl AdaptiveThreshold {
                 let div = Divider::new(kx * ky);
                 sums.run(src, kx, ky, out, parallel, |y, s, out_row| {
                     let src_row = &src_raw[y * w..(y + 1) * w];
-                    if threshold {
+                    if let Some(rule) = rule {
                         div.apply_row(s, out_row, |x, m| rule.apply(src_row[x], m));
                     } else {
                         div.apply_row(s, out_row, |_, m| m);
@@ -309,7 +422,7 @@ impl AdaptiveThreshold {
             }
             Engine::Gaussian(g) => {
                 g.run(src, out, parallel, |y, row| {
-                    if threshold {
+                    if let Some(rule) = rule {
                         let src_row = &src_raw[y * w..(y + 1) * w];
                         for (o, &v) in row.iter_mut().zip(src_row) {
                             *o = rule.apply(v, *o);
@@ -318,7 +431,6 @@ impl AdaptiveThreshold {
                 });
             }
         }
-        Ok(())
     }
 }
 
@@ -375,6 +487,73 @@ mod tests {
                 assert_eq!(fingerprint(&thr), before, "scratch re-allocated for {p:?}");
             }
         }
+    }
+
+    /// The one-pass masks equal two OpenCV-semantics thresholds with the documented
+    /// parameters, for both methods, with and without band parallelism, on an image taller
+    /// than one band (so band edges are crossed).
+    #[test]
+    fn polarity_masks_equal_two_thresholds() {
+        let frame = GrayImage::from_fn(77, 150, |x, y| {
+            image::Luma([((x * 13 + y * 7 + (x * y) % 31) % 256) as u8])
+        });
+        let (w, h) = frame.dimensions();
+        for base in [
+            AdaptiveParams::mean(15, 0.0),
+            AdaptiveParams::gaussian(7, 0.0),
+        ] {
+            for offset in [-3.0, 0.0, 2.5, 7.0] {
+                let o: f64 = f64::floor(offset);
+                let expect = |params: AdaptiveParams| {
+                    AdaptiveThreshold::new(params)
+                        .unwrap()
+                        .apply(&frame)
+                        .unwrap()
+                };
+                let want_bright = expect(AdaptiveParams { c: -o, ..base });
+                let want_dark = expect(AdaptiveParams {
+                    c: o + 1.0,
+                    threshold_type: ThresholdType::BinaryInv,
+                    ..base
+                });
+                for parallel in [false, true] {
+                    let mut thr = AdaptiveThreshold::new(base)
+                        .unwrap()
+                        .with_parallel(parallel);
+                    let (mut b, mut d) = (GrayImage::new(w, h), GrayImage::new(w, h));
+                    thr.polarity_masks_into(&frame, offset, Some(&mut b), Some(&mut d))
+                        .unwrap();
+                    assert_eq!(b, want_bright, "bright, {base:?} offset {offset}");
+                    assert_eq!(d, want_dark, "dark, {base:?} offset {offset}");
+                    let mut only = GrayImage::new(w, h);
+                    thr.polarity_masks_into(&frame, offset, Some(&mut only), None)
+                        .unwrap();
+                    assert_eq!(only, want_bright);
+                    thr.polarity_masks_into(&frame, offset, None, Some(&mut only))
+                        .unwrap();
+                    assert_eq!(only, want_dark);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn polarity_masks_reject_bad_input() {
+        let mut thr = AdaptiveThreshold::new(AdaptiveParams::mean(5, 0.0)).unwrap();
+        let frame = GrayImage::new(10, 10);
+        let mut small = GrayImage::new(9, 10);
+        assert!(matches!(
+            thr.polarity_masks_into(&frame, 1.0, None, Some(&mut small)),
+            Err(ThresholdError::SizeMismatch { .. })
+        ));
+        assert!(matches!(
+            thr.polarity_masks_into(&frame, f64::NAN, None, None),
+            Err(ThresholdError::NonFiniteC(_))
+        ));
+        assert!(matches!(
+            thr.polarity_masks_into(&GrayImage::new(0, 0), 1.0, None, None),
+            Err(ThresholdError::EmptyImage { .. })
+        ));
     }
 
     #[test]

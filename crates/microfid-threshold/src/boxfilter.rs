@@ -19,7 +19,9 @@ use image::GrayImage;
 use crate::ThresholdError;
 use crate::error::{check_not_empty, check_same_size};
 use crate::kernel::check_ksize;
-use crate::par::{BAND_ROWS, band_count_with, clamp_index, for_each_band, resize_scratch};
+use crate::par::{
+    BAND_ROWS, band_count_with, clamp_index, for_each_band, for_each_band_pair, resize_scratch,
+};
 
 /// How a window sum becomes the 8-bit mean (OpenCV's `ColumnSum<…, uchar>` rounding).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,44 +145,115 @@ impl BoxSums {
     ) where
         F: Fn(usize, &[u32], &mut [u8]) + Sync + Send,
     {
+        let geometry = self.prepare(src, kx, ky);
+        for_each_band(
+            out,
+            geometry.w,
+            geometry.band_rows,
+            &mut self.scratch,
+            geometry.per_band,
+            parallel,
+            |y0, band, scratch| {
+                let w = geometry.w;
+                geometry.band(src, y0, band.len() / w, scratch, |y, dy, sums| {
+                    finish(y, sums, &mut band[dy * w..(dy + 1) * w]);
+                });
+            },
+        );
+    }
+
+    /// As [`BoxSums::run`] with two outputs: `finish(y, sums, row_a, row_b)`.
+    #[allow(clippy::too_many_arguments)] // the same as `run`, plus the second output
+    pub(crate) fn run_pair<F>(
+        &mut self,
+        src: &GrayImage,
+        kx: u32,
+        ky: u32,
+        out_a: &mut [u8],
+        out_b: &mut [u8],
+        parallel: bool,
+        finish: F,
+    ) where
+        F: Fn(usize, &[u32], &mut [u8], &mut [u8]) + Sync + Send,
+    {
+        let geometry = self.prepare(src, kx, ky);
+        for_each_band_pair(
+            (out_a, out_b),
+            geometry.w,
+            geometry.band_rows,
+            &mut self.scratch,
+            geometry.per_band,
+            parallel,
+            |y0, band_a, band_b, scratch| {
+                let w = geometry.w;
+                geometry.band(src, y0, band_a.len() / w, scratch, |y, dy, sums| {
+                    let rows = dy * w..(dy + 1) * w;
+                    finish(y, sums, &mut band_a[rows.clone()], &mut band_b[rows]);
+                });
+            },
+        );
+    }
+
+    /// Sizes the scratch for `src` and a `kx × ky` window.
+    fn prepare(&mut self, src: &GrayImage, kx: u32, ky: u32) -> BandGeometry {
         let w = src.width() as usize;
         let h = src.height() as usize;
         let rx = (kx / 2) as usize;
-        let ry = (ky / 2) as isize;
-        let src_raw: &[u8] = src.as_raw();
-        let row = |y: usize| &src_raw[y * w..(y + 1) * w];
-
         // Bands tall enough to amortise the initialisation of their column sums.
         let band_rows = BAND_ROWS.max(2 * ky as usize);
-        let bands = band_count_with(h, band_rows);
         let per_band = 3 * w + 2 * rx;
-        resize_scratch(&mut self.scratch, bands * per_band);
-        for_each_band(
-            out,
+        resize_scratch(&mut self.scratch, band_count_with(h, band_rows) * per_band);
+        BandGeometry {
             w,
+            h,
+            rx,
+            ry: (ky / 2) as isize,
             band_rows,
-            &mut self.scratch,
             per_band,
-            parallel,
-            |y0, band, scratch| {
-                let (cols, rest) = scratch.split_at_mut(w);
-                let (padded, sums) = rest.split_at_mut(w + 2 * rx);
-                cols.fill(0);
-                for j in -ry..=ry {
-                    add_row(cols, row(clamp_index(y0 as isize + j, h)));
-                }
-                for (dy, out_row) in band.chunks_mut(w).enumerate() {
-                    let y = y0 + dy;
-                    horizontal_sums(cols, rx, padded, sums);
-                    finish(y, sums, out_row);
-                    if dy + 1 < band_rows && y + 1 < h {
-                        let add = clamp_index(y as isize + ry + 1, h);
-                        let sub = clamp_index(y as isize - ry, h);
-                        slide_row(cols, row(add), row(sub));
-                    }
-                }
-            },
-        );
+        }
+    }
+}
+
+/// Sizes of one running-sum pass: image `w × h`, window radii, rows and scratch per band.
+#[derive(Debug, Clone, Copy)]
+struct BandGeometry {
+    w: usize,
+    h: usize,
+    rx: usize,
+    ry: isize,
+    band_rows: usize,
+    per_band: usize,
+}
+
+impl BandGeometry {
+    /// The window sums of rows `y0 .. y0 + rows`, each handed to `emit(y, y − y0, sums)`.
+    fn band<F: FnMut(usize, usize, &[u32])>(
+        &self,
+        src: &GrayImage,
+        y0: usize,
+        rows: usize,
+        scratch: &mut [u32],
+        mut emit: F,
+    ) {
+        let (w, h, rx, ry) = (self.w, self.h, self.rx, self.ry);
+        let src_raw: &[u8] = src.as_raw();
+        let row = |y: usize| &src_raw[y * w..(y + 1) * w];
+        let (cols, rest) = scratch.split_at_mut(w);
+        let (padded, sums) = rest.split_at_mut(w + 2 * rx);
+        cols.fill(0);
+        for j in -ry..=ry {
+            add_row(cols, row(clamp_index(y0 as isize + j, h)));
+        }
+        for dy in 0..rows {
+            let y = y0 + dy;
+            horizontal_sums(cols, rx, padded, sums);
+            emit(y, dy, sums);
+            if dy + 1 < rows && y + 1 < h {
+                let add = clamp_index(y as isize + ry + 1, h);
+                let sub = clamp_index(y as isize - ry, h);
+                slide_row(cols, row(add), row(sub));
+            }
+        }
     }
 }
 

@@ -56,6 +56,48 @@ pub(crate) fn for_each_band<T, S, F>(
         .for_each(|(b, (o, s))| f(b * band_rows, o, s));
 }
 
+/// As [`for_each_band`] with two outputs of the same layout, banded alike:
+/// `f(first_row, band_a, band_b, scratch_band)`. Used to write two masks in one pass.
+pub(crate) fn for_each_band_pair<S, F>(
+    (out_a, out_b): (&mut [u8], &mut [u8]),
+    row_len: usize,
+    band_rows: usize,
+    scratch: &mut [S],
+    scratch_len: usize,
+    parallel: bool,
+    f: F,
+) where
+    S: Send,
+    F: Fn(usize, &mut [u8], &mut [u8], &mut [S]) + Sync + Send,
+{
+    let band_rows = band_rows.max(1);
+    let band_len = (row_len * band_rows).max(1);
+    let scratch_len = scratch_len.max(1);
+    debug_assert_eq!(out_a.len(), out_b.len());
+    debug_assert!(scratch.len() >= out_a.len().div_ceil(band_len) * scratch_len);
+    #[cfg(feature = "rayon")]
+    {
+        if parallel {
+            use rayon::prelude::*;
+            out_a
+                .par_chunks_mut(band_len)
+                .zip(out_b.par_chunks_mut(band_len))
+                .zip(scratch.par_chunks_mut(scratch_len))
+                .enumerate()
+                .for_each(|(b, ((a, o), s))| f(b * band_rows, a, o, s));
+            return;
+        }
+    }
+    #[cfg(not(feature = "rayon"))]
+    let _ = parallel;
+    out_a
+        .chunks_mut(band_len)
+        .zip(out_b.chunks_mut(band_len))
+        .zip(scratch.chunks_mut(scratch_len))
+        .enumerate()
+        .for_each(|(b, ((a, o), s))| f(b * band_rows, a, o, s));
+}
+
 /// Makes `buf` exactly `len` long, reusing its allocation (no allocation when the capacity
 /// suffices, e.g. frame after frame of the same size).
 pub(crate) fn resize_scratch<T: Clone + Default>(buf: &mut Vec<T>, len: usize) {

@@ -4,7 +4,7 @@
 //! and 8-bit quantisation; start corners perturbed by U(-1, 1) px. Prints the RMS and maximum
 //! corner error per condition.
 //!
-//! Run: `cargo run --release -p microfid-subpix --example accuracy`
+//! Run: `cargo run --release -p microfid-subpix --example corner_accuracy`
 #![allow(clippy::unwrap_used)] // Test/measurement code: a failure should panic loudly.
 
 #[path = "../tests/common/mod.rs"]

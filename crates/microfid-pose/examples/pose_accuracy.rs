@@ -5,7 +5,7 @@
 //! simulation, not rendered images). Prints a Markdown table per camera.
 //!
 //! ```text
-//! cargo run --release -p microfid-pose --example accuracy [trials per cell, default 2000]
+//! cargo run --release -p microfid-pose --example pose_accuracy [trials per cell, default 2000]
 //! ```
 
 use microfid_camera::frame::{Camera, Marker};
