@@ -6,7 +6,8 @@
 //!
 //! Frames: 640 × 480, 1600 × 1200 with 1, 5 and 12 markers, and 2592 × 1944 with 5 markers;
 //! markers of 40–90 px, textured silicon/gold, blur σ 0.8 px, noise σ 2. Stages are timed
-//! separately (adaptive threshold to one mask, contour tracing of that mask; single-threaded)
+//! separately (adaptive threshold to one mask, both masks in one pass as the detector makes
+//! them, contour tracing of one mask; single-threaded)
 //! and the whole detection single-threaded (`detect/full/1-thread`) and with rayon on both
 //! cores (`detect/full/rayon`).
 //!
@@ -47,6 +48,26 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
         let mut mask = GrayImage::new(img.width(), img.height());
         g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
             b.iter(|| thr.apply_into(img, &mut mask).expect("same size"));
+        });
+    }
+    g.finish();
+
+    // Both polarities from one pass, as the detector makes them (pairs with OpenCV's
+    // "both masks" columns in docs/opencv-speed.md).
+    let mut g = c.benchmark_group("detect/stage/masks");
+    for (name, img) in &frames {
+        let mut thr =
+            AdaptiveThreshold::new(AdaptiveParams::mean(config.threshold_block_size, 0.0))
+                .expect("valid parameters")
+                .with_parallel(false);
+        let mut bright = GrayImage::new(img.width(), img.height());
+        let mut dark = GrayImage::new(img.width(), img.height());
+        let offset = config.threshold_offset;
+        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
+            b.iter(|| {
+                thr.polarity_masks_into(img, offset, Some(&mut bright), Some(&mut dark))
+                    .expect("same size");
+            });
         });
     }
     g.finish();

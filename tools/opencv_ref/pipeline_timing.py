@@ -29,7 +29,7 @@ thread's CPU time alongside. What is timed, in milliseconds, and the Rust bench 
   ``src - mean <= -C``, so C = 7 would give ``mean - src >= 7``; the script counts how many
   pixels that changes).
 - ``thr_both_box``: both masks the way the detector computes them (one local mean, two
-  comparisons): one ``cv2.boxFilter`` (31 x 31, normalised, BORDER_REPLICATE|BORDER_ISOLATED,
+  comparisons; pairs with ``detect/stage/masks``, ``polarity_masks_into``): one ``cv2.boxFilter`` (31 x 31, normalised, BORDER_REPLICATE|BORDER_ISOLATED,
   the filter adaptiveThreshold calls), then per mask a saturating ``cv2.subtract`` and a
   ``cv2.threshold(7)``. The script checks that the masks equal the adaptiveThreshold ones.
 - ``contours``: ``cv2.findContours(RETR_EXTERNAL, CHAIN_APPROX_NONE)`` of the bright mask (pairs
@@ -465,6 +465,7 @@ def main():
         if not rust:
             sys.exit(f"no criterion results under {root}")
         pairs = [("threshold", "detect/stage/threshold", "threshold"),
+                 ("both masks", "detect/stage/masks", "thr_both_box"),
                  ("contours", "detect/stage/contours", "contours"),
                  ("pipeline", "detect/full/1-thread", "pipeline")]
         print(f"\nRust (criterion medians under {root}) / OpenCV; < 1 means Rust is faster\n")

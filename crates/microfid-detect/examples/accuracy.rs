@@ -29,6 +29,9 @@ struct Condition {
     noise: f64,
     low_contrast: bool,
     polarity: CodecPolarity,
+    /// `side_px` is the shortest side on the image, not face-on: the face-on side is
+    /// `side_px / cos(tilt)` (the tilt foreshortens one pair of sides by about `cos(tilt)`).
+    side_on_image: bool,
 }
 
 impl Condition {
@@ -40,6 +43,7 @@ impl Condition {
             noise: 4.0,
             low_contrast: false,
             polarity: CodecPolarity::Bright,
+            side_on_image: false,
         }
     }
 }
@@ -138,14 +142,21 @@ fn run_condition(c: Condition, n: usize, seed: u64) -> Stats {
             |detector, k| {
                 let mut rng =
                     StdRng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
+                let id = rng.random_range(0..=2047);
+                let tilt_deg = if c.tilt_max > 0.0 {
+                    rng.random_range(0.0..c.tilt_max)
+                } else {
+                    0.0
+                };
+                let side_px = if c.side_on_image {
+                    c.side_px / tilt_deg.to_radians().cos()
+                } else {
+                    c.side_px
+                };
                 let spec = SingleMarker {
-                    id: rng.random_range(0..=2047),
-                    side_px: c.side_px,
-                    tilt_deg: if c.tilt_max > 0.0 {
-                        rng.random_range(0.0..c.tilt_max)
-                    } else {
-                        0.0
-                    },
+                    id,
+                    side_px,
+                    tilt_deg,
                     rotation_deg: rng.random_range(0.0..360.0),
                     offset_px: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
                     blur: c.blur,
@@ -235,6 +246,18 @@ fn main() {
                 ..Condition::nominal()
             };
             println!("{}", run_condition(c, n, 2).row(&format!("{side} px")));
+        }
+        header("Marker size on the image: shortest side (tilt 0–60°, blur 1, noise 4)");
+        for side in [14.0, 20.0] {
+            let c = Condition {
+                side_px: side,
+                side_on_image: true,
+                ..Condition::nominal()
+            };
+            println!(
+                "{}",
+                run_condition(c, n, 8).row(&format!("{side} px on the image"))
+            );
         }
     }
 

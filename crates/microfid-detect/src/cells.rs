@@ -6,8 +6,8 @@
 //! uses a per-marker threshold between the two cell classes.
 
 use image::GrayImage;
-use microfid_subpix::bilinear;
-use nalgebra::{Matrix3, Vector3};
+use microfid_subpix::{bilinear, normal_cdf};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 /// Fraction of a cell's side, centred, that is averaged when reading the cell.
 pub const INNER_FRACTION: f64 = 0.6;
@@ -215,6 +215,139 @@ pub fn equalize(cells: &CellMeans, first: &CellReading, border_bright: bool) -> 
     }
 }
 
+/// Unknowns of [`fit_cells`]: the ground level and the 36 cells.
+const FIT_UNKNOWNS: usize = 37;
+
+/// Reads the cells by fitting the blurred 6 × 6 pattern to the pixels: a deconvolution of the
+/// marker through the blur that the corner refinement measured.
+///
+/// On small markers (cells of 2–4 px) the blur mixes every cell with its neighbours, and
+/// sampling cell centres ([`sample_cells`]) reads isolated cells wrong. Here every pixel of
+/// the marker and of a margin of ground around it is modelled as
+/// `I(p) = g · K_out(p) + Σ c_ij · K_ij(p)`, where `K_ij(p)` is the blurred indicator of cell
+/// `(i, j)` (a product of two normal-CDF differences in cell coordinates, the image blur
+/// `blur_sigma_px` mapped through the homography's local scale at the marker's centre),
+/// `K_out` that of the ground outside, `c_ij` the cell's unblurred grey level and `g` the
+/// ground's. The 37 levels are solved by linear least squares; the cells' levels come back as
+/// [`CellMeans`] (in grey levels, comparable with [`sample_cells`]'s, but free of the blur), for
+/// [`classify`].
+///
+/// `h` maps cell coordinates `(u, v, 1)` (0..=6) to image pixels, as in [`sample_cells`].
+/// `blur_sigma_px` is the effective blur (optics and pixel integration, as fitted by the edge
+/// model), pixels. Returns `None` when the homography is degenerate, the marker leaves the
+/// image, the blur is not positive, or the system is singular.
+///
+/// The separable PSF ignores the shear a strong tilt gives it in cell coordinates; its cost
+/// grows with the marker's area (about 20 µs for a 14 px marker), so the detector uses it for
+/// small cells only.
+pub fn fit_cells(image: &GrayImage, h: &Matrix3<f64>, blur_sigma_px: f64) -> Option<CellMeans> {
+    if !(blur_sigma_px.is_finite() && blur_sigma_px > 0.0) {
+        return None;
+    }
+    let hinv = h.try_inverse()?;
+    let to_cells = |x: f64, y: f64| -> Option<(f64, f64)> {
+        let w = hinv * Vector3::new(x, y, 1.0);
+        (w.z.abs() > 1e-12).then(|| (w.x / w.z, w.y / w.z))
+    };
+    let to_image = |u: f64, v: f64| -> Option<(f64, f64)> {
+        let p = h * Vector3::new(u, v, 1.0);
+        (p.z.abs() > 1e-12).then(|| (p.x / p.z, p.y / p.z))
+    };
+    // Blur in cell units along u and v: the image blur times the length of the gradient of
+    // u (resp. v) with respect to the pixel position, at the centre.
+    let (cx, cy) = to_image(3.0, 3.0)?;
+    let (ux0, vx0) = to_cells(cx - 0.5, cy)?;
+    let (ux1, vx1) = to_cells(cx + 0.5, cy)?;
+    let (uy0, vy0) = to_cells(cx, cy - 0.5)?;
+    let (uy1, vy1) = to_cells(cx, cy + 0.5)?;
+    let sigma_u = blur_sigma_px * (ux1 - ux0).hypot(uy1 - uy0);
+    let sigma_v = blur_sigma_px * (vx1 - vx0).hypot(vy1 - vy0);
+    if !(sigma_u > 1e-6 && sigma_v > 1e-6) {
+        return None;
+    }
+    // Ground margin: far enough for the border's blur to fade, at most one cell.
+    let margin = (3.0 * sigma_u.max(sigma_v)).clamp(0.5, 1.0);
+    let (lo, hi) = (-margin, 6.0 + margin);
+    let (w, hgt) = image.dimensions();
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for (u, v) in [(lo, lo), (hi, lo), (hi, hi), (lo, hi)] {
+        let (x, y) = to_image(u, v)?;
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    if !(x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) - 1.0 && y1 <= f64::from(hgt) - 1.0) {
+        return None;
+    }
+    let mut ata = SMatrix::<f64, FIT_UNKNOWNS, FIT_UNKNOWNS>::zeros();
+    let mut atb = SVector::<f64, FIT_UNKNOWNS>::zeros();
+    let raw = image.as_raw();
+    let stride = w as usize;
+    let mut pixels = 0usize;
+    for y in (y0.ceil() as u32)..=(y1.floor() as u32) {
+        for x in (x0.ceil() as u32)..=(x1.floor() as u32) {
+            let Some((u, v)) = to_cells(f64::from(x), f64::from(y)) else {
+                continue;
+            };
+            if !(u >= lo && u <= hi && v >= lo && v <= hi) {
+                continue;
+            }
+            // Share of the pixel's blurred response from each column / row of cells.
+            let cu: [f64; 7] = std::array::from_fn(|k| normal_cdf((k as f64 - u) / sigma_u));
+            let cv: [f64; 7] = std::array::from_fn(|k| normal_cdf((k as f64 - v) / sigma_v));
+            let mut idx = [0usize; FIT_UNKNOWNS];
+            let mut val = [0.0f64; FIT_UNKNOWNS];
+            idx[0] = 0;
+            val[0] = 1.0 - (cu[6] - cu[0]) * (cv[6] - cv[0]);
+            let mut n = 1;
+            for j in 0..6 {
+                let fy = cv[j + 1] - cv[j];
+                if fy < 1e-7 {
+                    continue;
+                }
+                for i in 0..6 {
+                    let k = fy * (cu[i + 1] - cu[i]);
+                    if k >= 1e-7 {
+                        idx[n] = 1 + 6 * j + i;
+                        val[n] = k;
+                        n += 1;
+                    }
+                }
+            }
+            let value = f64::from(raw[y as usize * stride + x as usize]);
+            for a in 0..n {
+                atb[idx[a]] += val[a] * value;
+                for b in a..n {
+                    ata[(idx[a], idx[b])] += val[a] * val[b];
+                }
+            }
+            pixels += 1;
+        }
+    }
+    if pixels < 2 * FIT_UNKNOWNS {
+        return None;
+    }
+    // Indices increase within a pixel's list: mirror the upper triangle, then a whisper of
+    // ridge keeps cells that no pixel saw well (none, for a marker inside the image) finite.
+    let ridge = 1e-9 * ata.trace() / FIT_UNKNOWNS as f64;
+    for r in 0..FIT_UNKNOWNS {
+        ata[(r, r)] += ridge;
+        for c in 0..r {
+            ata[(r, c)] = ata[(c, r)];
+        }
+    }
+    let levels = ata.cholesky()?.solve(&atb);
+    let mut means = [[0.0; 6]; 6];
+    for (j, row) in means.iter_mut().enumerate() {
+        for (i, m) in row.iter_mut().enumerate() {
+            *m = levels[1 + 6 * j + i];
+        }
+    }
+    means
+        .iter()
+        .flatten()
+        .all(|m| m.is_finite())
+        .then_some(CellMeans { means })
+}
+
 /// How clearly the ground just outside a candidate differs from its border, edge by edge.
 ///
 /// For each of the four edges, averages a band outside the outer square (from 0.15 to 0.5 cell
@@ -326,6 +459,70 @@ mod tests {
             }
         }
         CellMeans { means }
+    }
+
+    /// Renders marker `id` at 14 px (blur `blur`, no noise) and returns the image with the
+    /// homography from cell coordinates through the true corners.
+    fn small_marker(id: u16, rotation_deg: f64, blur: f64) -> (GrayImage, Matrix3<f64>) {
+        use microfid_synth::presets::SingleMarker;
+        let spec = SingleMarker {
+            id,
+            side_px: 14.0,
+            rotation_deg,
+            offset_px: [0.3, -0.2],
+            blur,
+            ..SingleMarker::default()
+        };
+        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
+        let c = rendered.truth.markers[0].corners;
+        let to = c.map(|p| nalgebra::Point2::new(p[0], p[1]));
+        let from = [(0.0, 0.0), (6.0, 0.0), (6.0, 6.0), (0.0, 6.0)]
+            .map(|(u, v)| nalgebra::Point2::new(u, v));
+        let h = microfid_pose::homography_dlt(&from, &to).unwrap();
+        (rendered.image.to_gray8(), h)
+    }
+
+    /// On 14 px markers blurred by σ 1.3 px (cells of 2.3 px) the deconvolved reading
+    /// recovers the pattern that a sharp rendering shows, where sampling the cell centres
+    /// does not.
+    #[test]
+    fn fit_cells_reads_small_blurred_markers() {
+        let (mut fitted_right, mut sampled_right) = (0, 0);
+        let ids = [
+            5u16, 178, 351, 524, 697, 870, 1043, 1216, 1389, 1562, 1735, 1908,
+        ];
+        for (k, &id) in ids.iter().enumerate() {
+            let rotation = 23.0 * k as f64;
+            let (sharp, h) = small_marker(id, rotation, 0.2);
+            let truth = classify(&sample_cells(&sharp, &h, 3).unwrap()).bright;
+            let (blurred, h) = small_marker(id, rotation, 1.3);
+            // The effective blur: optics plus pixel integration.
+            let sigma = (1.3f64 * 1.3 + 1.0 / 12.0).sqrt();
+            let fitted = classify(&fit_cells(&blurred, &h, sigma).unwrap());
+            fitted_right += usize::from(fitted.bright == truth);
+            let sampled = classify(&sample_cells(&blurred, &h, 3).unwrap());
+            sampled_right += usize::from(sampled.bright == truth);
+        }
+        assert_eq!(
+            fitted_right,
+            ids.len(),
+            "fitted {fitted_right}, sampled {sampled_right}"
+        );
+        assert!(
+            sampled_right < ids.len(),
+            "the test is too easy: sampling reads them all"
+        );
+    }
+
+    #[test]
+    fn fit_cells_rejects_bad_input() {
+        let (img, h) = small_marker(20, 0.0, 1.0);
+        assert!(fit_cells(&img, &h, 0.0).is_none());
+        assert!(fit_cells(&img, &h, f64::NAN).is_none());
+        assert!(fit_cells(&img, &Matrix3::zeros(), 1.0).is_none());
+        // A marker reaching outside the image.
+        let shifted = Matrix3::new(1.0, 0.0, -10_000.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0) * h;
+        assert!(fit_cells(&img, &shifted, 1.0).is_none());
     }
 
     #[test]

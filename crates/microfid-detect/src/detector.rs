@@ -10,7 +10,9 @@ use microfid_subpix::{Polarity as EdgePolarity, QuadRefineParams, refine_quad};
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur};
 use nalgebra::{Matrix3, Point2};
 
-use crate::cells::{classify, equalize, ground_contrast, sample_cells, samples_for_cell};
+use crate::cells::{
+    classify, equalize, fit_cells, ground_contrast, sample_cells, samples_for_cell,
+};
 use crate::quad::{Quad, quad_candidate};
 use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
 
@@ -297,6 +299,9 @@ fn copy_region(image: &GrayImage, r: Region, dst: &mut GrayImage) {
     }
 }
 
+/// Contours of fewer points (about a 30 px square) get a second, coarser polygon fit.
+const SMALL_CONTOUR_POINTS: usize = 120;
+
 /// Traces the outer contours of `mask`, simplifies them and keeps the quad candidates.
 fn collect_quads(
     tracer: &mut ContourTracer,
@@ -320,7 +325,19 @@ fn collect_quads(
             continue;
         }
         let eps = config.polygon_epsilon_rate * n as f64;
-        if approx_poly_dp_into(&contour.points, eps, true, &mut poly).is_err() || poly.len() != 4 {
+        if approx_poly_dp_into(&contour.points, eps, true, &mut poly).is_err() {
+            continue;
+        }
+        // Small contours: blur rounds the corners of a tilted marker into an extra vertex or
+        // two at the usual epsilon; a second try at twice the epsilon finds the quad (the quad
+        // checks below still apply).
+        if (5..=6).contains(&poly.len())
+            && n < SMALL_CONTOUR_POINTS
+            && approx_poly_dp_into(&contour.points, 2.0 * eps, true, &mut poly).is_err()
+        {
+            continue;
+        }
+        if poly.len() != 4 {
             continue;
         }
         if let Some(q) = quad_candidate(&contour.points, &poly, size, config) {
@@ -368,18 +385,22 @@ fn refine_and_decode(
 ) -> Option<Detection> {
     let cell_px = quad.mean_side() / 6.0;
     let border_bright = polarity == Polarity::Bright;
-    let corners = if config.refine_corners {
+    let (corners, blur) = if config.refine_corners {
         let mut params = QuadRefineParams::for_cell_size(cell_px);
         params.polarity = Some(match polarity {
             Polarity::Bright => EdgePolarity::BrightInside,
             Polarity::Dark => EdgePolarity::DarkInside,
         });
         match refine_quad(image, &quad.corners, &params) {
-            Ok(r) => r.corners,
+            Ok(r) => {
+                // The edge model's blur, when it fitted all four edges.
+                let sigmas: Option<Vec<f64>> = r.edges.iter().map(|e| e.blur_sigma).collect();
+                (r.corners, sigmas.map(|s| s.iter().sum::<f64>() / 4.0))
+            }
             Err(_) => return None,
         }
     } else {
-        quad.corners
+        (quad.corners, None)
     };
     // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
     let h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
@@ -396,11 +417,28 @@ fn refine_and_decode(
         max_border_errors: config.border_tolerance,
     };
     let equalized = equalize(&cells, &reading, border_bright);
-    let (decoded, reading) = match decode(&equalized.bright, &options) {
-        Ok(d) => (d, equalized),
-        Err(_) => (decode(&reading.bright, &options).ok()?, reading),
+    let sampled = match decode(&equalized.bright, &options) {
+        Ok(d) => Some((d, equalized)),
+        Err(_) => decode(&reading.bright, &options).ok().map(|d| (d, reading)),
     };
-    if reading.confidence < config.min_confidence {
+    // Small cells that the sampled reading cannot decode: the deconvolved reading through the
+    // measured blur, accepted only when it separates the cells clearly (deconvolution
+    // amplifies noise, so a marginal fitted reading is not trusted).
+    let (decoded, reading) = match sampled {
+        Some(found) => found,
+        None => blur
+            .filter(|_| cell_px < FIT_CELLS_MAX_CELL_PX)
+            .and_then(|sigma| fit_cells(image, &h, sigma))
+            .map(|f| classify(&f))
+            .filter(|r| r.confidence >= FIT_CELLS_MIN_CONFIDENCE)
+            .and_then(|r| decode(&r.bright, &options).ok().map(|d| (d, r)))?,
+    };
+    let min_confidence = if quad.mean_side() < SMALL_MARKER_SIDE_PX {
+        config.min_confidence.max(SMALL_MARKER_MIN_CONFIDENCE)
+    } else {
+        config.min_confidence
+    };
+    if reading.confidence < min_confidence {
         return None;
     }
     if config.min_ground_contrast > 0.0 {
@@ -427,6 +465,25 @@ fn refine_and_decode(
     })
 }
 
+/// Markers (mean traced side, pixels) under which a reading needs at least
+/// [`SMALL_MARKER_MIN_CONFIDENCE`]: with cells under 3.5 px a pair of misread data cells can
+/// form another valid ID (the code's Hamming distance is 2), and such reads are marginal.
+const SMALL_MARKER_SIDE_PX: f64 = 21.0;
+/// Smallest confidence of a marker under [`SMALL_MARKER_SIDE_PX`]: in the crowded frames of
+/// `docs/accuracy.md` (seed 7000) the one wrong ID had 0.084 and 1 of 1753 correct small
+/// markers was under 0.1; the hold-out frames (seed 17000) confirm it.
+const SMALL_MARKER_MIN_CONFIDENCE: f64 = 0.1;
+
+/// Cells (mean side, pixels) below which [`fit_cells`] reads a candidate that the sampled
+/// cells cannot decode.
+const FIT_CELLS_MAX_CELL_PX: f64 = 5.0;
+/// Smallest confidence of a reading by [`fit_cells`].
+const FIT_CELLS_MIN_CONFIDENCE: f64 = 0.3;
+
+/// Cells (mean side, pixels) from which the unrefined border must read right: smaller cells
+/// are blurred and off by a third of a cell before refinement, so only the contrast is checked.
+const PREFILTER_BORDER_MIN_CELL_PX: f64 = 4.0;
+
 /// Border cells (of 20) that may read wrong on the unrefined quad before a candidate is
 /// dropped without refinement.
 const PREFILTER_MAX_BORDER_ERRORS: usize = 6;
@@ -437,8 +494,9 @@ const PREDECODE_MIN_CELL_PX: f64 = 8.0;
 
 /// A cheap look at a candidate before the costly edge refinement: reads the cells through the
 /// unrefined quad (2 × 2 samples per cell) and keeps the candidate only if the cells separate
-/// into two classes of at least `min_cell_contrast` and at most
-/// [`PREFILTER_MAX_BORDER_ERRORS`] border cells have the wrong colour. Texture rectangles and
+/// into two classes of at least `min_cell_contrast` and (for cells of at least
+/// [`PREFILTER_BORDER_MIN_CELL_PX`]) at most [`PREFILTER_MAX_BORDER_ERRORS`] border cells have
+/// the wrong colour. Texture rectangles and
 /// other non-markers fail this; real markers pass with corners a pixel or more off.
 ///
 /// Quads whose shortest side has cells of at least [`PREDECODE_MIN_CELL_PX`] must also decode
@@ -467,7 +525,8 @@ fn plausible_border(
         .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5)
         .filter(|&(r, c)| reading.bright[r][c] != border_bright)
         .count();
-    if wrong > PREFILTER_MAX_BORDER_ERRORS {
+    if wrong > PREFILTER_MAX_BORDER_ERRORS && quad.mean_side() / 6.0 >= PREFILTER_BORDER_MIN_CELL_PX
+    {
         return false;
     }
     if quad.min_side() / 6.0 < PREDECODE_MIN_CELL_PX {

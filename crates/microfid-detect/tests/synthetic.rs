@@ -78,3 +78,40 @@ fn finds_tilted_small_markers() {
         assert!(err < 0.25, "side {side} tilt {tilt}: corner error {err}");
     }
 }
+
+/// Regression bound for small markers: 14 px, tilt 0–30° (so every side stays ≥ 12 px on the
+/// image), blur σ 1, noise σ 4, both polarities, 48 fixed markers. Measured 46 of 48 when
+/// written (docs/accuracy.md has the large runs); fails if small-marker detection regresses
+/// or if any ID is wrong.
+#[test]
+fn detects_small_markers_up_to_30_degrees() {
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    let (mut found, mut wrong, mut total) = (0, 0, 0);
+    for k in 0..48u32 {
+        let id = ((k * 389 + 11) % 2048) as u16;
+        let spec = SingleMarker {
+            id,
+            side_px: 14.0,
+            tilt_deg: f64::from(k % 7) * 5.0,
+            rotation_deg: f64::from(k) * 37.0,
+            offset_px: [f64::from(k % 5) * 0.23, f64::from(k % 3) * -0.31],
+            blur: 1.0,
+            noise: 4.0,
+            seed: u64::from(k),
+            polarity: if k % 2 == 0 {
+                CodecPolarity::Bright
+            } else {
+                CodecPolarity::Dark
+            },
+            ..SingleMarker::default()
+        };
+        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
+        let detections = detector.detect(&rendered.image.to_gray8());
+        total += 1;
+        found += usize::from(detections.iter().any(|d| d.id == id));
+        wrong += detections.iter().filter(|d| d.id != id).count();
+    }
+    println!("14 px, tilt 0-30: {found} of {total} found, {wrong} wrong");
+    assert_eq!(wrong, 0);
+    assert!(found >= 44, "only {found} of {total} small markers found");
+}

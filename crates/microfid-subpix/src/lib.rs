@@ -31,3 +31,4 @@ pub use error::SubpixError;
 pub use interp::{bilinear, rect_sub_pix};
 pub use line::{Line, fit_line_tls};
 pub use quad::{EdgeFit, Polarity, QuadRefineParams, RefinedQuad, refine_quad};
+pub use quadmodel::normal_cdf;

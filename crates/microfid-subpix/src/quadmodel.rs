@@ -102,6 +102,13 @@ impl Pixels {
     }
 }
 
+/// The standard normal CDF `Φ(z)` (absolute error < 1.5e-7, exactly `Φ(−z) = 1 − Φ(z)`): the
+/// blurred image of a straight step edge under a Gaussian PSF, at `z` blur sigmas from it.
+#[must_use]
+pub fn normal_cdf(z: f64) -> f64 {
+    gauss_and_cdf(z).1
+}
+
 /// `exp(-z²/2)` and the standard normal CDF `Φ(z)` from one exponential: Abramowitz–Stegun
 /// 7.1.26 for erf (absolute error < 1.5e-7, odd-symmetric, so it does not shift a fitted edge)
 /// needs `exp(-x²)` with `x = |z|/√2`, which is the Gaussian's own factor.

@@ -117,18 +117,6 @@ fn adaptive_input(input: &Value) -> GrayImage {
     }
 }
 
-/// The marker detector's masks from one local mean (`crates/microfid-detect/src/detector.rs`
-/// `masks_from_mean`, private there, restated here): bright where `src − mean > ⌊offset⌋`,
-/// dark where `mean − src > ⌊offset⌋`.
-fn detector_mask(src: &GrayImage, mean: &GrayImage, offset: f64, bright: bool) -> GrayImage {
-    let off = offset.floor() as i16;
-    GrayImage::from_fn(src.width(), src.height(), |x, y| {
-        let d = i16::from(src.get_pixel(x, y)[0]) - i16::from(mean.get_pixel(x, y)[0]);
-        let d = if bright { d } else { -d };
-        image::Luma([if d > off { 255 } else { 0 }])
-    })
-}
-
 fn first_difference(a: &GrayImage, b: &GrayImage) -> Option<(u32, u32, u8, u8)> {
     a.enumerate_pixels()
         .zip(b.pixels())
@@ -194,18 +182,19 @@ fn adaptive_threshold_parity() {
                 params
             );
             if let Some(which) = case.get("detector").and_then(Value::as_str) {
-                // The detector's own mask (MEAN, block 31, offset 7) from our local mean must
-                // be exactly this OpenCV case: bright = BINARY with C = −7, dark = BINARY_INV
-                // with C = 8.
+                // The detector's own mask (MEAN, block 31, offset 7), made as the detector makes
+                // it (`polarity_masks_into`, both masks in one pass), must be exactly this
+                // OpenCV case: bright = BINARY with C = −7, dark = BINARY_INV with C = 8.
                 let bright = which == "bright";
                 let offset = if bright { -params.c } else { params.c - 1.0 };
                 assert_eq!(params.block_size, 31, "{label}");
-                let mut mean = GrayImage::new(src.width(), src.height());
+                let (w, h) = src.dimensions();
+                let (mut b, mut d) = (GrayImage::new(w, h), GrayImage::new(w, h));
                 AdaptiveThreshold::new(AdaptiveParams::mean(params.block_size, 0.0))
                     .unwrap()
-                    .local_mean_into(&src, &mut mean)
+                    .polarity_masks_into(&src, offset, Some(&mut b), Some(&mut d))
                     .unwrap();
-                let mask = detector_mask(&src, &mean, offset, bright);
+                let mask = if bright { b } else { d };
                 if let Some(d) = first_difference(&mask, &expected) {
                     failures.push(format!(
                         "detector {which} mask (offset {offset}) differs from OpenCV for {label} at {d:?}"
