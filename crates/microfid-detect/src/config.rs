@@ -65,7 +65,8 @@ pub struct DetectorConfig {
     /// Smallest distance of any candidate corner from the image border, in pixels.
     pub min_border_distance_px: f64,
     /// Largest relative difference between the contour's area and its quadrilateral's area
-    /// (the paper's "area compared with the fitted rectangle").
+    /// (the paper's "area compared with the fitted rectangle"), plus a band of
+    /// [`AREA_BAND_PX`](crate::quad::AREA_BAND_PX) along the perimeter.
     pub max_area_mismatch: f64,
     /// Largest distance between the contour's centroid and the quadrilateral's diagonal
     /// intersection, relative to the mean side length (the paper's "centre check").

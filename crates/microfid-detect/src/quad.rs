@@ -89,6 +89,10 @@ pub fn line_intersection(
     Some(p1 + d1 * t)
 }
 
+/// Width (pixels) of the band along the perimeter that the area check allows besides
+/// [`DetectorConfig::max_area_mismatch`].
+pub const AREA_BAND_PX: f64 = 0.5;
+
 /// Applies the geometric checks of paper section 3.2 to a simplified contour.
 ///
 /// `polygon` is the Douglas–Peucker simplification of `contour` (both closed, in pixels);
@@ -134,9 +138,13 @@ pub fn quad_candidate(
         return None;
     }
 
-    // Area check: the traced contour should fill its quadrilateral.
+    // Area check: the traced contour should fill its quadrilateral. Besides the relative
+    // tolerance, a band of half a pixel along the perimeter: the quad's vertices are contour
+    // points, inside corners that blur rounds, so small quads lose a share of their area that
+    // does not depend on their size (14 px tilted markers differed by up to 21 %).
     let contour_area = signed_area(contour).abs();
-    if quad_area <= 0.0 || (contour_area - quad_area).abs() > config.max_area_mismatch * quad_area {
+    let tolerance = config.max_area_mismatch * quad_area + AREA_BAND_PX * perimeter;
+    if quad_area <= 0.0 || (contour_area - quad_area).abs() > tolerance {
         return None;
     }
 

@@ -80,7 +80,7 @@ fn finds_tilted_small_markers() {
 }
 
 /// Regression bound for small markers: 14 px, tilt 0–30° (so every side stays ≥ 12 px on the
-/// image), blur σ 1, noise σ 4, both polarities, 48 fixed markers. Measured 46 of 48 when
+/// image), blur σ 1, noise σ 4, both polarities, 48 fixed markers. Measured 48 of 48 when
 /// written (docs/accuracy.md has the large runs); fails if small-marker detection regresses
 /// or if any ID is wrong.
 #[test]
@@ -113,5 +113,5 @@ fn detects_small_markers_up_to_30_degrees() {
     }
     println!("14 px, tilt 0-30: {found} of {total} found, {wrong} wrong");
     assert_eq!(wrong, 0);
-    assert!(found >= 44, "only {found} of {total} small markers found");
+    assert!(found >= 46, "only {found} of {total} small markers found");
 }
