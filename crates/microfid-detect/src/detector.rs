@@ -393,9 +393,13 @@ fn refine_and_decode(
         });
         match refine_quad(image, &quad.corners, &params) {
             Ok(r) => {
-                // The edge model's blur, when it fitted all four edges.
-                let sigmas: Option<Vec<f64>> = r.edges.iter().map(|e| e.blur_sigma).collect();
-                (r.corners, sigmas.map(|s| s.iter().sum::<f64>() / 4.0))
+                // The edge model's mean blur, when it fitted all four edges (no allocation:
+                // this runs for every refined candidate).
+                let blur = r
+                    .edges
+                    .iter()
+                    .try_fold(0.0, |sum, e| e.blur_sigma.map(|s| sum + s / 4.0));
+                (r.corners, blur)
             }
             Err(_) => return None,
         }

@@ -90,9 +90,10 @@ impl Pixels {
         };
         for ((&x, &y), &v) in self.x.iter().zip(&self.y).zip(&self.v) {
             // Coordinates are integers minus the (shared) centroid: test the parity of the
-            // integer pixel position, recovered exactly by rounding against the first pixel.
-            let (dx, dy) = (x - x0, y - y0);
-            if ((dx + dy).round() as i64).rem_euclid(2) == 0 {
+            // integer offset from the first pixel, recovered by rounding its magnitude (a cast,
+            // not `f64::round`, which is a libm call on baseline x86-64).
+            let offset = ((x - x0) + (y - y0)).abs() + 0.5;
+            if (offset as i64) % 2 == 0 {
                 out.x.push(x);
                 out.y.push(y);
                 out.v.push(v);
