@@ -38,7 +38,7 @@ const Z_CUTOFF: f64 = 5.0;
 /// Largest number of model evaluations of one fit (a converging fit needs 4–6; candidates
 /// that are not markers can wander much longer, and are rejected later anyway).
 const MAX_EVALUATIONS: usize = 16;
-/// The fit stops when an accepted step moves every line by less than this (pixels, at the
+/// The fit stops when the next step would move every line by less than this (pixels, at the
 /// ends of its edge): far below the corner accuracy of ~0.01 px.
 const STEP_TOLERANCE_PX: f64 = 1e-3;
 /// Rings of at least this many pixels start the fit on half of them ([`Pixels::checkerboard`]).
@@ -180,6 +180,17 @@ pub(crate) fn fit_quad_model(
             lambda *= 10.0;
             continue;
         }
+        let moved = (0..4)
+            .map(|i| delta[2 * i + 1].abs() + delta[2 * i].abs() * half_length)
+            .fold(0.0, f64::max);
+        let full = std::ptr::eq(active, &px);
+        if full && moved < STEP_TOLERANCE_PX {
+            // Converged: a step this small is taken without evaluating it, which saves one
+            // full evaluation per fit. Near the minimum the Gauss–Newton model is exact to far
+            // below the tolerance, and a damped step this small cannot move a line by more.
+            theta = cand;
+            break;
+        }
         let there = evaluate(active, &cand);
         if there.cost > here.cost {
             lambda *= 10.0;
@@ -188,17 +199,10 @@ pub(crate) fn fit_quad_model(
             }
             continue;
         }
-        let moved = (0..4)
-            .map(|i| delta[2 * i + 1].abs() + delta[2 * i].abs() * half_length)
-            .fold(0.0, f64::max);
         theta = cand;
         here = there;
         lambda = (lambda * 0.1).max(1e-9);
-        if std::ptr::eq(active, &px) {
-            if moved < STEP_TOLERANCE_PX {
-                break;
-            }
-        } else if moved < COARSE_TOLERANCE_PX {
+        if !full && moved < COARSE_TOLERANCE_PX {
             active = &px;
             here = evaluate(active, &theta);
         }

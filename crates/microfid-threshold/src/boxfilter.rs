@@ -275,6 +275,12 @@ fn slide_row(cols: &mut [u32], add: &[u8], sub: &[u8]) {
 
 /// Horizontal `2 * r + 1`-tap window sums of the column sums `cols` into `out`, with the
 /// replicated border (`padded` has room for `cols.len() + 2 * r` values).
+///
+/// A running sum `s += enter − leave` is one long dependency chain of two operations per
+/// pixel. Here the steps `out[x + 1] − out[x] = padded[x + k] − padded[x]` are computed first
+/// (a loop that vectorises), then the row is scanned as [`SCAN_CHAINS`] independent segments,
+/// each started from its own window sum, so the scans overlap in the pipeline. Unsigned
+/// wrapping arithmetic is exact: every value written is a true window sum.
 #[inline]
 fn horizontal_sums(cols: &[u32], r: usize, padded: &mut [u32], out: &mut [u32]) {
     let w = cols.len();
@@ -285,14 +291,53 @@ fn horizontal_sums(cols: &[u32], r: usize, padded: &mut [u32], out: &mut [u32]) 
     padded[r..r + w].copy_from_slice(cols);
     padded[r + w..].fill(last);
     let k = 2 * r + 1;
-    let mut s: u32 = padded[..k].iter().sum();
-    // out[x] = sum(padded[x .. x + k]): padded[x + k] enters, padded[x] leaves.
-    for ((o, &enter), &leave) in out.iter_mut().zip(&padded[k..]).zip(padded.iter()) {
-        *o = s;
-        s = s + enter - leave;
+    for ((o, &enter), &leave) in out[1..].iter_mut().zip(&padded[k..]).zip(padded.iter()) {
+        *o = enter.wrapping_sub(leave);
     }
-    out[w - 1] = s;
+    let window = |x: usize| {
+        padded[x..x + k]
+            .iter()
+            .fold(0_u32, |a, &v| a.wrapping_add(v))
+    };
+    let seg = w / SCAN_CHAINS;
+    if seg < 2 * k {
+        let mut s = window(0);
+        out[0] = s;
+        for v in &mut out[1..] {
+            s = s.wrapping_add(*v);
+            *v = s;
+        }
+        return;
+    }
+    let (a, rest) = out.split_at_mut(seg);
+    let (b, rest) = rest.split_at_mut(seg);
+    let (c, d) = rest.split_at_mut(seg);
+    // The running sums live in registers (a scan through memory would chain every step
+    // through a store and a reload).
+    let mut s = [window(0), window(seg), window(2 * seg), window(3 * seg)];
+    (a[0], b[0], c[0], d[0]) = (s[0], s[1], s[2], s[3]);
+    let (d, tail) = d.split_at_mut(seg);
+    for (((pa, pb), pc), pd) in a[1..]
+        .iter_mut()
+        .zip(&mut b[1..])
+        .zip(&mut c[1..])
+        .zip(&mut d[1..])
+    {
+        s[0] = s[0].wrapping_add(*pa);
+        s[1] = s[1].wrapping_add(*pb);
+        s[2] = s[2].wrapping_add(*pc);
+        s[3] = s[3].wrapping_add(*pd);
+        (*pa, *pb, *pc, *pd) = (s[0], s[1], s[2], s[3]);
+    }
+    let mut last = s[3];
+    for v in tail {
+        last = last.wrapping_add(*v);
+        *v = last;
+    }
 }
+
+/// Independent segments of the scan in [`horizontal_sums`].
+const SCAN_CHAINS: usize = 4;
 
 /// A reusable normalised box filter (`cv::boxFilter` on 8-bit images, replicated border).
 ///
@@ -438,16 +483,34 @@ mod tests {
         let img = GrayImage::from_fn(13, 9, |x, y| {
             image::Luma([((x * 37 + y * 91 + x * y) % 256) as u8])
         });
-        for (kx, ky) in [(1, 1), (3, 3), (5, 3), (3, 7), (17, 17), (31, 1)] {
-            let out = box_filter(&img, kx, ky).unwrap();
+        assert_matches_brute_force(&img, &[(1, 1), (3, 3), (5, 3), (3, 7), (17, 17), (31, 1)]);
+    }
+
+    /// Rows wide enough for the segmented scan of `horizontal_sums` (and widths that do not
+    /// divide into its segments).
+    #[test]
+    fn matches_brute_force_on_wide_rows() {
+        for w in [24, 97, 130, 257] {
+            let img = GrayImage::from_fn(w, 5, |x, y| {
+                image::Luma([((x * 53 + y * 17 + x * x * y) % 256) as u8])
+            });
+            assert_matches_brute_force(&img, &[(3, 3), (5, 1), (7, 3), (31, 5)]);
+        }
+    }
+
+    fn assert_matches_brute_force(img: &GrayImage, windows: &[(u32, u32)]) {
+        for &(kx, ky) in windows {
+            let out = box_filter(img, kx, ky).unwrap();
             let div = Divider::new(kx * ky);
             for y in 0..img.height() {
                 for x in 0..img.width() {
-                    let s = window_sum(&img, x.into(), y.into(), kx, ky);
+                    let s = window_sum(img, x.into(), y.into(), kx, ky);
                     assert_eq!(
                         out.get_pixel(x, y)[0],
                         div.apply(s),
-                        "k={kx}x{ky} at ({x},{y})"
+                        "{}x{} k={kx}x{ky} at ({x},{y})",
+                        img.width(),
+                        img.height()
                     );
                 }
             }
