@@ -224,10 +224,11 @@ fn finish(px: &Pixels, theta: &Vector, p0: &Point2<f64>) -> Option<QuadModelFit>
         return None;
     }
     // Per-edge residuals: each pixel belongs to its nearest edge (largest distance).
+    let model = Model::new(theta);
     let mut sum = [0.0; 4];
     let mut count = [0usize; 4];
     for ((&x, &y), &v) in px.x.iter().zip(&px.y).zip(&px.v) {
-        let (m, d) = model_value(theta, x, y);
+        let (m, d) = model.value(x, y);
         let nearest = (0..4).fold(0, |b, i| if d[i] > d[b] { i } else { b });
         sum[nearest] += (v - m).powi(2);
         count[nearest] += 1;
@@ -241,16 +242,44 @@ fn finish(px: &Pixels, theta: &Vector, p0: &Point2<f64>) -> Option<QuadModelFit>
     })
 }
 
-/// The model's value at `(x, y)` (relative to `p₀`) and the four edge distances.
-fn model_value(theta: &Vector, x: f64, y: f64) -> (f64, [f64; 4]) {
-    let mut u = 1.0;
-    let mut d = [0.0; 4];
-    for (i, di) in d.iter_mut().enumerate() {
-        let (s, c) = theta[2 * i].sin_cos();
-        *di = c * x + s * y - theta[2 * i + 1];
-        u *= 1.0 - gauss_and_cdf(*di / theta[SIGMA]).1;
+/// The model at one parameter vector, with the lines' normals evaluated once.
+struct Model {
+    /// `(cos φᵢ, sin φᵢ, cᵢ)` per edge.
+    lines: [(f64, f64, f64); 4],
+    inv_sigma: f64,
+    inner: f64,
+    outer: f64,
+}
+
+impl Model {
+    fn new(theta: &Vector) -> Self {
+        Self {
+            lines: std::array::from_fn(|i| {
+                let (s, c) = theta[2 * i].sin_cos();
+                (c, s, theta[2 * i + 1])
+            }),
+            inv_sigma: 1.0 / theta[SIGMA],
+            inner: theta[INNER],
+            outer: theta[OUTER],
+        }
     }
-    (theta[OUTER] + (theta[INNER] - theta[OUTER]) * u, d)
+
+    /// The value at `(x, y)` (relative to `p₀`) and the four edge distances. Beyond
+    /// [`Z_CUTOFF`] σ from an edge its factor is taken as exactly 0 or 1, as in [`evaluate`].
+    fn value(&self, x: f64, y: f64) -> (f64, [f64; 4]) {
+        let mut u = 1.0;
+        let mut d = [0.0; 4];
+        for (di, &(c, s, off)) in d.iter_mut().zip(&self.lines) {
+            *di = c * x + s * y - off;
+            let z = *di * self.inv_sigma;
+            if z > Z_CUTOFF {
+                u = 0.0;
+            } else if z >= -Z_CUTOFF {
+                u *= 1.0 - gauss_and_cdf(z).1;
+            }
+        }
+        (self.outer + (self.inner - self.outer) * u, d)
+    }
 }
 
 /// The centroid of the ring's pixel centres and the pixels relative to it.
