@@ -297,19 +297,27 @@ fn main() {
 
     if want("hardest") {
         header("Hardest detection condition: 14 px, tilt 0–60°, blur 1.5, noise 8, contrast 40");
-        for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
-            let c = Condition {
-                side_px: 14.0,
-                blur: 1.5,
-                noise: 8.0,
-                low_contrast: true,
-                polarity: p,
-                ..Condition::nominal()
-            };
-            println!(
-                "{}",
-                run_condition(c, 2 * n, 6).row(&format!("{} border", polarity_name(p)))
-            );
+        for on_image in [false, true] {
+            for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+                let c = Condition {
+                    side_px: 14.0,
+                    blur: 1.5,
+                    noise: 8.0,
+                    low_contrast: true,
+                    polarity: p,
+                    side_on_image: on_image,
+                    ..Condition::nominal()
+                };
+                let label = if on_image {
+                    format!(
+                        "{} border, 14 px shortest side on the image",
+                        polarity_name(p)
+                    )
+                } else {
+                    format!("{} border, 14 px face-on", polarity_name(p))
+                };
+                println!("{}", run_condition(c, 2 * n, 6).row(&label));
+            }
         }
     }
 
@@ -392,10 +400,23 @@ fn main() {
                         noise: 4.0,
                         ..Clutter::default()
                     };
-                    spec.scene()
+                    let found = spec
+                        .scene()
                         .and_then(|s| s.render())
-                        .map(|r| detector.detect(&r.image.to_gray8()).len())
-                        .unwrap_or(0)
+                        .map(|r| detector.detect(&r.image.to_gray8()))
+                        .unwrap_or_default();
+                    for d in &found {
+                        // On stderr, so the tables stay clean.
+                        eprintln!(
+                            "false positive: clutter frame {k} ({kind:?}), ID {} (confidence {:.4}, side {:.1} px) at ({:.1}, {:.1})",
+                            d.id,
+                            d.confidence,
+                            d.side_px(),
+                            d.center.x,
+                            d.center.y
+                        );
+                    }
+                    found.len()
                 },
             )
             .sum();

@@ -7,7 +7,17 @@
 
 use image::GrayImage;
 use microfid_subpix::{bilinear, normal_cdf};
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
+
+/// The marker's outer corners in cell units, in the detector's candidate order (clockwise on
+/// the image): the homography from these to a candidate's corners maps cell coordinates
+/// `(u, v)` (0..=6, `u` along the first edge) to pixels.
+pub const CELL_SQUARE: [Point2<f64>; 4] = [
+    Point2::new(0.0, 0.0),
+    Point2::new(6.0, 0.0),
+    Point2::new(6.0, 6.0),
+    Point2::new(0.0, 6.0),
+];
 
 /// Fraction of a cell's side, centred, that is averaged when reading the cell.
 pub const INNER_FRACTION: f64 = 0.6;
@@ -216,7 +226,7 @@ pub fn equalize(cells: &CellMeans, first: &CellReading, border_bright: bool) -> 
 }
 
 /// Unknowns of [`fit_cells`]: the ground level and the 36 cells.
-const FIT_UNKNOWNS: usize = 37;
+pub const FIT_UNKNOWNS: usize = 37;
 
 /// Reads the cells by fitting the blurred 6 × 6 pattern to the pixels: a deconvolution of the
 /// marker through the blur that the corner refinement measured.
@@ -238,61 +248,180 @@ const FIT_UNKNOWNS: usize = 37;
 /// image, the blur is not positive, or the system is singular.
 ///
 /// The separable PSF ignores the shear a strong tilt gives it in cell coordinates; its cost
-/// grows with the marker's area (about 20 µs for a 14 px marker), so the detector uses it for
-/// small cells only.
+/// grows with the marker's area (about 20 µs for a 14 px marker). The detector does not
+/// threshold these levels: it reads small cells with [`crate::codebook::match_codeword`] on
+/// the same normal equations ([`CellSystem`]), which scores only valid patterns and makes
+/// fewer mistakes than deconvolving and thresholding cell by cell.
 pub fn fit_cells(image: &GrayImage, h: &Matrix3<f64>, blur_sigma_px: f64) -> Option<CellMeans> {
-    if !(blur_sigma_px.is_finite() && blur_sigma_px > 0.0) {
-        return None;
+    CellSystem::build(image, h, blur_sigma_px)?.solve()
+}
+
+/// The blurred footprint of the 6 × 6 cells on the image, as [`fit_cells`] models it.
+///
+/// `h` maps cell coordinates `(u, v, 1)` to image pixels. The image blur `σ` (pixels) becomes
+/// `σ_u`, `σ_v` in cell units through the homography's local scale at the marker's centre, and
+/// the share of pixel `p`'s blurred response from column `i` of cells is
+/// `Φ((i + 1 − u)/σ_u) − Φ((i − u)/σ_u)` (likewise for rows), with `(u, v)` the cell
+/// coordinates of `p`: a separable Gaussian PSF in cell coordinates, which ignores the shear
+/// a strong tilt gives it.
+#[derive(Debug, Clone, Copy)]
+pub struct CellPsf {
+    h: Matrix3<f64>,
+    hinv: Matrix3<f64>,
+    sigma_u: f64,
+    sigma_v: f64,
+}
+
+/// The pixels of a marker and of a margin of ground around it (see [`CellPsf::region`]).
+#[derive(Debug, Clone, Copy)]
+pub struct CellRegion {
+    x0: u32,
+    y0: u32,
+    x1: u32,
+    y1: u32,
+    lo: f64,
+    hi: f64,
+    hinv: Matrix3<f64>,
+}
+
+impl CellRegion {
+    /// Every pixel `(x, y, value)` of the region, row by row.
+    pub fn pixels<'a>(
+        &'a self,
+        image: &'a GrayImage,
+    ) -> impl Iterator<Item = (u32, u32, f64)> + 'a {
+        let raw = image.as_raw();
+        let stride = image.width() as usize;
+        (self.y0..=self.y1)
+            .flat_map(move |y| (self.x0..=self.x1).map(move |x| (x, y)))
+            .filter(move |&(x, y)| {
+                let w = self.hinv * Vector3::new(f64::from(x), f64::from(y), 1.0);
+                if w.z.abs() <= 1e-12 {
+                    return false;
+                }
+                let (u, v) = (w.x / w.z, w.y / w.z);
+                u >= self.lo && u <= self.hi && v >= self.lo && v <= self.hi
+            })
+            .map(move |(x, y)| (x, y, f64::from(raw[y as usize * stride + x as usize])))
     }
-    let hinv = h.try_inverse()?;
-    let to_cells = |x: f64, y: f64| -> Option<(f64, f64)> {
-        let w = hinv * Vector3::new(x, y, 1.0);
+}
+
+impl CellPsf {
+    /// The footprint through `h` under an image blur of `blur_sigma_px` pixels; `None` for a
+    /// degenerate homography or a blur that is not positive.
+    #[must_use]
+    pub fn new(h: &Matrix3<f64>, blur_sigma_px: f64) -> Option<Self> {
+        if !(blur_sigma_px.is_finite() && blur_sigma_px > 0.0) {
+            return None;
+        }
+        let hinv = h.try_inverse()?;
+        let mut psf = Self {
+            h: *h,
+            hinv,
+            sigma_u: 1.0,
+            sigma_v: 1.0,
+        };
+        // Blur in cell units along u and v: the image blur times the length of the gradient of
+        // u (resp. v) with respect to the pixel position, at the centre.
+        let (cx, cy) = psf.to_image(3.0, 3.0)?;
+        let (ux0, vx0) = psf.to_cells(cx - 0.5, cy)?;
+        let (ux1, vx1) = psf.to_cells(cx + 0.5, cy)?;
+        let (uy0, vy0) = psf.to_cells(cx, cy - 0.5)?;
+        let (uy1, vy1) = psf.to_cells(cx, cy + 0.5)?;
+        psf.sigma_u = blur_sigma_px * (ux1 - ux0).hypot(uy1 - uy0);
+        psf.sigma_v = blur_sigma_px * (vx1 - vx0).hypot(vy1 - vy0);
+        (psf.sigma_u > 1e-6 && psf.sigma_v > 1e-6).then_some(psf)
+    }
+
+    /// Cell coordinates of image point `(x, y)`.
+    #[must_use]
+    pub fn to_cells(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let w = self.hinv * Vector3::new(x, y, 1.0);
         (w.z.abs() > 1e-12).then(|| (w.x / w.z, w.y / w.z))
-    };
-    let to_image = |u: f64, v: f64| -> Option<(f64, f64)> {
-        let p = h * Vector3::new(u, v, 1.0);
+    }
+
+    /// Image point of cell coordinates `(u, v)`.
+    #[must_use]
+    pub fn to_image(&self, u: f64, v: f64) -> Option<(f64, f64)> {
+        let p = self.h * Vector3::new(u, v, 1.0);
         (p.z.abs() > 1e-12).then(|| (p.x / p.z, p.y / p.z))
-    };
-    // Blur in cell units along u and v: the image blur times the length of the gradient of
-    // u (resp. v) with respect to the pixel position, at the centre.
-    let (cx, cy) = to_image(3.0, 3.0)?;
-    let (ux0, vx0) = to_cells(cx - 0.5, cy)?;
-    let (ux1, vx1) = to_cells(cx + 0.5, cy)?;
-    let (uy0, vy0) = to_cells(cx, cy - 0.5)?;
-    let (uy1, vy1) = to_cells(cx, cy + 0.5)?;
-    let sigma_u = blur_sigma_px * (ux1 - ux0).hypot(uy1 - uy0);
-    let sigma_v = blur_sigma_px * (vx1 - vx0).hypot(vy1 - vy0);
-    if !(sigma_u > 1e-6 && sigma_v > 1e-6) {
-        return None;
     }
-    // Ground margin: far enough for the border's blur to fade, at most one cell.
-    let margin = (3.0 * sigma_u.max(sigma_v)).clamp(0.5, 1.0);
-    let (lo, hi) = (-margin, 6.0 + margin);
-    let (w, hgt) = image.dimensions();
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for (u, v) in [(lo, lo), (hi, lo), (hi, hi), (lo, hi)] {
-        let (x, y) = to_image(u, v)?;
-        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+
+    /// The marker plus a ground margin (far enough for the border's blur to fade, between half
+    /// a cell and a cell), or `None` if any of it leaves `image`.
+    #[must_use]
+    pub fn region(&self, image: &GrayImage) -> Option<CellRegion> {
+        let margin = (3.0 * self.sigma_u.max(self.sigma_v)).clamp(0.5, 1.0);
+        let (lo, hi) = (-margin, 6.0 + margin);
+        let (w, h) = image.dimensions();
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for (u, v) in [(lo, lo), (hi, lo), (hi, hi), (lo, hi)] {
+            let (x, y) = self.to_image(u, v)?;
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        if !(x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) - 1.0 && y1 <= f64::from(h) - 1.0) {
+            return None;
+        }
+        Some(CellRegion {
+            x0: x0.ceil() as u32,
+            y0: y0.ceil() as u32,
+            x1: x1.floor() as u32,
+            y1: y1.floor() as u32,
+            lo,
+            hi,
+            hinv: self.hinv,
+        })
     }
-    if !(x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) - 1.0 && y1 <= f64::from(hgt) - 1.0) {
-        return None;
+
+    /// The shares `(cu, cv)` of pixel `(x, y)`: `cu[k] = Φ((k − u)/σ_u)` for the 7 cell
+    /// boundaries `k = 0..=6`, likewise `cv`; cell `(row j, col i)` contributes
+    /// `(cu[i + 1] − cu[i]) · (cv[j + 1] − cv[j])` and the ground `1 − (cu[6] − cu[0]) ·
+    /// (cv[6] − cv[0])`.
+    #[must_use]
+    pub fn shares(&self, x: f64, y: f64) -> Option<([f64; 7], [f64; 7])> {
+        let (u, v) = self.to_cells(x, y)?;
+        Some((
+            std::array::from_fn(|k| normal_cdf((k as f64 - u) / self.sigma_u)),
+            std::array::from_fn(|k| normal_cdf((k as f64 - v) / self.sigma_v)),
+        ))
     }
-    let mut ata = SMatrix::<f64, FIT_UNKNOWNS, FIT_UNKNOWNS>::zeros();
-    let mut atb = SVector::<f64, FIT_UNKNOWNS>::zeros();
-    let raw = image.as_raw();
-    let stride = w as usize;
-    let mut pixels = 0usize;
-    for y in (y0.ceil() as u32)..=(y1.floor() as u32) {
-        for x in (x0.ceil() as u32)..=(x1.floor() as u32) {
-            let Some((u, v)) = to_cells(f64::from(x), f64::from(y)) else {
+}
+
+/// The normal equations of [`fit_cells`]'s linear model, kept so that other readings of the
+/// same pixels ([`crate::codebook::match_codeword`]) need not rebuild them.
+///
+/// Unknown 0 is the ground level, unknown `1 + 6·row + col` the level of cell `(row, col)` in
+/// the layout of [`CellMeans::means`]. Every pixel's 37 coefficients sum to 1 (the ground's
+/// indicator is one minus the marker's), so `ata · 1` holds each unknown's total weight.
+#[derive(Debug, Clone)]
+pub struct CellSystem {
+    /// `AᵀA` (37 × 37, symmetric).
+    pub ata: SMatrix<f64, FIT_UNKNOWNS, FIT_UNKNOWNS>,
+    /// `Aᵀy`.
+    pub atb: SVector<f64, FIT_UNKNOWNS>,
+    /// `yᵀy`, the sum of the squared pixel values.
+    pub yy: f64,
+    /// `Σ y`, the sum of the pixel values.
+    pub y_sum: f64,
+    /// Number of pixels in the fit.
+    pub pixels: usize,
+}
+
+impl CellSystem {
+    /// Accumulates the model over the pixels of the marker and a ground margin (see
+    /// [`fit_cells`] for the model and when this returns `None`).
+    #[must_use]
+    pub fn build(image: &GrayImage, h: &Matrix3<f64>, blur_sigma_px: f64) -> Option<Self> {
+        let psf = CellPsf::new(h, blur_sigma_px)?;
+        let region = psf.region(image)?;
+        let mut ata = SMatrix::<f64, FIT_UNKNOWNS, FIT_UNKNOWNS>::zeros();
+        let mut atb = SVector::<f64, FIT_UNKNOWNS>::zeros();
+        let mut pixels = 0usize;
+        let (mut yy, mut y_sum) = (0.0, 0.0);
+        for (x, y, value) in region.pixels(image) {
+            let Some((cu, cv)) = psf.shares(f64::from(x), f64::from(y)) else {
                 continue;
             };
-            if !(u >= lo && u <= hi && v >= lo && v <= hi) {
-                continue;
-            }
-            // Share of the pixel's blurred response from each column / row of cells.
-            let cu: [f64; 7] = std::array::from_fn(|k| normal_cdf((k as f64 - u) / sigma_u));
-            let cv: [f64; 7] = std::array::from_fn(|k| normal_cdf((k as f64 - v) / sigma_v));
             let mut idx = [0usize; FIT_UNKNOWNS];
             let mut val = [0.0f64; FIT_UNKNOWNS];
             idx[0] = 0;
@@ -312,7 +441,8 @@ pub fn fit_cells(image: &GrayImage, h: &Matrix3<f64>, blur_sigma_px: f64) -> Opt
                     }
                 }
             }
-            let value = f64::from(raw[y as usize * stride + x as usize]);
+            yy += value * value;
+            y_sum += value;
             for a in 0..n {
                 atb[idx[a]] += val[a] * value;
                 for b in a..n {
@@ -321,31 +451,53 @@ pub fn fit_cells(image: &GrayImage, h: &Matrix3<f64>, blur_sigma_px: f64) -> Opt
             }
             pixels += 1;
         }
-    }
-    if pixels < 2 * FIT_UNKNOWNS {
-        return None;
-    }
-    // Indices increase within a pixel's list: mirror the upper triangle, then a whisper of
-    // ridge keeps cells that no pixel saw well (none, for a marker inside the image) finite.
-    let ridge = 1e-9 * ata.trace() / FIT_UNKNOWNS as f64;
-    for r in 0..FIT_UNKNOWNS {
-        ata[(r, r)] += ridge;
-        for c in 0..r {
-            ata[(r, c)] = ata[(c, r)];
+        if pixels < 2 * FIT_UNKNOWNS {
+            return None;
         }
-    }
-    let levels = ata.cholesky()?.solve(&atb);
-    let mut means = [[0.0; 6]; 6];
-    for (j, row) in means.iter_mut().enumerate() {
-        for (i, m) in row.iter_mut().enumerate() {
-            *m = levels[1 + 6 * j + i];
+        // Indices increase within a pixel's list: mirror the upper triangle.
+        for r in 0..FIT_UNKNOWNS {
+            for c in 0..r {
+                ata[(r, c)] = ata[(c, r)];
+            }
         }
+        Some(Self {
+            ata,
+            atb,
+            yy,
+            y_sum,
+            pixels,
+        })
     }
-    means
-        .iter()
-        .flatten()
-        .all(|m| m.is_finite())
-        .then_some(CellMeans { means })
+
+    /// The 37 least-squares levels (ground first, then the cells; see [`CellSystem`]), with
+    /// the same ridge as [`CellSystem::solve`].
+    #[must_use]
+    pub fn solve_levels(&self) -> Option<SVector<f64, FIT_UNKNOWNS>> {
+        let mut ata = self.ata;
+        let ridge = 1e-9 * ata.trace() / FIT_UNKNOWNS as f64;
+        for r in 0..FIT_UNKNOWNS {
+            ata[(r, r)] += ridge;
+        }
+        Some(ata.cholesky()?.solve(&self.atb))
+    }
+
+    /// The least-squares cell levels: a whisper of ridge keeps cells that no pixel saw well (none,
+    /// for a marker inside the image) finite. `None` if the system is singular.
+    #[must_use]
+    pub fn solve(&self) -> Option<CellMeans> {
+        let levels = self.solve_levels()?;
+        let mut means = [[0.0; 6]; 6];
+        for (j, row) in means.iter_mut().enumerate() {
+            for (i, m) in row.iter_mut().enumerate() {
+                *m = levels[1 + 6 * j + i];
+            }
+        }
+        means
+            .iter()
+            .flatten()
+            .all(|m| m.is_finite())
+            .then_some(CellMeans { means })
+    }
 }
 
 /// How clearly the ground just outside a candidate differs from its border, edge by edge.

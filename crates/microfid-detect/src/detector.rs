@@ -3,7 +3,7 @@
 use std::time::{Duration, Instant};
 
 use image::GrayImage;
-use microfid_codec::{DecodeOptions, Polarity as CodecPolarity, decode};
+use microfid_codec::{DecodeOptions, Decoded, Polarity as CodecPolarity, decode};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
 use microfid_pose::homography_dlt;
 use microfid_subpix::{Polarity as EdgePolarity, QuadRefineParams, refine_quad};
@@ -11,8 +11,11 @@ use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianB
 use nalgebra::{Matrix3, Point2};
 
 use crate::cells::{
-    classify, equalize, fit_cells, ground_contrast, sample_cells, samples_for_cell,
+    CELL_SQUARE, CellReading, CellSystem, classify, equalize, ground_contrast, sample_cells,
+    samples_for_cell,
 };
+use crate::codebook::match_codeword;
+use crate::markerfit::refine_with_pattern;
 use crate::quad::{Quad, quad_candidate};
 use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
 
@@ -346,14 +349,6 @@ fn collect_quads(
     }
 }
 
-/// The spec's outer corners in cell units, in the detector's (image-clockwise) order.
-const CELL_SQUARE: [Point2<f64>; 4] = [
-    Point2::new(0.0, 0.0),
-    Point2::new(6.0, 0.0),
-    Point2::new(6.0, 6.0),
-    Point2::new(0.0, 6.0),
-];
-
 /// What became of one quad candidate.
 enum Outcome {
     /// Dropped by the cheap border check before refinement.
@@ -385,7 +380,7 @@ fn refine_and_decode(
 ) -> Option<Detection> {
     let cell_px = quad.mean_side() / 6.0;
     let border_bright = polarity == Polarity::Bright;
-    let (corners, blur) = if config.refine_corners {
+    let (mut corners, blur) = if config.refine_corners {
         let mut params = QuadRefineParams::for_cell_size(cell_px);
         params.polarity = Some(match polarity {
             Polarity::Bright => EdgePolarity::BrightInside,
@@ -401,18 +396,21 @@ fn refine_and_decode(
                     .try_fold(0.0, |sum, e| e.blur_sigma.map(|s| sum + s / 4.0));
                 (r.corners, blur)
             }
+            // Small cells: the edge model (one level inside the border) can fail on them;
+            // the codeword reader refits the corners with the whole pattern, so it starts
+            // from the traced corners and a typical blur.
+            Err(_) if cell_px < SMALL_CELL_PX => (quad.corners, Some(UNREFINED_BLUR_PX)),
             Err(_) => return None,
         }
     } else {
         (quad.corners, None)
     };
     // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
-    let h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
-    let cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
+    let mut h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
+    let mut cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
+    // Whether the reading's contrast is the fitted, unblurred one of a codeword reading.
+    let mut deconvolved = false;
     let reading = classify(&cells);
-    if reading.contrast < config.min_cell_contrast {
-        return None;
-    }
     let options = DecodeOptions {
         polarity: Some(match polarity {
             Polarity::Bright => CodecPolarity::Bright,
@@ -420,22 +418,40 @@ fn refine_and_decode(
         }),
         max_border_errors: config.border_tolerance,
     };
-    let equalized = equalize(&cells, &reading, border_bright);
-    let sampled = match decode(&equalized.bright, &options) {
-        Ok(d) => Some((d, equalized)),
-        Err(_) => decode(&reading.bright, &options).ok().map(|d| (d, reading)),
+    // Small cells with a measured blur have a stronger reader below: a sampled reading of them
+    // stands only if it is confident and the best-fitting valid pattern at the same corners is
+    // the same (two misread cells can make another valid ID); otherwise it is left to that
+    // reader.
+    let small_blur = blur.filter(|_| cell_px < SMALL_CELL_PX);
+    let sampled = if reading.contrast >= config.min_cell_contrast {
+        let equalized = equalize(&cells, &reading, border_bright);
+        match decode(&equalized.bright, &options) {
+            Ok(d) => Some((d, equalized)),
+            Err(_) => decode(&reading.bright, &options).ok().map(|d| (d, reading)),
+        }
+        .filter(|(_, r)| {
+            small_blur.is_none_or(|sigma| {
+                r.confidence >= SMALL_SAMPLED_MIN_CONFIDENCE
+                    && best_pattern_agrees(image, &h, sigma, &r.bright, border_bright)
+            })
+        })
+    } else {
+        None
     };
-    // Small cells that the sampled reading cannot decode: the deconvolved reading through the
-    // measured blur, accepted only when it separates the cells clearly (deconvolution
-    // amplifies noise, so a marginal fitted reading is not trusted).
+    // Small cells that the sampled reading cannot decode (blur also lowers their sampled
+    // contrast): the valid pattern that best explains the pixels through the measured blur.
     let (decoded, reading) = match sampled {
         Some(found) => found,
-        None => blur
-            .filter(|_| cell_px < FIT_CELLS_MAX_CELL_PX)
-            .and_then(|sigma| fit_cells(image, &h, sigma))
-            .map(|f| classify(&f))
-            .filter(|r| r.confidence >= FIT_CELLS_MIN_CONFIDENCE)
-            .and_then(|r| decode(&r.bright, &options).ok().map(|d| (d, r)))?,
+        None => {
+            let sigma = small_blur?;
+            deconvolved = true;
+            let read =
+                read_by_codeword(image, &corners, &h, sigma, border_bright, &options, config)?;
+            corners = read.corners;
+            h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
+            cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
+            (read.decoded, read.reading)
+        }
     };
     let min_confidence = if quad.mean_side() < SMALL_MARKER_SIDE_PX {
         config.min_confidence.max(SMALL_MARKER_MIN_CONFIDENCE)
@@ -447,7 +463,13 @@ fn refine_and_decode(
     }
     if config.min_ground_contrast > 0.0 {
         let step = ground_contrast(image, &h, &cells, &reading, border_bright)?;
-        if step < config.min_ground_contrast {
+        // A codeword reading's contrast is the unblurred one, the sampled step a blurred one.
+        let share = if deconvolved {
+            DECONVOLVED_GROUND_CONTRAST_SHARE
+        } else {
+            1.0
+        };
+        if step < share * config.min_ground_contrast {
             return None;
         }
     }
@@ -469,6 +491,97 @@ fn refine_and_decode(
     })
 }
 
+/// Whether the interior cells of `bright` are those of the valid pattern that best explains
+/// the candidate's pixels at homography `h` and blur `blur_sigma` ([`match_codeword`]).
+fn best_pattern_agrees(
+    image: &GrayImage,
+    h: &Matrix3<f64>,
+    blur_sigma: f64,
+    bright: &[[bool; 6]; 6],
+    border_bright: bool,
+) -> bool {
+    CellSystem::build(image, h, blur_sigma)
+        .and_then(|s| match_codeword(&s, border_bright))
+        .is_some_and(|m| (1..5).all(|r| m.bright[r][1..5] == bright[r][1..5]))
+}
+
+/// What [`read_by_codeword`] read, and the corners it refined for that pattern.
+struct CodewordRead {
+    decoded: Decoded,
+    reading: CellReading,
+    corners: [Point2<f64>; 4],
+}
+
+/// The last reading of a small candidate: the valid pattern that best explains its pixels
+/// ([`match_codeword`]), with the corners and blur refit for that pattern
+/// ([`refine_with_pattern`]: the edge model's corners are a tenth of a cell off on such
+/// markers) and the pattern matched again, up to [`CODEWORD_ROUNDS`] times until it no longer
+/// changes. Each round starts the fit from the edge model's blur. Trusted only when the final
+/// match is ([`crate::codebook::CodewordMatch::is_trusted`]) and its contrast reaches
+/// `min_cell_contrast`; its confidence is `gap / (gap + CODEWORD_CONFIDENCE_SCALE)`.
+#[allow(clippy::too_many_arguments)] // the candidate's state at the end of the reading chain
+fn read_by_codeword(
+    image: &GrayImage,
+    corners: &[Point2<f64>; 4],
+    h: &Matrix3<f64>,
+    blur_sigma: f64,
+    border_bright: bool,
+    options: &DecodeOptions,
+    config: &DetectorConfig,
+) -> Option<CodewordRead> {
+    let mut m = match_codeword(&CellSystem::build(image, h, blur_sigma)?, border_bright)?;
+    let mut corners = *corners;
+    for _ in 0..CODEWORD_ROUNDS {
+        let Some(fit) = refine_with_pattern(image, &corners, blur_sigma, &m.bright, !border_bright)
+        else {
+            break;
+        };
+        let h = homography_dlt(&CELL_SQUARE, &fit.corners).ok()?;
+        let Some(next) = CellSystem::build(image, &h, fit.blur_sigma)
+            .and_then(|s| match_codeword(&s, border_bright))
+        else {
+            break;
+        };
+        corners = fit.corners;
+        let same = next.bright == m.bright;
+        m = next;
+        if same {
+            break;
+        }
+    }
+    if !(m.is_trusted() && m.contrast.abs() >= config.min_cell_contrast) {
+        return None;
+    }
+    let decoded = decode(&m.bright, options).ok()?;
+    let reading = CellReading {
+        bright: m.bright,
+        threshold: m.ground + 0.5 * m.contrast,
+        contrast: m.contrast.abs(),
+        confidence: m.gap / (m.gap + CODEWORD_CONFIDENCE_SCALE),
+    };
+    Some(CodewordRead {
+        decoded,
+        reading,
+        corners,
+    })
+}
+
+/// Share of `min_ground_contrast` a codeword reading ([`read_by_codeword`]) must reach:
+/// [`ground_contrast`] divides the sampled (blurred) step between border and ground by the
+/// reading's contrast, which for a codeword reading is the fitted, unblurred one; on
+/// 2–3 px cells under σ 1.5 px blur real markers give 0.2–0.3 there, a border with its own
+/// colour on both sides ≤ 0.
+const DECONVOLVED_GROUND_CONTRAST_SHARE: f64 = 0.5;
+
+/// Starting blur σ (pixels) of a small candidate whose edge refinement failed.
+const UNREFINED_BLUR_PX: f64 = 1.2;
+
+/// Rounds of pattern matching and refitting in [`read_by_codeword`].
+const CODEWORD_ROUNDS: usize = 3;
+
+/// Gap at which a codeword reading has confidence 0.5.
+const CODEWORD_CONFIDENCE_SCALE: f64 = 100.0;
+
 /// Markers (mean traced side, pixels) under which a reading needs at least
 /// [`SMALL_MARKER_MIN_CONFIDENCE`]: with cells under 3.5 px a pair of misread data cells can
 /// form another valid ID (the code's Hamming distance is 2), and such reads are marginal.
@@ -478,15 +591,23 @@ const SMALL_MARKER_SIDE_PX: f64 = 21.0;
 /// markers was under 0.1; the hold-out frames (seed 17000) confirm it.
 const SMALL_MARKER_MIN_CONFIDENCE: f64 = 0.1;
 
-/// Cells (mean side, pixels) below which [`fit_cells`] reads a candidate that the sampled
-/// cells cannot decode.
-const FIT_CELLS_MAX_CELL_PX: f64 = 5.0;
-/// Smallest confidence of a reading by [`fit_cells`].
-const FIT_CELLS_MIN_CONFIDENCE: f64 = 0.3;
+/// Cells (mean side, pixels) below which a candidate that the sampled cells cannot read
+/// confidently goes to [`read_by_codeword`], and whose failed edge refinement is not final.
+const SMALL_CELL_PX: f64 = 5.0;
+/// Smallest confidence of a sampled reading of cells under [`SMALL_CELL_PX`]: a marginal one
+/// is left to [`read_by_codeword`] (which reads such markers better, and without the wrong IDs
+/// that two misread cells give).
+const SMALL_SAMPLED_MIN_CONFIDENCE: f64 = 0.3;
 
 /// Cells (mean side, pixels) from which the unrefined border must read right: smaller cells
 /// are blurred and off by a third of a cell before refinement, so only the contrast is checked.
 const PREFILTER_BORDER_MIN_CELL_PX: f64 = 4.0;
+
+/// Share of `min_cell_contrast` that the unrefined cells of a candidate under
+/// [`PREFILTER_BORDER_MIN_CELL_PX`] must reach: blur averages cells of 2–4 px with their
+/// neighbours, so their 2 × 2 samples separate by a fraction of the marker's contrast. The
+/// readings after refinement still need the full `min_cell_contrast`.
+const SMALL_PREFILTER_CONTRAST_SHARE: f64 = 0.5;
 
 /// Border cells (of 20) that may read wrong on the unrefined quad before a candidate is
 /// dropped without refinement.
@@ -521,7 +642,13 @@ fn plausible_border(
         return false;
     };
     let reading = classify(&cells);
-    if reading.contrast < config.min_cell_contrast {
+    let small = quad.mean_side() / 6.0 < PREFILTER_BORDER_MIN_CELL_PX;
+    let min_contrast = if small {
+        SMALL_PREFILTER_CONTRAST_SHARE * config.min_cell_contrast
+    } else {
+        config.min_cell_contrast
+    };
+    if reading.contrast < min_contrast {
         return false;
     }
     let wrong = (0..6)
@@ -529,8 +656,7 @@ fn plausible_border(
         .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5)
         .filter(|&(r, c)| reading.bright[r][c] != border_bright)
         .count();
-    if wrong > PREFILTER_MAX_BORDER_ERRORS && quad.mean_side() / 6.0 >= PREFILTER_BORDER_MIN_CELL_PX
-    {
+    if wrong > PREFILTER_MAX_BORDER_ERRORS && !small {
         return false;
     }
     if quad.min_side() / 6.0 < PREDECODE_MIN_CELL_PX {

@@ -8,10 +8,12 @@
 //! (`marker-spec.md`).
 
 pub mod cells;
+pub mod codebook;
 mod config;
 mod detection;
 mod detector;
 mod error;
+pub mod markerfit;
 pub mod quad;
 
 pub use detector::{Detector, FrameStats, Region};

@@ -79,6 +79,49 @@ fn finds_tilted_small_markers() {
     }
 }
 
+/// Regression bound for small, blurred, low-contrast markers, read by the codeword matcher:
+/// shortest side 14 px on the image, tilt 0–50°, blur σ 1.5, noise σ 4, contrast 40, both
+/// polarities, 24 fixed markers. Measured 23 of 24 when written (the `decode_bound` example
+/// has the large runs: 90 % of such markers at tilts to 60°); fails if the reading regresses
+/// or if any ID is wrong.
+#[test]
+fn detects_small_blurred_low_contrast_markers() {
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    let (mut found, mut wrong, mut total) = (0, 0, 0);
+    for k in 0..24u32 {
+        let id = ((k * 577 + 3) % 2048) as u16;
+        let tilt_deg = f64::from(k % 6) * 10.0;
+        let spec = SingleMarker {
+            id,
+            side_px: 14.0 / tilt_deg.to_radians().cos(),
+            tilt_deg,
+            rotation_deg: f64::from(k) * 41.0,
+            offset_px: [f64::from(k % 5) * 0.29, f64::from(k % 3) * -0.37],
+            blur: 1.5,
+            noise: 4.0,
+            seed: 500 + u64::from(k),
+            polarity: if k % 2 == 0 {
+                CodecPolarity::Bright
+            } else {
+                CodecPolarity::Dark
+            },
+            levels: microfid_synth::Levels::low_contrast(),
+            ..SingleMarker::default()
+        };
+        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
+        let detections = detector.detect(&rendered.image.to_gray8());
+        total += 1;
+        found += usize::from(detections.iter().any(|d| d.id == id));
+        wrong += detections.iter().filter(|d| d.id != id).count();
+    }
+    println!("14 px on the image, blur 1.5, contrast 40: {found} of {total} found, {wrong} wrong");
+    assert_eq!(wrong, 0);
+    assert!(
+        found >= 19,
+        "only {found} of {total} small blurred markers found"
+    );
+}
+
 /// Regression bound for small markers: 14 px, tilt 0–30° (so every side stays ≥ 12 px on the
 /// image), blur σ 1, noise σ 4, both polarities, 48 fixed markers. Measured 48 of 48 when
 /// written (docs/accuracy.md has the large runs); fails if small-marker detection regresses

@@ -1,0 +1,372 @@
+//! How well could any decoder read a marker from one frame? A maximum-likelihood oracle.
+//!
+//! ```sh
+//! cargo run --release -p microfid-detect --example decode_bound               # 200 markers a row
+//! cargo run --release -p microfid-detect --example decode_bound -- --markers 1000
+//! cargo run --release -p microfid-detect --example decode_bound -- --only 0,4   # some rows
+//! ```
+//!
+//! For each rendering condition this draws markers exactly as the `accuracy` example does (same
+//! seeds: the same IDs, tilts, rotations, offsets and noise), and asks an oracle that knows
+//! everything except the ID — the exact pose, blur, grey levels and noise σ — which of the 2048
+//! IDs at the true rotation best explains the noisy floating-point frame (before 8-bit
+//! quantisation). Under the renderer's additive Gaussian noise and equally likely IDs that is
+//! the maximum-likelihood decision, the one with the lowest error probability of all
+//! decoders; leaving the other three rotations out only removes ways for it to fail. So
+//! `1 − oracle error rate` bounds from above the detection rate of every single-frame detector
+//! on these markers, this one included. The table also gives the oracle on the average of `k`
+//! frames (noise σ / √k, same markers) and the detector's own rate on the same 8-bit frames.
+//!
+//! How: the renderer is linear in the cell colours (area sampling, then blur, then noise), so
+//! the noise-free frames of IDs 0, 1, 2, 4, …, 1024 and 3 give every ID's frame as a sum of
+//! per-cell differences (checked against a direct rendering of the true ID; the largest
+//! deviation is printed). With `n` the noise and `Δ` the difference between a competitor's
+//! frame and the true one, the competitor wins when `|Δ|² < 2⟨n, Δ⟩`, which needs only the
+//! 12 × 12 Gram matrix of the per-cell differences and their 12 inner products with `n`.
+
+use std::error::Error;
+
+use microfid_codec::{DecodeOptions, Polarity as CodecPolarity, clockwise_on_screen, decode};
+use microfid_detect::cells::{CELL_SQUARE, CellSystem};
+use microfid_detect::codebook::match_codeword;
+use microfid_detect::{Detector, DetectorConfig};
+use microfid_pose::homography_dlt;
+use microfid_synth::presets::SingleMarker;
+use microfid_synth::{CameraSpec, Levels, Scene};
+use nalgebra::Point2;
+use nalgebra::{SMatrix, SVector};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+
+/// Frames averaged by the multi-frame columns.
+const AVERAGED: [f64; 3] = [2.0, 4.0, 8.0];
+/// Side of the rendered crop, pixels (the markers here are at most 28 px plus a 20 px offset).
+const CROP: u32 = 128;
+/// Per-cell differences: the 11 ID bits and the parity cell.
+const CELLS: usize = 12;
+
+/// One rendering condition, drawn as in the `accuracy` example.
+#[derive(Debug, Clone, Copy)]
+struct Condition {
+    label: &'static str,
+    side_px: f64,
+    blur: f64,
+    noise: f64,
+    low_contrast: bool,
+    side_on_image: bool,
+    polarity: CodecPolarity,
+    /// The seed the `accuracy` example uses for this row.
+    seed: u64,
+}
+
+/// The 12 S/D indicators (ID bits, then "parity cell is S") of an ID.
+fn indicators(id: u16) -> SVector<f64, CELLS> {
+    let mut s = SVector::<f64, CELLS>::zeros();
+    for k in 0..11 {
+        s[k] = f64::from((id >> k) & 1);
+    }
+    s[11] = if id.count_ones().is_multiple_of(2) {
+        1.0
+    } else {
+        0.0
+    };
+    s
+}
+
+/// What one marker gave: whether the oracle erred at noise σ / √k for k = 1 and each of
+/// [`AVERAGED`], whether the detector found the true ID, and the linearity check's deviation.
+#[derive(Debug, Default, Clone, Copy)]
+struct Outcome {
+    markers: usize,
+    oracle_errors: [usize; 1 + AVERAGED.len()],
+    detector_found: usize,
+    detector_wrong: usize,
+    reader_correct: usize,
+    max_linearity_error: f64,
+}
+
+impl Outcome {
+    fn merge(mut self, o: Outcome) -> Outcome {
+        self.markers += o.markers;
+        for (a, b) in self.oracle_errors.iter_mut().zip(o.oracle_errors) {
+            *a += b;
+        }
+        self.detector_found += o.detector_found;
+        self.detector_wrong += o.detector_wrong;
+        self.reader_correct += o.reader_correct;
+        self.max_linearity_error = self.max_linearity_error.max(o.max_linearity_error);
+        self
+    }
+}
+
+/// Renders `spec` (an ID, pose and noise) into the [`CROP`]² crop around the optical axis.
+fn render(spec: &SingleMarker) -> Result<Vec<f64>, Box<dyn Error + Send + Sync>> {
+    let mut scene: Scene = spec.scene()?;
+    scene.camera = CameraSpec::pinhole(CROP, CROP, 1000.0);
+    Ok(scene.render_image()?.data)
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn run_marker(
+    c: &Condition,
+    k: usize,
+    detector: &mut Detector,
+) -> Result<Outcome, Box<dyn Error + Send + Sync>> {
+    // The same draws, in the same order, as `accuracy`'s `run_condition`.
+    let mut rng = StdRng::seed_from_u64(c.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
+    let id: u16 = rng.random_range(0..=2047);
+    let tilt_deg: f64 = rng.random_range(0.0..60.0);
+    let side_px = if c.side_on_image {
+        c.side_px / tilt_deg.to_radians().cos()
+    } else {
+        c.side_px
+    };
+    let spec = SingleMarker {
+        id,
+        side_px,
+        tilt_deg,
+        rotation_deg: rng.random_range(0.0..360.0),
+        offset_px: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
+        blur: c.blur,
+        noise: c.noise,
+        seed: rng.random(),
+        polarity: c.polarity,
+        levels: if c.low_contrast {
+            Levels::low_contrast()
+        } else {
+            Levels::default()
+        },
+        textured: false,
+    };
+    let clean = |id: u16| {
+        render(&SingleMarker {
+            id,
+            noise: 0.0,
+            ..spec.clone()
+        })
+    };
+    // Basis: the frame of ID 0 and the per-cell differences.
+    let t0 = clean(0)?;
+    let diff = |t: Vec<f64>| -> Vec<f64> { t.iter().zip(&t0).map(|(a, b)| a - b).collect() };
+    // With Δ_k the change of making cell k S instead of D: ID 2^k (bit k S, parity D) minus
+    // ID 0 (parity S) is D_k = Δ_k − Δ_parity, and ID 3 (bits 0, 1 and parity S) minus ID 0 is
+    // Δ_0 + Δ_1 = D_0 + D_1 + 2 Δ_parity.
+    let bit_minus_parity: Vec<Vec<f64>> = (0..11)
+        .map(|b| clean(1 << b).map(diff))
+        .collect::<Result<_, _>>()?;
+    let three = diff(clean(3)?);
+    let parity: Vec<f64> = (0..t0.len())
+        .map(|i| 0.5 * (three[i] - bit_minus_parity[0][i] - bit_minus_parity[1][i]))
+        .collect();
+    let mut deltas: Vec<Vec<f64>> = bit_minus_parity
+        .iter()
+        .map(|d| d.iter().zip(&parity).map(|(a, p)| a + p).collect())
+        .collect();
+    deltas.push(parity);
+    // Frame of any ID: T(ID) = T(0) + Σ_{k<11} s_k Δ_k + (s_parity − 1) Δ_parity, with s the
+    // indicators (ID 0's frame already has its parity cell S).
+    let truth_s = indicators(id);
+    let model = |s: &SVector<f64, CELLS>| -> Vec<f64> {
+        let mut t = t0.clone();
+        for (k, d) in deltas.iter().enumerate() {
+            let w = s[k] - if k == 11 { 1.0 } else { 0.0 };
+            if w != 0.0 {
+                t.iter_mut().zip(d).for_each(|(v, x)| *v += w * x);
+            }
+        }
+        t
+    };
+    let truth_clean = clean(id)?;
+    let max_linearity_error = model(&truth_s)
+        .iter()
+        .zip(&truth_clean)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    let noisy = render(&spec)?;
+    // The detector's own codeword reader, given the true corners and blur.
+    let truth_corners = {
+        let mut scene: Scene = spec.scene()?;
+        scene.camera = CameraSpec::pinhole(CROP, CROP, 1000.0);
+        let t = scene.ground_truth()?;
+        let m = t.markers.first().ok_or("no marker in the truth")?;
+        clockwise_on_screen(m.corners)
+    };
+    let noise: Vec<f64> = noisy.iter().zip(&truth_clean).map(|(a, b)| a - b).collect();
+    let mut gram = SMatrix::<f64, CELLS, CELLS>::zeros();
+    let mut proj = SVector::<f64, CELLS>::zeros();
+    for i in 0..CELLS {
+        proj[i] = dot(&noise, &deltas[i]);
+        for j in i..CELLS {
+            let g = dot(&deltas[i], &deltas[j]);
+            gram[(i, j)] = g;
+            gram[(j, i)] = g;
+        }
+    }
+    // Competitor c wins at noise scale f (n → f·n) when δᵀGδ < 2 f δᵀp, δ = s(c) − s(truth).
+    let mut errors = [0usize; 1 + AVERAGED.len()];
+    let scales: Vec<f64> = std::iter::once(1.0)
+        .chain(AVERAGED.iter().map(|k| 1.0 / k.sqrt()))
+        .collect();
+    let mut best_margin = f64::INFINITY; // min over competitors of δᵀGδ / (2 δᵀp) where > 0
+    for other in 0..=2047u16 {
+        if other == id {
+            continue;
+        }
+        let delta = indicators(other) - truth_s;
+        let energy = (delta.transpose() * gram * delta)[0];
+        let gain = 2.0 * delta.dot(&proj);
+        if gain > 0.0 {
+            best_margin = best_margin.min(energy / gain);
+        }
+    }
+    for (e, f) in errors.iter_mut().zip(&scales) {
+        // Some competitor wins at scale f when energy < f · gain, i.e. f > energy / gain.
+        *e = usize::from(best_margin < *f);
+    }
+    let image = microfid_synth::FloatImage {
+        width: CROP,
+        height: CROP,
+        data: noisy,
+    }
+    .to_gray8();
+    let corners = truth_corners.map(|c| Point2::new(c[0], c[1]));
+    let sigma = (c.blur * c.blur + 1.0 / 12.0).sqrt();
+    let reader_correct = homography_dlt(&CELL_SQUARE, &corners)
+        .ok()
+        .and_then(|h| CellSystem::build(&image, &h, sigma))
+        .and_then(|sys| match_codeword(&sys, c.polarity == CodecPolarity::Bright))
+        .filter(|m| m.is_trusted())
+        .and_then(|m| {
+            decode(
+                &m.bright,
+                &DecodeOptions {
+                    polarity: Some(c.polarity),
+                    max_border_errors: 0,
+                },
+            )
+            .ok()
+        })
+        .is_some_and(|d| d.id == id);
+    let found = detector.detect(&image);
+    let detector_found = usize::from(found.iter().any(|d| d.id == id));
+    let detector_wrong = found.iter().filter(|d| d.id != id).count();
+    for d in found.iter().filter(|d| d.id != id) {
+        // On stderr, so the table stays clean: what the next investigation needs.
+        eprintln!(
+            "wrong ID {} (confidence {:.4}, side {:.1} px) on a true ID-{id} marker: {}, marker {k}",
+            d.id,
+            d.confidence,
+            d.side_px(),
+            c.label
+        );
+    }
+    Ok(Outcome {
+        markers: 1,
+        oracle_errors: errors,
+        detector_found,
+        detector_wrong,
+        reader_correct: usize::from(reader_correct),
+        max_linearity_error,
+    })
+}
+
+fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = match args.iter().position(|a| a == "--markers") {
+        Some(i) => {
+            let v = args.get(i + 1).ok_or("--markers needs a value")?;
+            v.parse().map_err(|e| format!("--markers {v:?}: {e}"))?
+        }
+        None => 200,
+    };
+    // `--only 0,4`: only these rows (0-based, in the table's order).
+    let only: Option<Vec<usize>> = match args.iter().position(|a| a == "--only") {
+        Some(i) => {
+            let v = args.get(i + 1).ok_or("--only needs a value")?;
+            Some(
+                v.split(',')
+                    .map(|r| r.parse().map_err(|e| format!("--only {v:?}: {e}")))
+                    .collect::<Result<_, _>>()?,
+            )
+        }
+        None => None,
+    };
+    let hard = |label, side_on_image, polarity, seed| Condition {
+        label,
+        side_px: 14.0,
+        blur: 1.5,
+        noise: 8.0,
+        low_contrast: true,
+        side_on_image,
+        polarity,
+        seed,
+    };
+    let conditions = [
+        hard("14 px face-on, bright", false, CodecPolarity::Bright, 6),
+        hard("14 px face-on, dark", false, CodecPolarity::Dark, 6),
+        hard("14 px on the image, bright", true, CodecPolarity::Bright, 6),
+        hard("14 px on the image, dark", true, CodecPolarity::Dark, 6),
+        Condition {
+            label: "14 px on the image, blur 1.5, noise 8, full contrast, bright",
+            low_contrast: false,
+            ..hard("", true, CodecPolarity::Bright, 6)
+        },
+        Condition {
+            label: "14 px on the image, blur 1.5, noise 4, contrast 40, bright",
+            noise: 4.0,
+            ..hard("", true, CodecPolarity::Bright, 6)
+        },
+        Condition {
+            label: "14 px on the image, blur 1, noise 8, contrast 40, bright",
+            blur: 1.0,
+            ..hard("", true, CodecPolarity::Bright, 6)
+        },
+        Condition {
+            label: "20 px on the image, blur 1.5, noise 8, contrast 40, bright",
+            side_px: 20.0,
+            ..hard("", true, CodecPolarity::Bright, 6)
+        },
+    ];
+    println!(
+        "Tilt 0–60°, {n} markers a row, oracle = maximum-likelihood ID with the pose known.\n"
+    );
+    println!(
+        "| condition | oracle correct, 1 frame | 2 frames | 4 frames | 8 frames | codeword reader, true corners | detector found | detector wrong IDs |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    let mut worst_linearity: f64 = 0.0;
+    for (ci, c) in conditions.iter().enumerate() {
+        if only.as_ref().is_some_and(|rows| !rows.contains(&ci)) {
+            continue;
+        }
+        let out = (0..n)
+            .into_par_iter()
+            .map_init(
+                || Detector::new(DetectorConfig::default()).expect("default config is valid"),
+                |det, k| run_marker(c, k, det).map_err(|e| e.to_string()),
+            )
+            .try_reduce(Outcome::default, |a, b| Ok(a.merge(b)))?;
+        worst_linearity = worst_linearity.max(out.max_linearity_error);
+        let pct = |errors: usize| 100.0 * (1.0 - errors as f64 / out.markers.max(1) as f64);
+        println!(
+            "| {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} |",
+            c.label,
+            pct(out.oracle_errors[0]),
+            pct(out.oracle_errors[1]),
+            pct(out.oracle_errors[2]),
+            pct(out.oracle_errors[3]),
+            100.0 * out.reader_correct as f64 / out.markers.max(1) as f64,
+            100.0 * out.detector_found as f64 / out.markers.max(1) as f64,
+            out.detector_wrong,
+        );
+    }
+    println!(
+        "\nLinearity check: largest difference between the composed and the rendered frame of \
+         the true ID: {worst_linearity:.2e} grey levels."
+    );
+    Ok(())
+}
