@@ -14,39 +14,14 @@
 
 use microfid_codec::Polarity as CodecPolarity;
 use microfid_detect::{Detection, Detector, DetectorConfig};
-use microfid_synth::presets::{Clutter, ClutterKind, MultiMarker, SingleMarker};
-use microfid_synth::{Levels, MarkerTruth};
+use microfid_synth::MarkerTruth;
+use microfid_synth::presets::{Clutter, ClutterKind, MultiMarker};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-/// One rendering condition.
-#[derive(Debug, Clone, Copy)]
-struct Condition {
-    side_px: f64,
-    tilt_max: f64,
-    blur: f64,
-    noise: f64,
-    low_contrast: bool,
-    polarity: CodecPolarity,
-    /// `side_px` is the shortest side on the image, not face-on: the face-on side is
-    /// `side_px / cos(tilt)` (the tilt foreshortens one pair of sides by about `cos(tilt)`).
-    side_on_image: bool,
-}
-
-impl Condition {
-    fn nominal() -> Self {
-        Self {
-            side_px: 60.0,
-            tilt_max: 60.0,
-            blur: 1.0,
-            noise: 4.0,
-            low_contrast: false,
-            polarity: CodecPolarity::Bright,
-            side_on_image: false,
-        }
-    }
-}
+mod common;
+use common::Condition;
 
 /// What one condition measured.
 #[derive(Debug, Default)]
@@ -140,36 +115,7 @@ fn run_condition(c: Condition, n: usize, seed: u64) -> Stats {
         .map_init(
             || Detector::new(DetectorConfig::default()).expect("default config is valid"),
             |detector, k| {
-                let mut rng =
-                    StdRng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
-                let id = rng.random_range(0..=2047);
-                let tilt_deg = if c.tilt_max > 0.0 {
-                    rng.random_range(0.0..c.tilt_max)
-                } else {
-                    0.0
-                };
-                let side_px = if c.side_on_image {
-                    c.side_px / tilt_deg.to_radians().cos()
-                } else {
-                    c.side_px
-                };
-                let spec = SingleMarker {
-                    id,
-                    side_px,
-                    tilt_deg,
-                    rotation_deg: rng.random_range(0.0..360.0),
-                    offset_px: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
-                    blur: c.blur,
-                    noise: c.noise,
-                    seed: rng.random(),
-                    polarity: c.polarity,
-                    levels: if c.low_contrast {
-                        Levels::low_contrast()
-                    } else {
-                        Levels::default()
-                    },
-                    textured: false,
-                };
+                let spec = c.marker(seed, k);
                 let mut stats = Stats::default();
                 let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
                     return stats;

@@ -32,11 +32,9 @@ use microfid_detect::codebook::match_codeword;
 use microfid_detect::{Detector, DetectorConfig};
 use microfid_pose::homography_dlt;
 use microfid_synth::presets::SingleMarker;
-use microfid_synth::{CameraSpec, Levels, Scene};
+use microfid_synth::{CameraSpec, Scene};
 use nalgebra::Point2;
 use nalgebra::{SMatrix, SVector};
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
 /// Frames averaged by the multi-frame columns.
@@ -46,16 +44,13 @@ const CROP: u32 = 128;
 /// Per-cell differences: the 11 ID bits and the parity cell.
 const CELLS: usize = 12;
 
-/// One rendering condition, drawn as in the `accuracy` example.
+mod common;
+
+/// One row: a condition drawn as in the `accuracy` example, its label and seed.
 #[derive(Debug, Clone, Copy)]
-struct Condition {
+struct Row {
     label: &'static str,
-    side_px: f64,
-    blur: f64,
-    noise: f64,
-    low_contrast: bool,
-    side_on_image: bool,
-    polarity: CodecPolarity,
+    condition: common::Condition,
     /// The seed the `accuracy` example uses for this row.
     seed: u64,
 }
@@ -112,36 +107,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 fn run_marker(
-    c: &Condition,
+    row: &Row,
     k: usize,
     detector: &mut Detector,
 ) -> Result<Outcome, Box<dyn Error + Send + Sync>> {
-    // The same draws, in the same order, as `accuracy`'s `run_condition`.
-    let mut rng = StdRng::seed_from_u64(c.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
-    let id: u16 = rng.random_range(0..=2047);
-    let tilt_deg: f64 = rng.random_range(0.0..60.0);
-    let side_px = if c.side_on_image {
-        c.side_px / tilt_deg.to_radians().cos()
-    } else {
-        c.side_px
-    };
-    let spec = SingleMarker {
-        id,
-        side_px,
-        tilt_deg,
-        rotation_deg: rng.random_range(0.0..360.0),
-        offset_px: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
-        blur: c.blur,
-        noise: c.noise,
-        seed: rng.random(),
-        polarity: c.polarity,
-        levels: if c.low_contrast {
-            Levels::low_contrast()
-        } else {
-            Levels::default()
-        },
-        textured: false,
-    };
+    // The same markers as `accuracy`'s row of the same condition and seed.
+    let spec = row.condition.marker(row.seed, k);
+    let (id, c) = (spec.id, &row.condition);
     let clean = |id: u16| {
         render(&SingleMarker {
             id,
@@ -261,7 +233,7 @@ fn run_marker(
             d.id,
             d.confidence,
             d.side_px(),
-            c.label
+            row.label
         );
     }
     Ok(Outcome {
@@ -295,42 +267,57 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
         }
         None => None,
     };
-    let hard = |label, side_on_image, polarity, seed| Condition {
-        label,
+    // The hardest condition of the issue (14 px, blur 1.5, noise 8, contrast 40), then with one
+    // extreme relaxed at a time; seed 6 as in `accuracy`'s hardest rows.
+    let hard = |side_on_image, polarity| common::Condition {
         side_px: 14.0,
         blur: 1.5,
         noise: 8.0,
         low_contrast: true,
         side_on_image,
         polarity,
-        seed,
+        ..common::Condition::nominal()
     };
-    let conditions = [
-        hard("14 px face-on, bright", false, CodecPolarity::Bright, 6),
-        hard("14 px face-on, dark", false, CodecPolarity::Dark, 6),
-        hard("14 px on the image, bright", true, CodecPolarity::Bright, 6),
-        hard("14 px on the image, dark", true, CodecPolarity::Dark, 6),
-        Condition {
-            label: "14 px on the image, blur 1.5, noise 8, full contrast, bright",
-            low_contrast: false,
-            ..hard("", true, CodecPolarity::Bright, 6)
-        },
-        Condition {
-            label: "14 px on the image, blur 1.5, noise 4, contrast 40, bright",
-            noise: 4.0,
-            ..hard("", true, CodecPolarity::Bright, 6)
-        },
-        Condition {
-            label: "14 px on the image, blur 1, noise 8, contrast 40, bright",
-            blur: 1.0,
-            ..hard("", true, CodecPolarity::Bright, 6)
-        },
-        Condition {
-            label: "20 px on the image, blur 1.5, noise 8, contrast 40, bright",
-            side_px: 20.0,
-            ..hard("", true, CodecPolarity::Bright, 6)
-        },
-    ];
+    let bright_on_image = hard(true, CodecPolarity::Bright);
+    let rows = [
+        ("14 px face-on, bright", hard(false, CodecPolarity::Bright)),
+        ("14 px face-on, dark", hard(false, CodecPolarity::Dark)),
+        ("14 px on the image, bright", bright_on_image),
+        ("14 px on the image, dark", hard(true, CodecPolarity::Dark)),
+        (
+            "14 px on the image, blur 1.5, noise 8, full contrast, bright",
+            common::Condition {
+                low_contrast: false,
+                ..bright_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1.5, noise 4, contrast 40, bright",
+            common::Condition {
+                noise: 4.0,
+                ..bright_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1, noise 8, contrast 40, bright",
+            common::Condition {
+                blur: 1.0,
+                ..bright_on_image
+            },
+        ),
+        (
+            "20 px on the image, blur 1.5, noise 8, contrast 40, bright",
+            common::Condition {
+                side_px: 20.0,
+                ..bright_on_image
+            },
+        ),
+    ]
+    .map(|(label, condition)| Row {
+        label,
+        condition,
+        seed: 6,
+    });
     println!(
         "Tilt 0–60°, {n} markers a row, oracle = maximum-likelihood ID with the pose known.\n"
     );
@@ -339,7 +326,7 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
     );
     println!("|---|---|---|---|---|---|---|---|");
     let mut worst_linearity: f64 = 0.0;
-    for (ci, c) in conditions.iter().enumerate() {
+    for (ci, row) in rows.iter().enumerate() {
         if only.as_ref().is_some_and(|rows| !rows.contains(&ci)) {
             continue;
         }
@@ -347,14 +334,14 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
             .into_par_iter()
             .map_init(
                 || Detector::new(DetectorConfig::default()).expect("default config is valid"),
-                |det, k| run_marker(c, k, det).map_err(|e| e.to_string()),
+                |det, k| run_marker(row, k, det).map_err(|e| e.to_string()),
             )
             .try_reduce(Outcome::default, |a, b| Ok(a.merge(b)))?;
         worst_linearity = worst_linearity.max(out.max_linearity_error);
         let pct = |errors: usize| 100.0 * (1.0 - errors as f64 / out.markers.max(1) as f64);
         println!(
             "| {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} |",
-            c.label,
+            row.label,
             pct(out.oracle_errors[0]),
             pct(out.oracle_errors[1]),
             pct(out.oracle_errors[2]),

@@ -133,31 +133,37 @@ pub fn match_codeword(system: &CellSystem, border_bright: bool) -> Option<Codewo
     let t_border: f64 = border.iter().map(|&i| b[i]).sum();
     // Per half (bits 0–7, 8–15) and byte value: the quadratic form within the half plus the
     // linear terms, and for each bit of the low half its coupling with a high byte.
-    let half = |lo: usize, v: usize| -> (f64, f64, f64) {
-        let bits: Vec<usize> = (0..8).filter(|k| v >> k & 1 == 1).map(|k| k + lo).collect();
-        let quad: f64 = bits
-            .iter()
-            .map(|&i| {
-                bits.iter()
-                    .map(|&j| g[(interior[i], interior[j])])
-                    .sum::<f64>()
-            })
-            .sum::<f64>()
-            + 2.0 * bits.iter().map(|&i| cross[i]).sum::<f64>();
-        let w: f64 = bits.iter().map(|&i| weight[interior[i]]).sum();
-        let t: f64 = bits.iter().map(|&i| b[interior[i]]).sum();
-        (quad, w, t)
+    // Built incrementally: a byte's entry is that of the byte without its lowest set bit plus
+    // that bit's terms (no allocation; 2 × 255 + 8 × 255 steps).
+    let half = |lo: usize| -> [(f64, f64, f64); 256] {
+        let mut table = [(0.0, 0.0, 0.0); 256];
+        for v in 1..256usize {
+            let k = lo + v.trailing_zeros() as usize;
+            let rest = v & (v - 1);
+            let (q, w, t) = table[rest];
+            let gk = |j: usize| g[(interior[k], interior[j])];
+            let coupled: f64 = (0..8)
+                .filter(|j| rest >> j & 1 == 1)
+                .map(|j| gk(lo + j))
+                .sum();
+            table[v] = (
+                q + gk(k) + 2.0 * coupled + 2.0 * cross[k],
+                w + weight[interior[k]],
+                t + b[interior[k]],
+            );
+        }
+        table
     };
-    let low: Vec<(f64, f64, f64)> = (0..256).map(|v| half(0, v)).collect();
-    let high: Vec<(f64, f64, f64)> = (0..256).map(|v| half(8, v)).collect();
+    let low = half(0);
+    let high = half(8);
     let coupling: Vec<[f64; 256]> = (0..8)
         .map(|i| {
-            std::array::from_fn(|v| {
-                (0..8)
-                    .filter(|k| v >> k & 1 == 1)
-                    .map(|k| g[(interior[i], interior[8 + k])])
-                    .sum()
-            })
+            let mut table = [0.0; 256];
+            for v in 1..256usize {
+                let k = v.trailing_zeros() as usize;
+                table[v] = table[v & (v - 1)] + g[(interior[i], interior[8 + k])];
+            }
+            table
         })
         .collect();
     let mean_y = system.y_sum / n;

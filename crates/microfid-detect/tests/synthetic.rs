@@ -82,17 +82,14 @@ fn finds_tilted_small_markers() {
 /// Regression bound for small, blurred, low-contrast markers, read by the codeword matcher:
 /// shortest side 14 px on the image, tilt 0–50°, blur σ 1.5, noise σ 4, contrast 40, both
 /// polarities, 24 fixed markers. Measured 23 of 24 when written (the `decode_bound` example
-/// has the large runs: 90 % of such markers at tilts to 60°); fails if the reading regresses
+/// has the large runs: 89 % of such markers at tilts to 60°); fails if the reading regresses
 /// or if any ID is wrong.
 #[test]
 fn detects_small_blurred_low_contrast_markers() {
-    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
-    let (mut found, mut wrong, mut total) = (0, 0, 0);
-    for k in 0..24u32 {
-        let id = ((k * 577 + 3) % 2048) as u16;
+    let specs = (0..24u32).map(|k| {
         let tilt_deg = f64::from(k % 6) * 10.0;
-        let spec = SingleMarker {
-            id,
+        SingleMarker {
+            id: ((k * 577 + 3) % 2048) as u16,
             side_px: 14.0 / tilt_deg.to_radians().cos(),
             tilt_deg,
             rotation_deg: f64::from(k) * 41.0,
@@ -100,20 +97,12 @@ fn detects_small_blurred_low_contrast_markers() {
             blur: 1.5,
             noise: 4.0,
             seed: 500 + u64::from(k),
-            polarity: if k % 2 == 0 {
-                CodecPolarity::Bright
-            } else {
-                CodecPolarity::Dark
-            },
+            polarity: alternating_polarity(k),
             levels: microfid_synth::Levels::low_contrast(),
             ..SingleMarker::default()
-        };
-        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
-        let detections = detector.detect(&rendered.image.to_gray8());
-        total += 1;
-        found += usize::from(detections.iter().any(|d| d.id == id));
-        wrong += detections.iter().filter(|d| d.id != id).count();
-    }
+        }
+    });
+    let (found, wrong, total) = count_found(specs);
     println!("14 px on the image, blur 1.5, contrast 40: {found} of {total} found, {wrong} wrong");
     assert_eq!(wrong, 0);
     assert!(
@@ -122,38 +111,49 @@ fn detects_small_blurred_low_contrast_markers() {
     );
 }
 
+/// Bright border for even `k`, dark for odd.
+fn alternating_polarity(k: u32) -> CodecPolarity {
+    if k.is_multiple_of(2) {
+        CodecPolarity::Bright
+    } else {
+        CodecPolarity::Dark
+    }
+}
+
+/// Renders every spec, detects it with one default detector and returns (markers found with
+/// their true ID, detections with another ID, markers).
+fn count_found(specs: impl Iterator<Item = SingleMarker>) -> (usize, usize, usize) {
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    let (mut found, mut wrong, mut total) = (0, 0, 0);
+    for spec in specs {
+        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
+        let detections = detector.detect(&rendered.image.to_gray8());
+        total += 1;
+        found += usize::from(detections.iter().any(|d| d.id == spec.id));
+        wrong += detections.iter().filter(|d| d.id != spec.id).count();
+    }
+    (found, wrong, total)
+}
+
 /// Regression bound for small markers: 14 px, tilt 0–30° (so every side stays ≥ 12 px on the
 /// image), blur σ 1, noise σ 4, both polarities, 48 fixed markers. Measured 48 of 48 when
 /// written (docs/accuracy.md has the large runs); fails if small-marker detection regresses
 /// or if any ID is wrong.
 #[test]
 fn detects_small_markers_up_to_30_degrees() {
-    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
-    let (mut found, mut wrong, mut total) = (0, 0, 0);
-    for k in 0..48u32 {
-        let id = ((k * 389 + 11) % 2048) as u16;
-        let spec = SingleMarker {
-            id,
-            side_px: 14.0,
-            tilt_deg: f64::from(k % 7) * 5.0,
-            rotation_deg: f64::from(k) * 37.0,
-            offset_px: [f64::from(k % 5) * 0.23, f64::from(k % 3) * -0.31],
-            blur: 1.0,
-            noise: 4.0,
-            seed: u64::from(k),
-            polarity: if k % 2 == 0 {
-                CodecPolarity::Bright
-            } else {
-                CodecPolarity::Dark
-            },
-            ..SingleMarker::default()
-        };
-        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
-        let detections = detector.detect(&rendered.image.to_gray8());
-        total += 1;
-        found += usize::from(detections.iter().any(|d| d.id == id));
-        wrong += detections.iter().filter(|d| d.id != id).count();
-    }
+    let specs = (0..48u32).map(|k| SingleMarker {
+        id: ((k * 389 + 11) % 2048) as u16,
+        side_px: 14.0,
+        tilt_deg: f64::from(k % 7) * 5.0,
+        rotation_deg: f64::from(k) * 37.0,
+        offset_px: [f64::from(k % 5) * 0.23, f64::from(k % 3) * -0.31],
+        blur: 1.0,
+        noise: 4.0,
+        seed: u64::from(k),
+        polarity: alternating_polarity(k),
+        ..SingleMarker::default()
+    });
+    let (found, wrong, total) = count_found(specs);
     println!("14 px, tilt 0-30: {found} of {total} found, {wrong} wrong");
     assert_eq!(wrong, 0);
     assert!(found >= 46, "only {found} of {total} small markers found");

@@ -1,0 +1,77 @@
+//! What the `accuracy` and `decode_bound` examples share: how a single-marker row draws its
+//! markers, so that both see the same markers for the same seed.
+
+use microfid_codec::Polarity as CodecPolarity;
+use microfid_synth::Levels;
+use microfid_synth::presets::SingleMarker;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// One rendering condition of a single-marker row.
+#[derive(Debug, Clone, Copy)]
+pub struct Condition {
+    /// Marker side, pixels: face-on, or the shortest side on the image (`side_on_image`).
+    pub side_px: f64,
+    /// Tilts are drawn from `0..tilt_max` degrees (0: face-on).
+    pub tilt_max: f64,
+    /// Gaussian blur σ, pixels.
+    pub blur: f64,
+    /// Read noise σ, grey levels.
+    pub noise: f64,
+    /// Grey levels 100/140 instead of 60/200.
+    pub low_contrast: bool,
+    /// Border colour.
+    pub polarity: CodecPolarity,
+    /// `side_px` is the shortest side on the image, not face-on: the face-on side is
+    /// `side_px / cos(tilt)` (the tilt foreshortens one pair of sides by about `cos(tilt)`).
+    pub side_on_image: bool,
+}
+
+impl Condition {
+    /// 60 px, tilt 0–60°, blur σ 1, noise σ 4, contrast 140, bright border.
+    pub fn nominal() -> Self {
+        Self {
+            side_px: 60.0,
+            tilt_max: 60.0,
+            blur: 1.0,
+            noise: 4.0,
+            low_contrast: false,
+            polarity: CodecPolarity::Bright,
+            side_on_image: false,
+        }
+    }
+
+    /// Marker `k` of a row with seed `seed`: random ID, tilt, in-plane rotation, offset within
+    /// ±20 px of the principal point and noise seed, drawn in this order.
+    pub fn marker(&self, seed: u64, k: usize) -> SingleMarker {
+        let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
+        let id = rng.random_range(0..=2047);
+        let tilt_deg = if self.tilt_max > 0.0 {
+            rng.random_range(0.0..self.tilt_max)
+        } else {
+            0.0
+        };
+        let side_px = if self.side_on_image {
+            self.side_px / tilt_deg.to_radians().cos()
+        } else {
+            self.side_px
+        };
+        SingleMarker {
+            id,
+            side_px,
+            tilt_deg,
+            rotation_deg: rng.random_range(0.0..360.0),
+            offset_px: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
+            blur: self.blur,
+            noise: self.noise,
+            seed: rng.random(),
+            polarity: self.polarity,
+            levels: if self.low_contrast {
+                Levels::low_contrast()
+            } else {
+                Levels::default()
+            },
+            textured: false,
+        }
+    }
+}
