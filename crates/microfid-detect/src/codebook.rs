@@ -58,6 +58,18 @@ fn interior_unknown(k: usize) -> usize {
     1 + 6 * row + col
 }
 
+/// The unknowns of [`CellSystem`] of the 20 border cells.
+fn border_unknowns() -> [usize; 20] {
+    let mut out = [0; 20];
+    let cells = (0..6)
+        .flat_map(|r| (0..6).map(move |c| (r, c)))
+        .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5);
+    for (o, (r, c)) in out.iter_mut().zip(cells) {
+        *o = 1 + 6 * r + c;
+    }
+    out
+}
+
 /// The best-fitting valid pattern of a candidate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CodewordMatch {
@@ -115,11 +127,7 @@ pub fn match_codeword(system: &CellSystem, border_bright: bool) -> Option<Codewo
     let b = &system.atb;
     // Weight of every unknown (A·1 is the all-ones pixel vector).
     let weight: [f64; FIT_UNKNOWNS] = std::array::from_fn(|k| g.row(k).sum());
-    let border: Vec<usize> = (0..6)
-        .flat_map(|r| (0..6).map(move |c| (r, c)))
-        .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5)
-        .map(|(r, c)| 1 + 6 * r + c)
-        .collect();
+    let border = border_unknowns();
     let interior: [usize; 16] = std::array::from_fn(interior_unknown);
     // s = border + interior bits: sᵀGs, wᵀs and bᵀs split into constant, linear and
     // quadratic parts.
@@ -156,16 +164,14 @@ pub fn match_codeword(system: &CellSystem, border_bright: bool) -> Option<Codewo
     };
     let low = half(0);
     let high = half(8);
-    let coupling: Vec<[f64; 256]> = (0..8)
-        .map(|i| {
-            let mut table = [0.0; 256];
-            for v in 1..256usize {
-                let k = v.trailing_zeros() as usize;
-                table[v] = table[v & (v - 1)] + g[(interior[i], interior[8 + k])];
-            }
-            table
-        })
-        .collect();
+    let coupling: [[f64; 256]; 8] = std::array::from_fn(|i| {
+        let mut table = [0.0; 256];
+        for v in 1..256usize {
+            let k = v.trailing_zeros() as usize;
+            table[v] = table[v & (v - 1)] + g[(interior[i], interior[8 + k])];
+        }
+        table
+    });
     let mean_y = system.y_sum / n;
     let sign = if border_bright { 1.0 } else { -1.0 };
     // Explained variance cov²/var of the best and second-best patterns.
