@@ -9,7 +9,9 @@
 //! separately (adaptive threshold to one mask, both masks in one pass as the detector makes
 //! them, contour tracing of one mask; single-threaded)
 //! and the whole detection single-threaded (`detect/full/1-thread`) and with rayon on both
-//! cores (`detect/full/rayon`).
+//! cores (`detect/full/rayon`). `detect/small/1-thread` is an 800 × 600 frame of 12 markers of
+//! 16–24 px (tilt ≤ 40°, blur σ 1.5, noise σ 8), whose candidates reach the small-marker
+//! (codeword) reading.
 //!
 //! The single-threaded groups measure the **CPU time of the benchmark thread**
 //! (`microfid_benches::ThreadCpuTime`), not wall time: the machines are shared, and time the thread spends
@@ -23,6 +25,7 @@ use image::GrayImage;
 use microfid_benches::{DETECT_FRAMES, ThreadCpuTime, detect_frame};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};
 use microfid_detect::{Detector, DetectorConfig};
+use microfid_synth::presets::MultiMarker;
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold};
 
 fn frames() -> Vec<(String, GrayImage)> {
@@ -33,6 +36,27 @@ fn frames() -> Vec<(String, GrayImage)> {
             (name.to_string(), img)
         })
         .collect()
+}
+
+/// 800 × 600, 12 textured markers of 16–24 px, tilt up to 40°, blur σ 1.5, noise σ 8.
+fn small_marker_frame() -> GrayImage {
+    let spec = MultiMarker {
+        count: 12,
+        side_px: [16.0, 24.0],
+        width: 800,
+        height: 600,
+        tilt_deg: 40.0,
+        blur: 1.5,
+        noise: 8.0,
+        textured: true,
+        seed: 4242,
+        ..MultiMarker::default()
+    };
+    spec.scene()
+        .and_then(|s| s.render())
+        .expect("the benchmark scene renders")
+        .image
+        .to_gray8()
 }
 
 fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
@@ -88,6 +112,23 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
             });
         });
     }
+    g.finish();
+
+    // Small, blurred, noisy markers: the candidates that reach the codeword reader.
+    let mut g = c.benchmark_group("detect/small/1-thread");
+    let small = small_marker_frame();
+    let mut detector = Detector::new(DetectorConfig {
+        parallel: false,
+        ..config.clone()
+    })
+    .expect("default config is valid");
+    g.bench_with_input(
+        BenchmarkId::from_parameter("800x600/12"),
+        &small,
+        |b, img| {
+            b.iter(|| detector.detect(img).len());
+        },
+    );
     g.finish();
 
     let mut g = c.benchmark_group("detect/full/1-thread");

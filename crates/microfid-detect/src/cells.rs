@@ -285,24 +285,27 @@ pub struct CellRegion {
 }
 
 impl CellRegion {
-    /// Every pixel `(x, y, value)` of the region, row by row.
+    /// Every pixel of the region, row by row, as `((x, y), (u, v), value)`: its position,
+    /// its cell coordinates (those of [`CellPsf::to_cells`]) and its grey level.
     pub fn pixels<'a>(
         &'a self,
         image: &'a GrayImage,
-    ) -> impl Iterator<Item = (u32, u32, f64)> + 'a {
+    ) -> impl Iterator<Item = ((u32, u32), (f64, f64), f64)> + 'a {
         let raw = image.as_raw();
         let stride = image.width() as usize;
         (self.y0..=self.y1)
             .flat_map(move |y| (self.x0..=self.x1).map(move |x| (x, y)))
-            .filter(move |&(x, y)| {
+            .filter_map(move |(x, y)| {
                 let w = self.hinv * Vector3::new(f64::from(x), f64::from(y), 1.0);
                 if w.z.abs() <= 1e-12 {
-                    return false;
+                    return None;
                 }
                 let (u, v) = (w.x / w.z, w.y / w.z);
-                u >= self.lo && u <= self.hi && v >= self.lo && v <= self.hi
+                (u >= self.lo && u <= self.hi && v >= self.lo && v <= self.hi).then(|| {
+                    let value = f64::from(raw[y as usize * stride + x as usize]);
+                    ((x, y), (u, v), value)
+                })
             })
-            .map(move |(x, y)| (x, y, f64::from(raw[y as usize * stride + x as usize])))
     }
 }
 
@@ -380,10 +383,16 @@ impl CellPsf {
     #[must_use]
     pub fn shares(&self, x: f64, y: f64) -> Option<([f64; 7], [f64; 7])> {
         let (u, v) = self.to_cells(x, y)?;
-        Some((
+        Some(self.shares_at_cells(u, v))
+    }
+
+    /// [`CellPsf::shares`] of the point at cell coordinates `(u, v)`.
+    #[must_use]
+    pub fn shares_at_cells(&self, u: f64, v: f64) -> ([f64; 7], [f64; 7]) {
+        (
             std::array::from_fn(|k| normal_cdf((k as f64 - u) / self.sigma_u)),
             std::array::from_fn(|k| normal_cdf((k as f64 - v) / self.sigma_v)),
-        ))
+        )
     }
 }
 
@@ -418,10 +427,8 @@ impl CellSystem {
         let mut atb = SVector::<f64, FIT_UNKNOWNS>::zeros();
         let mut pixels = 0usize;
         let (mut yy, mut y_sum) = (0.0, 0.0);
-        for (x, y, value) in region.pixels(image) {
-            let Some((cu, cv)) = psf.shares(f64::from(x), f64::from(y)) else {
-                continue;
-            };
+        for (_, (u, v), value) in region.pixels(image) {
+            let (cu, cv) = psf.shares_at_cells(u, v);
             let mut idx = [0usize; FIT_UNKNOWNS];
             let mut val = [0.0f64; FIT_UNKNOWNS];
             idx[0] = 0;

@@ -119,7 +119,7 @@ impl CodewordMatch {
 /// system is degenerate or no pattern has the border's polarity.
 ///
 /// Cost: the 16 × 16 interior block and the linear terms are folded into 8-bit tables, so each
-/// pattern costs about twenty additions (≈ 0.1 ms for all of them).
+/// pattern costs about twenty additions and table lookups (timing: not measured on its own).
 #[must_use]
 pub fn match_codeword(system: &CellSystem, border_bright: bool) -> Option<CodewordMatch> {
     let n = system.pixels as f64;

@@ -14,7 +14,7 @@ use crate::cells::{
     CELL_SQUARE, CellReading, CellSystem, classify, equalize, ground_contrast, sample_cells,
     samples_for_cell,
 };
-use crate::codebook::match_codeword;
+use crate::codebook::{CodewordMatch, match_codeword};
 use crate::markerfit::refine_with_pattern;
 use crate::quad::{Quad, quad_candidate};
 use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
@@ -409,7 +409,7 @@ fn refine_and_decode(
     let mut h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
     let mut cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
     // Whether the reading's contrast is the fitted, unblurred one of a codeword reading.
-    let mut deconvolved = false;
+    let mut by_codeword = false;
     let reading = classify(&cells);
     let options = DecodeOptions {
         polarity: Some(match polarity {
@@ -423,6 +423,11 @@ fn refine_and_decode(
     // the same (two misread cells can make another valid ID); otherwise it is left to that
     // reader.
     let small_blur = blur.filter(|_| cell_px < SMALL_CELL_PX);
+    // The best valid pattern at these corners, which every small candidate needs (to check
+    // its sampled reading or to start the codeword reading).
+    let first_match = small_blur
+        .and_then(|sigma| CellSystem::build(image, &h, sigma))
+        .and_then(|system| match_codeword(&system, border_bright));
     let sampled = if reading.contrast >= config.min_cell_contrast {
         let equalized = equalize(&cells, &reading, border_bright);
         match decode(&equalized.bright, &options) {
@@ -430,10 +435,12 @@ fn refine_and_decode(
             Err(_) => decode(&reading.bright, &options).ok().map(|d| (d, reading)),
         }
         .filter(|(_, r)| {
-            small_blur.is_none_or(|sigma| {
+            small_blur.is_none() || {
                 r.confidence >= SMALL_SAMPLED_MIN_CONFIDENCE
-                    && best_pattern_agrees(image, &h, sigma, &r.bright, border_bright)
-            })
+                    && first_match
+                        .as_ref()
+                        .is_some_and(|m| same_interior(&m.bright, &r.bright))
+            }
         })
     } else {
         None
@@ -444,9 +451,16 @@ fn refine_and_decode(
         Some(found) => found,
         None => {
             let sigma = small_blur?;
-            deconvolved = true;
-            let read =
-                read_by_codeword(image, &corners, &h, sigma, border_bright, &options, config)?;
+            by_codeword = true;
+            let read = read_by_codeword(
+                image,
+                &corners,
+                sigma,
+                first_match?,
+                border_bright,
+                &options,
+                config,
+            )?;
             corners = read.corners;
             h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
             cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
@@ -464,8 +478,8 @@ fn refine_and_decode(
     if config.min_ground_contrast > 0.0 {
         let step = ground_contrast(image, &h, &cells, &reading, border_bright)?;
         // A codeword reading's contrast is the unblurred one, the sampled step a blurred one.
-        let share = if deconvolved {
-            DECONVOLVED_GROUND_CONTRAST_SHARE
+        let share = if by_codeword {
+            CODEWORD_GROUND_CONTRAST_SHARE
         } else {
             1.0
         };
@@ -491,18 +505,9 @@ fn refine_and_decode(
     })
 }
 
-/// Whether the interior cells of `bright` are those of the valid pattern that best explains
-/// the candidate's pixels at homography `h` and blur `blur_sigma` ([`match_codeword`]).
-fn best_pattern_agrees(
-    image: &GrayImage,
-    h: &Matrix3<f64>,
-    blur_sigma: f64,
-    bright: &[[bool; 6]; 6],
-    border_bright: bool,
-) -> bool {
-    CellSystem::build(image, h, blur_sigma)
-        .and_then(|s| match_codeword(&s, border_bright))
-        .is_some_and(|m| (1..5).all(|r| m.bright[r][1..5] == bright[r][1..5]))
+/// Whether two readings agree on the 16 interior cells.
+fn same_interior(a: &[[bool; 6]; 6], b: &[[bool; 6]; 6]) -> bool {
+    (1..5).all(|r| a[r][1..5] == b[r][1..5])
 }
 
 /// What [`read_by_codeword`] read, and the corners it refined for that pattern.
@@ -512,24 +517,24 @@ struct CodewordRead {
     corners: [Point2<f64>; 4],
 }
 
-/// The last reading of a small candidate: the valid pattern that best explains its pixels
-/// ([`match_codeword`]), with the corners and blur refit for that pattern
-/// ([`refine_with_pattern`]: the edge model's corners are a tenth of a cell off on such
-/// markers) and the pattern matched again, up to [`CODEWORD_ROUNDS`] times until it no longer
-/// changes. Each round starts the fit from the edge model's blur. Trusted only when the final
-/// match is ([`crate::codebook::CodewordMatch::is_trusted`]) and its contrast reaches
+/// The last reading of a small candidate. Starting from `first`, the valid pattern that best
+/// explains its pixels at `corners` ([`match_codeword`]), the corners and blur are refit for
+/// that pattern ([`refine_with_pattern`]: the edge model's corners are a tenth of a cell off
+/// on such markers) and the pattern matched again, up to [`CODEWORD_ROUNDS`] times until it no
+/// longer changes. Each round starts the fit from the edge model's blur. Trusted only when the
+/// final match is ([`CodewordMatch::is_trusted`]) and its contrast reaches
 /// `min_cell_contrast`; its confidence is `gap / (gap + CODEWORD_CONFIDENCE_SCALE)`.
 #[allow(clippy::too_many_arguments)] // the candidate's state at the end of the reading chain
 fn read_by_codeword(
     image: &GrayImage,
     corners: &[Point2<f64>; 4],
-    h: &Matrix3<f64>,
     blur_sigma: f64,
+    first: CodewordMatch,
     border_bright: bool,
     options: &DecodeOptions,
     config: &DetectorConfig,
 ) -> Option<CodewordRead> {
-    let mut m = match_codeword(&CellSystem::build(image, h, blur_sigma)?, border_bright)?;
+    let mut m = first;
     let mut corners = *corners;
     for _ in 0..CODEWORD_ROUNDS {
         let Some(fit) = refine_with_pattern(image, &corners, blur_sigma, &m.bright, !border_bright)
@@ -571,7 +576,7 @@ fn read_by_codeword(
 /// reading's contrast, which for a codeword reading is the fitted, unblurred one; on
 /// 2–3 px cells under σ 1.5 px blur real markers give 0.2–0.3 there, a border with its own
 /// colour on both sides ≤ 0.
-const DECONVOLVED_GROUND_CONTRAST_SHARE: f64 = 0.5;
+const CODEWORD_GROUND_CONTRAST_SHARE: f64 = 0.5;
 
 /// Starting blur σ (pixels) of a small candidate whose edge refinement failed.
 const UNREFINED_BLUR_PX: f64 = 1.2;

@@ -121,7 +121,7 @@ pub fn refine_with_pattern(
         xy: Vec::new(),
         values: Vec::new(),
     };
-    for (x, y, v) in region.pixels(image) {
+    for ((x, y), _, v) in region.pixels(image) {
         samples.xy.push((f64::from(x), f64::from(y)));
         samples.values.push(v);
     }

@@ -375,13 +375,12 @@ struct Evaluation {
 /// only inform the two levels and are summed as such; for the others only the non-zero entries
 /// are accumulated.
 fn evaluate(px: &Pixels, th: &Vector) -> Evaluation {
-    let mut lines = [(0.0, 0.0, 0.0); 4];
-    for (i, l) in lines.iter_mut().enumerate() {
-        let (s, c) = th[2 * i].sin_cos();
-        *l = (c, s, th[2 * i + 1]);
-    }
-    let inv_sigma = 1.0 / th[SIGMA];
-    let (a, b) = (th[INNER], th[OUTER]);
+    let Model {
+        lines,
+        inv_sigma,
+        inner: a,
+        outer: b,
+    } = Model::new(th);
     // pdf(z) = g / √(2π); dI/dd_i = −k0 · g_i · Π_{j≠i} q_j.
     let k0 = (a - b) * inv_sigma / (2.0 * std::f64::consts::PI).sqrt();
     // Upper triangle of JᵀJ, row-major over the full P × P.
