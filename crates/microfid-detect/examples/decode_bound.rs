@@ -268,7 +268,9 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
         None => None,
     };
     // The hardest condition of the issue (14 px, blur 1.5, noise 8, contrast 40), then with one
-    // extreme relaxed at a time; seed 6 as in `accuracy`'s hardest rows.
+    // extreme relaxed at a time (two at once), then each extreme alone at 14 px on the image
+    // (the others at the nominal blur 1, noise 4, full contrast), both polarities; seed 6 as in
+    // `accuracy`'s hardest rows.
     let hard = |side_on_image, polarity| common::Condition {
         side_px: 14.0,
         blur: 1.5,
@@ -279,11 +281,12 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
         ..common::Condition::nominal()
     };
     let bright_on_image = hard(true, CodecPolarity::Bright);
+    let dark_on_image = hard(true, CodecPolarity::Dark);
     let rows = [
         ("14 px face-on, bright", hard(false, CodecPolarity::Bright)),
         ("14 px face-on, dark", hard(false, CodecPolarity::Dark)),
         ("14 px on the image, bright", bright_on_image),
-        ("14 px on the image, dark", hard(true, CodecPolarity::Dark)),
+        ("14 px on the image, dark", dark_on_image),
         (
             "14 px on the image, blur 1.5, noise 8, full contrast, bright",
             common::Condition {
@@ -303,6 +306,54 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
             common::Condition {
                 blur: 1.0,
                 ..bright_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1.5, noise 4, full contrast, bright",
+            common::Condition {
+                noise: 4.0,
+                low_contrast: false,
+                ..bright_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1, noise 8, full contrast, bright",
+            common::Condition {
+                blur: 1.0,
+                low_contrast: false,
+                ..bright_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1, noise 4, contrast 40, bright",
+            common::Condition {
+                blur: 1.0,
+                noise: 4.0,
+                ..bright_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1.5, noise 4, full contrast, dark",
+            common::Condition {
+                noise: 4.0,
+                low_contrast: false,
+                ..dark_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1, noise 8, full contrast, dark",
+            common::Condition {
+                blur: 1.0,
+                low_contrast: false,
+                ..dark_on_image
+            },
+        ),
+        (
+            "14 px on the image, blur 1, noise 4, contrast 40, dark",
+            common::Condition {
+                blur: 1.0,
+                noise: 4.0,
+                ..dark_on_image
             },
         ),
         (

@@ -105,12 +105,23 @@ pub const MIN_GAP: f64 = 25.0;
 /// with a gap of 36 had 89.
 pub const MAX_EXCESS: f64 = 60.0;
 
+/// Largest [`CodewordMatch::excess`] of a trusted match as a share of its gap, for matches
+/// whose excess is over [`MAX_EXCESS`]. Both grow with the contrast² over the noise when the
+/// model is the same small share off on every marker (the separable PSF on markers tilted by
+/// 40–60° under σ 1.5 px blur): there, unambiguous matches (gaps 640–1570) had excesses of
+/// 60–340, at most 0.36 of the gap; candidates on marker-free texture with a gap ≥ 25 had
+/// excesses of at least 1.7 times it (1000 clutter frames of the `accuracy` example), the wrong
+/// match on a marker above 2.4 times.
+pub const MAX_EXCESS_PER_GAP: f64 = 0.5;
+
 impl CodewordMatch {
     /// Whether the match is clear enough to be read as a marker: a gap of at least
-    /// [`MIN_GAP`] and an excess of at most [`MAX_EXCESS`].
+    /// [`MIN_GAP`], and an excess of at most [`MAX_EXCESS`] or, for a larger one, of at most
+    /// [`MAX_EXCESS_PER_GAP`] of the gap.
     #[must_use]
     pub fn is_trusted(&self) -> bool {
-        self.gap >= MIN_GAP && self.excess <= MAX_EXCESS
+        self.gap >= MIN_GAP
+            && (self.excess <= MAX_EXCESS || self.excess <= MAX_EXCESS_PER_GAP * self.gap)
     }
 }
 
@@ -245,6 +256,24 @@ mod tests {
     use microfid_pose::homography_dlt;
     use microfid_synth::presets::SingleMarker;
     use nalgebra::Point2;
+
+    #[test]
+    fn trust_needs_a_gap_and_an_excess_small_in_itself_or_next_to_the_gap() {
+        let m = |gap, excess| CodewordMatch {
+            bright: [[true; 6]; 6],
+            contrast: 100.0,
+            ground: 50.0,
+            gap,
+            excess,
+            noise: 4.0,
+        };
+        assert!(m(MIN_GAP, MAX_EXCESS).is_trusted());
+        assert!(!m(MIN_GAP - 0.1, 0.0).is_trusted());
+        assert!(!m(100.0, MAX_EXCESS + 1.0).is_trusted());
+        // Large gap: the excess may reach MAX_EXCESS_PER_GAP of it.
+        assert!(m(900.0, 300.0).is_trusted());
+        assert!(!m(900.0, 460.0).is_trusted());
+    }
 
     #[test]
     fn table_holds_every_id_in_every_rotation_once() {

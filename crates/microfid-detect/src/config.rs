@@ -21,11 +21,20 @@ pub enum PolarityMode {
 ///
 /// Smoothing only shapes the binary image; corners are always refined on the unsmoothed
 /// grayscale image, so it costs no accuracy.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase", tag = "kind")]
 pub enum Smoothing {
+    /// A 3 × 3 box filter on frames whose estimated noise σ
+    /// ([`microfid_threshold::noise_sigma`]) is at least `min_noise` grey levels, none on
+    /// quieter ones (the default, with [`Smoothing::AUTO_MIN_NOISE`]). Noise comparable to
+    /// the threshold offset breaks the thin border ring of small, low-contrast markers in the
+    /// binary image; the box filter divides it by three. Estimating the noise costs a sample
+    /// of about 65 000 pixels.
+    Auto {
+        /// Smallest estimated noise σ, grey levels, at which the frame is smoothed.
+        min_noise: f32,
+    },
     /// No smoothing (fastest; fine when noise σ is small next to the threshold constant).
-    #[default]
     None,
     /// Box filter of odd side `size` pixels.
     Box {
@@ -37,6 +46,24 @@ pub enum Smoothing {
         /// Standard deviation in pixels, > 0.
         sigma: f32,
     },
+}
+
+impl Smoothing {
+    /// [`Smoothing::Auto`]'s default `min_noise`, grey levels. On 14–20 px markers of
+    /// contrast 40 under noise σ 8 (the `decode_bound` example's rows), a 3 × 3 box before
+    /// the threshold raised the share of markers that became quad candidates from about 90 %
+    /// to 97 %, and it helped at σ 4 too; the detection bench's frames (σ 2, read as 1.8) stay
+    /// unsmoothed, so quiet frames pay only for the estimate.
+    pub const AUTO_MIN_NOISE: f32 = 3.0;
+}
+
+impl Default for Smoothing {
+    /// [`Smoothing::Auto`] with [`Smoothing::AUTO_MIN_NOISE`].
+    fn default() -> Self {
+        Smoothing::Auto {
+            min_noise: Self::AUTO_MIN_NOISE,
+        }
+    }
 }
 
 /// Parameters of the [`Detector`](crate::Detector). `Default` gives values that work for
@@ -98,7 +125,7 @@ impl Default for DetectorConfig {
     fn default() -> Self {
         Self {
             polarity: PolarityMode::Auto,
-            smoothing: Smoothing::None,
+            smoothing: Smoothing::default(),
             threshold_block_size: 31,
             threshold_offset: 7.0,
             polygon_epsilon_rate: 0.05,
@@ -130,6 +157,12 @@ impl DetectorConfig {
         }
         match self.smoothing {
             Smoothing::None => {}
+            Smoothing::Auto { min_noise } if !(min_noise.is_finite() && min_noise >= 0.0) => {
+                return bad(
+                    "smoothing",
+                    format!("auto min_noise must be finite and ≥ 0, got {min_noise}"),
+                );
+            }
             Smoothing::Box { size } if size < 3 || size % 2 == 0 => {
                 return bad(
                     "smoothing",
@@ -269,5 +302,29 @@ mod tests {
             spoil(&mut c);
             assert_eq!(rejected_field(&c), Some(name));
         }
+        for smoothing in [
+            Smoothing::Auto {
+                min_noise: f32::NAN,
+            },
+            Smoothing::Auto { min_noise: -1.0 },
+            Smoothing::Box { size: 4 },
+            Smoothing::Gaussian { sigma: 0.0 },
+        ] {
+            let c = DetectorConfig {
+                smoothing,
+                ..DetectorConfig::default()
+            };
+            assert_eq!(rejected_field(&c), Some("smoothing"), "{smoothing:?}");
+        }
+    }
+
+    #[test]
+    fn smoothing_reads_from_json_with_its_kind() {
+        let auto: Smoothing = serde_json::from_str(r#"{"kind": "auto", "min_noise": 5.0}"#)
+            .expect("valid smoothing JSON");
+        assert_eq!(auto, Smoothing::Auto { min_noise: 5.0 });
+        let none: Smoothing = serde_json::from_str(r#"{"kind": "none"}"#).expect("valid JSON");
+        assert_eq!(none, Smoothing::None);
+        assert_eq!(DetectorConfig::default().smoothing, Smoothing::default());
     }
 }

@@ -7,7 +7,7 @@ use microfid_codec::{DecodeOptions, Decoded, Polarity as CodecPolarity, decode};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
 use microfid_pose::homography_dlt;
 use microfid_subpix::{Polarity as EdgePolarity, QuadRefineParams, refine_quad};
-use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur};
+use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
 use nalgebra::{Matrix3, Point2};
 
 use crate::cells::{
@@ -60,6 +60,9 @@ pub struct FrameStats {
     pub refined: usize,
     /// Quads that decoded to a marker (before removing duplicates).
     pub decoded: usize,
+    /// Whether the frame was smoothed before the threshold (always with a fixed smoothing,
+    /// by the frame's noise with [`Smoothing::Auto`]).
+    pub smoothed: bool,
     /// Wall time of smoothing, the local mean and the masks.
     pub threshold_time: Duration,
     /// Wall time of contour tracing, polygon simplification and the quad checks.
@@ -71,6 +74,8 @@ pub struct FrameStats {
 
 enum Smoother {
     None,
+    /// The 3 × 3 box filter, applied when the frame's noise σ reaches the threshold.
+    Auto(BoxFilter, f64),
     Box(BoxFilter),
     Gaussian(GaussianBlur),
 }
@@ -108,6 +113,12 @@ impl Detector {
         };
         let smoother = match config.smoothing {
             Smoothing::None => Smoother::None,
+            Smoothing::Auto { min_noise } => Smoother::Auto(
+                BoxFilter::new(3, 3)
+                    .map_err(|e| stage(&e))?
+                    .with_parallel(config.parallel),
+                f64::from(min_noise),
+            ),
             Smoothing::Box { size } => Smoother::Box(
                 BoxFilter::new(size, size)
                     .map_err(|e| stage(&e))?
@@ -209,9 +220,14 @@ impl Detector {
         resize(&mut self.smoothed, w, h);
         let smoothed_ok = match &mut self.smoother {
             Smoother::None => false,
+            Smoother::Auto(f, min_noise) => {
+                noise_sigma(image).is_some_and(|sigma| sigma >= *min_noise)
+                    && f.apply_into(image, &mut self.smoothed).is_ok()
+            }
             Smoother::Box(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
             Smoother::Gaussian(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
         };
+        self.stats.smoothed = smoothed_ok;
         let src = if smoothed_ok { &self.smoothed } else { image };
         let want_bright = self.config.polarity != PolarityMode::Dark;
         let want_dark = self.config.polarity != PolarityMode::Bright;

@@ -158,3 +158,95 @@ fn detects_small_markers_up_to_30_degrees() {
     assert_eq!(wrong, 0);
     assert!(found >= 46, "only {found} of {total} small markers found");
 }
+
+/// Regression bound for strongly tilted, blurred small markers at full contrast: shortest
+/// side 14 px on the image, tilt 40–60°, blur σ 1.5, noise σ 4, both polarities, 24 fixed
+/// markers. There the pattern model's own error (the separable blur under tilt) makes the
+/// excess of unambiguous matches exceed the fixed limit, which `MAX_EXCESS_PER_GAP` allows
+/// for: 23 of 24 found when written, 18 without that rule.
+#[test]
+fn detects_strongly_tilted_blurred_small_markers() {
+    let specs = (0..24u32).map(|k| {
+        let tilt_deg = 40.0 + f64::from(k % 5) * 5.0;
+        SingleMarker {
+            id: ((k * 811 + 5) % 2048) as u16,
+            side_px: 14.0 / tilt_deg.to_radians().cos(),
+            tilt_deg,
+            rotation_deg: f64::from(k) * 47.0,
+            offset_px: [f64::from(k % 4) * 0.31, f64::from(k % 3) * -0.27],
+            blur: 1.5,
+            noise: 4.0,
+            seed: 900 + u64::from(k),
+            polarity: alternating_polarity(k),
+            ..SingleMarker::default()
+        }
+    });
+    let (found, wrong, total) = count_found(specs);
+    println!("14 px on the image, tilt 40-60, blur 1.5: {found} of {total} found, {wrong} wrong");
+    assert_eq!(wrong, 0);
+    assert!(
+        found >= 22,
+        "only {found} of {total} tilted blurred markers found"
+    );
+}
+
+/// Regression bound for noisy low-contrast markers, which need the automatic smoothing to
+/// become quad candidates: shortest side 20 px on the image, tilt 0–60°, blur σ 1.5, noise
+/// σ 8, contrast 40, both polarities, 24 fixed markers: 23 of 24 found when written, 21
+/// without smoothing. Checks that these frames are smoothed.
+#[test]
+fn detects_noisy_low_contrast_markers_with_automatic_smoothing() {
+    let specs = (0..24u32).map(|k| {
+        let tilt_deg = f64::from(k % 7) * 9.0;
+        SingleMarker {
+            id: ((k * 1013 + 17) % 2048) as u16,
+            side_px: 20.0 / tilt_deg.to_radians().cos(),
+            tilt_deg,
+            rotation_deg: f64::from(k) * 53.0,
+            offset_px: [f64::from(k % 5) * -0.21, f64::from(k % 4) * 0.33],
+            blur: 1.5,
+            noise: 8.0,
+            seed: 1300 + u64::from(k),
+            polarity: alternating_polarity(k),
+            levels: microfid_synth::Levels::low_contrast(),
+            ..SingleMarker::default()
+        }
+    });
+    let (found, wrong, total) = count_found(specs.clone());
+    println!(
+        "20 px on the image, blur 1.5, noise 8, contrast 40: {found} of {total} found, {wrong} wrong"
+    );
+    assert_eq!(wrong, 0);
+    assert!(
+        found >= 22,
+        "only {found} of {total} noisy low-contrast markers found"
+    );
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    for spec in specs.take(3) {
+        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
+        detector.detect(&rendered.image.to_gray8());
+        assert!(
+            detector.stats().smoothed,
+            "a noise σ 8 frame was not smoothed"
+        );
+    }
+}
+
+/// Automatic smoothing leaves quiet frames alone.
+#[test]
+fn automatic_smoothing_skips_quiet_frames() {
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    for noise in [0.0, 1.0, 2.0] {
+        let spec = SingleMarker {
+            noise,
+            ..SingleMarker::default()
+        };
+        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
+        let found = detector.detect(&rendered.image.to_gray8());
+        assert_eq!(found.len(), 1, "noise {noise}");
+        assert!(
+            !detector.stats().smoothed,
+            "a noise σ {noise} frame was smoothed"
+        );
+    }
+}

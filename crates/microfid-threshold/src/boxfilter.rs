@@ -349,6 +349,8 @@ pub struct BoxFilter {
     ky: u32,
     parallel: bool,
     sums: BoxSums,
+    /// Per band: one row of three-row column sums, for the 3 × 3 path ([`box3_into`]).
+    column_sums: Vec<u16>,
 }
 
 impl BoxFilter {
@@ -365,6 +367,7 @@ impl BoxFilter {
             ky,
             parallel: true,
             sums: BoxSums::default(),
+            column_sums: Vec::new(),
         })
     }
 
@@ -387,6 +390,10 @@ impl BoxFilter {
         check_not_empty(src.width(), src.height())?;
         check_same_size(src.dimensions(), dst.dimensions())?;
         let (kx, ky) = effective_window(src.width(), src.height(), self.kx, self.ky);
+        if (kx, ky) == (3, 3) {
+            box3_into(src, dst, &mut self.column_sums, self.parallel);
+            return Ok(());
+        }
         let div = Divider::new(kx * ky);
         let out: &mut [u8] = dst;
         self.sums
@@ -405,6 +412,64 @@ impl BoxFilter {
         self.apply_into(src, &mut dst)?;
         Ok(dst)
     }
+}
+
+/// `((s + 4) · 7282) >> 16` equals OpenCV's fixed-point mean of a 3 × 3 window,
+/// `((s + 4) · 932068) >> 23`, for every sum `s` of nine 8-bit values (checked exhaustively by a
+/// test), and fits 16-bit lanes' high-half multiply.
+const BOX3_ROUNDING: u32 = 4;
+/// See [`BOX3_ROUNDING`].
+const BOX3_RECIPROCAL: u32 = 7282;
+
+/// The 3 × 3 mean of a window sum `s ≤ 2295`, rounded as OpenCV does.
+#[inline(always)]
+fn box3_mean(s: u16) -> u8 {
+    (((u32::from(s) + BOX3_ROUNDING) * BOX3_RECIPROCAL) >> 16) as u8
+}
+
+/// The 3 × 3 box filter of an image of at least 2 × 2 pixels, replicated border, bit-exact
+/// with the running-sum engine. The window is too small for running sums to pay: each row
+/// adds its three source rows into `u16` column sums, then three neighbouring column sums,
+/// in loops the compiler vectorises (about a third of the running-sum engine's time on
+/// 1600 × 1200).
+fn box3_into(src: &GrayImage, dst: &mut GrayImage, scratch: &mut Vec<u16>, parallel: bool) {
+    let (w, h) = (src.width() as usize, src.height() as usize);
+    let bands = band_count_with(h, BAND_ROWS);
+    resize_scratch(scratch, w * bands);
+    let raw = src.as_raw();
+    let row = |y: isize| {
+        let y = clamp_index(y, h);
+        &raw[y * w..(y + 1) * w]
+    };
+    let out: &mut [u8] = dst;
+    for_each_band(
+        out,
+        w,
+        BAND_ROWS,
+        scratch,
+        w,
+        parallel,
+        |first, band, cols| {
+            for (i, out_row) in band.chunks_exact_mut(w).enumerate() {
+                let y = (first + i) as isize;
+                let (above, here, below) = (row(y - 1), row(y), row(y + 1));
+                for (((c, a), b), d) in cols.iter_mut().zip(above).zip(here).zip(below) {
+                    *c = u16::from(*a) + u16::from(*b) + u16::from(*d);
+                }
+                // Interior columns, then the two replicated edges.
+                for (((o, l), m), r) in out_row[1..w - 1]
+                    .iter_mut()
+                    .zip(&cols[..w - 2])
+                    .zip(&cols[1..w - 1])
+                    .zip(&cols[2..])
+                {
+                    *o = box3_mean(l + m + r);
+                }
+                out_row[0] = box3_mean(2 * cols[0] + cols[1]);
+                out_row[w - 1] = box3_mean(cols[w - 2] + 2 * cols[w - 1]);
+            }
+        },
+    );
 }
 
 /// Normalised `kx × ky` box filter of an 8-bit image, bit-exact with
@@ -463,6 +528,25 @@ mod tests {
                     assert_eq!(div.apply(s), exact, "d={d} s={s}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn box3_mean_equals_the_fixed_point_division_for_every_sum() {
+        let div = Divider::new(9);
+        for s in 0..=9 * 255u16 {
+            assert_eq!(box3_mean(s), div.apply(u32::from(s)), "s={s}");
+        }
+    }
+
+    /// The 3 × 3 path on images as narrow or short as it accepts.
+    #[test]
+    fn box3_matches_brute_force_on_tiny_images() {
+        for (w, h) in [(2, 2), (2, 5), (5, 2), (3, 3), (4, 7)] {
+            let img = GrayImage::from_fn(w, h, |x, y| {
+                image::Luma([((x * 97 + y * 61 + 200) % 256) as u8])
+            });
+            assert_matches_brute_force(&img, &[(3, 3)]);
         }
     }
 

@@ -9,6 +9,8 @@
 //! * [`BoxFilter`] / [`box_filter`]: normalised box filter, bit-exact with `cv::boxFilter`.
 //! * [`GaussianBlur`] / [`gaussian_blur`]: Gaussian blur, bit-exact with OpenCV's fixed-point
 //!   8-bit `cv::GaussianBlur` (kernel rules of `getGaussianKernel`: [`gaussian_kernel`]).
+//! * [`noise_sigma`]: a robust estimate of the frame's additive noise σ (whether smoothing
+//!   before the threshold pays).
 //! * [`AdaptiveThreshold`] / [`adaptive_threshold`]: `cv::adaptiveThreshold` with
 //!   `ADAPTIVE_THRESH_MEAN_C` (bit-exact) and `ADAPTIVE_THRESH_GAUSSIAN_C` (OpenCV's `f32`
 //!   path reproduced; a tiny fraction of pixels may round differently where OpenCV uses FMA).
@@ -46,6 +48,7 @@ mod error;
 mod gaussian;
 mod gray;
 mod kernel;
+mod noise;
 mod par;
 
 pub use adaptive::{
@@ -62,6 +65,7 @@ pub use kernel::{
     gaussian_kernel, gaussian_kernel_f32, gaussian_kernel_fixed8, ksize_for_sigma_u8,
     sigma_for_ksize,
 };
+pub use noise::noise_sigma;
 
 /// Largest accepted block / kernel size (pixels). Keeps every window sum of 8-bit values
 /// within `u32` (255 · 2047² < 2³²) and rejects sizes that are surely a mistake.

@@ -63,9 +63,10 @@ pub struct Args {
     /// How far (grey levels) marker pixels stand out from their local mean.
     #[arg(long, default_value_t = DetectorConfig::default().threshold_offset)]
     pub threshold_offset: f64,
-    /// Gaussian smoothing σ (pixels) before thresholding; 0 = none.
-    #[arg(long, default_value_t = 0.0)]
-    pub smooth: f32,
+    /// Gaussian smoothing σ (pixels) before thresholding; 0 = none. Default: automatic
+    /// (a 3 × 3 box filter on frames whose noise σ is at least 3 grey levels).
+    #[arg(long)]
+    pub smooth: Option<f32>,
     /// Smallest marker side worth decoding, in pixels.
     #[arg(long, default_value_t = DetectorConfig::default().min_side_px)]
     pub min_side: f64,
@@ -145,8 +146,10 @@ fn build_config(args: &Args) -> anyhow::Result<DetectorConfig> {
     config.threshold_block_size = args.block_size;
     config.threshold_offset = args.threshold_offset;
     config.min_side_px = args.min_side;
-    if args.smooth > 0.0 {
-        config.smoothing = Smoothing::Gaussian { sigma: args.smooth };
+    match args.smooth {
+        Some(sigma) if sigma > 0.0 => config.smoothing = Smoothing::Gaussian { sigma },
+        Some(_) => config.smoothing = Smoothing::None,
+        None => {}
     }
     Ok(config)
 }
@@ -269,5 +272,34 @@ fn print_human(line: &Value) {
             ));
         }
         println!("{s}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    /// `detect`'s arguments on their own, as the binary parses them.
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn smoothing_of(extra: &[&str]) -> Smoothing {
+        let argv = ["detect", "frame.png"].iter().chain(extra);
+        let cli = Cli::try_parse_from(argv).expect("valid arguments");
+        build_config(&cli.args).expect("valid config").smoothing
+    }
+
+    #[test]
+    fn smooth_option_chooses_the_smoothing() {
+        assert_eq!(smoothing_of(&[]), Smoothing::default());
+        assert_eq!(smoothing_of(&["--smooth", "0"]), Smoothing::None);
+        assert_eq!(
+            smoothing_of(&["--smooth", "1.5"]),
+            Smoothing::Gaussian { sigma: 1.5 }
+        );
     }
 }
