@@ -17,6 +17,13 @@
 //! on these markers, this one included. The table also gives the oracle on the average of `k`
 //! frames (noise σ / √k, same markers) and the detector's own rate on the same 8-bit frames.
 //!
+//! A detector that must not misread cannot take every best guess: it abstains when the
+//! runner-up is close. The "oracle with gap ≥ 25" columns count the markers the oracle reads
+//! right *and* with every other ID's residual at least `MIN_GAP` noise variances above the true
+//! one's — the detector's own trust threshold ([`microfid_detect::codebook::MIN_GAP`]), applied
+//! to the oracle's perfect knowledge: no detector trusting only such clear readings can find
+//! more.
+//!
 //! How: the renderer is linear in the cell colours (area sampling, then blur, then noise), so
 //! the noise-free frames of IDs 0, 1, 2, 4, …, 1024 and 3 give every ID's frame as a sum of
 //! per-cell differences (checked against a direct rendering of the true ID; the largest
@@ -28,7 +35,7 @@ use std::error::Error;
 
 use microfid_codec::{DecodeOptions, Polarity as CodecPolarity, clockwise_on_screen, decode};
 use microfid_detect::cells::{CELL_SQUARE, CellSystem};
-use microfid_detect::codebook::match_codeword;
+use microfid_detect::codebook::{MIN_GAP, match_codeword};
 use microfid_detect::{Detector, DetectorConfig};
 use microfid_pose::homography_dlt;
 use microfid_synth::presets::SingleMarker;
@@ -75,6 +82,9 @@ fn indicators(id: u16) -> SVector<f64, CELLS> {
 struct Outcome {
     markers: usize,
     oracle_errors: [usize; 1 + AVERAGED.len()],
+    /// Markers the oracle reads right with a gap of at least [`MIN_GAP`] noise variances to
+    /// the runner-up, from 1 and from 2 averaged frames.
+    oracle_trusted: [usize; 2],
     detector_found: usize,
     detector_wrong: usize,
     reader_correct: usize,
@@ -85,6 +95,9 @@ impl Outcome {
     fn merge(mut self, o: Outcome) -> Outcome {
         self.markers += o.markers;
         for (a, b) in self.oracle_errors.iter_mut().zip(o.oracle_errors) {
+            *a += b;
+        }
+        for (a, b) in self.oracle_trusted.iter_mut().zip(o.oracle_trusted) {
             *a += b;
         }
         self.detector_found += o.detector_found;
@@ -184,6 +197,11 @@ fn run_marker(
         .chain(AVERAGED.iter().map(|k| 1.0 / k.sqrt()))
         .collect();
     let mut best_margin = f64::INFINITY; // min over competitors of δᵀGδ / (2 δᵀp) where > 0
+    // The oracle's gap at noise scale f: the least residual increase of a competitor over the
+    // truth, δᵀGδ − f·2δᵀp, in units of the noise variance (f σ)²; 1 and 2 frames.
+    let two_frames = 1.0 / 2f64.sqrt();
+    let variance = c.noise.max(1e-9).powi(2);
+    let mut oracle_gap = [f64::INFINITY; 2];
     for other in 0..=2047u16 {
         if other == id {
             continue;
@@ -191,6 +209,9 @@ fn run_marker(
         let delta = indicators(other) - truth_s;
         let energy = (delta.transpose() * gram * delta)[0];
         let gain = 2.0 * delta.dot(&proj);
+        for (g, f) in oracle_gap.iter_mut().zip([1.0, two_frames]) {
+            *g = g.min((energy - f * gain) / (f * f * variance));
+        }
         if gain > 0.0 {
             best_margin = best_margin.min(energy / gain);
         }
@@ -239,6 +260,7 @@ fn run_marker(
     Ok(Outcome {
         markers: 1,
         oracle_errors: errors,
+        oracle_trusted: oracle_gap.map(|g| usize::from(g >= MIN_GAP)),
         detector_found,
         detector_wrong,
         reader_correct: usize::from(reader_correct),
@@ -373,9 +395,9 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
         "Tilt 0–60°, {n} markers a row, oracle = maximum-likelihood ID with the pose known.\n"
     );
     println!(
-        "| condition | oracle correct, 1 frame | 2 frames | 4 frames | 8 frames | codeword reader, true corners | detector found | detector wrong IDs |"
+        "| condition | oracle correct, 1 frame | 2 frames | 4 frames | 8 frames | oracle with gap ≥ {MIN_GAP}, 1 frame | 2 frames | codeword reader, true corners | detector found | detector wrong IDs |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut worst_linearity: f64 = 0.0;
     for (ci, row) in rows.iter().enumerate() {
         if only.as_ref().is_some_and(|rows| !rows.contains(&ci)) {
@@ -391,12 +413,14 @@ fn main() -> Result<(), Box<dyn Error + Send + Sync>> {
         worst_linearity = worst_linearity.max(out.max_linearity_error);
         let pct = |errors: usize| 100.0 * (1.0 - errors as f64 / out.markers.max(1) as f64);
         println!(
-            "| {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} |",
+            "| {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} |",
             row.label,
             pct(out.oracle_errors[0]),
             pct(out.oracle_errors[1]),
             pct(out.oracle_errors[2]),
             pct(out.oracle_errors[3]),
+            100.0 * out.oracle_trusted[0] as f64 / out.markers.max(1) as f64,
+            100.0 * out.oracle_trusted[1] as f64 / out.markers.max(1) as f64,
             100.0 * out.reader_correct as f64 / out.markers.max(1) as f64,
             100.0 * out.detector_found as f64 / out.markers.max(1) as f64,
             out.detector_wrong,
