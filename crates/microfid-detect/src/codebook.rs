@@ -108,8 +108,8 @@ pub const MAX_EXCESS: f64 = 60.0;
 /// Largest [`CodewordMatch::excess`] of a trusted match as a share of its gap, for matches
 /// whose excess is over [`MAX_EXCESS`]. Both grow with the contrast² over the noise when the
 /// model is the same small share off on every marker (the separable PSF on markers tilted by
-/// 40–60° under σ 1.5 px blur): there, unambiguous matches (gaps 640–1570) had excesses of
-/// 60–340, at most 0.36 of the gap; candidates on marker-free texture with a gap ≥ 25 had
+/// 33–60° under σ 1.5 px blur): there, unambiguous matches (gaps 640–1570) had excesses of
+/// 60–340, at most 0.35 of the gap; candidates on marker-free texture with a gap ≥ 25 had
 /// excesses of at least 1.7 times it (1000 clutter frames of the `accuracy` example), the wrong
 /// match on a marker above 2.4 times.
 pub const MAX_EXCESS_PER_GAP: f64 = 0.5;

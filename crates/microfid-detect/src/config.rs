@@ -49,10 +49,11 @@ pub enum Smoothing {
 }
 
 impl Smoothing {
-    /// [`Smoothing::Auto`]'s default `min_noise`, grey levels. On 14–20 px markers of
-    /// contrast 40 under noise σ 8 (the `decode_bound` example's rows), a 3 × 3 box before
-    /// the threshold raised the share of markers that became quad candidates from about 90 %
-    /// to 97 %, and it helped at σ 4 too; the detection bench's frames (σ 2, read as 1.8) stay
+    /// [`Smoothing::Auto`]'s default `min_noise`, grey levels. In the `decode_bound`
+    /// example's rows of 400 markers of contrast 40 under noise σ 8, a 3 × 3 box before the
+    /// threshold raised detection from 74 % to 82.5 % (14 px on the image, blur σ 1) and from
+    /// 91.5 % to 97.5 % (20 px, blur σ 1.5), mostly by markers that had not become quad
+    /// candidates; it helped at σ 4 too. The detection bench's frames (σ 2, read as 2.03–2.06) stay
     /// unsmoothed, so quiet frames pay only for the estimate.
     pub const AUTO_MIN_NOISE: f32 = 3.0;
 }

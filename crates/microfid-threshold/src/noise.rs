@@ -27,8 +27,9 @@ const MAD_TO_SIGMA: f64 = 1.482_602_218_505_602;
 /// correlated between neighbouring pixels (a camera's own filtering, demosaicing) reads low.
 /// `None` for images narrower than 3 pixels.
 ///
-/// On the renderer's frames (Gaussian noise σ 1, 2, 4, 8, blurred markers on flat ground) it
-/// reads σ within 10 % for σ ≥ 2 (unit test).
+/// On a shaded frame crossed by sharp squares it reads Gaussian noise of σ 2, 4 and 8 within
+/// 10 % (unit test); on the detection bench's rendered frames (textured, σ 2) 2.03–2.06, on
+/// single rendered markers of σ 2, 4, 8: 2.03, 4.03, 8.04 (a one-off check, session 6).
 ///
 /// ```
 /// use image::GrayImage;
@@ -59,7 +60,7 @@ pub fn noise_sigma(image: &GrayImage) -> Option<f64> {
     let mut below = 0.0;
     for (value, &count) in hist.iter().enumerate() {
         let count = f64::from(count);
-        if below + count >= half {
+        if count > 0.0 && below + count >= half {
             // The integers in bin `value` spread uniformly over [value − ½, value + ½]
             // (bin 0 over [0, ½]: a |difference| is never negative).
             let (lo, width) = if value == 0 {
@@ -108,6 +109,18 @@ mod tests {
     #[test]
     fn edges_and_shading_alone_read_as_almost_no_noise() {
         assert!(noise_sigma(&noisy_frame(0.0, 9)).unwrap() < 0.5);
+    }
+
+    /// Two equal halves: the median falls on the boundary between two occupied bins with
+    /// empty ones between (no 0 / 0).
+    #[test]
+    fn median_on_a_bin_boundary_is_finite() {
+        // Rows alternate 0, 0, 0, … (difference 0) and 0, 10, 0, 10, … (differences ±20).
+        let img = GrayImage::from_fn(6, 2, |x, y| {
+            image::Luma([if y == 1 && x % 2 == 1 { 10 } else { 0 }])
+        });
+        let sigma = noise_sigma(&img).unwrap();
+        assert!(sigma.is_finite() && sigma >= 0.0, "{sigma}");
     }
 
     #[test]
