@@ -35,8 +35,11 @@ const MAD_TO_SIGMA: f64 = 1.482_602_218_505_602;
 /// use image::GrayImage;
 /// use microfid_threshold::noise_sigma;
 ///
+/// // A flat frame: every difference is 0, and the interpolated median reads a quarter of a
+/// // grey level's bin — well under the quantisation noise of a real camera (≈ 0.29).
 /// let flat = GrayImage::from_pixel(64, 64, image::Luma([128]));
-/// assert_eq!(noise_sigma(&flat), Some(0.0));
+/// let sigma = noise_sigma(&flat).expect("wide enough");
+/// assert!(sigma < 0.2, "{sigma}");
 /// ```
 #[must_use]
 pub fn noise_sigma(image: &GrayImage) -> Option<f64> {
