@@ -7,7 +7,9 @@
 //! Frames: 640 × 480, 1600 × 1200 with 1, 5 and 12 markers, and 2592 × 1944 with 5 markers;
 //! markers of 40–90 px, textured silicon/gold, blur σ 0.8 px, noise σ 2. Stages are timed
 //! separately (adaptive threshold to one mask, both masks in one pass as the detector makes
-//! them, contour tracing of one mask; single-threaded)
+//! them, contour tracing of one mask, and on 1600 × 1200 the smoothing of noisy frames —
+//! 3 × 3 box, 5 × 5 box (the general running-sum path), Gaussian σ 1 — and the noise estimate
+//! that decides it; single-threaded)
 //! and the whole detection single-threaded (`detect/full/1-thread`) and with rayon on both
 //! cores (`detect/full/rayon`). `detect/small/1-thread` is an 800 × 600 frame of 12 markers of
 //! 16–24 px (tilt ≤ 40°, blur σ 1.5, noise σ 8), whose candidates reach the small-marker
@@ -22,11 +24,10 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::GrayImage;
-use microfid_benches::{DETECT_FRAMES, ThreadCpuTime, detect_frame};
+use microfid_benches::{DETECT_FRAMES, ThreadCpuTime, detect_frame, small_marker_frame};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};
 use microfid_detect::{Detector, DetectorConfig};
-use microfid_synth::presets::MultiMarker;
-use microfid_threshold::{AdaptiveParams, AdaptiveThreshold};
+use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
 
 fn frames() -> Vec<(String, GrayImage)> {
     DETECT_FRAMES
@@ -36,27 +37,6 @@ fn frames() -> Vec<(String, GrayImage)> {
             (name.to_string(), img)
         })
         .collect()
-}
-
-/// 800 × 600, 12 textured markers of 16–24 px, tilt up to 40°, blur σ 1.5, noise σ 8.
-fn small_marker_frame() -> GrayImage {
-    let spec = MultiMarker {
-        count: 12,
-        side_px: [16.0, 24.0],
-        width: 800,
-        height: 600,
-        tilt_deg: 40.0,
-        blur: 1.5,
-        noise: 8.0,
-        textured: true,
-        seed: 4242,
-        ..MultiMarker::default()
-    };
-    spec.scene()
-        .and_then(|s| s.render())
-        .expect("the benchmark scene renders")
-        .image
-        .to_gray8()
 }
 
 fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
@@ -96,6 +76,37 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
     }
     g.finish();
 
+    // The smoothing `Smoothing::Auto` applies to noisy frames (3 × 3 box) and, for scale, a
+    // Gaussian σ 1, on the same frames (their content does not change the cost).
+    let mut g = c.benchmark_group("detect/stage/smoothing");
+    for (name, img) in frames.iter().filter(|(name, _)| *name == "1600x1200/5") {
+        let mut out = GrayImage::new(img.width(), img.height());
+        let mut box3 = BoxFilter::new(3, 3)
+            .expect("valid size")
+            .with_parallel(false);
+        g.bench_with_input(BenchmarkId::new("box3", name), img, |b, img| {
+            b.iter(|| box3.apply_into(img, &mut out).expect("same size"));
+        });
+        // The running-sum engine every other window size takes (the 3 × 3 box's path before
+        // session 6).
+        let mut box5 = BoxFilter::new(5, 5)
+            .expect("valid size")
+            .with_parallel(false);
+        g.bench_with_input(BenchmarkId::new("box5", name), img, |b, img| {
+            b.iter(|| box5.apply_into(img, &mut out).expect("same size"));
+        });
+        let mut gauss = GaussianBlur::new(0, 1.0)
+            .expect("valid sigma")
+            .with_parallel(false);
+        g.bench_with_input(BenchmarkId::new("gaussian1", name), img, |b, img| {
+            b.iter(|| gauss.apply_into(img, &mut out).expect("same size"));
+        });
+        g.bench_with_input(BenchmarkId::new("noise_sigma", name), img, |b, img| {
+            b.iter(|| noise_sigma(img));
+        });
+    }
+    g.finish();
+
     let mut g = c.benchmark_group("detect/stage/contours");
     for (name, img) in &frames {
         let mut thr =
@@ -116,7 +127,7 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
 
     // Small, blurred, noisy markers: the candidates that reach the codeword reader.
     let mut g = c.benchmark_group("detect/small/1-thread");
-    let small = small_marker_frame();
+    let small = small_marker_frame().expect("the benchmark scene renders");
     let mut detector = Detector::new(DetectorConfig {
         parallel: false,
         ..config.clone()

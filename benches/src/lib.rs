@@ -4,7 +4,7 @@
 //! The detection bench (`benches/detect.rs`), the `bench_frames` example (which writes the same
 //! frames as PNG for the OpenCV timing script) and the `stage_times` example (per-stage wall
 //! time of the detector) all take their frames from [`detect_frame`], so they time exactly the
-//! same pixels.
+//! same pixels; the small-marker frame of both comes from [`small_marker_frame`].
 
 use std::time::Duration;
 
@@ -46,6 +46,24 @@ pub fn detect_frame(
 ) -> Result<(GrayImage, GroundTruth), SynthError> {
     let rendered = detect_preset(width, height, count).scene()?.render()?;
     Ok((rendered.image.to_gray8(), rendered.truth))
+}
+
+/// The small-marker bench frame (`detect/small/1-thread`): 800 × 600, 12 textured markers of
+/// 16–24 px, tilt up to 40°, blur σ 1.5, noise σ 8 (seed 4242), 8-bit.
+pub fn small_marker_frame() -> Result<GrayImage, SynthError> {
+    let spec = MultiMarker {
+        count: 12,
+        side_px: [16.0, 24.0],
+        width: 800,
+        height: 600,
+        tilt_deg: 40.0,
+        blur: 1.5,
+        noise: 8.0,
+        textured: true,
+        seed: 4242,
+        ..MultiMarker::default()
+    };
+    Ok(spec.scene()?.render()?.image.to_gray8())
 }
 
 /// Criterion measurement: CPU time consumed by the calling thread

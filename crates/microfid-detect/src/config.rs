@@ -53,7 +53,7 @@ impl Smoothing {
     /// example's rows of 400 markers of contrast 40 under noise σ 8, a 3 × 3 box before the
     /// threshold raised detection from 74 % to 82.5 % (14 px on the image, blur σ 1) and from
     /// 91.5 % to 97.5 % (20 px, blur σ 1.5), mostly by markers that had not become quad
-    /// candidates; it helped at σ 4 too. The detection bench's frames (σ 2, read as 2.03–2.06) stay
+    /// candidates; it helped at σ 4 too. The detection bench's frames (σ 2, read as 2.03–2.06 by `stage_times`) stay
     /// unsmoothed, so quiet frames pay only for the estimate.
     pub const AUTO_MIN_NOISE: f32 = 3.0;
 }
@@ -326,6 +326,14 @@ mod tests {
         assert_eq!(auto, Smoothing::Auto { min_noise: 5.0 });
         let none: Smoothing = serde_json::from_str(r#"{"kind": "none"}"#).expect("valid JSON");
         assert_eq!(none, Smoothing::None);
-        assert_eq!(DetectorConfig::default().smoothing, Smoothing::default());
+        // A configuration file that does not name the smoothing gets the automatic one.
+        let config: DetectorConfig =
+            serde_json::from_str(r#"{"threshold_offset": 5.0}"#).expect("valid config JSON");
+        assert_eq!(
+            config.smoothing,
+            Smoothing::Auto {
+                min_noise: Smoothing::AUTO_MIN_NOISE
+            }
+        );
     }
 }

@@ -28,8 +28,8 @@ const MAD_TO_SIGMA: f64 = 1.482_602_218_505_602;
 /// `None` for images narrower than 3 pixels.
 ///
 /// On a shaded frame crossed by sharp squares it reads Gaussian noise of σ 2, 4 and 8 within
-/// 10 % (unit test); on the detection bench's rendered frames (textured, σ 2) 2.03–2.06, on
-/// single rendered markers of σ 2, 4, 8: 2.03, 4.03, 8.04 (a one-off check, session 6).
+/// 10 % (unit test); on the detection bench's rendered frames (textured, σ 2) 2.03–2.06 and on
+/// its small-marker frame (σ 8, textured) 7.93 (`stage_times` example of `microfid-benches`).
 ///
 /// ```
 /// use image::GrayImage;
