@@ -38,6 +38,7 @@ fn scenes() -> Vec<(&'static str, Scene)> {
             polarity,
             seed: u64::from(id),
             offset_px: [13.3, -7.7],
+            microscope: microfid_synth::presets::Microscope::flat(),
             ..SingleMarker::default()
         }
         .scene()

@@ -10,7 +10,10 @@
 //!
 //! Prints the markdown tables of `docs/accuracy.md`. Every condition draws random IDs,
 //! in-plane rotations (0–360°), subpixel positions and (unless stated) tilts of 0–60°, with a
-//! fixed seed, so the numbers are reproducible.
+//! fixed seed, so the numbers are reproducible. The first section (`realistic`) renders
+//! through a bright-field microscope (`Microscope::bright_field`: illumination gradient,
+//! vignetting, textured silicon and gold, a defocus gradient) with each marker anywhere in its
+//! frame; the sections after it are flat, ideal images.
 
 use microfid_codec::Polarity as CodecPolarity;
 use microfid_detect::{Detection, Detector, DetectorConfig};
@@ -154,8 +157,8 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(7_000);
-    // `--only a,b`: run only these sections (nominal, size, blur, noise, tilt, hardest,
-    // crowded, clutter); default all.
+    // `--only a,b`: run only these sections (realistic, nominal, size, blur, noise, tilt,
+    // hardest, crowded, clutter); default all.
     let only: Option<Vec<String>> = args
         .iter()
         .position(|a| a == "--only")
@@ -169,6 +172,40 @@ fn main() {
             "dark"
         }
     };
+
+    if want("realistic") {
+        header(
+            "Realistic: bright-field microscope, blur σ 1.2 (±15 % across the frame), noise σ 3, tilt 0–60°",
+        );
+        for side in [12.0, 14.0, 20.0, 32.0, 48.0, 65.0, 100.0, 200.0, 400.0] {
+            for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+                let c = Condition {
+                    side_px: side,
+                    polarity: p,
+                    ..Condition::realistic()
+                };
+                let label = format!("{side} px, {} border", polarity_name(p));
+                println!("{}", run_condition(c, n, 11).row(&label));
+            }
+        }
+        header("Realistic, face-on (tilt 0°), blur σ 1.2, noise σ 3");
+        for side in [12.0, 14.0, 20.0, 32.0, 48.0, 65.0, 100.0, 200.0, 400.0] {
+            let c = Condition {
+                side_px: side,
+                tilt_max: 0.0,
+                ..Condition::realistic()
+            };
+            println!("{}", run_condition(c, n, 12).row(&format!("{side} px")));
+        }
+        header("Realistic, 65 px, by tilt");
+        for tilt in [0.0, 30.0, 45.0, 60.0] {
+            let c = Condition {
+                tilt_max: tilt + 0.01,
+                ..Condition::realistic()
+            };
+            println!("{}", run_condition(c, n, 13).row(&format!("{tilt}°")));
+        }
+    }
 
     if want("nominal") {
         header("Nominal: 60 px, tilt 0–60°, blur σ 1 px, noise σ 4");

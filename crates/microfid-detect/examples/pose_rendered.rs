@@ -87,6 +87,7 @@ fn run_frame(detector: &mut Detector, tilt: f64, f: f64, seed: u64) -> Option<Fr
         blur: 1.0,
         noise: 4.0,
         seed: rng.random(),
+        microscope: microfid_synth::presets::Microscope::flat(),
         ..SingleMarker::default()
     };
     let scene = scene(&spec, f);

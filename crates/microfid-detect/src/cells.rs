@@ -630,6 +630,7 @@ mod tests {
             rotation_deg,
             offset_px: [0.3, -0.2],
             blur,
+            microscope: microfid_synth::presets::Microscope::flat(),
             ..SingleMarker::default()
         };
         let rendered = spec.scene().and_then(|s| s.render()).unwrap();

@@ -305,6 +305,7 @@ mod tests {
                 noise: 3.0,
                 seed: k as u64,
                 polarity,
+                microscope: microfid_synth::presets::Microscope::flat(),
                 ..SingleMarker::default()
             };
             let rendered = spec.scene().and_then(|s| s.render()).unwrap();

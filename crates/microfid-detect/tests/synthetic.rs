@@ -28,6 +28,7 @@ fn finds_single_markers_of_every_rotation_and_both_polarities() {
                 noise: 2.0,
                 seed: k as u64,
                 polarity,
+                microscope: microfid_synth::presets::Microscope::flat(),
                 ..SingleMarker::default()
             }
             .scene()
@@ -99,6 +100,7 @@ fn detects_small_blurred_low_contrast_markers() {
             seed: 500 + u64::from(k),
             polarity: alternating_polarity(k),
             levels: microfid_synth::Levels::low_contrast(),
+            microscope: microfid_synth::presets::Microscope::flat(),
             ..SingleMarker::default()
         }
     });
@@ -151,6 +153,7 @@ fn detects_small_markers_up_to_30_degrees() {
         noise: 4.0,
         seed: u64::from(k),
         polarity: alternating_polarity(k),
+        microscope: microfid_synth::presets::Microscope::flat(),
         ..SingleMarker::default()
     });
     let (found, wrong, total) = count_found(specs);
@@ -178,6 +181,7 @@ fn detects_strongly_tilted_blurred_small_markers() {
             noise: 4.0,
             seed: 900 + u64::from(k),
             polarity: alternating_polarity(k),
+            microscope: microfid_synth::presets::Microscope::flat(),
             ..SingleMarker::default()
         }
     });
@@ -209,6 +213,7 @@ fn detects_noisy_low_contrast_markers_with_automatic_smoothing() {
             seed: 1300 + u64::from(k),
             polarity: alternating_polarity(k),
             levels: microfid_synth::Levels::low_contrast(),
+            microscope: microfid_synth::presets::Microscope::flat(),
             ..SingleMarker::default()
         }
     });
@@ -239,6 +244,7 @@ fn automatic_smoothing_skips_quiet_frames() {
     for noise in [0.0, 1.0, 2.0] {
         let spec = SingleMarker {
             noise,
+            microscope: microfid_synth::presets::Microscope::flat(),
             ..SingleMarker::default()
         };
         let rendered = spec.scene().and_then(|s| s.render()).unwrap();

@@ -29,7 +29,7 @@ const OUTLIER_FLOOR_PX: f64 = 0.05;
 /// Smallest edge length (pixels) of a quad that can be refined.
 const MIN_EDGE_PX: f64 = 3.0;
 /// The edge model's ring reaches at most this many (estimated) blur sigmas …
-const RING_REACH_SIGMAS: f64 = 2.5;
+const RING_REACH_SIGMAS: f64 = 4.0;
 /// … plus this many pixels to either side of the boundary (and never beyond
 /// `model_inner_range` / `half_range`).
 const RING_REACH_PX: f64 = 1.0;
@@ -54,6 +54,10 @@ fn corner_exclusion_px(corners: &[Point2<f64>; 4], i: usize, sigma: f64) -> f64 
     }
     CORNER_EXCLUSION_SIGMAS * sigma * (cos / CORNER_EXCLUSION_FULL_COS).min(1.0)
 }
+
+/// Default length of the edge model's level segments (pixels), see
+/// [`QuadRefineParams::level_segment_px`].
+pub const LEVEL_SEGMENT_PX: f64 = 12.0;
 
 /// Which side of the quad's edges is bright.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,6 +113,15 @@ pub struct QuadRefineParams {
     /// reaches; the ring reaches `half_range` outwards. Keep it well inside the border
     /// (about half a cell) so the blur of interior cells' edges stays out of the fit.
     pub model_inner_range: f64,
+    /// With [`QuadRefineParams::edge_model`]: length (pixels) of the pieces of each edge that
+    /// may have inner and outer grey levels of their own. Real illumination (gradients,
+    /// vignetting) and textured silicon and gold make the levels drift along every edge; one
+    /// level pair for the whole ring turns such a drift into a tilted, shifted line. The model
+    /// is fitted with one level pair first and with a pair per piece from there, and the
+    /// second is kept only when its residual drops by more than its extra parameters explain
+    /// (so flat images keep the more precise single pair). `f64::INFINITY`: one level pair
+    /// for the whole ring, always.
+    pub level_segment_px: f64,
 }
 
 impl QuadRefineParams {
@@ -139,6 +152,7 @@ impl QuadRefineParams {
             polarity: None,
             edge_model: true,
             model_inner_range: (0.5 * cell_px).max(1.0),
+            level_segment_px: LEVEL_SEGMENT_PX,
         }
     }
 
@@ -195,6 +209,9 @@ impl QuadRefineParams {
         if !pos(self.model_inner_range) || self.model_inner_range > self.half_range {
             return bad("model_inner_range", "must be > 0 and at most half_range");
         }
+        if !(self.level_segment_px >= 2.0) {
+            return bad("level_segment_px", "must be at least 2 px (or infinite)");
+        }
         if !pos(self.max_corner_shift) {
             return bad("max_corner_shift", "must be finite and > 0");
         }
@@ -225,6 +242,10 @@ pub struct EdgeFit {
     /// With [`QuadRefineParams::edge_model`]: RMS intensity residual of the model fit, in grey
     /// levels (about the image noise for a clean edge).
     pub model_rms: Option<f64>,
+    /// With [`QuadRefineParams::edge_model`]: over how many pieces of the boundary the kept
+    /// model's grey levels varied (1: one level pair for the whole ring, the levels did not
+    /// vary measurably; see [`QuadRefineParams::level_segment_px`]).
+    pub level_segments: Option<usize>,
 }
 
 /// The result of [`refine_quad`].
@@ -320,9 +341,12 @@ pub fn refine_quad(
         });
         let sigma0 = (contrast / (gradient * (2.0 * std::f64::consts::PI).sqrt()))
             .clamp(0.3, 0.5 * params.half_range);
-        // Pixels farther than a few blur sigmas from the edge only inform the two levels:
-        // limit the ring to them. ±(2.5 σ + 1 px) instead of ±(3 σ + 1.5 px) changed the
-        // corner RMS of 400 nominal markers by < 0.0001 px with a quarter fewer pixels.
+        // Pixels farther than a few blur sigmas from the edge only inform the levels: limit the
+        // ring to them. The levels of a piece of edge must be known from its own pixels when
+        // they vary along the edge, which a wider ring helps: at 65 px, blur 1.2, noise 3,
+        // ±(4 σ + 1 px) gave a corner RMS of 0.0165 / 0.0233 px (flat / bright-field) where
+        // ±(2.5 σ + 1 px) gave 0.0176 / 0.0242 (40 markers each, scratch run of the
+        // `accuracy` example's conditions).
         let reach = RING_REACH_SIGMAS * sigma0 + RING_REACH_PX;
         let ring = Ring {
             inner: params.model_inner_range.min(reach),
@@ -331,6 +355,7 @@ pub fn refine_quad(
                 let r = corner_exclusion_px(&corners, i, sigma0);
                 r * r
             }),
+            segment_px: params.level_segment_px,
         };
         let m = fit_quad_model(image, &lines, &corners, ring, sigma0, inner, outer).ok_or(
             SubpixError::TooFewEdgeSamples {
@@ -349,6 +374,7 @@ pub fn refine_quad(
             };
             fit.blur_sigma = Some(m.sigma);
             fit.model_rms = Some(m.edge_rms[edge]);
+            fit.level_segments = Some(m.segments);
             fit.contrast = match polarity {
                 Polarity::BrightInside => -m.step,
                 Polarity::DarkInside => m.step,
@@ -638,6 +664,7 @@ impl EdgeProfiles {
             gradient: sg / nf,
             blur_sigma: None,
             model_rms: None,
+            level_segments: None,
         })
     }
 }

@@ -1,11 +1,32 @@
 //! Joint least-squares fit of a blurred quadrilateral to the raw pixels around its boundary.
 //!
 //! Model of the intensity of the pixel centred at `p`:
-//! `I(p) = B + (A − B) · Π₀³ Φ(−dᵢ(p) / σ)`, where `dᵢ(p) = nᵢ(φᵢ) · (p − p₀) − cᵢ` is the signed
-//! distance from edge line `i` (positive outwards; `p₀` is the centroid of the fitted pixels),
-//! `Φ` the standard normal CDF, `σ` the effective blur (optics plus pixel integration), `A` and
-//! `B` the inner and outer grey levels. The eleven parameters `(φ₀, c₀, …, φ₃, c₃, σ, A, B)`
-//! are fitted by Levenberg–Marquardt to every pixel of a ring along the whole boundary.
+//! `I(p) = B(p) + (A(p) − B(p)) · Π₀³ Φ(−dᵢ(p) / σ)`, where `dᵢ(p) = nᵢ(φᵢ) · (p − p₀) − cᵢ` is the
+//! signed distance from edge line `i` (positive outwards; `p₀` is the centroid of the fitted
+//! pixels), `Φ` the standard normal CDF and `σ` the effective blur (optics plus pixel
+//! integration). `A(p)` and `B(p)` are the inner and outer grey levels.
+//!
+//! # Levels that vary along the edges
+//!
+//! Bright-field microscopes light unevenly (gradients, vignetting) and silicon and gold are
+//! textured, so the levels drift along every edge. With one level pair for the whole ring such
+//! a drift tilts and shifts the fitted lines (0.06 px RMS at 65 px under
+//! `Microscope::bright_field`, against 0.016 px on a flat image; `docs/accuracy.md`). So each
+//! edge is also cut into segments of about [`Ring::segment_px`] along it, each with its own
+//! level pair; a pixel belongs to the segment of its nearest edge (the largest of the four
+//! distances from the starting lines, so the assignment does not move during the fit).
+//!
+//! Local levels are nuisance parameters that cost precision where the levels do not vary (on
+//! a flat image the corner RMS rises by about a quarter), so the fit **selects** the model:
+//! it fits one level pair for the whole ring first, then the segmented levels from there,
+//! and keeps the segmented fit only when its residual falls by more than the extra
+//! parameters explain (a χ² test at [`SEGMENTED_SIGMAS`] standard deviations above the
+//! expected drop).
+//!
+//! The geometry `(φ₀, c₀, …, φ₃, c₃, σ)` is shared by all segments; the levels enter linearly
+//! and each touches one segment only, so the Gauss–Newton normal equations have a block-arrow
+//! shape and the levels are eliminated segment by segment (Schur complement): a step costs
+//! time linear in the number of segments. Levenberg–Marquardt damps the geometry only.
 //!
 //! Why one joint fit rather than one fit per edge: a per-edge model must skip a margin at each
 //! corner, where the neighbouring edge's blur enters its band. The product of the four
@@ -23,13 +44,11 @@ use nalgebra::{Point2, SMatrix, SVector, Vector2};
 
 use crate::line::Line;
 
-/// Number of model parameters: `(φ, c)` per edge, then `σ`, `A`, `B`.
-const P: usize = 11;
-type Mat = SMatrix<f64, P, P>;
-type Vector = SVector<f64, P>;
+/// Number of geometry parameters: `(φ, c)` per edge, then `σ`.
+const G: usize = 9;
+type Mat = SMatrix<f64, G, G>;
+type Vector = SVector<f64, G>;
 const SIGMA: usize = 8;
-const INNER: usize = 9;
-const OUTER: usize = 10;
 
 /// Beyond this many σ from an edge its CDF is taken as exactly 0 or 1 and its derivatives as
 /// zero (`Φ(−5) ≈ 2.9e-7`, 3e-5 grey levels on a step of 100), which keeps every pixel's
@@ -47,6 +66,17 @@ const COARSE_MIN_PIXELS: usize = 1200;
 const COARSE_TOLERANCE_PX: f64 = 0.1;
 /// Fewest ring pixels for a fit.
 const MIN_PIXELS: usize = 48;
+/// Most level segments of one ring: very large quads get longer segments, so one fit's
+/// cost stays bounded.
+const MAX_SEGMENTS: usize = 256;
+/// The segmented fit is kept when the residual sum of squares falls by more than
+/// `k + SEGMENTED_SIGMAS · √(2k)` noise variances, `k` the number of extra level parameters:
+/// the χ² expectation plus this many of its standard deviations.
+pub(crate) const SEGMENTED_SIGMAS: f64 = 3.0;
+/// Ridge added to every level block, relative to its largest diagonal entry, so that a
+/// segment whose pixels do not determine one of its levels (all on one side of the edge, say)
+/// leaves that level where it is instead of making the block singular.
+const LEVEL_RIDGE: f64 = 1e-9;
 
 /// Result of [`fit_quad_model`].
 #[derive(Debug, Clone, Copy)]
@@ -57,12 +87,14 @@ pub(crate) struct QuadModelFit {
     pub sigma: f64,
     /// RMS intensity residual of the pixels nearest each edge (grey levels).
     pub edge_rms: [f64; 4],
-    /// Fitted step `B − A` (outer minus inner level, grey levels).
+    /// Mean fitted step `B − A` over the segments (outer minus inner level, grey levels).
     pub step: f64,
+    /// Number of level segments of the kept model (1: one level pair for the whole ring).
+    pub segments: usize,
 }
 
 /// Where to fit: the ring of pixels whose signed distance from the quad (the largest of the
-/// four edge distances) lies in `[-inner, outer]`, pixels.
+/// four edge distances) lies in `[-inner, outer]`, pixels, and how finely the levels may vary.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Ring {
     /// How far inside the quad the ring reaches.
@@ -71,14 +103,21 @@ pub(crate) struct Ring {
     pub outer: f64,
     /// Squared radius (px²) of the disc around each corner left out of the fit.
     pub corner_exclusion_sq: [f64; 4],
+    /// Length of the level segments along each edge (pixels; an edge has
+    /// `max(1, round(length / segment_px))` of them). Infinite: one level pair for the whole
+    /// ring, no model selection.
+    pub segment_px: f64,
 }
 
-/// The ring's pixels relative to their centroid, with their values (structure of arrays).
+/// The ring's pixels relative to their centroid, with their values and level segments
+/// (structure of arrays).
 #[derive(Debug, Default)]
 struct Pixels {
     x: Vec<f64>,
     y: Vec<f64>,
     v: Vec<f64>,
+    /// Level segment of the pixel in the segmented model.
+    seg: Vec<u32>,
 }
 
 impl Pixels {
@@ -88,7 +127,8 @@ impl Pixels {
         let (Some(&x0), Some(&y0)) = (self.x.first(), self.y.first()) else {
             return out;
         };
-        for ((&x, &y), &v) in self.x.iter().zip(&self.y).zip(&self.v) {
+        for k in 0..self.v.len() {
+            let (x, y) = (self.x[k], self.y[k]);
             // Coordinates are integers minus the (shared) centroid: test the parity of the
             // integer offset from the first pixel, recovered by rounding its magnitude (a cast,
             // not `f64::round`, which is a libm call on baseline x86-64).
@@ -96,10 +136,40 @@ impl Pixels {
             if (offset as i64) % 2 == 0 {
                 out.x.push(x);
                 out.y.push(y);
-                out.v.push(v);
+                out.v.push(self.v[k]);
+                out.seg.push(self.seg[k]);
             }
         }
         out
+    }
+}
+
+/// The inner and outer level `(A, B)` of every segment; with `shared`, segment 0's pair serves
+/// every pixel (one level pair for the whole ring).
+#[derive(Debug, Clone)]
+struct Levels {
+    pairs: Vec<[f64; 2]>,
+    shared: bool,
+}
+
+impl Levels {
+    /// The level pair of a pixel of segment `seg`.
+    #[inline(always)]
+    fn at(&self, seg: u32) -> [f64; 2] {
+        let i = if self.shared { 0 } else { seg as usize };
+        self.pairs[i]
+    }
+
+    /// Index of the block a pixel of segment `seg` accumulates into.
+    #[inline(always)]
+    fn block(&self, seg: u32) -> usize {
+        if self.shared { 0 } else { seg as usize }
+    }
+
+    /// The mean step `B − A` over the segments.
+    fn mean_step(&self) -> f64 {
+        let n = self.pairs.len().max(1) as f64;
+        self.pairs.iter().map(|p| p[1] - p[0]).sum::<f64>() / n
     }
 }
 
@@ -130,10 +200,12 @@ fn gauss_and_cdf(z: f64) -> (f64, f64) {
     };
     (g, cdf)
 }
-
 /// Fits the quad model starting from `lines` (normals outwards, consecutive edges, corner `i`
-/// between lines `i − 1` and `i`), blur `sigma0` and levels `inner0` / `outer0`. Returns `None`
-/// when the ring has too few pixels or the fit does not converge to a sane blur.
+/// between lines `i − 1` and `i`), blur `sigma0` and levels `inner0` / `outer0`: first with
+/// one level pair for the whole ring, then (unless [`Ring::segment_px`] is infinite or the
+/// edges are too short for two segments) with a level pair per segment, kept if the χ² test
+/// of the module docs says the levels vary. Returns `None` when the ring has too few pixels
+/// or the fit does not converge to a sane blur.
 pub(crate) fn fit_quad_model(
     image: &GrayImage,
     lines: &[Line; 4],
@@ -143,7 +215,7 @@ pub(crate) fn fit_quad_model(
     inner0: f64,
     outer0: f64,
 ) -> Option<QuadModelFit> {
-    let (p0, px) = collect_ring(image, lines, corners, ring);
+    let (p0, px, segments) = collect_ring(image, lines, corners, ring);
     if px.v.len() < MIN_PIXELS {
         return None;
     }
@@ -153,61 +225,115 @@ pub(crate) fn fit_quad_model(
         theta[2 * i + 1] = -l.signed_distance(&p0);
     }
     theta[SIGMA] = sigma0;
-    theta[INNER] = inner0;
-    theta[OUTER] = outer0;
-    let half_length = (0..4)
-        .map(|i| 0.5 * (corners[(i + 1) % 4] - corners[i]).norm())
-        .fold(0.0, f64::max);
-    let sigma_max = ring.inner.max(ring.outer);
+    let problem = Problem {
+        px: &px,
+        half_length: (0..4)
+            .map(|i| 0.5 * (corners[(i + 1) % 4] - corners[i]).norm())
+            .fold(0.0, f64::max),
+        sigma_max: ring.inner.max(ring.outer),
+    };
+    let global = Levels {
+        pairs: vec![[inner0, outer0]],
+        shared: true,
+    };
     // Large rings start on every other pixel (a checkerboard, so every edge keeps its
     // sampling) and switch to all pixels once the steps are small: the optimum is that of the
     // full ring, reached with about a third fewer full evaluations.
     let coarse = (px.v.len() >= COARSE_MIN_PIXELS).then(|| px.checkerboard());
-    let mut active = coarse.as_ref().unwrap_or(&px);
-    let mut here = evaluate(active, &theta);
-    let mut lambda = 1e-3;
-    for _ in 1..MAX_EVALUATIONS {
-        let mut a = here.jtj;
-        for i in 0..P {
-            a[(i, i)] += lambda * here.jtj[(i, i)].max(1e-12);
-        }
-        let Some(delta) = a.cholesky().map(|c| c.solve(&here.jtr)) else {
-            lambda *= 10.0;
-            continue;
+    let (theta, global, cost) = problem.fit(coarse.as_ref(), theta, global)?;
+    let mut best = (theta, global, 1);
+    if segments > 1 {
+        let pair = best.1.pairs[0];
+        let local = Levels {
+            pairs: vec![pair; segments],
+            shared: false,
         };
-        let cand = theta + delta;
-        if !(cand[SIGMA] > 0.05 && cand[SIGMA] < sigma_max) {
-            lambda *= 10.0;
-            continue;
-        }
-        let moved = (0..4)
-            .map(|i| delta[2 * i + 1].abs() + delta[2 * i].abs() * half_length)
-            .fold(0.0, f64::max);
-        let full = std::ptr::eq(active, &px);
-        if full && moved < STEP_TOLERANCE_PX {
-            // Converged: a step this small is taken without evaluating it, which saves one
-            // full evaluation per fit. Near the minimum the Gauss–Newton model is exact to far
-            // below the tolerance, and a damped step this small cannot move a line by more.
-            theta = cand;
-            break;
-        }
-        let there = evaluate(active, &cand);
-        if there.cost > here.cost {
-            lambda *= 10.0;
-            if lambda > 1e10 {
-                break;
+        if let Some((theta_s, local, cost_s)) = problem.fit(None, theta, local) {
+            // Extra parameters and the noise variance of the larger model.
+            let extra = 2.0 * (segments - 1) as f64;
+            let dof = (px.v.len() as f64 - (G + 2 * segments) as f64).max(1.0);
+            let variance = (cost_s / dof).max(1e-12);
+            let drop = (cost - cost_s) / variance;
+            if drop > extra + SEGMENTED_SIGMAS * (2.0 * extra).sqrt() {
+                best = (theta_s, local, segments);
             }
-            continue;
-        }
-        theta = cand;
-        here = there;
-        lambda = (lambda * 0.1).max(1e-9);
-        if !full && moved < COARSE_TOLERANCE_PX {
-            active = &px;
-            here = evaluate(active, &theta);
         }
     }
-    finish(&px, &theta, &p0)
+    finish(&px, &best.0, &best.1, &p0, best.2)
+}
+
+/// The pixels of one fit and the limits of its geometry.
+struct Problem<'a> {
+    px: &'a Pixels,
+    /// Half the longest edge (pixels): turns an angle step into a movement at the edge's end.
+    half_length: f64,
+    /// Largest sane blur σ (pixels): the ring's reach.
+    sigma_max: f64,
+}
+
+impl Problem<'_> {
+    /// Levenberg–Marquardt from `theta` and `levels`, on `coarse` first if given. Returns the
+    /// geometry, the levels and the residual sum of squares over all pixels at the last
+    /// evaluated point; `None` if the blur leaves its range.
+    fn fit(
+        &self,
+        coarse: Option<&Pixels>,
+        mut theta: Vector,
+        mut levels: Levels,
+    ) -> Option<(Vector, Levels, f64)> {
+        let blocks = levels.pairs.len();
+        let mut active = coarse.unwrap_or(self.px);
+        let mut here = Evaluation::new(blocks);
+        let mut there = Evaluation::new(blocks);
+        let mut solver = Solver::new(blocks);
+        evaluate(active, &theta, &levels, &mut here);
+        let mut lambda = 1e-3;
+        for _ in 1..MAX_EVALUATIONS {
+            let Some(delta) = solver.step(&here, lambda) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let cand = theta + delta;
+            if !(cand[SIGMA] > 0.05 && cand[SIGMA] < self.sigma_max) {
+                lambda *= 10.0;
+                continue;
+            }
+            let cand_levels = solver.levels(&levels, &delta);
+            let moved = (0..4)
+                .map(|i| delta[2 * i + 1].abs() + delta[2 * i].abs() * self.half_length)
+                .fold(0.0, f64::max);
+            let full = std::ptr::eq(active, self.px);
+            if full && moved < STEP_TOLERANCE_PX {
+                // Converged: a step this small is taken without evaluating it, which saves
+                // one full evaluation per fit. Near the minimum the Gauss–Newton model is
+                // exact to far below the tolerance, and a damped step this small cannot move
+                // a line by more.
+                theta = cand;
+                levels = cand_levels;
+                break;
+            }
+            evaluate(active, &cand, &cand_levels, &mut there);
+            if there.cost > here.cost {
+                lambda *= 10.0;
+                if lambda > 1e10 {
+                    break;
+                }
+                continue;
+            }
+            theta = cand;
+            levels = cand_levels;
+            std::mem::swap(&mut here, &mut there);
+            lambda = (lambda * 0.1).max(1e-9);
+            if !full && moved < COARSE_TOLERANCE_PX {
+                active = self.px;
+                evaluate(active, &theta, &levels, &mut here);
+            }
+        }
+        if !std::ptr::eq(active, self.px) {
+            evaluate(self.px, &theta, &levels, &mut here);
+        }
+        (theta[SIGMA] > 0.05 && theta[SIGMA] < self.sigma_max).then_some((theta, levels, here.cost))
+    }
 }
 
 fn line_of(theta: &Vector, i: usize, p0: &Point2<f64>) -> Line {
@@ -218,19 +344,28 @@ fn line_of(theta: &Vector, i: usize, p0: &Point2<f64>) -> Line {
     }
 }
 
-fn finish(px: &Pixels, theta: &Vector, p0: &Point2<f64>) -> Option<QuadModelFit> {
+fn finish(
+    px: &Pixels,
+    theta: &Vector,
+    levels: &Levels,
+    p0: &Point2<f64>,
+    segments: usize,
+) -> Option<QuadModelFit> {
     let lines = [0, 1, 2, 3].map(|i| line_of(theta, i, p0));
-    if !(lines.iter().all(|l| l.offset.is_finite()) && theta[SIGMA].is_finite()) {
+    let step = levels.mean_step();
+    if !(lines.iter().all(|l| l.offset.is_finite()) && theta[SIGMA].is_finite() && step.is_finite())
+    {
         return None;
     }
     // Per-edge residuals: each pixel belongs to its nearest edge (largest distance).
     let model = Model::new(theta);
     let mut sum = [0.0; 4];
     let mut count = [0usize; 4];
-    for ((&x, &y), &v) in px.x.iter().zip(&px.y).zip(&px.v) {
-        let (m, d) = model.value(x, y);
-        let nearest = (0..4).fold(0, |b, i| if d[i] > d[b] { i } else { b });
-        sum[nearest] += (v - m).powi(2);
+    for k in 0..px.v.len() {
+        let (u, d) = model.coverage(px.x[k], px.y[k]);
+        let [a, b] = levels.at(px.seg[k]);
+        let nearest = (0..4).fold(0, |best, i| if d[i] > d[best] { i } else { best });
+        sum[nearest] += (px.v[k] - (b + (a - b) * u)).powi(2);
         count[nearest] += 1;
     }
     let edge_rms = [0, 1, 2, 3].map(|i| (sum[i] / count[i].max(1) as f64).sqrt());
@@ -238,17 +373,16 @@ fn finish(px: &Pixels, theta: &Vector, p0: &Point2<f64>) -> Option<QuadModelFit>
         lines,
         sigma: theta[SIGMA],
         edge_rms,
-        step: theta[OUTER] - theta[INNER],
+        step,
+        segments,
     })
 }
 
-/// The model at one parameter vector, with the lines' normals evaluated once.
+/// The geometry at one parameter vector, with the lines' normals evaluated once.
 struct Model {
     /// `(cos φᵢ, sin φᵢ, cᵢ)` per edge.
     lines: [(f64, f64, f64); 4],
     inv_sigma: f64,
-    inner: f64,
-    outer: f64,
 }
 
 impl Model {
@@ -259,14 +393,13 @@ impl Model {
                 (c, s, theta[2 * i + 1])
             }),
             inv_sigma: 1.0 / theta[SIGMA],
-            inner: theta[INNER],
-            outer: theta[OUTER],
         }
     }
 
-    /// The value at `(x, y)` (relative to `p₀`) and the four edge distances. Beyond
-    /// [`Z_CUTOFF`] σ from an edge its factor is taken as exactly 0 or 1, as in [`evaluate`].
-    fn value(&self, x: f64, y: f64) -> (f64, [f64; 4]) {
+    /// The blurred coverage `u` of the quad at `(x, y)` (relative to `p₀`) and the four edge
+    /// distances. Beyond [`Z_CUTOFF`] σ from an edge its factor is taken as exactly 0 or 1, as
+    /// in [`evaluate`].
+    fn coverage(&self, x: f64, y: f64) -> (f64, [f64; 4]) {
         let mut u = 1.0;
         let mut d = [0.0; 4];
         for (di, &(c, s, off)) in d.iter_mut().zip(&self.lines) {
@@ -278,11 +411,12 @@ impl Model {
                 u *= 1.0 - gauss_and_cdf(z).1;
             }
         }
-        (self.outer + (self.inner - self.outer) * u, d)
+        (u, d)
     }
 }
 
-/// The centroid of the ring's pixel centres and the pixels relative to it.
+/// The centroid of the ring's pixel centres, the pixels relative to it with their level
+/// segments, and the number of segments.
 ///
 /// The ring is the convex region `{all dᵢ ≤ outer}` minus the convex region
 /// `{all dᵢ < −inner}`; on every row each is an interval of x, found from the four half-planes,
@@ -292,9 +426,29 @@ fn collect_ring(
     lines: &[Line; 4],
     corners: &[Point2<f64>; 4],
     ring: Ring,
-) -> (Point2<f64>, Pixels) {
+) -> (Point2<f64>, Pixels, usize) {
     let (w, h) = image.dimensions();
     let mut px = Pixels::default();
+    // Per edge: the number of segments, their length and the index of the first.
+    let lengths = [0, 1, 2, 3].map(|i| (corners[(i + 1) % 4] - corners[i]).norm());
+    let perimeter: f64 = lengths.iter().sum();
+    let segment_px = ring.segment_px.max(perimeter / MAX_SEGMENTS as f64);
+    let counts = lengths.map(|len| {
+        if segment_px.is_finite() && segment_px > 0.0 {
+            ((len / segment_px).round() as usize).clamp(1, MAX_SEGMENTS / 4)
+        } else {
+            1
+        }
+    });
+    let segments = if segment_px.is_finite() {
+        counts.iter().sum()
+    } else {
+        1
+    };
+    let firsts = [0, counts[0], counts[0] + counts[1], counts[0] + counts[1] + counts[2]];
+    let seg_len = [0, 1, 2, 3].map(|i| lengths[i] / counts[i] as f64);
+    let dirs = [0, 1, 2, 3].map(|i| (corners[(i + 1) % 4] - corners[i]) / lengths[i].max(1e-12));
+
     let (y0, y1) = corners
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c.y), b.max(c.y)));
@@ -302,7 +456,7 @@ fn collect_ring(
     let yb = (y1 + ring.outer).floor().min(f64::from(h) - 1.0);
     let x_max = f64::from(w) - 1.0;
     if !(ya <= yb && x_max >= 0.0) {
-        return (Point2::origin(), px);
+        return (Point2::origin(), px, segments);
     }
     let raw = image.as_raw();
     let stride = w as usize;
@@ -334,16 +488,27 @@ fn collect_ring(
             {
                 continue;
             }
+            let seg = if segments > 1 {
+                let p = Point2::new(xf, yf);
+                let dist = lines.each_ref().map(|l| l.signed_distance(&p));
+                let e = (0..4).fold(0, |best, i| if dist[i] > dist[best] { i } else { best });
+                let along = dirs[e].dot(&(p - corners[e]));
+                let k = ((along / seg_len[e]).floor().max(0.0) as usize).min(counts[e] - 1);
+                (firsts[e] + k) as u32
+            } else {
+                0
+            };
             px.x.push(xf);
             px.y.push(yf);
             px.v.push(f64::from(raw[y as usize * stride + x as usize]));
+            px.seg.push(seg);
         }
     }
     let n = px.v.len().max(1) as f64;
     let p0 = Point2::new(px.x.iter().sum::<f64>() / n, px.y.iter().sum::<f64>() / n);
     px.x.iter_mut().for_each(|x| *x -= p0.x);
     px.y.iter_mut().for_each(|y| *y -= p0.y);
-    (p0, px)
+    (p0, px, segments)
 }
 
 /// The x interval of row `y` where every line's signed distance is at most `t`, or `None`.
@@ -362,43 +527,66 @@ fn row_interval(lines: &[Line; 4], y: f64, t: f64) -> Option<(f64, f64)> {
     }
     (lo <= hi).then_some((lo, hi))
 }
-
-/// The sum of squared residuals at one parameter vector and the Gauss–Newton normal equations.
-struct Evaluation {
-    cost: f64,
-    jtj: Mat,
-    jtr: Vector,
+/// One level block's share of the normal equations: its `2 × 2` block `D = Σ ℓ ℓᵀ` (upper
+/// triangle `[AA, AB, BB]`), its coupling to the geometry `C = Σ g ℓᵀ` and `Σ ℓ r`, where
+/// `ℓ = (u, 1 − u)` is the pixel's derivative by its inner and outer level.
+#[derive(Debug, Clone, Copy)]
+struct BlockSums {
+    d: [f64; 3],
+    c: [[f64; 2]; G],
+    r: [f64; 2],
 }
 
-/// Cost and normal equations over the ring, in one pass. Each pixel's Jacobian row is sparse
-/// (only the edges within [`Z_CUTOFF`] σ of it have non-zero derivatives): pixels near no edge
-/// only inform the two levels and are summed as such; for the others only the non-zero entries
-/// are accumulated.
-fn evaluate(px: &Pixels, th: &Vector) -> Evaluation {
-    let Model {
-        lines,
-        inv_sigma,
-        inner: a,
-        outer: b,
-    } = Model::new(th);
-    // pdf(z) = g / √(2π); dI/dd_i = −k0 · g_i · Π_{j≠i} q_j.
-    let k0 = (a - b) * inv_sigma / (2.0 * std::f64::consts::PI).sqrt();
-    // Upper triangle of JᵀJ, row-major over the full P × P.
-    let mut m = [0.0_f64; P * P];
-    let mut r = [0.0_f64; P];
-    let mut cost = 0.0;
-    // Pixels near exactly one edge: per edge, the upper triangle (15) of the 5 × 5 block of
-    // (φᵢ, cᵢ, σ, A, B) and its 5 entries of Jᵀr.
-    let mut single = [([0.0_f64; 15], [0.0_f64; 5]); 4];
-    // Level-only pixels: counts and residual sums inside (u = 1) and outside (u = 0).
-    let (mut n_in, mut n_out, mut r_in, mut r_out) = (0.0, 0.0, 0.0, 0.0);
-    for ((&x, &y), &v) in px.x.iter().zip(&px.y).zip(&px.v) {
+impl BlockSums {
+    const ZERO: Self = Self {
+        d: [0.0; 3],
+        c: [[0.0; 2]; G],
+        r: [0.0; 2],
+    };
+}
+
+/// The sum of squared residuals at one parameter vector and the Gauss–Newton normal
+/// equations in block-arrow form: the geometry block, then one block per level pair.
+struct Evaluation {
+    cost: f64,
+    /// Upper triangle of the geometry block of JᵀJ, row-major over `G × G`.
+    g: [f64; G * G],
+    /// The geometry part of Jᵀr.
+    rg: [f64; G],
+    blocks: Vec<BlockSums>,
+}
+
+impl Evaluation {
+    fn new(blocks: usize) -> Self {
+        Self {
+            cost: 0.0,
+            g: [0.0; G * G],
+            rg: [0.0; G],
+            blocks: vec![BlockSums::ZERO; blocks],
+        }
+    }
+}
+
+/// Cost and normal equations over the ring, in one pass. Each pixel's geometry row is sparse
+/// (only the edges within [`Z_CUTOFF`] σ of it have non-zero derivatives) and its level row
+/// touches its own level pair only; pixels near no edge inform only one level.
+fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
+    let Model { lines, inv_sigma } = Model::new(th);
+    // pdf(z) = g / √(2π); dI/dd_i = −(A − B)/σ · pdf(z_i) · Π_{j≠i} q_j.
+    let k0 = inv_sigma / (2.0 * std::f64::consts::PI).sqrt();
+    out.cost = 0.0;
+    out.g = [0.0; G * G];
+    out.rg = [0.0; G];
+    out.blocks.iter_mut().for_each(|s| *s = BlockSums::ZERO);
+    for k in 0..px.v.len() {
+        let (x, y, v) = (px.x[k], px.y[k], px.v[k]);
+        let [a, b] = levels.at(px.seg[k]);
+        let blk = &mut out.blocks[levels.block(px.seg[k])];
         let mut q = [1.0_f64; 4];
         let mut g = [0.0_f64; 4];
         let mut z = [0.0_f64; 4];
         let mut active = [false; 4];
         let mut n_active = 0;
-        let mut last_active = 0;
         let mut outside = false;
         for (i, &(c, s, off)) in lines.iter().enumerate() {
             let zi = (c * x + s * y - off) * inv_sigma;
@@ -411,55 +599,45 @@ fn evaluate(px: &Pixels, th: &Vector) -> Evaluation {
                 z[i] = zi;
                 active[i] = true;
                 n_active += 1;
-                last_active = i;
             }
         }
-        if outside || n_active == 0 {
-            // Far outside one edge (u = 0) or deep inside all of them (u = 1).
-            if outside {
-                let res = v - b;
-                cost += res * res;
-                n_out += 1.0;
-                r_out += res;
-            } else {
-                let res = v - a;
-                cost += res * res;
-                n_in += 1.0;
-                r_in += res;
-            }
+        if outside {
+            // Far outside one edge: u = 0, the outer level only.
+            let res = v - b;
+            out.cost += res * res;
+            blk.d[2] += 1.0;
+            blk.r[1] += res;
+            continue;
+        }
+        if n_active == 0 {
+            // Deep inside all edges: u = 1, the inner level only.
+            let res = v - a;
+            out.cost += res * res;
+            blk.d[0] += 1.0;
+            blk.r[0] += res;
             continue;
         }
         let u = q[0] * q[1] * q[2] * q[3];
+        let w = 1.0 - u;
         let res = v - (b + (a - b) * u);
-        cost += res * res;
-        if n_active == 1 {
-            // The common case away from the corners: one edge, a dense 5-entry row
-            // (φᵢ, cᵢ, σ, A, B) accumulated into that edge's own block.
-            let i = last_active;
-            let (c, s, _) = lines[i];
-            let di = -k0 * g[i];
-            let row = [di * (c * y - s * x), -di, -di * z[i], u, 1.0 - u];
-            let blk = &mut single[i];
-            let mut k = 0;
-            for (rr, &vr) in row.iter().enumerate() {
-                blk.1[rr] += vr * res;
-                for &vc in &row[rr..] {
-                    blk.0[k] += vr * vc;
-                    k += 1;
-                }
-            }
-            continue;
-        }
-        let mut idx = [0usize; P];
-        let mut val = [0.0_f64; P];
+        out.cost += res * res;
+        blk.d[0] += u * u;
+        blk.d[1] += u * w;
+        blk.d[2] += w * w;
+        blk.r[0] += u * res;
+        blk.r[1] += w * res;
+        // Geometry row: (φᵢ, cᵢ) of each active edge, then σ.
+        let mut idx = [0usize; G];
+        let mut val = [0.0_f64; G];
         let mut n = 0;
         let mut dsigma = 0.0;
+        let step = (a - b) * k0;
         for i in 0..4 {
             if !active[i] {
                 continue;
             }
             let others = q[(i + 1) % 4] * q[(i + 2) % 4] * q[(i + 3) % 4];
-            let di = -k0 * g[i] * others;
+            let di = -step * g[i] * others;
             let (c, s, _) = lines[i];
             idx[n] = 2 * i;
             val[n] = di * (c * y - s * x);
@@ -470,47 +648,86 @@ fn evaluate(px: &Pixels, th: &Vector) -> Evaluation {
         }
         idx[n] = SIGMA;
         val[n] = dsigma;
-        idx[n + 1] = INNER;
-        val[n + 1] = u;
-        idx[n + 2] = OUTER;
-        val[n + 2] = 1.0 - u;
-        n += 3;
+        n += 1;
         for row in 0..n {
             let (ir, vr) = (idx[row], val[row]);
-            r[ir] += vr * res;
-            let base = ir * P;
+            out.rg[ir] += vr * res;
+            let base = ir * G;
             for col in row..n {
-                m[base + idx[col]] += vr * val[col];
+                out.g[base + idx[col]] += vr * val[col];
             }
+            blk.c[ir][0] += vr * u;
+            blk.c[ir][1] += vr * w;
         }
     }
-    for (i, (blk, rb)) in single.iter().enumerate() {
-        let params = [2 * i, 2 * i + 1, SIGMA, INNER, OUTER];
-        let mut k = 0;
-        for (rr, &pr) in params.iter().enumerate() {
-            r[pr] += rb[rr];
-            for &pc in &params[rr..] {
-                m[pr * P + pc] += blk[k];
-                k += 1;
-            }
+}
+
+/// Solves the damped normal equations by eliminating each level pair, and keeps what the
+/// level update needs (`D⁻¹ Cᵀ` and `D⁻¹ r` per block).
+struct Solver {
+    x: Vec<[[f64; G]; 2]>,
+    y: Vec<[f64; 2]>,
+}
+
+impl Solver {
+    fn new(blocks: usize) -> Self {
+        Self {
+            x: vec![[[0.0; G]; 2]; blocks],
+            y: vec![[0.0; 2]; blocks],
         }
     }
-    m[INNER * P + INNER] += n_in;
-    m[OUTER * P + OUTER] += n_out;
-    r[INNER] += r_in;
-    r[OUTER] += r_out;
-    // Indices increase within a row, so only the upper triangle was filled.
-    let jtj = Mat::from_fn(|row, col| {
-        if row <= col {
-            m[row * P + col]
-        } else {
-            m[col * P + row]
+
+    /// The geometry step of the system damped by `lambda` (Marquardt's scaling, geometry
+    /// only), or `None` if it is not positive definite.
+    fn step(&mut self, e: &Evaluation, lambda: f64) -> Option<Vector> {
+        let mut s = Mat::from_fn(|r, c| {
+            if r <= c {
+                e.g[r * G + c]
+            } else {
+                e.g[c * G + r]
+            }
+        });
+        for i in 0..G {
+            s[(i, i)] += lambda * s[(i, i)].max(1e-12);
         }
-    });
-    Evaluation {
-        cost,
-        jtj,
-        jtr: Vector::from(r),
+        let mut rhs = Vector::from(e.rg);
+        for ((sums, x), y) in e.blocks.iter().zip(&mut self.x).zip(&mut self.y) {
+            // The 2 × 2 block's inverse in closed form, with the ridge.
+            let ridge = LEVEL_RIDGE * sums.d[0].max(sums.d[2]).max(1.0);
+            let (p, q, r) = (sums.d[0] + ridge, sums.d[1], sums.d[2] + ridge);
+            let det = p * r - q * q;
+            if !(det > 0.0) {
+                return None;
+            }
+            let inv = [r / det, -q / det, p / det];
+            let apply = |v0: f64, v1: f64| [inv[0] * v0 + inv[1] * v1, inv[1] * v0 + inv[2] * v1];
+            for gi in 0..G {
+                let [x0, x1] = apply(sums.c[gi][0], sums.c[gi][1]);
+                x[0][gi] = x0;
+                x[1][gi] = x1;
+            }
+            *y = apply(sums.r[0], sums.r[1]);
+            for r in 0..G {
+                let (c0, c1) = (sums.c[r][0], sums.c[r][1]);
+                rhs[r] -= c0 * y[0] + c1 * y[1];
+                for c in 0..G {
+                    s[(r, c)] -= c0 * x[0][c] + c1 * x[1][c];
+                }
+            }
+        }
+        s.cholesky().map(|c| c.solve(&rhs))
+    }
+
+    /// The levels after the geometry step `delta` from [`Solver::step`].
+    fn levels(&self, levels: &Levels, delta: &Vector) -> Levels {
+        let mut out = levels.clone();
+        for ((pair, x), y) in out.pairs.iter_mut().zip(&self.x).zip(&self.y) {
+            for side in 0..2 {
+                let dx: f64 = (0..G).map(|i| x[side][i] * delta[i]).sum();
+                pair[side] += y[side] - dx;
+            }
+        }
+        out
     }
 }
 
@@ -530,10 +747,8 @@ mod tests {
         assert!((gauss_and_cdf(1.5).0 - (-1.125_f64).exp()).abs() < 1e-15);
     }
 
-    /// The analytic Jacobian agrees with central differences of the cost's gradient:
-    /// `Jᵀr = −½ ∂cost/∂θ`.
-    #[test]
-    fn gradient_matches_finite_differences() {
+    /// Two level segments of pixels, for the derivative tests.
+    fn test_pixels() -> (Pixels, Vector, Levels) {
         let mut px = Pixels::default();
         for k in 0..400 {
             let x = f64::from(k % 20) - 9.5;
@@ -541,6 +756,7 @@ mod tests {
             px.x.push(x);
             px.y.push(y);
             px.v.push(100.0 + 3.0 * x - 2.0 * y + f64::from(k % 7));
+            px.seg.push(u32::from(y > 0.0));
         }
         let mut th = Vector::zeros();
         for i in 0..4 {
@@ -549,22 +765,95 @@ mod tests {
             th[2 * i + 1] = 6.0 + 0.3 * i as f64;
         }
         th[SIGMA] = 1.3;
-        th[INNER] = 180.0;
-        th[OUTER] = 40.0;
-        let e = evaluate(&px, &th);
-        for k in 0..P {
+        let levels = Levels {
+            pairs: vec![[180.0, 40.0], [170.0, 50.0]],
+            shared: false,
+        };
+        (px, th, levels)
+    }
+
+    /// The analytic Jacobian agrees with central differences of the cost's gradient
+    /// (`Jᵀr = −½ ∂cost/∂θ`), for the geometry and for every level.
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let (px, th, levels) = test_pixels();
+        let mut e = Evaluation::new(2);
+        evaluate(&px, &th, &levels, &mut e);
+        let mut scratch = Evaluation::new(2);
+        let mut cost = |th: &Vector, lv: &Levels| {
+            evaluate(&px, th, lv, &mut scratch);
+            scratch.cost
+        };
+        for k in 0..G {
             let h = 1e-6 * th[k].abs().max(1.0);
-            let mut tp = th;
-            let mut tm = th;
+            let (mut tp, mut tm) = (th, th);
             tp[k] += h;
             tm[k] -= h;
-            let num = -0.25 * (evaluate(&px, &tp).cost - evaluate(&px, &tm).cost) / h;
+            let num = -0.25 * (cost(&tp, &levels) - cost(&tm, &levels)) / h;
             let tol = 1e-4 * num.abs().max(1.0);
-            assert!(
-                (e.jtr[k] - num).abs() < tol,
-                "param {k}: {} vs {num}",
-                e.jtr[k]
-            );
+            assert!((e.rg[k] - num).abs() < tol, "param {k}: {} vs {num}", e.rg[k]);
+        }
+        for seg in 0..2 {
+            for side in 0..2 {
+                let h = 1e-4;
+                let (mut lp, mut lm) = (levels.clone(), levels.clone());
+                lp.pairs[seg][side] += h;
+                lm.pairs[seg][side] -= h;
+                let num = -0.25 * (cost(&th, &lp) - cost(&th, &lm)) / h;
+                let got = e.blocks[seg].r[side];
+                assert!(
+                    (got - num).abs() < 1e-4 * num.abs().max(1.0),
+                    "segment {seg} level {side}: {got} vs {num}"
+                );
+            }
+        }
+    }
+
+    /// A step of the eliminated system equals the step of the full dense system (geometry and
+    /// levels together), undamped.
+    #[test]
+    fn schur_step_matches_dense_solve() {
+        let (px, th, levels) = test_pixels();
+        let mut e = Evaluation::new(2);
+        evaluate(&px, &th, &levels, &mut e);
+        let mut solver = Solver::new(2);
+        let dg = solver.step(&e, 0.0).expect("positive definite");
+        let dl = solver.levels(&levels, &dg);
+        const N: usize = G + 4;
+        let mut a = SMatrix::<f64, N, N>::zeros();
+        let mut r = SVector::<f64, N>::zeros();
+        for i in 0..G {
+            r[i] = e.rg[i];
+            for j in 0..G {
+                a[(i, j)] = e.g[i.min(j) * G + i.max(j)];
+            }
+        }
+        for (s, sums) in e.blocks.iter().enumerate() {
+            let o = G + 2 * s;
+            r[o] = sums.r[0];
+            r[o + 1] = sums.r[1];
+            a[(o, o)] = sums.d[0];
+            a[(o, o + 1)] = sums.d[1];
+            a[(o + 1, o)] = sums.d[1];
+            a[(o + 1, o + 1)] = sums.d[2];
+            for gi in 0..G {
+                for side in 0..2 {
+                    a[(gi, o + side)] = sums.c[gi][side];
+                    a[(o + side, gi)] = sums.c[gi][side];
+                }
+            }
+        }
+        let full = a.lu().solve(&r).expect("solvable");
+        for i in 0..G {
+            let tol = 1e-4 * full[i].abs().max(1e-3);
+            assert!((full[i] - dg[i]).abs() < tol, "geometry {i}: {} vs {}", dg[i], full[i]);
+        }
+        for s in 0..2 {
+            for side in 0..2 {
+                let step = dl.pairs[s][side] - levels.pairs[s][side];
+                let want = full[G + 2 * s + side];
+                assert!((step - want).abs() < 1e-4 * want.abs().max(1e-3), "level {s}/{side}");
+            }
         }
     }
 }

@@ -17,7 +17,8 @@
 //!    ([`SamplingMode::Analytic`], default) — or with `n × n` regular subsamples
 //!    ([`SamplingMode::Supersample`]). Nothing is warped from a small raster.
 //! 2. **Optics**: illumination gradient and vignetting ([`Illumination`]), then a separable
-//!    Gaussian point-spread function ([`Optics::blur_sigma`], pixels).
+//!    Gaussian point-spread function ([`Optics::blur_sigma`], pixels) whose width may vary
+//!    across the frame ([`Optics::blur_gradient`], a defocus gradient).
 //! 3. **Surfaces**: textured silicon and gold ([`Texture`], [`Materials`]), grey levels of
 //!    dark and bright ([`Levels`], default 60 and 200).
 //! 4. **Sensor**: shot noise (Gaussian approximation of Poisson, [`Sensor::shot_gain`]) and
@@ -97,7 +98,7 @@ impl Scene {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let mut data = raster::render(&prims, &self.camera.model, w, h, &self.sampling);
         post::illuminate(&mut data, w, h, &self.optics.illumination);
-        post::blur(&mut data, w, h, self.optics.blur_sigma);
+        post::blur_varying(&mut data, w, h, self.optics.blur_sigma, self.optics.blur_gradient);
         post::add_noise(&mut data, w, &self.sensor);
         Ok(FloatImage {
             width: self.camera.width,

@@ -120,6 +120,68 @@ pub(crate) fn blur(data: &mut [f64], width: usize, height: usize, sigma: f64) {
     });
 }
 
+/// Most blur levels [`blur_varying`] renders between the smallest and the largest σ.
+const MAX_BLUR_LEVELS: usize = 24;
+/// Spacing of those levels relative to the largest σ (at most 4 % apart, so the
+/// interpolated PSF is within a fraction of a percent of a Gaussian of the local σ).
+const BLUR_LEVEL_STEP: f64 = 0.04;
+
+/// Gaussian blur whose σ varies linearly across the frame (see
+/// [`Optics::blur_gradient`](crate::Optics::blur_gradient)): the frame is blurred at evenly
+/// spaced σ levels and every pixel interpolates linearly between the two levels around its own
+/// σ (a symmetric PSF, so edges do not move). With a zero gradient this is [`blur`].
+pub(crate) fn blur_varying(
+    data: &mut [f64],
+    width: usize,
+    height: usize,
+    sigma: f64,
+    gradient: [f64; 2],
+) {
+    if gradient == [0.0, 0.0] || sigma <= 0.0 || width == 0 || height == 0 {
+        blur(data, width, height, sigma);
+        return;
+    }
+    let (xc, yc) = ((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
+    let local = |x: usize, y: usize| {
+        let rel = 1.0
+            + gradient[0] * (x as f64 - xc) / width as f64
+            + gradient[1] * (y as f64 - yc) / height as f64;
+        (sigma * rel).max(0.0)
+    };
+    let corners = [(0, 0), (width - 1, 0), (0, height - 1), (width - 1, height - 1)];
+    let (lo, hi) = corners
+        .iter()
+        .map(|&(x, y)| local(x, y))
+        .fold((f64::INFINITY, 0.0_f64), |(a, b), s| (a.min(s), b.max(s)));
+    if !(hi - lo > 1e-9 * hi) {
+        blur(data, width, height, sigma);
+        return;
+    }
+    let steps = (((hi - lo) / (BLUR_LEVEL_STEP * hi)).ceil() as usize).clamp(1, MAX_BLUR_LEVELS - 1);
+    let level = |k: usize| lo + (hi - lo) * k as f64 / steps as f64;
+    let source = data.to_vec();
+    let mut blurred = vec![0.0; data.len()];
+    data.iter_mut().for_each(|v| *v = 0.0);
+    for k in 0..=steps {
+        blurred.copy_from_slice(&source);
+        blur(&mut blurred, width, height, level(k));
+        data.par_chunks_mut(width)
+            .zip(blurred.par_chunks(width))
+            .enumerate()
+            .for_each(|(y, (out, row))| {
+                for (x, (o, b)) in out.iter_mut().zip(row).enumerate() {
+                    // Position of this pixel's σ on the level scale; its weight for level k is
+                    // the linear-interpolation hat around k.
+                    let pos = (local(x, y) - lo) / (hi - lo) * steps as f64;
+                    let w = (1.0 - (pos - k as f64).abs()).max(0.0);
+                    if w > 0.0 {
+                        *o += w * b;
+                    }
+                }
+            });
+    }
+}
+
 /// SplitMix64 step, to derive independent per-row seeds.
 fn mix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);

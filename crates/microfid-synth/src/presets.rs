@@ -37,12 +37,161 @@ pub fn place_on_plane<P>(
     }
 }
 
-/// One marker in the middle of the image, face-on then turned and tilted.
+/// The imperfections of a bright-field microscope image, stated in frame-relative and pixel
+/// terms so that they mean the same for a marker of any size: uneven illumination
+/// (a linear gradient and vignetting), smooth surface texture on the ground and on the metal,
+/// a fine grain, and a defocus gradient (blur that varies across the frame).
+///
+/// [`Microscope::bright_field`] (the default of the presets that use it) is the condition
+/// every accuracy claim of microfid is measured under; [`Microscope::flat`] is the ideal,
+/// uniform image.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Microscope {
+    /// Illumination gradient: relative gain change from one side of the frame to the other
+    /// along `gradient_deg` (0.14 = ±7 %).
+    pub gradient: f64,
+    /// Direction of the illumination gradient, degrees from the image x axis.
+    pub gradient_deg: f64,
+    /// Vignetting: relative fall-off at the frame's corners (0.12 = 12 % darker).
+    pub vignetting: f64,
+    /// Relative amplitude of the ground's smooth texture (0.04 = ±4 %).
+    pub ground_texture: f64,
+    /// Feature size of the ground's texture on the image, pixels (a second octave at half it).
+    pub ground_texture_px: f64,
+    /// Relative amplitude of the metal's smooth texture.
+    pub metal_texture: f64,
+    /// Feature size of the metal's texture on the image, pixels.
+    pub metal_texture_px: f64,
+    /// Relative amplitude of a fine grain on both surfaces (uniform per grain).
+    pub grain: f64,
+    /// Grain size on the image, pixels.
+    pub grain_px: f64,
+    /// Defocus gradient: relative change of the blur σ from one side of the frame to the
+    /// other, perpendicular to the illumination gradient (0.3 = ±15 %).
+    pub defocus_gradient: f64,
+}
+
+impl Default for Microscope {
+    fn default() -> Self {
+        Self::bright_field()
+    }
+}
+
+impl Microscope {
+    /// A typical bright-field image: ±7 % illumination gradient, 12 % vignetting, ±4 %
+    /// texture of 80 px (and 40 px) features on the ground, ±3 % of 40 px (and 20 px) on the
+    /// metal, a ±1 % grain of 2 px, and a blur that varies by ±15 % across the frame.
+    pub const fn bright_field() -> Self {
+        Self {
+            gradient: 0.14,
+            gradient_deg: 30.0,
+            vignetting: 0.12,
+            ground_texture: 0.04,
+            ground_texture_px: 80.0,
+            metal_texture: 0.03,
+            metal_texture_px: 40.0,
+            grain: 0.01,
+            grain_px: 2.0,
+            defocus_gradient: 0.3,
+        }
+    }
+
+    /// A perfectly uniform image: no gradient, vignetting, texture or defocus gradient.
+    pub const fn flat() -> Self {
+        Self {
+            gradient: 0.0,
+            gradient_deg: 0.0,
+            vignetting: 0.0,
+            ground_texture: 0.0,
+            ground_texture_px: 80.0,
+            metal_texture: 0.0,
+            metal_texture_px: 40.0,
+            grain: 0.0,
+            grain_px: 2.0,
+            defocus_gradient: 0.0,
+        }
+    }
+
+    /// Checks that every amplitude is finite and `>= 0`, every size `> 0`, the gradients below
+    /// 2 and the vignetting below 1 (no negative gain or blur).
+    ///
+    /// # Errors
+    ///
+    /// [`SynthError::InvalidParameter`] naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        check_non_negative("microscope.gradient", self.gradient)?;
+        check_non_negative("microscope.vignetting", self.vignetting)?;
+        check_non_negative("microscope.ground_texture", self.ground_texture)?;
+        check_non_negative("microscope.metal_texture", self.metal_texture)?;
+        check_non_negative("microscope.grain", self.grain)?;
+        check_non_negative("microscope.defocus_gradient", self.defocus_gradient)?;
+        check_positive("microscope.ground_texture_px", self.ground_texture_px)?;
+        check_positive("microscope.metal_texture_px", self.metal_texture_px)?;
+        check_positive("microscope.grain_px", self.grain_px)?;
+        if !self.gradient_deg.is_finite() {
+            return Err(SynthError::InvalidParameter {
+                name: "microscope.gradient_deg",
+                reason: format!("{} must be finite", self.gradient_deg),
+            });
+        }
+        // Gain and blur stay positive everywhere: a gradient g across the frame reaches
+        // 1 − g/2 at its dark side.
+        for (name, v, max) in [
+            ("microscope.gradient", self.gradient, 2.0),
+            ("microscope.vignetting", self.vignetting, 1.0),
+            ("microscope.defocus_gradient", self.defocus_gradient, 2.0),
+        ] {
+            if v >= max {
+                return Err(SynthError::InvalidParameter {
+                    name,
+                    reason: format!("{v} must be below {max}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies the microscope to `scene`, whose object plane shows `px_per_unit` pixels per
+    /// scene unit (textures are given in pixels, the renderer's in scene units). With
+    /// `keep_materials`, the scene's own textures stay and only the optics change.
+    pub fn apply(&self, scene: &mut Scene, px_per_unit: f64, keep_materials: bool) {
+        let (c, s) = {
+            let a = self.gradient_deg.to_radians();
+            (a.cos(), a.sin())
+        };
+        scene.optics.illumination = Illumination {
+            gradient: [self.gradient * c, self.gradient * s],
+            vignetting: self.vignetting,
+        };
+        // Perpendicular to the illumination gradient.
+        scene.optics.blur_gradient = [-self.defocus_gradient * s, self.defocus_gradient * c];
+        if keep_materials {
+            return;
+        }
+        let unit = |px: f64| px / px_per_unit;
+        let texture = |amplitude: f64, feature_px: f64| Texture {
+            amplitude,
+            scale: unit(feature_px),
+            speckle: self.grain,
+            speckle_scale: unit(self.grain_px),
+        };
+        scene.materials = Materials {
+            ground: texture(self.ground_texture, self.ground_texture_px),
+            metal: texture(self.metal_texture, self.metal_texture_px),
+        };
+    }
+}
+
+/// One marker in the image, face-on then turned and tilted, seen through a [`Microscope`].
 ///
 /// The camera is distortion-free with `f = 1000` px and the principal point at the image
-/// centre; the image is 640 × 480 or larger (at least 3 × `side_px`). The marker (48 µm, cells
-/// of 8 µm) is placed at the depth where it is `side_px` wide when face-on; its centre is on
-/// the optical axis plus `offset_px`. `tilt_deg` turns it about the image's horizontal axis.
+/// centre; the image is 640 × 480 or larger (at least 3 × `side_px`, see
+/// [`SingleMarker::frame_size`]). The marker (48 µm, cells of 8 µm) is placed at the depth
+/// where it is `side_px` wide when face-on; its centre is on the optical axis plus
+/// `offset_px`. `tilt_deg` turns it about the image's horizontal axis. By default it is seen
+/// through [`Microscope::bright_field`]; set `microscope` to [`Microscope::flat`] for an ideal
+/// image.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SingleMarker {
@@ -67,8 +216,11 @@ pub struct SingleMarker {
     pub polarity: Polarity,
     /// Grey levels.
     pub levels: Levels,
-    /// Silicon/gold textures ([`Materials::silicon_gold_um`]) instead of flat surfaces.
+    /// Silicon/gold textures in physical units ([`Materials::silicon_gold_um`]) instead of the
+    /// microscope's own (pixel-scale) textures.
     pub textured: bool,
+    /// The microscope's illumination, textures and defocus gradient.
+    pub microscope: Microscope,
 }
 
 impl Default for SingleMarker {
@@ -85,11 +237,22 @@ impl Default for SingleMarker {
             polarity: Polarity::Bright,
             levels: Levels::default(),
             textured: false,
+            microscope: Microscope::bright_field(),
         }
     }
 }
 
 impl SingleMarker {
+    /// Width and height of the rendered image, pixels: `3 × side_px` rounded up to even, at
+    /// least 640 × 480.
+    pub fn frame_size(&self) -> (u32, u32) {
+        let even = |v: f64| ((v / 2.0).ceil() * 2.0) as u32;
+        (
+            even((3.0 * self.side_px).max(640.0)),
+            even((3.0 * self.side_px).max(480.0)),
+        )
+    }
+
     /// Builds the scene.
     ///
     /// # Errors
@@ -105,12 +268,11 @@ impl SingleMarker {
                 reason: format!("{} must be within ±85°", self.tilt_deg),
             });
         }
+        self.microscope.validate()?;
         let f = 1000.0;
         let side = 48.0;
         let z = f * side / self.side_px;
-        let even = |v: f64| ((v / 2.0).ceil() * 2.0) as u32;
-        let w = even((3.0 * self.side_px).max(640.0));
-        let h = even((3.0 * self.side_px).max(480.0));
+        let (w, h) = self.frame_size();
         let mut scene = Scene::new(CameraSpec::pinhole(w, h, f));
         let (_, ground) = self.levels.metal_ground(self.polarity);
         scene.levels = self.levels;
@@ -122,6 +284,8 @@ impl SingleMarker {
         if self.textured {
             scene.materials = Materials::silicon_gold_um();
         }
+        self.microscope
+            .apply(&mut scene, self.side_px / side, self.textured);
         let center = [self.offset_px[0] * z / f, self.offset_px[1] * z / f, z];
         scene.objects.push(Object::Marker(MarkerObject {
             id: self.id,
@@ -147,7 +311,8 @@ impl Scene {
     /// One marker of about `side_px` pixels in the middle of the image, tilted by `tilt_deg`
     /// about the image's horizontal axis and turned by `rotation_deg` counter-clockwise on
     /// screen, with Gaussian blur `blur` (σ, px) and read noise `noise` (σ, grey levels).
-    /// Bright border on a dark ground, levels 60/200. See [`SingleMarker`] for more options.
+    /// Bright border on a dark ground, levels 60/200, an ideal flat image
+    /// ([`Microscope::flat`]). See [`SingleMarker`] for more options.
     ///
     /// # Errors
     ///
@@ -169,6 +334,7 @@ impl Scene {
             blur,
             noise,
             seed,
+            microscope: Microscope::flat(),
             ..SingleMarker::default()
         }
         .scene()

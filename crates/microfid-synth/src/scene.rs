@@ -388,6 +388,11 @@ pub struct Optics {
     /// Standard deviation of the Gaussian point-spread function, pixels (0 = none). Applied
     /// after area sampling, separably.
     pub blur_sigma: f64,
+    /// Defocus gradient `[gx, gy]`: the blur σ at pixel `(x, y)` is
+    /// `blur_sigma · (1 + gx·(x − xc)/W + gy·(y − yc)/H)` (image centre `(xc, yc)`, never
+    /// below 0), as on a die that is not quite perpendicular to the optical axis. `[0, 0]`
+    /// (the default) blurs the whole frame alike.
+    pub blur_gradient: [f64; 2],
     /// Illumination non-uniformity.
     pub illumination: Illumination,
 }
@@ -523,6 +528,17 @@ impl Scene {
             return Err(SynthError::InvalidParameter {
                 name: "optics.blur_sigma",
                 reason: format!("{} px is too large (max 100)", self.optics.blur_sigma),
+            });
+        }
+        check_finite("optics.blur_gradient", self.optics.blur_gradient[0])?;
+        check_finite("optics.blur_gradient", self.optics.blur_gradient[1])?;
+        if self.optics.blur_gradient.iter().any(|g| g.abs() > 4.0) {
+            return Err(SynthError::InvalidParameter {
+                name: "optics.blur_gradient",
+                reason: format!(
+                    "{:?} must be within ±4 (relative change across the frame)",
+                    self.optics.blur_gradient
+                ),
             });
         }
         let ill = &self.optics.illumination;

@@ -241,6 +241,7 @@ fn codec_decodes_cells_sampled_from_rendered_markers_and_rotation_is_right() {
     let scene = SingleMarker {
         id: 300,
         polarity: microfid_codec::Polarity::Dark,
+        microscope: microfid_synth::presets::Microscope::flat(),
         ..SingleMarker::default()
     }
     .scene()

@@ -3,7 +3,7 @@
 
 use microfid_codec::Polarity as CodecPolarity;
 use microfid_synth::Levels;
-use microfid_synth::presets::SingleMarker;
+use microfid_synth::presets::{Microscope, SingleMarker};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -25,10 +25,26 @@ pub struct Condition {
     /// `side_px` is the shortest side on the image, not face-on: the face-on side is
     /// `side_px / cos(tilt)` (the tilt foreshortens one pair of sides by about `cos(tilt)`).
     pub side_on_image: bool,
+    /// What the microscope adds. With anything but [`Microscope::flat`], each marker is
+    /// placed anywhere in its frame (so vignetting and gradients vary across it as they do
+    /// off-centre) and the gradient's direction is drawn at random.
+    pub microscope: Microscope,
 }
 
 impl Condition {
-    /// 60 px, tilt 0–60°, blur σ 1, noise σ 4, contrast 140, bright border.
+    /// The realistic condition: 65 px, tilt 0–60°, blur σ 1.2, noise σ 3, contrast 140, bright
+    /// border, through [`Microscope::bright_field`].
+    pub fn realistic() -> Self {
+        Self {
+            side_px: 65.0,
+            blur: 1.2,
+            noise: 3.0,
+            microscope: Microscope::bright_field(),
+            ..Self::nominal()
+        }
+    }
+
+    /// 60 px, tilt 0–60°, blur σ 1, noise σ 4, contrast 140, bright border, flat image.
     pub fn nominal() -> Self {
         Self {
             side_px: 60.0,
@@ -38,11 +54,14 @@ impl Condition {
             low_contrast: false,
             polarity: CodecPolarity::Bright,
             side_on_image: false,
+            microscope: Microscope::flat(),
         }
     }
 
     /// Marker `k` of a row with seed `seed`: random ID, tilt, in-plane rotation, offset within
-    /// ±20 px of the principal point and noise seed, drawn in this order.
+    /// ±20 px of the principal point and noise seed, drawn in this order; then, for a
+    /// microscope other than flat, an offset anywhere in the frame (keeping the marker inside)
+    /// and the gradient's direction.
     pub fn marker(&self, seed: u64, k: usize) -> SingleMarker {
         let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
         let id = rng.random_range(0..=2047);
@@ -56,7 +75,7 @@ impl Condition {
         } else {
             self.side_px
         };
-        SingleMarker {
+        let mut spec = SingleMarker {
             id,
             side_px,
             tilt_deg,
@@ -72,6 +91,15 @@ impl Condition {
                 Levels::default()
             },
             textured: false,
+            microscope: self.microscope,
+        };
+        if self.microscope != Microscope::flat() {
+            let (w, h) = spec.frame_size();
+            let reach = |n: u32| (0.5 * f64::from(n) - 0.8 * side_px).max(20.0);
+            let (rx, ry) = (reach(w), reach(h));
+            spec.offset_px = [rng.random_range(-rx..rx), rng.random_range(-ry..ry)];
+            spec.microscope.gradient_deg = rng.random_range(0.0..360.0);
         }
+        spec
     }
 }
