@@ -5,12 +5,8 @@
 //! pull the fitted lines, and the corners come out a few tenths of a pixel off — a tenth of a
 //! cell, enough to spoil the reading of [`crate::codebook::match_codeword`]. Once a pattern is
 //! hypothesised, [`refine_with_pattern`] fits the four corners and the blur so that the blurred
-//! pattern ([`CellPsf`]) explains the pixels best, the grey levels solved in closed form at
+//! pattern ([`CellPsf`]) explains the pixels best, the two grey levels solved in closed form at
 //! every step (variable projection), by Levenberg–Marquardt with a forward-difference Jacobian.
-//! The levels are not two constants but a linear field each (dark level and contrast, both
-//! `c₀ + c₁ x + c₂ y` over the fitted region): a microscope's illumination gradient and
-//! vignetting tilt the levels across even a small marker, and constant levels would trade that
-//! tilt for a shift of the corners.
 
 use image::GrayImage;
 use microfid_pose::homography_dlt;
@@ -38,16 +34,11 @@ pub struct PatternFit {
     pub rms: f64,
 }
 
-/// Pixels of the fit (fixed at the starting geometry), their values, and their positions
-/// relative to the region's centre over its half size (the level fields' coordinates).
+/// Pixels of the fit (fixed at the starting geometry) and their values.
 struct Samples {
     xy: Vec<(f64, f64)>,
     values: Vec<f64>,
-    field: Vec<(f64, f64)>,
 }
-
-/// Linear coefficients of the level model: dark level and contrast, each `c₀ + c₁ x + c₂ y`.
-const LEVEL_TERMS: usize = 6;
 
 /// The model's bright share of every sample for corners + blur `theta`, or `None` where the
 /// geometry degenerates.
@@ -83,46 +74,29 @@ fn bright_shares(
     Some(())
 }
 
-/// Residuals `y − (a(p) + c(p)·u)` with the level fields `a` and `c` (each linear in the
-/// position) fitted by least squares; `None` when the shares do not vary (no contrast to fit).
-fn residuals(samples: &Samples, shares: &[f64], out: &mut Vec<f64>) -> Option<f64> {
-    let n = shares.len() as f64;
-    let mu = shares.iter().sum::<f64>() / n;
-    let suu: f64 = shares.iter().map(|&u| (u - mu) * (u - mu)).sum();
+/// Residuals `y − (a + c·u)` with the levels `a`, `c` fitted by least squares; `None` when the
+/// shares do not vary (no contrast to fit).
+fn residuals(values: &[f64], shares: &[f64], out: &mut Vec<f64>) -> Option<f64> {
+    let n = values.len() as f64;
+    let (mu, my) = (
+        shares.iter().sum::<f64>() / n,
+        values.iter().sum::<f64>() / n,
+    );
+    let (mut suu, mut suy) = (0.0, 0.0);
+    for (&u, &y) in shares.iter().zip(values) {
+        suu += (u - mu) * (u - mu);
+        suy += (u - mu) * (y - my);
+    }
     if suu.is_nan() || suu <= 1e-12 {
         return None;
     }
-    let basis = |(x, y): (f64, f64), u: f64| [1.0, x, y, u, u * x, u * y];
-    let mut ata = SMatrix::<f64, LEVEL_TERMS, LEVEL_TERMS>::zeros();
-    let mut aty = SVector::<f64, LEVEL_TERMS>::zeros();
-    for ((&p, &u), &v) in samples.field.iter().zip(shares).zip(&samples.values) {
-        let b = basis(p, u);
-        for r in 0..LEVEL_TERMS {
-            aty[r] += b[r] * v;
-            for c in r..LEVEL_TERMS {
-                ata[(r, c)] += b[r] * b[c];
-            }
-        }
-    }
-    let ridge = 1e-9 * (0..LEVEL_TERMS).map(|i| ata[(i, i)]).fold(1.0, f64::max);
-    for r in 0..LEVEL_TERMS {
-        ata[(r, r)] += ridge;
-        for c in 0..r {
-            ata[(r, c)] = ata[(c, r)];
-        }
-    }
-    let coef = ata.cholesky()?.solve(&aty);
+    let c = suy / suu;
     out.clear();
     out.extend(
-        samples
-            .field
+        shares
             .iter()
-            .zip(shares)
-            .zip(&samples.values)
-            .map(|((&p, &u), &v)| {
-                let b = basis(p, u);
-                v - (0..LEVEL_TERMS).map(|k| coef[k] * b[k]).sum::<f64>()
-            }),
+            .zip(values)
+            .map(|(&u, &y)| y - my - c * (u - mu)),
     );
     Some(out.iter().map(|r| r * r).sum())
 }
@@ -146,23 +120,11 @@ pub fn refine_with_pattern(
     let mut samples = Samples {
         xy: Vec::new(),
         values: Vec::new(),
-        field: Vec::new(),
     };
     for ((x, y), _, v) in region.pixels(image) {
         samples.xy.push((f64::from(x), f64::from(y)));
         samples.values.push(v);
     }
-    let (lo, hi) = samples.xy.iter().fold(
-        ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN)),
-        |(lo, hi), &(x, y)| ((lo.0.min(x), lo.1.min(y)), (hi.0.max(x), hi.1.max(y))),
-    );
-    let centre = (0.5 * (lo.0 + hi.0), 0.5 * (lo.1 + hi.1));
-    let half = (0.5 * (hi.0 - lo.0).max(hi.1 - lo.1)).max(1.0);
-    samples.field = samples
-        .xy
-        .iter()
-        .map(|&(x, y)| ((x - centre.0) / half, (y - centre.1) / half))
-        .collect();
     if samples.values.len() < 4 * PARAMS {
         return None;
     }
@@ -175,7 +137,7 @@ pub fn refine_with_pattern(
     let (mut shares, mut res, mut res_step) = (Vec::new(), Vec::new(), Vec::new());
     let cost_at = |theta: &SVector<f64, PARAMS>, shares: &mut Vec<f64>, res: &mut Vec<f64>| {
         bright_shares(&samples, theta, bright, outside_bright, shares)?;
-        residuals(&samples, shares, res)
+        residuals(&samples.values, shares, res)
     };
     let mut cost = cost_at(&theta, &mut shares, &mut res)?;
     let mut lambda = 1e-3;

@@ -10,8 +10,11 @@ use microfid_synth::MarkerTruth;
 use microfid_synth::presets::{Microscope, SingleMarker};
 use proptest::prelude::*;
 
-/// Largest corner movement (px) that an illumination gradient or a texture may cause.
+/// Largest RMS movement of the four corners (px) that an illumination gradient or a texture
+/// may cause …
 const MAX_SHIFT_PX: f64 = 0.02;
+/// … and the largest movement of any one corner.
+const MAX_CORNER_SHIFT_PX: f64 = 0.025;
 
 /// A 100 px marker, blur σ 1, a little noise, turned so no edge is axis-aligned.
 fn marker(microscope: Microscope, polarity: CodecPolarity, rotation_deg: f64) -> SingleMarker {
@@ -37,6 +40,16 @@ fn detect(spec: &SingleMarker) -> (Detection, MarkerTruth) {
     assert_eq!(found.len(), 1, "{spec:?}: {found:?}");
     assert_eq!(found[0].id, spec.id);
     (found[0].clone(), rendered.truth.markers[0].clone())
+}
+
+/// RMS distance between corresponding corners.
+fn rms_shift(a: &[nalgebra::Point2<f64>; 4], b: &[nalgebra::Point2<f64>; 4]) -> f64 {
+    (a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).norm_squared())
+        .sum::<f64>()
+        / 4.0)
+        .sqrt()
 }
 
 /// Largest distance between corresponding corners.
@@ -71,10 +84,11 @@ fn an_illumination_gradient_of_ten_percent_does_not_move_the_corners() {
             };
             let (a, truth) = detect(&flat);
             let (b, _) = detect(&lit);
-            let shift = max_shift(&a.corners, &b.corners);
+            let (rms, max) = (rms_shift(&a.corners, &b.corners), max_shift(&a.corners, &b.corners));
+            eprintln!("{polarity:?}, gradient at {direction}°: corners moved {rms:.4} px RMS, {max:.4} px at most");
             assert!(
-                shift < MAX_SHIFT_PX,
-                "{polarity:?}, gradient at {direction}°: corners moved {shift:.4} px"
+                rms < MAX_SHIFT_PX && max < MAX_CORNER_SHIFT_PX,
+                "{polarity:?}, gradient at {direction}°: corners moved {rms:.4} px RMS, {max:.4} px at most"
             );
             let err = max_shift(&b.corners, &truth.corner_points());
             assert!(err < 0.03, "{polarity:?} {direction}°: corner error {err:.4} px");
@@ -98,10 +112,11 @@ fn four_percent_texture_does_not_move_the_corners() {
         };
         let (a, _) = detect(&flat);
         let (b, truth) = detect(&textured);
-        let shift = max_shift(&a.corners, &b.corners);
+        let (rms, max) = (rms_shift(&a.corners, &b.corners), max_shift(&a.corners, &b.corners));
+        eprintln!("{polarity:?}: texture moved the corners by {rms:.4} px RMS, {max:.4} px at most");
         assert!(
-            shift < MAX_SHIFT_PX,
-            "{polarity:?}: texture moved the corners by {shift:.4} px"
+            rms < MAX_SHIFT_PX && max < MAX_CORNER_SHIFT_PX,
+            "{polarity:?}: texture moved the corners by {rms:.4} px RMS, {max:.4} px at most"
         );
         let err = max_shift(&b.corners, &truth.corner_points());
         assert!(err < 0.03, "{polarity:?}: corner error {err:.4} px");

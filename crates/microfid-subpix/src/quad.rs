@@ -57,7 +57,7 @@ fn corner_exclusion_px(corners: &[Point2<f64>; 4], i: usize, sigma: f64) -> f64 
 
 /// Default length of the edge model's level segments (pixels), see
 /// [`QuadRefineParams::level_segment_px`].
-pub const LEVEL_SEGMENT_PX: f64 = 12.0;
+pub const LEVEL_SEGMENT_PX: f64 = 8.0;
 
 /// Which side of the quad's edges is bright.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

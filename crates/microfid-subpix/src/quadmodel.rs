@@ -13,7 +13,9 @@
 //! a drift tilts and shifts the fitted lines (0.06 px RMS at 65 px under
 //! `Microscope::bright_field`, against 0.016 px on a flat image; `docs/accuracy.md`). So each
 //! edge is also cut into segments of about [`Ring::segment_px`] along it, each with its own
-//! level pair; a pixel belongs to the segment of its nearest edge (the largest of the four
+//! level pair, each level linear along the segment (`A = a₀ + a₁ t`, `B = b₀ + b₁ t`, `t` from
+//! −1 to 1 over the segment; constant levels would leave a sawtooth whose slope pulls every
+//! edge's angle the same way under a gradient); a pixel belongs to the segment of its nearest edge (the largest of the four
 //! distances from the starting lines, so the assignment does not move during the fit).
 //!
 //! Local levels are nuisance parameters that cost precision where the levels do not vary (on
@@ -77,6 +79,12 @@ pub(crate) const SEGMENTED_SIGMAS: f64 = 3.0;
 /// segment whose pixels do not determine one of its levels (all on one side of the edge, say)
 /// leaves that level where it is instead of making the block singular.
 const LEVEL_RIDGE: f64 = 1e-9;
+/// Level coefficients of one block: inner `a₀, a₁`, outer `b₀, b₁`.
+const NL: usize = 4;
+/// Entries of the upper triangle of an `NL × NL` block.
+const NL_TRI: usize = NL * (NL + 1) / 2;
+type LevelBlock = SMatrix<f64, NL, NL>;
+type Coupling = SMatrix<f64, NL, G>;
 
 /// Result of [`fit_quad_model`].
 #[derive(Debug, Clone, Copy)]
@@ -118,6 +126,8 @@ struct Pixels {
     v: Vec<f64>,
     /// Level segment of the pixel in the segmented model.
     seg: Vec<u32>,
+    /// Position along its segment, −1 to 1.
+    t: Vec<f64>,
 }
 
 impl Pixels {
@@ -138,26 +148,43 @@ impl Pixels {
                 out.y.push(y);
                 out.v.push(self.v[k]);
                 out.seg.push(self.seg[k]);
+                out.t.push(self.t[k]);
             }
         }
         out
     }
 }
 
-/// The inner and outer level `(A, B)` of every segment; with `shared`, segment 0's pair serves
-/// every pixel (one level pair for the whole ring).
+/// The inner and outer level coefficients `(a₀, a₁, b₀, b₁)` of every segment; with `shared`,
+/// block 0's constant pair serves every pixel (one level pair for the whole ring; its slopes
+/// stay 0).
 #[derive(Debug, Clone)]
 struct Levels {
-    pairs: Vec<[f64; 2]>,
+    coef: Vec<[f64; NL]>,
     shared: bool,
 }
 
 impl Levels {
-    /// The level pair of a pixel of segment `seg`.
+    /// One block per segment, all starting at the constant levels `inner` and `outer`.
+    fn new(blocks: usize, inner: f64, outer: f64, shared: bool) -> Self {
+        Self {
+            coef: vec![[inner, 0.0, outer, 0.0]; blocks],
+            shared,
+        }
+    }
+
+    /// The position along the segment that the levels of this model see.
     #[inline(always)]
-    fn at(&self, seg: u32) -> [f64; 2] {
-        let i = if self.shared { 0 } else { seg as usize };
-        self.pairs[i]
+    fn t(&self, t: f64) -> f64 {
+        if self.shared { 0.0 } else { t }
+    }
+
+    /// The levels `[A, B]` of a pixel of segment `seg` at position `t` along it.
+    #[inline(always)]
+    fn at(&self, seg: u32, t: f64) -> [f64; 2] {
+        let c = &self.coef[self.block(seg)];
+        let t = self.t(t);
+        [c[0] + c[1] * t, c[2] + c[3] * t]
     }
 
     /// Index of the block a pixel of segment `seg` accumulates into.
@@ -166,10 +193,10 @@ impl Levels {
         if self.shared { 0 } else { seg as usize }
     }
 
-    /// The mean step `B − A` over the segments.
+    /// The mean step `B − A` over the segments (at their middles).
     fn mean_step(&self) -> f64 {
-        let n = self.pairs.len().max(1) as f64;
-        self.pairs.iter().map(|p| p[1] - p[0]).sum::<f64>() / n
+        let n = self.coef.len().max(1) as f64;
+        self.coef.iter().map(|c| c[2] - c[0]).sum::<f64>() / n
     }
 }
 
@@ -232,10 +259,7 @@ pub(crate) fn fit_quad_model(
             .fold(0.0, f64::max),
         sigma_max: ring.inner.max(ring.outer),
     };
-    let global = Levels {
-        pairs: vec![[inner0, outer0]],
-        shared: true,
-    };
+    let global = Levels::new(1, inner0, outer0, true);
     // Large rings start on every other pixel (a checkerboard, so every edge keeps its
     // sampling) and switch to all pixels once the steps are small: the optimum is that of the
     // full ring, reached with about a third fewer full evaluations.
@@ -243,15 +267,12 @@ pub(crate) fn fit_quad_model(
     let (theta, global, cost) = problem.fit(coarse.as_ref(), theta, global)?;
     let mut best = (theta, global, 1);
     if segments > 1 {
-        let pair = best.1.pairs[0];
-        let local = Levels {
-            pairs: vec![pair; segments],
-            shared: false,
-        };
+        let c = best.1.coef[0];
+        let local = Levels::new(segments, c[0], c[2], false);
         if let Some((theta_s, local, cost_s)) = problem.fit(None, theta, local) {
             // Extra parameters and the noise variance of the larger model.
-            let extra = 2.0 * (segments - 1) as f64;
-            let dof = (px.v.len() as f64 - (G + 2 * segments) as f64).max(1.0);
+            let extra = (NL * segments - 2) as f64;
+            let dof = (px.v.len() as f64 - (G + NL * segments) as f64).max(1.0);
             let variance = (cost_s / dof).max(1e-12);
             let drop = (cost - cost_s) / variance;
             if drop > extra + SEGMENTED_SIGMAS * (2.0 * extra).sqrt() {
@@ -281,7 +302,7 @@ impl Problem<'_> {
         mut theta: Vector,
         mut levels: Levels,
     ) -> Option<(Vector, Levels, f64)> {
-        let blocks = levels.pairs.len();
+        let blocks = levels.coef.len();
         let mut active = coarse.unwrap_or(self.px);
         let mut here = Evaluation::new(blocks);
         let mut there = Evaluation::new(blocks);
@@ -363,7 +384,7 @@ fn finish(
     let mut count = [0usize; 4];
     for k in 0..px.v.len() {
         let (u, d) = model.coverage(px.x[k], px.y[k]);
-        let [a, b] = levels.at(px.seg[k]);
+        let [a, b] = levels.at(px.seg[k], px.t[k]);
         let nearest = (0..4).fold(0, |best, i| if d[i] > d[best] { i } else { best });
         sum[nearest] += (px.v[k] - (b + (a - b) * u)).powi(2);
         count[nearest] += 1;
@@ -488,20 +509,22 @@ fn collect_ring(
             {
                 continue;
             }
-            let seg = if segments > 1 {
+            let (seg, t) = if segments > 1 {
                 let p = Point2::new(xf, yf);
                 let dist = lines.each_ref().map(|l| l.signed_distance(&p));
                 let e = (0..4).fold(0, |best, i| if dist[i] > dist[best] { i } else { best });
                 let along = dirs[e].dot(&(p - corners[e]));
                 let k = ((along / seg_len[e]).floor().max(0.0) as usize).min(counts[e] - 1);
-                (firsts[e] + k) as u32
+                let t = (along - (k as f64 + 0.5) * seg_len[e]) / (0.5 * seg_len[e]);
+                ((firsts[e] + k) as u32, t)
             } else {
-                0
+                (0, 0.0)
             };
             px.x.push(xf);
             px.y.push(yf);
             px.v.push(f64::from(raw[y as usize * stride + x as usize]));
             px.seg.push(seg);
+            px.t.push(t);
         }
     }
     let n = px.v.len().max(1) as f64;
@@ -527,22 +550,49 @@ fn row_interval(lines: &[Line; 4], y: f64, t: f64) -> Option<(f64, f64)> {
     }
     (lo <= hi).then_some((lo, hi))
 }
-/// One level block's share of the normal equations: its `2 × 2` block `D = Σ ℓ ℓᵀ` (upper
-/// triangle `[AA, AB, BB]`), its coupling to the geometry `C = Σ g ℓᵀ` and `Σ ℓ r`, where
-/// `ℓ = (u, 1 − u)` is the pixel's derivative by its inner and outer level.
+/// One level block's share of the normal equations: the upper triangle of `D = Σ ℓ ℓᵀ`, the
+/// coupling to the geometry `C = Σ g ℓᵀ` and `Σ ℓ r`, where `ℓ = (u, u t, 1 − u, (1 − u) t)` is
+/// the pixel's derivative by its block's level coefficients.
 #[derive(Debug, Clone, Copy)]
 struct BlockSums {
-    d: [f64; 3],
-    c: [[f64; 2]; G],
-    r: [f64; 2],
+    d: [f64; NL_TRI],
+    c: [[f64; NL]; G],
+    r: [f64; NL],
 }
 
 impl BlockSums {
     const ZERO: Self = Self {
-        d: [0.0; 3],
-        c: [[0.0; 2]; G],
-        r: [0.0; 2],
+        d: [0.0; NL_TRI],
+        c: [[0.0; NL]; G],
+        r: [0.0; NL],
     };
+
+    /// Adds a level row `l` with residual `res`.
+    #[inline(always)]
+    fn add(&mut self, l: &[f64; NL], res: f64) {
+        let mut k = 0;
+        for r in 0..NL {
+            self.r[r] += l[r] * res;
+            for c in r..NL {
+                self.d[k] += l[r] * l[c];
+                k += 1;
+            }
+        }
+    }
+
+    /// `D` as a full symmetric matrix.
+    fn level_block(&self) -> LevelBlock {
+        let mut m = LevelBlock::zeros();
+        let mut k = 0;
+        for r in 0..NL {
+            for c in r..NL {
+                m[(r, c)] = self.d[k];
+                m[(c, r)] = self.d[k];
+                k += 1;
+            }
+        }
+        m
+    }
 }
 
 /// The sum of squared residuals at one parameter vector and the Gauss–Newton normal
@@ -580,7 +630,8 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
     out.blocks.iter_mut().for_each(|s| *s = BlockSums::ZERO);
     for k in 0..px.v.len() {
         let (x, y, v) = (px.x[k], px.y[k], px.v[k]);
-        let [a, b] = levels.at(px.seg[k]);
+        let t = levels.t(px.t[k]);
+        let [a, b] = levels.at(px.seg[k], t);
         let blk = &mut out.blocks[levels.block(px.seg[k])];
         let mut q = [1.0_f64; 4];
         let mut g = [0.0_f64; 4];
@@ -605,27 +656,22 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
             // Far outside one edge: u = 0, the outer level only.
             let res = v - b;
             out.cost += res * res;
-            blk.d[2] += 1.0;
-            blk.r[1] += res;
+            blk.add(&[0.0, 0.0, 1.0, t], res);
             continue;
         }
         if n_active == 0 {
             // Deep inside all edges: u = 1, the inner level only.
             let res = v - a;
             out.cost += res * res;
-            blk.d[0] += 1.0;
-            blk.r[0] += res;
+            blk.add(&[1.0, t, 0.0, 0.0], res);
             continue;
         }
         let u = q[0] * q[1] * q[2] * q[3];
         let w = 1.0 - u;
         let res = v - (b + (a - b) * u);
         out.cost += res * res;
-        blk.d[0] += u * u;
-        blk.d[1] += u * w;
-        blk.d[2] += w * w;
-        blk.r[0] += u * res;
-        blk.r[1] += w * res;
+        let lrow = [u, u * t, w, w * t];
+        blk.add(&lrow, res);
         // Geometry row: (φᵢ, cᵢ) of each active edge, then σ.
         let mut idx = [0usize; G];
         let mut val = [0.0_f64; G];
@@ -656,24 +702,25 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
             for col in row..n {
                 out.g[base + idx[col]] += vr * val[col];
             }
-            blk.c[ir][0] += vr * u;
-            blk.c[ir][1] += vr * w;
+            for (c, l) in blk.c[ir].iter_mut().zip(&lrow) {
+                *c += vr * l;
+            }
         }
     }
 }
 
-/// Solves the damped normal equations by eliminating each level pair, and keeps what the
+/// Solves the damped normal equations by eliminating each level block, and keeps what the
 /// level update needs (`D⁻¹ Cᵀ` and `D⁻¹ r` per block).
 struct Solver {
-    x: Vec<[[f64; G]; 2]>,
-    y: Vec<[f64; 2]>,
+    x: Vec<Coupling>,
+    y: Vec<SVector<f64, NL>>,
 }
 
 impl Solver {
     fn new(blocks: usize) -> Self {
         Self {
-            x: vec![[[0.0; G]; 2]; blocks],
-            y: vec![[0.0; 2]; blocks],
+            x: vec![Coupling::zeros(); blocks],
+            y: vec![SVector::zeros(); blocks],
         }
     }
 
@@ -692,28 +739,17 @@ impl Solver {
         }
         let mut rhs = Vector::from(e.rg);
         for ((sums, x), y) in e.blocks.iter().zip(&mut self.x).zip(&mut self.y) {
-            // The 2 × 2 block's inverse in closed form, with the ridge.
-            let ridge = LEVEL_RIDGE * sums.d[0].max(sums.d[2]).max(1.0);
-            let (p, q, r) = (sums.d[0] + ridge, sums.d[1], sums.d[2] + ridge);
-            let det = p * r - q * q;
-            if !(det > 0.0) {
-                return None;
+            let mut dm = sums.level_block();
+            let ridge = LEVEL_RIDGE * (0..NL).map(|i| dm[(i, i)]).fold(1.0, f64::max);
+            for i in 0..NL {
+                dm[(i, i)] += ridge;
             }
-            let inv = [r / det, -q / det, p / det];
-            let apply = |v0: f64, v1: f64| [inv[0] * v0 + inv[1] * v1, inv[1] * v0 + inv[2] * v1];
-            for gi in 0..G {
-                let [x0, x1] = apply(sums.c[gi][0], sums.c[gi][1]);
-                x[0][gi] = x0;
-                x[1][gi] = x1;
-            }
-            *y = apply(sums.r[0], sums.r[1]);
-            for r in 0..G {
-                let (c0, c1) = (sums.c[r][0], sums.c[r][1]);
-                rhs[r] -= c0 * y[0] + c1 * y[1];
-                for c in 0..G {
-                    s[(r, c)] -= c0 * x[0][c] + c1 * x[1][c];
-                }
-            }
+            let chol = dm.cholesky()?;
+            let ct = Coupling::from_fn(|l, gi| sums.c[gi][l]);
+            *x = chol.solve(&ct);
+            *y = chol.solve(&SVector::from(sums.r));
+            s -= ct.transpose() * *x;
+            rhs -= ct.transpose() * *y;
         }
         s.cholesky().map(|c| c.solve(&rhs))
     }
@@ -721,10 +757,10 @@ impl Solver {
     /// The levels after the geometry step `delta` from [`Solver::step`].
     fn levels(&self, levels: &Levels, delta: &Vector) -> Levels {
         let mut out = levels.clone();
-        for ((pair, x), y) in out.pairs.iter_mut().zip(&self.x).zip(&self.y) {
-            for side in 0..2 {
-                let dx: f64 = (0..G).map(|i| x[side][i] * delta[i]).sum();
-                pair[side] += y[side] - dx;
+        for ((coef, x), y) in out.coef.iter_mut().zip(&self.x).zip(&self.y) {
+            let dl = y - x * delta;
+            for (c, d) in coef.iter_mut().zip(dl.iter()) {
+                *c += d;
             }
         }
         out
@@ -757,6 +793,7 @@ mod tests {
             px.y.push(y);
             px.v.push(100.0 + 3.0 * x - 2.0 * y + f64::from(k % 7));
             px.seg.push(u32::from(y > 0.0));
+            px.t.push(0.1 * x);
         }
         let mut th = Vector::zeros();
         for i in 0..4 {
@@ -766,7 +803,7 @@ mod tests {
         }
         th[SIGMA] = 1.3;
         let levels = Levels {
-            pairs: vec![[180.0, 40.0], [170.0, 50.0]],
+            coef: vec![[180.0, 4.0, 40.0, -3.0], [170.0, -2.0, 50.0, 1.0]],
             shared: false,
         };
         (px, th, levels)
@@ -794,11 +831,11 @@ mod tests {
             assert!((e.rg[k] - num).abs() < tol, "param {k}: {} vs {num}", e.rg[k]);
         }
         for seg in 0..2 {
-            for side in 0..2 {
+            for side in 0..NL {
                 let h = 1e-4;
                 let (mut lp, mut lm) = (levels.clone(), levels.clone());
-                lp.pairs[seg][side] += h;
-                lm.pairs[seg][side] -= h;
+                lp.coef[seg][side] += h;
+                lm.coef[seg][side] -= h;
                 let num = -0.25 * (cost(&th, &lp) - cost(&th, &lm)) / h;
                 let got = e.blocks[seg].r[side];
                 assert!(
@@ -819,7 +856,7 @@ mod tests {
         let mut solver = Solver::new(2);
         let dg = solver.step(&e, 0.0).expect("positive definite");
         let dl = solver.levels(&levels, &dg);
-        const N: usize = G + 4;
+        const N: usize = G + 2 * NL;
         let mut a = SMatrix::<f64, N, N>::zeros();
         let mut r = SVector::<f64, N>::zeros();
         for i in 0..G {
@@ -829,17 +866,16 @@ mod tests {
             }
         }
         for (s, sums) in e.blocks.iter().enumerate() {
-            let o = G + 2 * s;
-            r[o] = sums.r[0];
-            r[o + 1] = sums.r[1];
-            a[(o, o)] = sums.d[0];
-            a[(o, o + 1)] = sums.d[1];
-            a[(o + 1, o)] = sums.d[1];
-            a[(o + 1, o + 1)] = sums.d[2];
-            for gi in 0..G {
-                for side in 0..2 {
-                    a[(gi, o + side)] = sums.c[gi][side];
-                    a[(o + side, gi)] = sums.c[gi][side];
+            let o = G + NL * s;
+            let d = sums.level_block();
+            for i in 0..NL {
+                r[o + i] = sums.r[i];
+                for j in 0..NL {
+                    a[(o + i, o + j)] = d[(i, j)];
+                }
+                for gi in 0..G {
+                    a[(gi, o + i)] = sums.c[gi][i];
+                    a[(o + i, gi)] = sums.c[gi][i];
                 }
             }
         }
@@ -849,9 +885,9 @@ mod tests {
             assert!((full[i] - dg[i]).abs() < tol, "geometry {i}: {} vs {}", dg[i], full[i]);
         }
         for s in 0..2 {
-            for side in 0..2 {
-                let step = dl.pairs[s][side] - levels.pairs[s][side];
-                let want = full[G + 2 * s + side];
+            for side in 0..NL {
+                let step = dl.coef[s][side] - levels.coef[s][side];
+                let want = full[G + NL * s + side];
                 assert!((step - want).abs() < 1e-4 * want.abs().max(1e-3), "level {s}/{side}");
             }
         }
