@@ -5,12 +5,14 @@
 //! exactly the same pixels (offline; never needed by a build or test).
 //!
 //! ```text
-//! cargo run --release -p microfid-calib --example synthetic_eval -- /tmp/calib-synth [VIEWS] [NOISE] [SEED]
+//! cargo run --release -p microfid-calib --example synthetic_eval -- /tmp/calib-synth [VIEWS] [NOISE] [SEED] [flat|bright-field]
 //! /work/cvenv/bin/python tools/opencv_ref/calib.py --synth /tmp/calib-synth
 //! ```
 //!
 //! `NOISE` is the renderer's read noise σ in grey levels (default 2), `VIEWS` the number of
-//! views (default 18). Corner errors are index-wise against the renderer's truth, after the one
+//! views (default 18); `bright-field` renders the views through
+//! `Microscope::bright_field()` (uneven illumination, textures, defocus gradient) instead of
+//! flat. Corner errors are index-wise against the renderer's truth, after the one
 //! board symmetry (identity, rows reversed, columns reversed, both) that maps the renderer's
 //! board frame to ours (the renderer's `y` axis points the other way, so its rows come out
 //! reversed; an ordering that is wrong in any other way shows as a large error).
@@ -20,7 +22,7 @@ use std::path::PathBuf;
 use microfid_calib::{
     CalibrationOptions, ChessboardConfig, ChessboardSpec, ViewPoints, calibrate, find_chessboard,
 };
-use microfid_synth::presets::ChessboardViews;
+use microfid_synth::presets::{ChessboardViews, Microscope};
 use nalgebra::Point2;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -29,11 +31,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let count: usize = args.get(2).map_or(Ok(18), |s| s.parse())?;
     let noise: f64 = args.get(3).map_or(Ok(2.0), |s| s.parse())?;
     let seed: u64 = args.get(4).map_or(Ok(7), |s| s.parse())?;
+    let microscope = match args.get(5).map(String::as_str) {
+        None | Some("flat") => Microscope::flat(),
+        Some("bright-field") => Microscope::bright_field(),
+        Some(other) => return Err(format!("unknown condition {other:?} (flat|bright-field)").into()),
+    };
     std::fs::create_dir_all(&dir)?;
     let preset = ChessboardViews {
         count,
         noise,
         seed,
+        microscope,
         ..Default::default()
     };
     let truth_cam = preset.camera.model;

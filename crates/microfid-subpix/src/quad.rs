@@ -209,7 +209,7 @@ impl QuadRefineParams {
         if !pos(self.model_inner_range) || self.model_inner_range > self.half_range {
             return bad("model_inner_range", "must be > 0 and at most half_range");
         }
-        if !(self.level_segment_px >= 2.0) {
+        if self.level_segment_px.is_nan() || self.level_segment_px < 2.0 {
             return bad("level_segment_px", "must be at least 2 px (or infinite)");
         }
         if !pos(self.max_corner_shift) {

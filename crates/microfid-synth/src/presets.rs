@@ -955,6 +955,10 @@ pub struct ChessboardViews {
     pub blur: f64,
     /// Read noise σ, grey levels.
     pub noise: f64,
+    /// What the microscope adds (illumination, textures with their sizes in pixels at the
+    /// view's scale, defocus gradient); flat by default, as calibration targets are usually
+    /// lit evenly.
+    pub microscope: Microscope,
     /// Seed of poses and noise.
     pub seed: u64,
 }
@@ -986,6 +990,7 @@ impl Default for ChessboardViews {
             fill: [0.45, 0.75],
             blur: 0.7,
             noise: 1.5,
+            microscope: Microscope::flat(),
             seed: 0,
         }
     }
@@ -1041,6 +1046,7 @@ impl ChessboardViews {
                 scene.optics.blur_sigma = self.blur;
                 scene.sensor.read_noise = self.noise;
                 scene.sensor.seed = frame_seed(self.seed, view);
+                self.microscope.apply(&mut scene, k.fx / z, false);
                 if board_fits(&scene)? {
                     found = Some(scene);
                     break;
