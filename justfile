@@ -38,9 +38,41 @@ nostd:
         echo "nostd: SKIPPED: the toolchain cannot add $target on this machine"
     fi
 
+# The C API end to end: build the library, check the cbindgen header is current, compile the
+# C examples with -Wall -Werror, run them under valgrind (no errors, no leaks) and compare their
+# output with the CLI's on the same frames (`detect --json`, `displacement --json`).
+capi-test:
+    #!/usr/bin/env bash
+    set -euo pipefail
+    target=$(cargo metadata --format-version 1 --no-deps | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')
+    out="$target/capi-test"
+    mkdir -p "$out"
+    cargo build -p microfid-capi -p microfid-cli
+    cargo build -p microfid-capi --example json_match
+    crates/microfid-capi/check-header.sh
+    lib="$target/debug/libmicrofid_capi.a"
+    for prog in detect camera_loop; do
+        cc -std=c11 -O1 -g -Wall -Wextra -Werror -Icrates/microfid-capi/include \
+            "crates/microfid-capi/examples/c/$prog.c" "$lib" -lpthread -ldl -lm -o "$out/$prog"
+    done
+    vg="valgrind --quiet --error-exitcode=1 --leak-check=full --errors-for-leak-kinds=definite,possible"
+    frame=testdata/frames/nanopositioner.png
+    echo "capi-test: detect.c under valgrind on $frame"
+    $vg "$out/detect" "$frame" > "$out/detect.c.jsonl"
+    "$target/debug/microfid" detect --json "$frame" > "$out/detect.cli.jsonl"
+    "$target/debug/examples/json_match" --ignore elapsed_ms "$out/detect.cli.jsonl" "$out/detect.c.jsonl"
+    echo "capi-test: camera_loop.c under valgrind on a rendered nanopositioner sequence (12-bit camera)"
+    rm -rf "$out/seq"
+    "$target/debug/microfid" synth --preset nanopositioner --frames 4 --amplitude 5um --noise 2 --output-dir "$out/seq" > /dev/null
+    $vg "$out/camera_loop" 2 5 20 244.29 "$out"/seq/frame*.png > "$out/camera.c.jsonl"
+    "$target/debug/microfid" displacement --json --single-thread --reference 2,5 --reference-distance 244.29um --moving 20 "$out"/seq/frame*.png \
+        | grep -v '"summary"' > "$out/camera.cli.jsonl"
+    "$target/debug/examples/json_match" --subset --ignore timestamp_s --tol 1e-9 "$out/camera.c.jsonl" "$out/camera.cli.jsonl"
+    echo "capi-test: ok"
+
 # Criterion benchmarks (slow; not part of CI).
 bench:
     cargo bench -p microfid-benches
 
 # Everything CI runs, in order.
-ci: fmt-check lint test doc nostd
+ci: fmt-check lint test doc nostd capi-test

@@ -57,6 +57,7 @@ pub use unit::Unit;
 
 /// Errors of the artwork crate.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ArtworkError {
     /// A marker ID above 2047.
     #[error("marker ID {id} is out of range (0..=2047)")]

@@ -7,6 +7,7 @@ use thiserror::Error;
 ///
 /// Variants carry the values needed to understand the failure; none is produced by a panic.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum CalibError {
     /// Fewer usable views than Zhang's method needs (3 for a planar target).
     #[error("too few usable views: {usable} (at least {required} needed)")]

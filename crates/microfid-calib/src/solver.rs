@@ -196,6 +196,7 @@ pub struct IntrinsicStdDevs {
 
 /// The result of [`calibrate`].
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct CalibrationResult {
     /// The calibrated camera.
     pub camera: CameraModel,

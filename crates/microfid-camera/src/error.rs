@@ -7,6 +7,7 @@ use thiserror::Error;
 /// Every variant carries the values needed to understand the failure; none of them is ever
 /// produced by a panic path.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum CameraError {
     /// The point lies on or behind the camera's projection plane (`z <= 0` in the camera
     /// frame), so it has no image.

@@ -3,31 +3,16 @@
 use std::io::IsTerminal;
 use std::path::Path;
 
-use anyhow::Context;
 use image::GrayImage;
 use indicatif::{ProgressBar, ProgressStyle};
-use microfid_threshold::{Gray16Scaling, to_gray};
+use microfid_threshold::FrameLoader;
 
 /// Reads an image file (any format the `image` crate reads here: PNG, JPEG, TIFF, PNM) and
-/// converts it to 8-bit gray. 16-bit frames are mapped with their own min..max range so that
-/// 12-bit data in 16-bit containers keep their precision in the 8-bit stages.
-pub fn load_gray(path: &Path) -> anyhow::Result<GrayImage> {
-    let img = image::ImageReader::open(path)
-        .with_context(|| format!("cannot open {}", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("cannot read {}", path.display()))?
-        .decode()
-        .with_context(|| format!("cannot decode {} as an image", path.display()))?;
-    if img.width() == 0 || img.height() == 0 {
-        anyhow::bail!(
-            "{} is empty ({} × {})",
-            path.display(),
-            img.width(),
-            img.height()
-        );
-    }
-    to_gray(&img, Gray16Scaling::MinMax)
-        .with_context(|| format!("cannot convert {} to gray", path.display()))
+/// converts it to 8-bit gray by the one frame rule of [`microfid_threshold::frame`]: colour to
+/// luma, 16-bit frames by a fixed scale from their bit depth (given, or found in the first
+/// 16-bit frame `loader` reads and then kept for every later frame of the command).
+pub fn load_gray(loader: &mut FrameLoader, path: &Path) -> anyhow::Result<GrayImage> {
+    loader.load(path).map_err(anyhow::Error::from)
 }
 
 /// A progress bar on stderr, shown only when stderr is a terminal and there is enough work

@@ -379,6 +379,7 @@ impl Rotation {
 
 /// Why [`encode`] refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum CodecError {
     /// The ID is above [`MAX_ID`].
     IdOutOfRange {
@@ -401,6 +402,7 @@ impl core::error::Error for CodecError {}
 
 /// Why a candidate is not a marker. Checked in this order: border, orientation, parity.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum DecodeError {
     /// More border cells than allowed do not have the border colour.
     Border {

@@ -7,6 +7,7 @@ use thiserror::Error;
 /// Every public function that can receive invalid input reports it through this type instead of
 /// panicking.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum ContourError {
     /// The Douglas–Peucker tolerance was negative, NaN, infinite or absurdly large
     /// (OpenCV rejects `epsilon < 0` and `!(epsilon < 1e30)`; so do we).

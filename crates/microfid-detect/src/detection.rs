@@ -18,6 +18,7 @@ pub enum Polarity {
 /// All coordinates are pixels in OpenCV's convention: the centre of the top-left pixel is
 /// (0, 0), x to the right, y down.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct Detection {
     /// The marker's ID, 0..=2047 (`marker-spec.md`).
     pub id: u16,
@@ -43,6 +44,30 @@ pub struct Detection {
 }
 
 impl Detection {
+    /// A detection from its parts, for scripted detectors, tests and adapters of other
+    /// detectors (the [`Detector`](crate::Detector) builds its own). `Detection` is
+    /// `#[non_exhaustive]`: fields may be added, so it cannot be built by a struct literal
+    /// outside this crate.
+    pub fn new(
+        id: u16,
+        corners: [Point2<f64>; 4],
+        center: Point2<f64>,
+        rotation: u8,
+        confidence: f64,
+        polarity: Polarity,
+        homography: Matrix3<f64>,
+    ) -> Self {
+        Self {
+            id,
+            corners,
+            center,
+            rotation,
+            confidence,
+            polarity,
+            homography,
+        }
+    }
+
     /// Maps a point in marker cell units (0..=6 on each axis) to image pixels.
     ///
     /// Returns `None` when the point maps to infinity (behind the homography's horizon).

@@ -51,6 +51,7 @@ impl Region {
 /// Counts of what each stage kept in the last frame, and the wall time each stage took, for
 /// tuning and diagnostics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct FrameStats {
     /// Outer contours traced (both polarities).
     pub contours: usize,

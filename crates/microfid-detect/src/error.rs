@@ -2,6 +2,7 @@
 
 /// What can go wrong when configuring or running the detector.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum DetectError {
     /// A configuration parameter is out of range.
     #[error("invalid detector parameter `{name}`: {reason}")]

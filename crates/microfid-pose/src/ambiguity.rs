@@ -241,6 +241,7 @@ impl EdgeLineNoise {
 /// How clearly the data prefer [`PlanarPose::best`] over the alternative under a
 /// [`CornerNoise`] model (all values dimensionless).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct Ambiguity {
     /// Minimum Mahalanobis residual `min_ξ (r + Jξ)ᵀ Σ⁻¹ (r + Jξ)` near the best pose:
     /// χ²-distributed with [`Ambiguity::degrees_of_freedom`] if the model is right.

@@ -19,6 +19,7 @@ use crate::pnp::normal_equations;
 
 /// A pose with its first-order covariance (see the module docs for the parametrisation).
 #[derive(Debug, PartialEq)]
+#[non_exhaustive]
 pub struct PoseWithCovariance<From, To> {
     /// The pose estimate.
     pub pose: Pose<From, To>,
@@ -153,6 +154,7 @@ pub fn pose_covariance<F>(
 /// `pose` maps target-marker coordinates to reference-marker coordinates; its translation is
 /// the target's origin expressed in the reference frame (object units).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct RelativeMarkerPose {
     /// ID of the reference marker (frame `ReferenceMarker`).
     pub reference_id: u16,

@@ -5,6 +5,7 @@ use thiserror::Error;
 
 /// Everything that can go wrong estimating homographies and poses.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum PoseError {
     /// Fewer correspondences than the problem needs.
     #[error("need at least {needed} correspondences, got {got}")]

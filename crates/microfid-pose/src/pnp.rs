@@ -44,6 +44,7 @@ impl Default for PnpConfig {
 
 /// One pose hypothesis and how well it explains the image.
 #[derive(Debug, PartialEq)]
+#[non_exhaustive]
 pub struct PoseSolution<F> {
     /// Object frame → camera frame.
     pub pose: Pose<F, Camera>,
@@ -62,6 +63,7 @@ pub struct PoseSolution<F> {
 /// is floored at 1e-12 px for the ratio, and the ratio is `f64::INFINITY` when there is no
 /// distinct alternative (the two solutions coincide, as in an exactly fronto-parallel view).
 #[derive(Debug, PartialEq)]
+#[non_exhaustive]
 pub struct PlanarPose<F = Marker> {
     /// The solution with the lower reprojection error.
     pub best: PoseSolution<F>,
@@ -304,6 +306,7 @@ pub fn solve_planar_pnp_with<F>(
 
 /// A refined pose and how the refinement went.
 #[derive(Debug, PartialEq)]
+#[non_exhaustive]
 pub struct RefinedPose<F> {
     /// Object frame → camera frame.
     pub pose: Pose<F, Camera>,

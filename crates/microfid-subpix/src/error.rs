@@ -5,6 +5,7 @@
 /// Coordinates in the variants are pixels in the OpenCV convention (pixel centres at integer
 /// coordinates, x right, y down).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum SubpixError {
     /// A parameter is out of its valid range (the message says which and why).
     #[error("invalid parameter `{name}`: {reason}")]

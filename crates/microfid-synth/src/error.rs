@@ -9,6 +9,7 @@ use thiserror::Error;
 /// Every parameter is validated before rendering starts, so a render either fails early with
 /// one of these or produces a complete image and its ground truth.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum SynthError {
     /// A scene parameter is out of its valid range (non-finite, non-positive size, …).
     #[error("invalid scene parameter `{name}`: {reason}")]

@@ -5,9 +5,12 @@
 //!   bit-exact with `cv2.cvtColor`. Alpha is ignored (like `RGBA2GRAY`).
 //! * 8-bit gray (and gray + alpha): copied (alpha ignored).
 //! * 16-bit: the same weights on 16-bit values (OpenCV's 16U `cvtColor`), then mapped to 8 bits
-//!   by [`Gray16Scaling`] — by default the frame's actual range, so that a 12-bit camera image
-//!   using a few hundred grey levels keeps all its contrast rather than collapsing into the
-//!   few codes its high byte would give.
+//!   by [`Gray16Scaling`] — by default ([`Gray16Scaling::Auto`]) a **fixed** scale from the
+//!   container's effective bit depth ([`effective_bit_depth`]: 8, 10, 12, 14 or 16, found while
+//!   ignoring a few hot pixels), so that a 12-bit camera's frames use the whole 8-bit range
+//!   rather than the 16 codes a plain `÷ 257` would leave them, and every frame of a sequence
+//!   maps the same grey level to the same code. [`crate::FrameLoader`] fixes the depth of a
+//!   whole sequence.
 //! * 32-bit float RGB / RGBA (`[0, 1]` nominal range): `0.299 R + 0.587 G + 0.114 B`, times
 //!   255, rounded half to even, saturated (NaN → 0).
 
@@ -46,10 +49,18 @@ pub const fn rgb16_to_gray16(r: u16, g: u16, b: u16) -> u16 {
 /// ties up), saturating outside `[lo, hi]`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Gray16Scaling {
-    /// `[lo, hi]` = the frame's own minimum and maximum (after luma conversion). Keeps the
-    /// most precision for the downstream 8-bit stages; the mapping changes with the frame's
-    /// content (a single hot pixel widens it), and a constant frame maps to 0. Default.
+    /// `[0, 2^b - 1]` with `b` = [`effective_bit_depth`] of this frame (8, 10, 12, 14 or 16;
+    /// after luma conversion): the rule of [`crate::load_frame`]. The default. A scale fixed by
+    /// the bit depth, not by the frame's content: a few hot pixels saturate instead of
+    /// flattening the frame. A single very dark frame of a deep camera may read as a lower
+    /// depth; [`crate::FrameLoader`] keeps the first frame's depth for a whole sequence, and
+    /// [`Gray16Scaling::BitDepth`] states it outright.
     #[default]
+    Auto,
+    /// `[lo, hi]` = the frame's own minimum and maximum (after luma conversion). The mapping
+    /// changes with the frame's content (a single hot pixel widens it and flattens the rest),
+    /// and a constant frame maps to 0: for looking at one frame only, never for measuring a
+    /// sequence. Not used by [`crate::load_frame`].
     MinMax,
     /// `[0, 2^bits - 1]` for data of a known bit depth stored in the low bits (e.g. 12 for a
     /// 12-bit camera): stable from frame to frame. Values above the range saturate to 255.
@@ -76,11 +87,72 @@ impl Map16 {
     }
 }
 
+/// The bit depths [`effective_bit_depth`] chooses from: those of real camera sensors.
+pub const CAMERA_BIT_DEPTHS: [u8; 5] = [8, 10, 12, 14, 16];
+
+/// How many of `n` pixels may lie above the effective range without widening it: hot pixels,
+/// cosmic-ray hits, a speck of glare. One in a thousand, at least 4, and always fewer than
+/// half the frame.
+pub fn hot_pixel_allowance(n: usize) -> usize {
+    (n / 1000).max(4).min(n.saturating_sub(1) / 2)
+}
+
+/// The effective bit depth of 16-bit grey values: the smallest of [`CAMERA_BIT_DEPTHS`] whose
+/// range `[0, 2^b - 1]` holds all values but at most [`hot_pixel_allowance`] of them.
+///
+/// Data stored in the low bits of the container (a 12-bit camera writing 0..=4095) reads as its
+/// own depth; data shifted to the top bits (MSB-aligned) or truly 16-bit reads as 16. An empty
+/// input reads as 16.
+pub fn effective_bit_depth(values: impl IntoIterator<Item = u16>) -> u8 {
+    // Counts of values above 2^b - 1 for b = 8, 10, 12, 14.
+    let mut above = [0usize; 4];
+    let mut n = 0usize;
+    for v in values {
+        n += 1;
+        for (count, &b) in above.iter_mut().zip(&CAMERA_BIT_DEPTHS) {
+            *count += usize::from(u32::from(v) >= 1 << b);
+        }
+    }
+    if n == 0 {
+        return 16;
+    }
+    let allowance = hot_pixel_allowance(n);
+    above
+        .iter()
+        .zip(CAMERA_BIT_DEPTHS)
+        .find(|(count, _)| **count <= allowance)
+        .map_or(16, |(_, b)| b)
+}
+
+/// The effective bit depth ([`effective_bit_depth`]) of a 16-bit image's luma, `None` for
+/// 8-bit and float images (which need no scaling rule).
+pub fn image_bit_depth(img: &DynamicImage) -> Option<u8> {
+    let luma3 = |raw: &[u16], c: usize| {
+        effective_bit_depth(
+            raw.chunks_exact(c)
+                .map(|p| rgb16_to_gray16(p[0], p[1], p[2])),
+        )
+    };
+    match img {
+        DynamicImage::ImageLuma16(src) => Some(effective_bit_depth(src.as_raw().iter().copied())),
+        DynamicImage::ImageLumaA16(src) => Some(effective_bit_depth(
+            src.as_raw().chunks_exact(2).map(|p| p[0]),
+        )),
+        DynamicImage::ImageRgb16(src) => Some(luma3(src.as_raw(), 3)),
+        DynamicImage::ImageRgba16(src) => Some(luma3(src.as_raw(), 4)),
+        _ => None,
+    }
+}
+
 fn map_for(
     scaling: Gray16Scaling,
     values: impl Iterator<Item = u16>,
 ) -> Result<Map16, ThresholdError> {
     match scaling {
+        Gray16Scaling::Auto => Ok(Map16 {
+            lo: 0,
+            range: (1_u32 << effective_bit_depth(values)) - 1,
+        }),
         Gray16Scaling::FullRange => Ok(Map16 {
             lo: 0,
             range: 65535,

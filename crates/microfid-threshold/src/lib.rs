@@ -5,7 +5,10 @@
 //! * [`to_gray`] / [`to_gray_into`]: any supported [`image::DynamicImage`] (8/16-bit grey,
 //!   RGB, RGBA, 32-bit float RGB and RGBA) to [`image::GrayImage`]. 8-bit colour is bit-exact with
 //!   `cv2.cvtColor(RGB2GRAY)`; 16-bit frames are scaled to 8 bits by [`Gray16Scaling`]
-//!   (default: the frame's min..max range).
+//!   (default: a fixed scale from the frame's effective bit depth, [`effective_bit_depth`]).
+//! * [`load_frame`] / [`FrameLoader`]: **the** frame loader of the CLI, `microfid-track`, the
+//!   `microfid` facade and the C API — decode a file, then one documented rule for 8/10/12/16-bit
+//!   and colour frames, with one mapping for a whole sequence (see [`frame`]).
 //! * [`BoxFilter`] / [`box_filter`]: normalised box filter, bit-exact with `cv::boxFilter`.
 //! * [`GaussianBlur`] / [`gaussian_blur`]: Gaussian blur, bit-exact with OpenCV's fixed-point
 //!   8-bit `cv::GaussianBlur` (kernel rules of `getGaussianKernel`: [`gaussian_kernel`]).
@@ -45,6 +48,7 @@
 mod adaptive;
 mod boxfilter;
 mod error;
+pub mod frame;
 mod gaussian;
 mod gray;
 mod kernel;
@@ -57,9 +61,11 @@ pub use adaptive::{
 };
 pub use boxfilter::{BoxFilter, box_filter, box_filter_into};
 pub use error::ThresholdError;
+pub use frame::{FrameError, FrameLoader, decode_frame, load_frame};
 pub use gaussian::{GaussianBlur, gaussian_blur, gaussian_blur_into};
 pub use gray::{
-    Gray16Scaling, RGB2GRAY_WEIGHTS, rgb_to_gray, rgb16_to_gray16, to_gray, to_gray_into,
+    CAMERA_BIT_DEPTHS, Gray16Scaling, RGB2GRAY_WEIGHTS, effective_bit_depth, hot_pixel_allowance,
+    image_bit_depth, rgb_to_gray, rgb16_to_gray16, to_gray, to_gray_into,
 };
 pub use kernel::{
     gaussian_kernel, gaussian_kernel_f32, gaussian_kernel_fixed8, ksize_for_sigma_u8,

@@ -148,6 +148,7 @@ pub struct Reference {
 
 /// One frame's measurement.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct DisplacementSample {
     /// `A`'s displacement since the reference frame along the axis, in the output unit;
     /// `None` when a needed marker is missing.
@@ -357,12 +358,11 @@ mod tests {
             0.0,
             1.0,
         );
-        Detection {
-            corners: d.corners.map(|c| m.apply(&c)),
-            center: m.apply(&d.center),
-            homography: h * d.homography,
-            ..d.clone()
-        }
+        let mut out = d.clone();
+        out.corners = d.corners.map(|c| m.apply(&c));
+        out.center = m.apply(&d.center);
+        out.homography = h * d.homography;
+        out
     }
 
     /// B at x = 100, C 330 px to its right, A moving by `shift` px along x: 0.74 µm/px.

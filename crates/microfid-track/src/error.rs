@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 /// Everything that can go wrong while tracking markers over a sequence of frames.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum TrackError {
     /// A frame could not be read from disk.
     #[error("cannot read frame {path}: {source}")]

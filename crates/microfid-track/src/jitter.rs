@@ -79,6 +79,7 @@ pub struct CountJitter {
 
 /// The complete stability report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct JitterReport {
     /// Frames analysed.
     pub frames: usize,

@@ -71,6 +71,7 @@ impl PlaneMap {
 
 /// One marker's in-plane position and rotation relative to the reference marker.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct RelativeInPlane {
     /// The marker's ID.
     pub id: u16,
@@ -120,6 +121,7 @@ pub fn relative_in_plane(
 /// marker size): `T_ref←marker = T_cam←ref⁻¹ · T_cam←marker`, each from planar PnP (IPPE,
 /// the better of its two solutions).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct RelativePose {
     /// Rotation marker → reference, OpenCV rotation vector, radians.
     pub rvec: [f64; 3],
@@ -172,6 +174,7 @@ pub struct MonitorOptions {
 
 /// One monitoring message: everything known about one frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct MonitorRecord {
     /// Frame index in the sequence (0-based).
     pub index: usize,
@@ -271,11 +274,10 @@ mod tests {
             0.0,
             1.0,
         );
-        Detection {
-            corners: d.corners.map(|p| Point2::from(r * p.coords + t)),
-            homography: h * d.homography,
-            ..d.clone()
-        }
+        let mut out = d.clone();
+        out.corners = d.corners.map(|p| Point2::from(r * p.coords + t));
+        out.homography = h * d.homography;
+        out
     }
 
     #[test]

@@ -10,11 +10,14 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 
 use crate::error::{Result, TrackError};
-use crate::sequence::{FrameInput, load_gray};
+use microfid_threshold::FrameLoader;
+
+use crate::sequence::{FrameInput, load_gray_with};
 use crate::tracker::{EventLog, MarkerDetector, TrackedFrame, Tracker, TrackerConfig};
 
 /// What became of one frame of a recorded sequence.
 #[derive(Debug)]
+#[non_exhaustive]
 pub struct FrameOutcome {
     /// Index of the frame in the sequence.
     pub index: usize,
@@ -42,6 +45,9 @@ pub struct OfflineOptions {
     /// Shortest chunk, frames: every chunk starts with a whole-frame search, so chunks much
     /// shorter than this would spend their time detecting rather than tracking.
     pub min_chunk_frames: usize,
+    /// Bit depth of 16-bit frames; `None`: the effective depth of the first readable frame,
+    /// kept for the whole sequence (the rule of [`microfid_threshold::frame`]).
+    pub bit_depth: Option<u8>,
 }
 
 impl Default for OfflineOptions {
@@ -51,6 +57,7 @@ impl Default for OfflineOptions {
             parallel: true,
             chunks_per_thread: 4,
             min_chunk_frames: 16,
+            bit_depth: None,
         }
     }
 }
@@ -72,6 +79,21 @@ where
     F: Fn() -> std::result::Result<D, E> + Sync,
 {
     options.tracker.validate()?;
+    let mut loader = FrameLoader::with_optional_bit_depth(options.bit_depth)
+        .map_err(crate::sequence::frame_error)?;
+    if loader.bit_depth().is_none() {
+        // Fix the sequence's 16-bit mapping from its first readable frame before the chunks
+        // run in parallel (read errors are reported again where the frame is processed).
+        for input in frames {
+            let decoded = std::fs::read(&input.path)
+                .ok()
+                .is_some_and(|bytes| loader.decode(&bytes, &input.name).is_ok());
+            if decoded {
+                break;
+            }
+        }
+    }
+    let loader = &loader;
     let done = AtomicUsize::new(0);
     let chunks = if options.parallel {
         rayon::current_num_threads().max(1) * options.chunks_per_thread.max(1)
@@ -86,11 +108,12 @@ where
     let run_chunk = |(c, chunk): (usize, &[FrameInput])| -> Result<Vec<FrameOutcome>> {
         let detector = make_detector().map_err(|e| TrackError::Detector(e.to_string()))?;
         let mut tracker = Tracker::new(detector, options.tracker)?;
+        let mut loader = loader.clone();
         let mut out = Vec::with_capacity(chunk.len());
         for (k, input) in chunk.iter().enumerate() {
             let start = Instant::now();
             let index = c * len + k;
-            let (size, result) = match load_gray(&input.path) {
+            let (size, result) = match load_gray_with(&mut loader, &input.path) {
                 Ok(img) => (Some(img.dimensions()), Ok(tracker.process(&img))),
                 Err(e) => (None, Err(e)),
             };

@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime};
 
 use image::GrayImage;
+use microfid_threshold::{FrameError, FrameLoader};
 
 use crate::error::{Result, TrackError};
 
@@ -44,25 +45,48 @@ impl FrameInput {
     }
 }
 
-/// Reads and decodes one image file to 8-bit gray.
+/// Reads and decodes one image file to 8-bit gray by the frame rule of
+/// [`microfid_threshold::frame`] (colour to luma, 16-bit by its effective bit depth).
 ///
-/// Colour frames are converted with the usual luma weights, 16-bit frames scaled to 8 bits.
+/// Each call maps a 16-bit frame by its own depth; a sequence should use one
+/// [`FrameLoader`] through [`load_gray_with`] so that every frame keeps the first one's.
 pub fn load_gray(path: &Path) -> Result<GrayImage> {
-    let bytes = std::fs::read(path).map_err(|source| TrackError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
-    decode_gray(&bytes, &path.display().to_string())
+    load_gray_with(&mut FrameLoader::new(), path)
+}
+
+/// [`load_gray`] with a loader kept over a sequence (one 16-bit mapping for all frames).
+pub fn load_gray_with(loader: &mut FrameLoader, path: &Path) -> Result<GrayImage> {
+    loader.load(path).map_err(frame_error)
 }
 
 /// Decodes an encoded frame (PNG, PGM, JPEG, TIFF) to 8-bit gray; `name` is for the error.
 pub fn decode_gray(bytes: &[u8], name: &str) -> Result<GrayImage> {
-    image::load_from_memory(bytes)
-        .map(|img| img.to_luma8())
-        .map_err(|e| TrackError::Decode {
-            name: name.to_owned(),
-            message: e.to_string(),
-        })
+    decode_gray_with(&mut FrameLoader::new(), bytes, name)
+}
+
+/// [`decode_gray`] with a loader kept over a stream (one 16-bit mapping for all frames).
+pub fn decode_gray_with(loader: &mut FrameLoader, bytes: &[u8], name: &str) -> Result<GrayImage> {
+    loader.decode(bytes, name).map_err(frame_error)
+}
+
+/// The frame loader's errors as this crate's.
+pub(crate) fn frame_error(e: FrameError) -> TrackError {
+    match e {
+        FrameError::Io { path, source } => TrackError::Io { path, source },
+        FrameError::Decode { name, message } => TrackError::Decode { name, message },
+        FrameError::Convert { name, source } => TrackError::Decode {
+            name,
+            message: source.to_string(),
+        },
+        FrameError::InvalidBitDepth(bits) => TrackError::InvalidParameter {
+            name: "bit_depth",
+            message: format!("{bits} is not in 1..=16"),
+        },
+        other => TrackError::Decode {
+            name: String::new(),
+            message: other.to_string(),
+        },
+    }
 }
 
 /// Frame times from a sidecar file, keyed by file name and/or frame index.

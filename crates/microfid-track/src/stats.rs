@@ -23,6 +23,7 @@ pub fn std_dev(values: &[f64]) -> Option<f64> {
 
 /// Minimum, maximum, range and standard deviation of a series (the displacement summary).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct Summary {
     /// Number of values summarised.
     pub frames: usize,
@@ -54,6 +55,7 @@ impl Summary {
 
 /// One point of an Allan deviation curve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct AllanPoint {
     /// Averaging factor `m`: the number of consecutive samples averaged.
     pub m: usize,

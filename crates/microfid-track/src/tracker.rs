@@ -207,6 +207,7 @@ pub enum EventKind {
 
 /// A track event: marker `id` in frame `frame`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct TrackEvent {
     /// Index of the frame in the sequence (0-based).
     pub frame: usize,
@@ -278,6 +279,7 @@ pub struct Track {
 
 /// The outcome of tracking one frame.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct TrackedFrame {
     /// Index of the frame in the sequence.
     pub index: usize,
@@ -466,15 +468,15 @@ pub(crate) mod tests {
         let c = side / 6.0;
         let homography = Matrix3::new(c, 0.0, x, 0.0, -c, y, 0.0, 0.0, 1.0);
         let at = |u: f64, v: f64| Point2::new(x + c * u, y - c * v);
-        Detection {
+        Detection::new(
             id,
-            corners: [at(0.0, 0.0), at(6.0, 0.0), at(6.0, 6.0), at(0.0, 6.0)],
-            center: at(3.0, 3.0),
-            rotation: 0,
-            confidence: 1.0,
-            polarity: Polarity::Bright,
+            [at(0.0, 0.0), at(6.0, 0.0), at(6.0, 6.0), at(0.0, 6.0)],
+            at(3.0, 3.0),
+            0,
+            1.0,
+            Polarity::Bright,
             homography,
-        }
+        )
     }
 
     /// A scripted detector: frame `i` contains `scenes[i]`; records every call.

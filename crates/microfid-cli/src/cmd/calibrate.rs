@@ -30,6 +30,8 @@ use microfid_detect::{Detector, DetectorConfig};
 use nalgebra::Point2;
 use serde_json::json;
 
+use microfid_threshold::FrameLoader;
+
 use crate::images::{load_gray, progress_bar};
 use crate::units::Length;
 
@@ -183,10 +185,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut found: Vec<(String, Found)> = Vec::with_capacity(args.images.len());
     let mut gray_images: Vec<Option<GrayImage>> = Vec::new();
     let mut read_error = false;
+    let mut loader = FrameLoader::new();
     for path in &args.images {
         let name = path.display().to_string();
         bar.set_message(name.clone());
-        let result = match load_gray(path) {
+        let result = match load_gray(&mut loader, path) {
             Err(e) => {
                 eprintln!("microfid: {e:#}");
                 read_error = true;

@@ -11,6 +11,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use image::GrayImage;
 use microfid_detect::{Detection, Detector, DetectorConfig, PolarityMode, Smoothing};
+use microfid_threshold::FrameLoader;
 use serde_json::{Value, json};
 
 use crate::images::{load_gray, progress_bar};
@@ -70,6 +71,11 @@ pub struct Args {
     /// Smallest marker side worth decoding, in pixels.
     #[arg(long, default_value_t = DetectorConfig::default().min_side_px)]
     pub min_side: f64,
+    /// Bit depth of 16-bit frames (e.g. 12 for a 12-bit camera writing 0..=4095). Default: the
+    /// effective depth of the first 16-bit image (8, 10, 12, 14 or 16, ignoring hot pixels),
+    /// kept for all images of the run.
+    #[arg(long, value_name = "BITS", value_parser = clap::value_parser!(u8).range(1..=16))]
+    pub bit_depth: Option<u8>,
     /// Detector configuration as JSON (fields of `DetectorConfig`); options given on the
     /// command line are applied on top.
     #[arg(long, value_name = "CONFIG.json")]
@@ -101,10 +107,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         _ => None,
     };
 
+    let mut loader = FrameLoader::with_optional_bit_depth(args.bit_depth)?;
     let bar = progress_bar(args.images.len() as u64, "detecting");
     let mut failed = 0usize;
     for path in &args.images {
-        let line = match process(path, &mut detector, pose.as_ref(), args) {
+        let line = match process(path, &mut loader, &mut detector, pose.as_ref(), args) {
             Ok(line) => line,
             Err(err) => {
                 failed += 1;
@@ -156,11 +163,12 @@ fn build_config(args: &Args) -> anyhow::Result<DetectorConfig> {
 
 fn process(
     path: &Path,
+    loader: &mut FrameLoader,
     detector: &mut Detector,
     pose: Option<&PoseEstimator>,
     args: &Args,
 ) -> anyhow::Result<Value> {
-    let gray = load_gray(path)?;
+    let gray = load_gray(loader, path)?;
     let start = Instant::now();
     let found = detector.detect(&gray);
     let mut markers: Vec<Value> = found.iter().map(marker_json).collect();

@@ -22,8 +22,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use image::GrayImage;
 use microfid_detect::Detector;
+use microfid_threshold::FrameLoader;
 use microfid_track::monitor::monitor_record;
-use microfid_track::sequence::{decode_gray, load_gray};
+use microfid_track::sequence::{decode_gray_with, load_gray_with};
 use microfid_track::{
     FrameStreamReader, InPlaneModel, LineWriter, MonitorOptions, Sink, Tracker, WatchDir,
 };
@@ -104,6 +105,7 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Arrival
         watch.idle_timeout =
             (args.idle_timeout > 0.0).then(|| Duration::from_secs_f64(args.idle_timeout));
         std::thread::spawn(move || {
+            let mut loader = FrameLoader::new();
             loop {
                 let paths = match watch.wait(&|| false) {
                     Ok(p) => p,
@@ -117,7 +119,7 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Arrival
                 }
                 for p in paths {
                     let arrived = Instant::now();
-                    let image = load_gray(&p).map_err(anyhow::Error::from);
+                    let image = load_gray_with(&mut loader, &p).map_err(anyhow::Error::from);
                     if tx
                         .send(Arrival {
                             name: p.display().to_string(),
@@ -142,6 +144,7 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Arrival
             bail!("`-` (stdin) cannot be combined with other frames");
         }
         std::thread::spawn(move || {
+            let mut loader = FrameLoader::new();
             let stdin = std::io::stdin();
             let lock: Box<dyn BufRead> = Box::new(stdin.lock());
             let mut reader = FrameStreamReader::new(lock);
@@ -186,7 +189,8 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Arrival
                     }
                 };
                 let arrived = Instant::now();
-                let image = decode_gray(&raw.bytes, &name).map_err(anyhow::Error::from);
+                let image =
+                    decode_gray_with(&mut loader, &raw.bytes, &name).map_err(anyhow::Error::from);
                 if tx
                     .send(Arrival {
                         name,
@@ -202,9 +206,11 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Arrival
         return Ok(rx);
     }
     std::thread::spawn(move || {
+        let mut loader = FrameLoader::new();
         for name in names {
             let arrived = Instant::now();
-            let image = load_gray(std::path::Path::new(&name)).map_err(anyhow::Error::from);
+            let image = load_gray_with(&mut loader, std::path::Path::new(&name))
+                .map_err(anyhow::Error::from);
             if tx
                 .send(Arrival {
                     name,
