@@ -47,15 +47,18 @@ capi-test:
     target=$(cargo metadata --format-version 1 --no-deps | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')
     out="$target/capi-test"
     mkdir -p "$out"
-    cargo build -p microfid-capi -p microfid-cli
-    cargo build -p microfid-capi --example json_match
+    # One cargo invocation, so that the library, the CLI and the comparison tool share one
+    # feature resolution (and one build of the workspace's crates).
+    cargo build -p microfid-capi -p microfid-cli --lib --bins --example json_match
     crates/microfid-capi/check-header.sh
     lib="$target/debug/libmicrofid_capi.a"
     for prog in detect camera_loop; do
         cc -std=c11 -O1 -g -Wall -Wextra -Werror -Icrates/microfid-capi/include \
             "crates/microfid-capi/examples/c/$prog.c" "$lib" -lpthread -ldl -lm -o "$out/$prog"
     done
-    vg="valgrind --quiet --error-exitcode=1 --leak-check=full --errors-for-leak-kinds=definite,possible"
+    # Leaks of any kind but "still reachable" and any memory error fail; the only suppression
+    # is rayon's never-joined pool threads (see the file).
+    vg="valgrind --quiet --error-exitcode=1 --leak-check=full --errors-for-leak-kinds=definite,possible --suppressions=crates/microfid-capi/valgrind.supp"
     frame=testdata/frames/nanopositioner.png
     echo "capi-test: detect.c under valgrind on $frame"
     $vg "$out/detect" "$frame" > "$out/detect.c.jsonl"

@@ -104,7 +104,7 @@ pub struct MicrofidConfig {
 
 /// One marker, with the field names of `microfid detect --json`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MicrofidMarker {
     /// The marker's ID, 0..=2047.
     pub id: u16,
@@ -486,7 +486,7 @@ pub unsafe extern "C" fn microfid_detector_new(
         // SAFETY: `config` is null or valid by this function's contract.
         let config = unsafe { config.as_ref() }
             .copied()
-            .unwrap_or_else(microfid_config_default);
+            .unwrap_or_else(|| microfid_config_default());
         let (detector, loader) = new_detector(&config)?;
         let value = MicrofidDetector {
             detector,
@@ -620,7 +620,7 @@ pub unsafe extern "C" fn microfid_tracker_new(
         // SAFETY: `config` is null or valid (contract).
         let config = unsafe { config.as_ref() }
             .copied()
-            .unwrap_or_else(microfid_config_default);
+            .unwrap_or_else(|| microfid_config_default());
         let (detector, loader) = new_detector(&config)?;
         let tracker = Tracker::new(detector, TrackerConfig::default())
             .map_err(|e| Failure(MicrofidStatus::InvalidConfig, e.to_string()))?;
@@ -911,9 +911,10 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::multiple_unsafe_ops_per_block)]
     fn null_and_range_checks() {
         let mut det: *mut MicrofidDetector = std::ptr::null_mut();
-        // SAFETY: valid pointers or null throughout.
+        // SAFETY: every pointer passed is null, a live object of the library, or a local.
         unsafe {
             assert_eq!(
                 microfid_detector_new(std::ptr::null(), std::ptr::null_mut()),
@@ -945,7 +946,7 @@ mod tests {
                 MicrofidStatus::Ok
             );
             assert_eq!(n, 0);
-            let mut m = std::mem::zeroed::<MicrofidMarker>();
+            let mut m = MicrofidMarker::default();
             assert_eq!(microfid_detector_marker(det, 0, &mut m), MicrofidStatus::InvalidArgument);
             assert!(last_error().contains("out of range"));
             assert_eq!(microfid_detector_count(std::ptr::null()), 0);

@@ -53,8 +53,9 @@ static void print_marker(const MicrofidMarker *m) {
 }
 
 static int same_marker(const MicrofidMarker *a, const MicrofidMarker *b) {
-    return memcmp(a, b, sizeof *a) == 0 ||
-           (a->id == b->id && a->rotation == b->rotation && a->polarity == b->polarity &&
+    /* Field by field: the struct's padding bytes are unspecified (memcmp of the whole struct
+     * reads them, which valgrind reports). */
+    return (a->id == b->id && a->rotation == b->rotation && a->polarity == b->polarity &&
             a->confidence == b->confidence && a->center[0] == b->center[0] &&
             a->center[1] == b->center[1] && memcmp(a->corners, b->corners, sizeof a->corners) == 0);
 }
