@@ -41,7 +41,10 @@ fn matches(path: &str, want: &Value, got: &Value, o: &Options, diffs: &mut Vec<S
             }
         }
         (Value::Number(w), Value::Number(g)) => {
-            let (w, g) = (w.as_f64().unwrap_or(f64::NAN), g.as_f64().unwrap_or(f64::NAN));
+            let (w, g) = (
+                w.as_f64().unwrap_or(f64::NAN),
+                g.as_f64().unwrap_or(f64::NAN),
+            );
             if !((w - g).abs() <= o.tol) {
                 diffs.push(format!("{path}: {w} vs {g}"));
             }

@@ -230,12 +230,11 @@ pub extern "C" fn microfid_last_error_message() -> *const c_char {
 /// The library's version, e.g. "0.1.0" (a static NUL-terminated string).
 #[unsafe(no_mangle)]
 pub extern "C" fn microfid_version() -> *const c_char {
-    static VERSION: &CStr = match CStr::from_bytes_with_nul(
-        concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes(),
-    ) {
-        Ok(v) => v,
-        Err(_) => c"unknown",
-    };
+    static VERSION: &CStr =
+        match CStr::from_bytes_with_nul(concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes()) {
+            Ok(v) => v,
+            Err(_) => c"unknown",
+        };
     VERSION.as_ptr()
 }
 
@@ -293,8 +292,8 @@ fn from_c(c: &MicrofidConfig) -> Result<(DetectorConfig, FrameLoader), Failure> 
 
 fn new_detector(c: &MicrofidConfig) -> Result<(Detector, FrameLoader), Failure> {
     let (config, loader) = from_c(c)?;
-    let detector = Detector::new(config)
-        .map_err(|e| Failure(MicrofidStatus::InvalidConfig, e.to_string()))?;
+    let detector =
+        Detector::new(config).map_err(|e| Failure(MicrofidStatus::InvalidConfig, e.to_string()))?;
     Ok((detector, loader))
 }
 
@@ -332,7 +331,9 @@ impl FrameBuffer {
             return Err(Failure::null("data"));
         }
         if width == 0 || height == 0 {
-            return Err(Failure::arg(format!("the frame is empty ({width} × {height})")));
+            return Err(Failure::arg(format!(
+                "the frame is empty ({width} × {height})"
+            )));
         }
         let row = (width as usize)
             .checked_mul(bytes_per_pixel)
@@ -923,12 +924,21 @@ mod tests {
             assert!(last_error().contains("out"));
             let mut bad = microfid_config_default();
             bad.threshold_block_size = 4;
-            assert_eq!(microfid_detector_new(&bad, &mut det), MicrofidStatus::InvalidConfig);
+            assert_eq!(
+                microfid_detector_new(&bad, &mut det),
+                MicrofidStatus::InvalidConfig
+            );
             assert!(det.is_null());
             bad = microfid_config_default();
             bad.polarity = 9;
-            assert_eq!(microfid_detector_new(&bad, &mut det), MicrofidStatus::InvalidArgument);
-            assert_eq!(microfid_detector_new(std::ptr::null(), &mut det), MicrofidStatus::Ok);
+            assert_eq!(
+                microfid_detector_new(&bad, &mut det),
+                MicrofidStatus::InvalidArgument
+            );
+            assert_eq!(
+                microfid_detector_new(std::ptr::null(), &mut det),
+                MicrofidStatus::Ok
+            );
             assert!(!det.is_null());
             let buf = [0u8; 12];
             let mut n = 99usize;
@@ -947,7 +957,10 @@ mod tests {
             );
             assert_eq!(n, 0);
             let mut m = MicrofidMarker::default();
-            assert_eq!(microfid_detector_marker(det, 0, &mut m), MicrofidStatus::InvalidArgument);
+            assert_eq!(
+                microfid_detector_marker(det, 0, &mut m),
+                MicrofidStatus::InvalidArgument
+            );
             assert!(last_error().contains("out of range"));
             assert_eq!(microfid_detector_count(std::ptr::null()), 0);
             microfid_detector_free(det);

@@ -51,8 +51,8 @@ pub mod track {
     pub use microfid_track::{
         AllanPoint, Axis, DisplacementConfig, DisplacementSample, DisplacementSensor, EventKind,
         FrameInput, FrameOutcome, InPlaneModel, JitterReport, MarkerDetector, MonitorOptions,
-        MonitorRecord, MonitoredMarker, OfflineOptions, PlaneModel, RelativeInPlane,
-        RelativePose, SearchRegion, Summary, TrackError, TrackEvent, TrackedFrame, Tracker,
-        TrackerConfig, analyze_jitter, track_files,
+        MonitorRecord, MonitoredMarker, OfflineOptions, PlaneModel, RelativeInPlane, RelativePose,
+        SearchRegion, Summary, TrackError, TrackEvent, TrackedFrame, Tracker, TrackerConfig,
+        analyze_jitter, track_files,
     };
 }

@@ -125,10 +125,10 @@ fn signatures_of_the_entry_points() {
     let _: fn(DetectorConfig) -> Result<Detector, DetectError> = Detector::new;
     let _: fn(&mut Detector, &GrayImage) -> Vec<Detection> = Detector::detect;
     let _: fn(&mut Detector, &GrayImage, Region) -> Vec<Detection> = Detector::detect_in_region;
-    let _: fn(&str) -> Result<GrayImage, FrameError> = microfid::load_frame::<&str>;
+    let _: fn(&'static str) -> Result<GrayImage, FrameError> = microfid::load_frame;
     let _: fn(&[u8], &str) -> Result<GrayImage, FrameError> = microfid::decode_frame;
     let _: fn(u8) -> Result<FrameLoader, FrameError> = FrameLoader::with_bit_depth;
-    let _: fn(&mut FrameLoader, &str) -> Result<GrayImage, FrameError> = FrameLoader::load::<&str>;
+    let _: fn(&mut FrameLoader, &'static str) -> Result<GrayImage, FrameError> = FrameLoader::load;
     let _: fn(
         microfid::track::DisplacementConfig,
     ) -> Result<microfid::track::DisplacementSensor, microfid::track::TrackError> =
@@ -143,8 +143,13 @@ fn signatures_of_the_entry_points() {
         microfid::Polarity::Bright,
         nalgebra::Matrix3::identity(),
     );
-    let (_id, _c, _m, _r, _q): (u16, [nalgebra::Point2<f64>; 4], nalgebra::Point2<f64>, u8, f64) =
-        (d.id, d.corners, d.center, d.rotation, d.confidence);
+    let (_id, _c, _m, _r, _q): (
+        u16,
+        [nalgebra::Point2<f64>; 4],
+        nalgebra::Point2<f64>,
+        u8,
+        f64,
+    ) = (d.id, d.corners, d.center, d.rotation, d.confidence);
     // Configs stay exhaustive: the `..Default::default()` pattern compiles.
     let config = DetectorConfig {
         threshold_offset: 12.0,
