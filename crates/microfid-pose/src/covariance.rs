@@ -19,7 +19,6 @@ use crate::pnp::normal_equations;
 
 /// A pose with its first-order covariance (see the module docs for the parametrisation).
 #[derive(Debug, PartialEq)]
-#[non_exhaustive]
 pub struct PoseWithCovariance<From, To> {
     /// The pose estimate.
     pub pose: Pose<From, To>,
