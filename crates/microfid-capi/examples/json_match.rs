@@ -45,7 +45,8 @@ fn matches(path: &str, want: &Value, got: &Value, o: &Options, diffs: &mut Vec<S
                 w.as_f64().unwrap_or(f64::NAN),
                 g.as_f64().unwrap_or(f64::NAN),
             );
-            if !((w - g).abs() <= o.tol) {
+            let close = (w - g).abs() <= o.tol; // false for NaN
+            if !close {
                 diffs.push(format!("{path}: {w} vs {g}"));
             }
         }

@@ -261,14 +261,13 @@ pub extern "C" fn microfid_config_default() -> MicrofidConfig {
 
 /// The Rust configuration and frame loader of a C configuration.
 fn from_c(c: &MicrofidConfig) -> Result<(DetectorConfig, FrameLoader), Failure> {
-    let mut d = DetectorConfig::default();
-    d.polarity = match c.polarity {
+    let polarity = match c.polarity {
         MICROFID_POLARITY_AUTO => PolarityMode::Auto,
         MICROFID_POLARITY_BRIGHT => PolarityMode::Bright,
         MICROFID_POLARITY_DARK => PolarityMode::Dark,
         other => return Err(Failure::arg(format!("polarity {other} is not 0, 1 or 2"))),
     };
-    d.smoothing = match c.smoothing {
+    let smoothing = match c.smoothing {
         MICROFID_SMOOTHING_AUTO => Smoothing::default(),
         MICROFID_SMOOTHING_NONE => Smoothing::None,
         MICROFID_SMOOTHING_GAUSSIAN => Smoothing::Gaussian {
@@ -276,12 +275,17 @@ fn from_c(c: &MicrofidConfig) -> Result<(DetectorConfig, FrameLoader), Failure> 
         },
         other => return Err(Failure::arg(format!("smoothing {other} is not 0, 1 or 2"))),
     };
-    d.threshold_block_size = c.threshold_block_size;
-    d.threshold_offset = c.threshold_offset;
-    d.min_side_px = c.min_side_px;
-    d.min_confidence = c.min_confidence;
-    d.refine_corners = c.refine_corners;
-    d.parallel = c.parallel;
+    let d = DetectorConfig {
+        polarity,
+        smoothing,
+        threshold_block_size: c.threshold_block_size,
+        threshold_offset: c.threshold_offset,
+        min_side_px: c.min_side_px,
+        min_confidence: c.min_confidence,
+        refine_corners: c.refine_corners,
+        parallel: c.parallel,
+        ..DetectorConfig::default()
+    };
     let bits = match c.bit_depth {
         0 => None,
         b @ 1..=16 => Some(b as u8),

@@ -13,9 +13,10 @@
 //!   scale `Y8 = round(v · 255 / (2^b − 1))`, saturating, where `b` is
 //!   - given explicitly ([`FrameLoader::with_bit_depth`], the CLI's `--bit-depth`), or else
 //!   - the **effective bit depth** of the first 16-bit frame the loader reads
-//!     ([`effective_bit_depth`]: the smallest of 8, 10, 12, 14, 16 that holds all pixels but
-//!     one in a thousand — hot pixels saturate instead of setting the scale), kept for every
-//!     later frame of the same loader, so one sequence has one mapping.
+//!     ([`effective_bit_depth`](crate::effective_bit_depth): the smallest of 8, 10, 12, 14,
+//!     16 that holds all pixels but one in a thousand — hot pixels saturate instead of setting
+//!     the scale), kept for every later frame of the same loader, so one sequence has one
+//!     mapping.
 //!
 //! Never the frame's own min..max: one hot pixel would flatten the frame, and the mapping
 //! would change from frame to frame. MSB-aligned data (a 12-bit value shifted left by 4, as
