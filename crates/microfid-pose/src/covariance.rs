@@ -153,6 +153,7 @@ pub fn pose_covariance<F>(
 /// `pose` maps target-marker coordinates to reference-marker coordinates; its translation is
 /// the target's origin expressed in the reference frame (object units).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct RelativeMarkerPose {
     /// ID of the reference marker (frame `ReferenceMarker`).
     pub reference_id: u16,
