@@ -38,9 +38,33 @@ nostd:
         echo "nostd: SKIPPED: the toolchain cannot add $target on this machine"
     fi
 
+# Python bindings (python/, its own cargo workspace): build and install them from source into
+# a fresh venv (`pip install ./python`, maturin comes from pyproject's build-system), then run
+# the pytest suite, which compares against the Rust library and the CLI. Venv in
+# target/python-venv (or $MICROFID_PY_VENV).
+python-test:
+    #!/usr/bin/env bash
+    set -euo pipefail
+    venv="${MICROFID_PY_VENV:-$PWD/target/python-venv}"
+    rm -rf "$venv"
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet --disable-pip-version-check ./python pytest numpy
+    cd python && "$venv/bin/python" -m pytest -q -p no:cacheprovider tests
+
+# Formatting and clippy of the Python bindings' Rust code (warnings are errors).
+python-lint:
+    cd python && cargo fmt --all -- --check
+    cd python && cargo clippy --workspace --all-targets -- -D warnings
+
+# The Python example: a displacement series on rendered frames, plotted (needs matplotlib in
+# the venv of `just python-test`).
+python-example:
+    "${MICROFID_PY_VENV:-$PWD/target/python-venv}/bin/pip" install --quiet matplotlib
+    "${MICROFID_PY_VENV:-$PWD/target/python-venv}/bin/python" python/examples/displacement_plot.py --frames 20 --output out/displacement.png
+
 # Criterion benchmarks (slow; not part of CI).
 bench:
     cargo bench -p microfid-benches
 
 # Everything CI runs, in order.
-ci: fmt-check lint test doc nostd
+ci: fmt-check lint test doc nostd python-test
