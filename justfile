@@ -49,6 +49,12 @@ python-test:
     rm -rf "$venv"
     python3 -m venv "$venv"
     "$venv/bin/pip" install --quiet --disable-pip-version-check ./python pytest numpy
+    # The Rust programs the tests compare against: the dev build of `just test` (a no-op
+    # after it), used in place rather than through `cargo run` (which may resolve features
+    # differently and rebuild).
+    cargo test --workspace --no-run --quiet
+    target="$(cargo metadata --no-deps --format-version 1 | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
+    export MICROFID_CLI="$target/debug/microfid" MICROFID_DETECT_JSON="$target/debug/examples/detect_json"
     cd python && "$venv/bin/python" -m pytest -q -p no:cacheprovider tests
 
 # Formatting and clippy of the Python bindings' Rust code (warnings are errors).

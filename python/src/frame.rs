@@ -91,18 +91,21 @@ pub fn frame_to_gray(frame: &Bound<'_, PyAny>, dst: &mut GrayImage) -> PyResult<
     if dst.dimensions() != (w, h) {
         *dst = GrayImage::new(w, h);
     }
+    // `as_slice` also accepts Fortran-ordered arrays (column-major memory): only a
+    // C-contiguous frame is copied in one piece.
+    let c_order = untyped.is_c_contiguous();
     if let Ok(a) = frame.extract::<PyReadonlyArray2<'_, u8>>() {
         let out: &mut [u8] = dst;
         match a.as_slice() {
-            Ok(src) => out.copy_from_slice(src),
-            Err(_) => copy_rows(a.as_array(), out),
+            Ok(src) if c_order => out.copy_from_slice(src),
+            _ => copy_rows(a.as_array(), out),
         }
         return Ok(());
     }
     if let Ok(a) = frame.extract::<PyReadonlyArray2<'_, u16>>() {
         let raw = match a.as_slice() {
-            Ok(src) => src.to_vec(),
-            Err(_) => {
+            Ok(src) if c_order => src.to_vec(),
+            _ => {
                 let mut v = vec![0_u16; w as usize * h as usize];
                 copy_rows(a.as_array(), &mut v);
                 v

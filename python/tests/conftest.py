@@ -2,13 +2,15 @@
 
 Two Rust references, both run by the tests themselves:
 
-* ``microfid-python-reference`` (``python/reference/``): the Rust detector on the image files,
-  every float printed exactly (serde_json's shortest round-trip form), for comparisons to 1e-9.
-* ``microfid`` (the CLI, ``cargo run -p microfid-cli``): the contract's ``--json`` output, whose
-  floats are rounded to 4 decimals; compared after rounding our values the same way.
+* ``detect_json`` (``crates/microfid-detect/examples/detect_json.rs``): the Rust detector on the
+  image files, every float printed exactly (serde_json's shortest round-trip form), for
+  comparisons to 1e-9.
+* ``microfid`` (the CLI): the contract's ``--json`` output, whose floats are rounded to 4
+  decimals; compared after rounding our values the same way.
 
-``cargo`` must be on PATH. ``MICROFID_CARGO_PROFILE=release`` builds the CLI in release (default:
-the dev profile, which CI has already built for ``cargo test --workspace``).
+``MICROFID_CLI`` and ``MICROFID_DETECT_JSON`` name already built binaries (``just python-test``
+sets them to the dev build that ``cargo test --workspace`` makes); without them the tests use
+``cargo run`` in the root workspace (``cargo`` must then be on PATH).
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ from typing import Any
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-PYTHON_DIR = REPO / "python"
 GOLDEN = REPO / "testdata" / "golden"
 FRAMES = REPO / "testdata" / "frames"
 SHARED = REPO.parent / "shared"
@@ -49,34 +50,26 @@ def _run(args: list[str], cwd: Path) -> str:
     return proc.stdout
 
 
+def _program(env: str, cargo_args: list[str]) -> list[str]:
+    exe = os.environ.get(env)
+    if exe:
+        if not Path(exe).is_file():
+            pytest.fail(f"{env}={exe} does not exist")
+        return [exe]
+    return [_cargo(), "run", "--quiet", "--manifest-path", str(REPO / "Cargo.toml"), *cargo_args, "--"]
+
+
 def run_reference(paths: list[Path]) -> list[dict[str, Any]]:
     """The Rust detector's full-precision results, one dict per image."""
-    out = _run(
-        [
-            _cargo(),
-            "run",
-            "--quiet",
-            "--release",
-            "--manifest-path",
-            str(PYTHON_DIR / "Cargo.toml"),
-            "-p",
-            "microfid-python-reference",
-            "--",
-            *map(str, paths),
-        ],
-        PYTHON_DIR,
-    )
+    cmd = _program("MICROFID_DETECT_JSON", ["-p", "microfid-detect", "--example", "detect_json"])
+    out = _run([*cmd, *map(str, paths)], REPO)
     return [json.loads(line) for line in out.splitlines() if line.strip()]
 
 
 def run_cli(args: list[str], cwd: Path | None = None) -> str:
-    """``microfid ARGS`` through ``cargo run -p microfid-cli``; its stdout."""
-    profile = os.environ.get("MICROFID_CARGO_PROFILE", "dev")
-    cmd = [_cargo(), "run", "--quiet", "--manifest-path", str(REPO / "Cargo.toml")]
-    if profile == "release":
-        cmd.append("--release")
-    cmd += ["-p", "microfid-cli", "--bin", "microfid", "--", *args]
-    return _run(cmd, cwd or REPO)
+    """``microfid ARGS`` (the CLI); its stdout."""
+    cmd = _program("MICROFID_CLI", ["-p", "microfid-cli", "--bin", "microfid"])
+    return _run([*cmd, *args], cwd or REPO)
 
 
 def run_cli_jsonl(args: list[str], cwd: Path | None = None) -> list[dict[str, Any]]:

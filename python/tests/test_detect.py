@@ -42,7 +42,8 @@ def test_matches_rust_reference_to_1e9(name: str, reference_results) -> None:
     img = load(path)
     assert img.shape == (ref["height"], ref["width"])
     got = microfid.Detector().detect(img)
-    assert len(got) > 0, "every bundled frame has markers"
+    if name != "clutter.png":  # the marker-free frame
+        assert len(got) > 0
     assert_same_markers(got, ref["markers"], tol=1e-9)
 
 
@@ -134,10 +135,11 @@ def test_uint16_goes_through_the_library_conversion() -> None:
     # Strided 16-bit frames too.
     big = np.zeros((img.shape[0] + 2, img.shape[1] + 2), np.uint16)
     big[1:-1, 1:-1] = img16
-    strided = det.detect(big[1:-1, 1:-1])
-    assert [m.id for m in strided] == [m.id for m in via16]
-    for a, b in zip(strided, via16):
-        np.testing.assert_array_equal(a.corners, b.corners)
+    for view in (big[1:-1, 1:-1], np.asfortranarray(img16)):
+        strided = det.detect(view)
+        assert [m.id for m in strided] == [m.id for m in via16]
+        for a, b in zip(strided, via16):
+            np.testing.assert_array_equal(a.corners, b.corners)
 
 
 def test_uint16_full_range_rule() -> None:

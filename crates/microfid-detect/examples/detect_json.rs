@@ -1,9 +1,14 @@
-//! `microfid-python-reference IMAGE...`: the Rust detector's results on image files at full
-//! precision, one JSON line per image (`{"image", "width", "height", "markers": [Detection]}`,
-//! every float printed so that it reads back bit-exact), for `python/tests/` to compare the
-//! numpy path against. The default `DetectorConfig`, as `microfid detect` and
-//! `microfid.Detector()`; images are read as `microfid detect` reads them (8-bit frames are
-//! what the tests use, so the 16-bit scaling does not matter here).
+//! The detector's results on image files at full precision: one JSON line per image
+//! (`{"image", "width", "height", "markers": [Detection]}`, every float printed so that it reads
+//! back bit-exact, unlike `microfid detect --json`'s 4 decimals). The Python bindings' tests
+//! (`python/tests/`) compare the numpy path against it to 1e-9.
+//!
+//! ```sh
+//! cargo run -p microfid-detect --example detect_json -- testdata/golden/*.png
+//! ```
+//!
+//! The default `DetectorConfig`, as `microfid detect` and `microfid.Detector()`; images are
+//! read as `microfid detect` reads them.
 
 use std::process::ExitCode;
 
@@ -14,7 +19,7 @@ fn main() -> ExitCode {
     let mut detector = match Detector::new(DetectorConfig::default()) {
         Ok(d) => d,
         Err(e) => {
-            eprintln!("microfid-python-reference: {e}");
+            eprintln!("detect_json: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -36,7 +41,7 @@ fn main() -> ExitCode {
                 println!("{line}");
             }
             Err(e) => {
-                eprintln!("microfid-python-reference: {shown}: {e}");
+                eprintln!("detect_json: {shown}: {e}");
                 failed = true;
             }
         }
