@@ -170,7 +170,7 @@ impl PyCalibration {
 /// side of one square in any length unit). Frames where the board is not found are listed
 /// in `views` as unused. Model flags as OpenCV's `CALIB_*`.
 #[pyfunction]
-#[pyo3(signature = (frames, cols, rows, square, *, fix_aspect_ratio=false, fix_principal_point=false, zero_tangent_dist=false, fix_k3=false))]
+#[pyo3(signature = (frames, cols, rows, square, *, fix_aspect_ratio=false, fix_principal_point=false, zero_tangent_dist=false, fix_k1=false, fix_k2=false, fix_k3=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_chessboard(
     py: Python<'_>,
@@ -181,6 +181,8 @@ pub fn calibrate_chessboard(
     fix_aspect_ratio: bool,
     fix_principal_point: bool,
     zero_tangent_dist: bool,
+    fix_k1: bool,
+    fix_k2: bool,
     fix_k3: bool,
 ) -> PyResult<PyCalibration> {
     let spec = ChessboardSpec::new(cols, rows, square).map_err(to_py_err)?;
@@ -227,9 +229,22 @@ pub fn calibrate_chessboard(
         fix_aspect_ratio,
         fix_principal_point,
         zero_tangent_dist,
+        fix_k1,
+        fix_k2,
         fix_k3,
         ..CalibrationFlags::default()
     };
+    solve(py, points, views, size, flags)
+}
+
+/// Runs the solver on the usable views and fills in their RMS.
+fn solve(
+    py: Python<'_>,
+    points: Vec<ViewPoints>,
+    mut views: Vec<PyCalibrationView>,
+    size: (u32, u32),
+    flags: CalibrationFlags,
+) -> PyResult<PyCalibration> {
     let options = CalibrationOptions {
         flags,
         ..CalibrationOptions::default()
@@ -252,6 +267,77 @@ pub fn calibrate_chessboard(
         views,
         flags,
     })
+}
+
+/// Rows of `n` numbers from a sequence of sequences (an `(m, n)` array).
+fn rows_of(obj: &Bound<'_, PyAny>, n: usize, what: &str) -> PyResult<Vec<Vec<f64>>> {
+    let rows: Vec<Vec<f64>> = obj
+        .extract()
+        .map_err(|_| MicrofidError::new_err(format!("{what} must be an (N, {n}) array")))?;
+    if let Some(bad) = rows.iter().find(|r| r.len() != n) {
+        return Err(MicrofidError::new_err(format!(
+            "{what} must be an (N, {n}) array, got a row of {}",
+            bad.len()
+        )));
+    }
+    Ok(rows)
+}
+
+/// Calibrates a camera from point correspondences, as `cv2.calibrateCamera`: per view, the
+/// board's `(N, 3)` object points (`z = 0`) and the `(N, 2)` pixels they were seen at;
+/// `image_size = (width, height)`. Model flags as OpenCV's `CALIB_*`.
+#[pyfunction]
+#[pyo3(signature = (object_points, image_points, image_size, *, fix_aspect_ratio=false, fix_principal_point=false, zero_tangent_dist=false, fix_k1=false, fix_k2=false, fix_k3=false))]
+#[allow(clippy::too_many_arguments)]
+pub fn calibrate_points(
+    py: Python<'_>,
+    object_points: Vec<Bound<'_, PyAny>>,
+    image_points: Vec<Bound<'_, PyAny>>,
+    image_size: (u32, u32),
+    fix_aspect_ratio: bool,
+    fix_principal_point: bool,
+    zero_tangent_dist: bool,
+    fix_k1: bool,
+    fix_k2: bool,
+    fix_k3: bool,
+) -> PyResult<PyCalibration> {
+    if object_points.len() != image_points.len() {
+        return Err(MicrofidError::new_err(format!(
+            "{} object point views but {} image point views",
+            object_points.len(),
+            image_points.len()
+        )));
+    }
+    let mut points = Vec::with_capacity(object_points.len());
+    for (o, i) in object_points.iter().zip(&image_points) {
+        let object = rows_of(o, 3, "object points")?
+            .into_iter()
+            .map(|r| nalgebra::Point3::new(r[0], r[1], r[2]))
+            .collect();
+        let image = rows_of(i, 2, "image points")?
+            .into_iter()
+            .map(|r| Point2::new(r[0], r[1]))
+            .collect();
+        points.push(ViewPoints { object, image });
+    }
+    let views = (0..points.len())
+        .map(|index| PyCalibrationView {
+            index,
+            used: true,
+            rms: None,
+            reason: None,
+        })
+        .collect();
+    let flags = CalibrationFlags {
+        fix_aspect_ratio,
+        fix_principal_point,
+        zero_tangent_dist,
+        fix_k1,
+        fix_k2,
+        fix_k3,
+        ..CalibrationFlags::default()
+    };
+    solve(py, points, views, image_size, flags)
 }
 
 /// `microfid.PoseSolution`: one pose of a marker, marker frame → camera frame.

@@ -62,6 +62,7 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(detect::time_rust_detect, m)?)?;
     m.add_function(wrap_pyfunction!(calib::find_chessboard, m)?)?;
     m.add_function(wrap_pyfunction!(calib::calibrate_chessboard, m)?)?;
+    m.add_function(wrap_pyfunction!(calib::calibrate_points, m)?)?;
     m.add_function(wrap_pyfunction!(calib::estimate_pose, m)?)?;
     Ok(())
 }

@@ -37,25 +37,54 @@ def test_calibration_matches_the_cli(calibration: microfid.Calibration) -> None:
 
 
 @needs_photos
-def test_calibration_is_opencv_compatible(calibration: microfid.Calibration) -> None:
+def test_calibration_from_photos_is_no_worse_than_opencv(calibration: microfid.Calibration) -> None:
+    """As the CLI's test: at least OpenCV's views found, an RMS not above OpenCV's (ours 0.18
+    px against 0.41: OpenCV's corners drift on one photo)."""
     cv = OPENCV["results"]["default"]
     k, d = calibration.K, calibration.dist
     assert k.shape == (3, 3) and d.shape == (5,)
     assert k[0, 1] == 0 and k[1, 0] == 0 and k[2].tolist() == [0, 0, 1]
     assert calibration.camera_matrix.tolist() == k.tolist()
     assert calibration.dist_coeffs.tolist() == d.tolist()
-    # Same model and convention as cv2.calibrateCamera: within OpenCV's own standard errors.
-    cvk = np.array(cv["camera_matrix"])
-    for (r, c), name in [((0, 0), "fx"), ((1, 1), "fy"), ((0, 2), "cx"), ((1, 2), "cy")]:
-        assert abs(k[r, c] - cvk[r, c]) < 3 * cv["std_devs"][name], name
-    for i, name in enumerate(["k1", "k2", "p1", "p2", "k3"]):
-        assert abs(d[i] - cv["dist_coeffs"][i]) < 3 * cv["std_devs"][name], name
     found = sum(v["found"] for v in OPENCV["views"])
     assert sum(v.used for v in calibration.views) >= found
     assert calibration.rms <= cv["rms"]
     assert all(v.rms is not None and v.rms > 0 for v in calibration.views if v.used)
+    # Same camera as OpenCV's within 1 % (different corners, so not to the last digit).
+    np.testing.assert_allclose(k, np.array(cv["camera_matrix"]), rtol=0.01)
     calib_file = json.loads(calibration.to_json())
     assert calib_file["camera_matrix"] == k.tolist()
+
+
+FLAG_SETS = {
+    "default": {},
+    "fix_aspect_ratio": {"fix_aspect_ratio": True},
+    "fix_principal_point": {"fix_principal_point": True},
+    "zero_tangent_dist": {"zero_tangent_dist": True},
+    "zero_tangent_dist+fix_k3": {"zero_tangent_dist": True, "fix_k3": True},
+    "fix_k3": {"fix_k3": True},
+    "fix_k2_k3": {"fix_k2": True, "fix_k3": True},
+    "fix_aspect_ratio+fix_principal_point+zero_tangent_dist": {
+        "fix_aspect_ratio": True, "fix_principal_point": True, "zero_tangent_dist": True},
+}
+
+
+@pytest.mark.parametrize("name", sorted(FLAG_SETS))
+def test_calibration_on_opencvs_corners_reaches_opencvs_result(name: str) -> None:
+    """Given OpenCV's own corners of the 13 photos (committed in testdata/opencv/calib/), the
+    K, dist and RMS of cv2.calibrateCamera with the same flags (the Rust parity test's
+    tolerances)."""
+    if name not in OPENCV["results"]:
+        pytest.fail(f"{name} not in the OpenCV reference")
+    cv = OPENCV["results"][name]
+    obj = np.array([[i % 9, i // 9, 0] for i in range(54)], float) * OPENCV["square"]
+    views = [v for v in OPENCV["views"] if v["found"]]
+    img = [np.array(v["corners"], np.float32).astype(np.float64) for v in views]
+    c = microfid.calibrate_points([obj] * len(img), img, tuple(OPENCV["image_size"]), **FLAG_SETS[name])
+    assert abs(c.rms - cv["rms"]) < 1e-6
+    np.testing.assert_allclose(c.K, np.array(cv["camera_matrix"]), rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(c.dist, np.array(cv["dist_coeffs"]), rtol=0, atol=1e-5)
+    np.testing.assert_allclose([v.rms for v in c.views], cv["per_view_errors"], atol=1e-5)
 
 
 @needs_photos
@@ -70,6 +99,10 @@ def test_find_chessboard() -> None:
 
 
 def test_calibration_errors() -> None:
+    with pytest.raises(microfid.MicrofidError, match="image point views"):
+        microfid.calibrate_points([np.zeros((4, 3))], [], (64, 64))
+    with pytest.raises(microfid.MicrofidError, match=r"\(N, 3\)"):
+        microfid.calibrate_points([np.zeros((4, 2))], [np.zeros((4, 2))], (64, 64))
     with pytest.raises(microfid.MicrofidError, match="no frames"):
         microfid.calibrate_chessboard([], 9, 6, 1.0)
     with pytest.raises(microfid.MicrofidError, match="too few usable views"):

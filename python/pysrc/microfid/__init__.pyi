@@ -264,6 +264,20 @@ def calibrate_chessboard(
     fix_aspect_ratio: bool = False,
     fix_principal_point: bool = False,
     zero_tangent_dist: bool = False,
+    fix_k1: bool = False,
+    fix_k2: bool = False,
+    fix_k3: bool = False,
+) -> Calibration: ...
+def calibrate_points(
+    object_points: Sequence[MatrixLike],
+    image_points: Sequence[MatrixLike],
+    image_size: Tuple[int, int],
+    *,
+    fix_aspect_ratio: bool = False,
+    fix_principal_point: bool = False,
+    zero_tangent_dist: bool = False,
+    fix_k1: bool = False,
+    fix_k2: bool = False,
     fix_k3: bool = False,
 ) -> Calibration: ...
 def estimate_pose(
