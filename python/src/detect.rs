@@ -213,6 +213,27 @@ impl PyDetector {
         Ok(self.found.iter().cloned().map(PyMarker::from).collect())
     }
 
+    /// Benchmark baseline (`python/bench.py`): runs `Detector::detect` `repeats` times in Rust
+    /// on the frame of the last `detect` call (already converted, same buffers) and returns
+    /// the seconds of each run. Not part of the stable API.
+    fn _rust_detect_seconds(&mut self, py: Python<'_>, repeats: usize) -> Vec<f64> {
+        let Self {
+            detector,
+            gray,
+            found,
+        } = self;
+        py.detach(|| {
+            (0..repeats)
+                .map(|_| {
+                    let t = Instant::now();
+                    detector.detect_into(gray, found);
+                    std::hint::black_box(&found);
+                    t.elapsed().as_secs_f64()
+                })
+                .collect()
+        })
+    }
+
     /// The parameters, as a dict of `Detector(**config)` keyword arguments.
     #[getter(config)]
     fn config_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -351,30 +372,4 @@ impl PyMarker {
             self.polarity()
         )
     }
-}
-
-/// Times `Detector::detect` in Rust alone, `repeats` times on one frame (converted once),
-/// and returns the seconds of each call: the baseline of `python/bench.py`.
-#[pyfunction]
-#[pyo3(signature = (frame, repeats, **config))]
-pub fn time_rust_detect(
-    py: Python<'_>,
-    frame: &Bound<'_, PyAny>,
-    repeats: usize,
-    config: Option<&Bound<'_, PyDict>>,
-) -> PyResult<Vec<f64>> {
-    let mut detector = Detector::new(config_from_kwargs(config)?).map_err(to_py_err)?;
-    let mut gray = GrayImage::new(0, 0);
-    frame_to_gray(frame, &mut gray)?;
-    let mut found = Vec::new();
-    Ok(py.detach(|| {
-        (0..repeats)
-            .map(|_| {
-                let t = Instant::now();
-                detector.detect_into(&gray, &mut found);
-                std::hint::black_box(&found);
-                t.elapsed().as_secs_f64()
-            })
-            .collect()
-    }))
 }

@@ -59,7 +59,6 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<track::PyMonitorIter>()?;
     m.add_function(wrap_pyfunction!(frame::load_image, m)?)?;
     m.add_function(wrap_pyfunction!(frame::to_gray8, m)?)?;
-    m.add_function(wrap_pyfunction!(detect::time_rust_detect, m)?)?;
     m.add_function(wrap_pyfunction!(calib::find_chessboard, m)?)?;
     m.add_function(wrap_pyfunction!(calib::calibrate_chessboard, m)?)?;
     m.add_function(wrap_pyfunction!(calib::calibrate_points, m)?)?;
