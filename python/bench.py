@@ -56,6 +56,11 @@ def main() -> None:
         "uint8 strided view": big[4:-4, 4:-4],
         "uint16 (to_gray FullRange)": img.astype(np.uint16) * 257,
     }
+    conv = []
+    for _ in range(max(10, a.pairs // 10)):
+        t = time.perf_counter()
+        microfid.to_gray8(frames["uint16 (to_gray FullRange)"])
+        conv.append(time.perf_counter() - t)
     n = len(microfid.Detector().detect(img))
     print(f"frame {a.frame.name}: {w} x {h}, {n} markers, {a.pairs} call pairs each")
     for label, config in [("default (rayon)", {}), ("parallel=False", {"parallel": False})]:
@@ -64,6 +69,8 @@ def main() -> None:
             r, p, d = paired(microfid.Detector(**config), f, a.pairs)
             print(f"  {k:27s} Rust {r * 1e3:7.3f} ms  Python {p * 1e3:7.3f} ms  "
                   f"overhead {d * 1e3:+7.3f} ms = {100 * d / r:+6.2f} %")
+    print(f"\nto_gray8(uint16 frame) alone (copy + microfid_threshold::to_gray_into, FullRange): "
+          f"{statistics.median(conv) * 1e3:.3f} ms")
 
 
 if __name__ == "__main__":

@@ -83,8 +83,8 @@ def test_displacement_reports_missing_markers_without_raising(sequence) -> None:
     s = sensor.update(blank)
     assert s.displacement is None and sorted(s.missing) == [2, 5, 20]
     assert {e.event for e in s.events} == {"dropped"}
-    s = sensor.update(img)
-    assert s.displacement == pytest.approx(0.0, abs=1e-12)
+    s = sensor.update(img)  # found again by a search of the last boxes: same frame, ~same corners
+    assert s.displacement == pytest.approx(0.0, abs=1e-6)
     assert {e.event for e in s.events} == {"reacquired"}
     assert all(e.missed_frames == 1 for e in s.events)
 
