@@ -73,9 +73,39 @@ capi-test:
     "$target/debug/examples/json_match" --subset --ignore timestamp_s --tol 1e-9 "$out/camera.c.jsonl" "$out/camera.cli.jsonl"
     echo "capi-test: ok"
 
+# Python bindings (python/, its own cargo workspace): build and install them from source into
+# a fresh venv (`pip install ./python`, maturin comes from pyproject's build-system), then run
+# the pytest suite, which compares against the Rust library and the CLI. Venv in
+# target/python-venv (or $MICROFID_PY_VENV).
+python-test:
+    #!/usr/bin/env bash
+    set -euo pipefail
+    venv="${MICROFID_PY_VENV:-$PWD/target/python-venv}"
+    rm -rf "$venv"
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet --disable-pip-version-check ./python pytest numpy
+    # The Rust programs the tests compare against: the dev build of `just test` (a no-op
+    # after it), used in place rather than through `cargo run` (which may resolve features
+    # differently and rebuild).
+    cargo test --workspace --no-run --quiet
+    target="$(cargo metadata --no-deps --format-version 1 | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
+    export MICROFID_CLI="$target/debug/microfid" MICROFID_DETECT_JSON="$target/debug/examples/detect_json"
+    cd python && "$venv/bin/python" -m pytest -q -p no:cacheprovider tests
+
+# Formatting and clippy of the Python bindings' Rust code (warnings are errors).
+python-lint:
+    cd python && cargo fmt --all -- --check
+    cd python && cargo clippy --workspace --all-targets -- -D warnings
+
+# The Python example: a displacement series on rendered frames, plotted (needs matplotlib in
+# the venv of `just python-test`).
+python-example:
+    "${MICROFID_PY_VENV:-$PWD/target/python-venv}/bin/pip" install --quiet matplotlib
+    "${MICROFID_PY_VENV:-$PWD/target/python-venv}/bin/python" python/examples/displacement_plot.py --frames 20 --output out/displacement.png
+
 # Criterion benchmarks (slow; not part of CI).
 bench:
     cargo bench -p microfid-benches
 
 # Everything CI runs, in order.
-ci: fmt-check lint test doc nostd capi-test
+ci: fmt-check lint test doc nostd capi-test python-test
