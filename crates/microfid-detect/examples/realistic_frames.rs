@@ -428,6 +428,7 @@ fn compare(path: &Path, frames_dir: Option<&Path>, n_max: Option<usize>) {
     }
 }
 
+/// `realistic_frames OUT_DIR [--markers N]` renders; `--compare FILE [--frames DIR] [--markers N]` compares.
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if let Some(i) = args.iter().position(|a| a == "--compare") {
