@@ -44,3 +44,16 @@ bench:
 
 # Everything CI runs, in order.
 ci: fmt-check lint test doc nostd
+
+# Fuzz every target for SECONDS each (cargo-fuzz, libFuzzer; see docs/reliability.md). On a
+# stable toolchain RUSTC_BOOTSTRAP=1 lets cargo-fuzz use the nightly-only sanitizer flags.
+fuzz SECONDS="60":
+    #!/usr/bin/env bash
+    set -euo pipefail
+    cd fuzz
+    for t in detect_image frame_stream json_readers codec units; do
+        # New inputs go to a scratch corpus (ignored by git); the committed seeds are read only.
+        mkdir -p scratch/$t
+        RUSTC_BOOTSTRAP=1 cargo fuzz run $t scratch/$t corpus/$t -- \
+            -max_total_time={{SECONDS}} -rss_limit_mb=2048 -max_len=65536
+    done

@@ -13,7 +13,8 @@
 //! and the whole detection single-threaded (`detect/full/1-thread`) and with rayon on both
 //! cores (`detect/full/rayon`). `detect/small/1-thread` is an 800 × 600 frame of 12 markers of
 //! 16–24 px (tilt ≤ 40°, blur σ 1.5, noise σ 8), whose candidates reach the small-marker
-//! (codeword) reading.
+//! (codeword) reading. `detect/adversarial/1-thread` is a 1600 × 1200 field of 14 px
+//! marker-like squares with random interiors on a 16 px pitch (the per-frame budget's case).
 //!
 //! The single-threaded groups measure the **CPU time of the benchmark thread**
 //! (`microfid_benches::ThreadCpuTime`), not wall time: the machines are shared, and time the thread spends
@@ -24,7 +25,9 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::GrayImage;
-use microfid_benches::{DETECT_FRAMES, ThreadCpuTime, detect_frame, small_marker_frame};
+use microfid_benches::{
+    DETECT_FRAMES, ThreadCpuTime, detect_frame, small_marker_frame, square_field_frame,
+};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};
 use microfid_detect::{Detector, DetectorConfig};
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
@@ -136,6 +139,24 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
     g.bench_with_input(
         BenchmarkId::from_parameter("800x600/12"),
         &small,
+        |b, img| {
+            b.iter(|| detector.detect(img).len());
+        },
+    );
+    g.finish();
+
+    // The worst case: 1600 × 1200 of marker-like squares (7 400 candidates), bounded by the
+    // per-frame budget (`docs/reliability.md`).
+    let mut g = c.benchmark_group("detect/adversarial/1-thread");
+    let field = square_field_frame(1600, 1200, 7);
+    let mut detector = Detector::new(DetectorConfig {
+        parallel: false,
+        ..config.clone()
+    })
+    .expect("default config is valid");
+    g.bench_with_input(
+        BenchmarkId::from_parameter("1600x1200/squares"),
+        &field,
         |b, img| {
             b.iter(|| detector.detect(img).len());
         },

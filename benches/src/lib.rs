@@ -66,6 +66,46 @@ pub fn small_marker_frame() -> Result<GrayImage, SynthError> {
     Ok(spec.scene()?.render()?.image.to_gray8())
 }
 
+/// A frame full of marker-like squares, the detector's worst case (`docs/reliability.md`):
+/// bright 14 px squares on a 16 px pitch over a dark ground (grey 60), each a 6 × 6 grid of
+/// 14/6 px cells with a bright border and a random interior (grey 200 or 60, from a fixed
+/// xorshift sequence seeded by `seed`). Every square passes the cheap border check, and
+/// their cells are small enough for the expensive pattern fit.
+pub fn square_field_frame(width: u32, height: u32, seed: u64) -> GrayImage {
+    let mut state = seed | 1;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let (side, pitch) = (14u32, 16u32);
+    let mut img = GrayImage::from_pixel(width, height, image::Luma([60]));
+    let mut y0 = 1;
+    while y0 + side < height {
+        let mut x0 = 1;
+        while x0 + side < width {
+            let bits = next();
+            for dy in 0..side {
+                for dx in 0..side {
+                    let (cx, cy) = (dx * 6 / side, dy * 6 / side);
+                    let border = cx == 0 || cy == 0 || cx == 5 || cy == 5;
+                    let bit = (cy - cy.min(1)) * 4 + (cx - cx.min(1));
+                    let bright = border || (bits >> (bit % 64)) & 1 == 1;
+                    img.put_pixel(
+                        x0 + dx,
+                        y0 + dy,
+                        image::Luma([if bright { 200 } else { 60 }]),
+                    );
+                }
+            }
+            x0 += pitch;
+        }
+        y0 += pitch;
+    }
+    img
+}
+
 /// Criterion measurement: CPU time consumed by the calling thread
 /// (`CLOCK_THREAD_CPUTIME_ID` through the `cpu-time` crate).
 ///

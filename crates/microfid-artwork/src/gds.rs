@@ -95,6 +95,18 @@ pub fn gds_library(layout: &Layout, options: &GdsOptions) -> Result<GdsLibrary, 
     }
     let map = BrightMap::new(layout)?;
     let per_db = layout.unit.metres() / options.db_unit_m; // database units per layout unit
+    if !(layout.cell_size * per_db >= 1.0) {
+        return Err(ArtworkError::InvalidParameter {
+            name: "cell_size",
+            reason: format!(
+                "{}{} is smaller than one GDSII database unit ({} m): every polygon would \
+                 collapse to a point",
+                layout.cell_size,
+                layout.unit.symbol(),
+                options.db_unit_m
+            ),
+        });
+    }
     let to_db = |v: f64| -> Result<i32, ArtworkError> {
         let d = (v * per_db).round();
         if d.abs() > f64::from(i32::MAX) {
@@ -161,7 +173,12 @@ pub fn write_gds(
     let lib = gds_library(layout, options)?;
     let n = lib.structs.iter().map(|s| s.elems.len()).sum();
     let path = path.as_ref();
-    lib.save(path)
+    // Encoded in memory, then written with one checked write: `GdsLibrary::save` buffers
+    // and loses the error of its last write (a full disk would report success).
+    let mut bytes = Vec::new();
+    lib.write(&mut bytes)
+        .map_err(|e| ArtworkError::Gds(format!("cannot encode {}: {e}", path.display())))?;
+    std::fs::write(path, bytes)
         .map_err(|e| ArtworkError::Gds(format!("cannot write {}: {e}", path.display())))?;
     Ok(n)
 }

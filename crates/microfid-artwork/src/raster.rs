@@ -108,12 +108,19 @@ pub fn write_png(
 ) -> Result<Raster, ArtworkError> {
     let raster = render(layout, cell_px)?;
     let path = path.as_ref();
+    // Encoded in memory, then written with one checked write (an image `save` loses the
+    // error of its last buffered write: a full disk would report success).
+    let mut bytes = std::io::Cursor::new(Vec::new());
     raster
         .image
-        .save_with_format(path, image::ImageFormat::Png)
+        .write_to(&mut bytes, image::ImageFormat::Png)
         .map_err(|source| ArtworkError::Image {
             path: path.to_path_buf(),
             source,
         })?;
+    std::fs::write(path, bytes.into_inner()).map_err(|source| ArtworkError::Image {
+        path: path.to_path_buf(),
+        source: image::ImageError::IoError(source),
+    })?;
     Ok(raster)
 }

@@ -64,9 +64,10 @@ pub struct ChessboardSpec {
 impl ChessboardSpec {
     /// Checks the sizes (`cols, rows >= 2`, `square > 0` finite).
     pub fn new(cols: usize, rows: usize, square: f64) -> Result<Self, CalibError> {
-        if cols < 2 || rows < 2 || cols * rows > 100_000 {
+        if cols < 2 || rows < 2 || cols.saturating_mul(rows) > 100_000 {
             return Err(CalibError::InvalidParameter(format!(
-                "chessboard needs at least 2 x 2 inner corners, got {cols} x {rows}"
+                "a chessboard has at least 2 x 2 and at most 100000 inner corners, got \
+                 {cols} x {rows}"
             )));
         }
         if !(square.is_finite() && square > 0.0) {

@@ -151,9 +151,49 @@ impl Calibration {
         Ok(CameraModel::from_camera_matrix(&k, &self.dist_coeffs)?)
     }
 
-    /// Parses the JSON file format (and validates the camera).
+    /// Largest focal length accepted in a calibration file, pixels: beyond it poses lose
+    /// every significant digit (the camera would need a sensor kilometres from the lens).
+    pub const MAX_FOCAL_PX: f64 = 1e8;
+
+    /// Checks what the camera model does not: an image size (both sides 1 to 65 535 px), the
+    /// principal point inside the image, and finite focal lengths in `(0, MAX_FOCAL_PX]`.
+    pub fn validate(&self) -> Result<(), CalibError> {
+        let [w, h] = self.image_size;
+        if w == 0 || h == 0 || w > 65_535 || h > 65_535 {
+            return Err(CalibError::File(format!(
+                "image_size [{w}, {h}] must be two sides of 1 to 65535 pixels"
+            )));
+        }
+        let k = self.camera_matrix;
+        for (name, f) in [("fx", k[0][0]), ("fy", k[1][1])] {
+            if !(f.is_finite() && f > 0.0 && f <= Self::MAX_FOCAL_PX) {
+                return Err(CalibError::File(format!(
+                    "focal length {name} = {f} px is outside (0, {:e}] px",
+                    Self::MAX_FOCAL_PX
+                )));
+            }
+        }
+        let (cx, cy) = (k[0][2], k[1][2]);
+        let inside =
+            |v: f64, side: u32| v.is_finite() && (-0.5..=f64::from(side) - 0.5).contains(&v);
+        if !inside(cx, w) || !inside(cy, h) {
+            return Err(CalibError::File(format!(
+                "principal point ({cx}, {cy}) is outside the {w} × {h} image"
+            )));
+        }
+        if self.dist_coeffs.iter().any(|d| !d.is_finite()) {
+            return Err(CalibError::File(
+                "dist_coeffs must be finite numbers".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Parses the JSON file format (and validates it: [`Calibration::validate`] and the
+    /// camera model).
     pub fn from_json_str(text: &str) -> Result<Self, CalibError> {
         let c: Self = serde_json::from_str(text).map_err(|e| CalibError::File(e.to_string()))?;
+        c.validate()?;
         c.camera()?;
         Ok(c)
     }

@@ -10,22 +10,12 @@ use microfid_threshold::{Gray16Scaling, to_gray};
 
 /// Reads an image file (any format the `image` crate reads here: PNG, JPEG, TIFF, PNM) and
 /// converts it to 8-bit gray. 16-bit frames are mapped with their own min..max range so that
-/// 12-bit data in 16-bit containers keep their precision in the 8-bit stages.
+/// 12-bit data in 16-bit containers keep their precision in the 8-bit stages. The frame
+/// limits of `microfid_track::sequence` apply (file size, pixels; a truncated JPEG is an
+/// error); see `docs/reliability.md`.
 pub fn load_gray(path: &Path) -> anyhow::Result<GrayImage> {
-    let img = image::ImageReader::open(path)
-        .with_context(|| format!("cannot open {}", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("cannot read {}", path.display()))?
-        .decode()
-        .with_context(|| format!("cannot decode {} as an image", path.display()))?;
-    if img.width() == 0 || img.height() == 0 {
-        anyhow::bail!(
-            "{} is empty ({} × {})",
-            path.display(),
-            img.width(),
-            img.height()
-        );
-    }
+    let bytes = microfid_track::sequence::read_frame_file(path)?;
+    let img = microfid_track::sequence::decode_image(&bytes, &path.display().to_string())?;
     to_gray(&img, Gray16Scaling::MinMax)
         .with_context(|| format!("cannot convert {} to gray", path.display()))
 }

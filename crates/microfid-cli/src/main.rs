@@ -4,10 +4,19 @@
 //! `run` function; this file only parses the command line and dispatches. The commands and the
 //! JSON they print follow `cli-contract.md`.
 
+/// `println!` that returns a [`stdout::StdoutError`] (with `?`) instead of panicking.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::stdout::line(format_args!($($arg)*))?
+    };
+}
+
 mod cmd;
+mod errors;
 mod images;
 mod overlay;
 mod pose;
+mod stdout;
 mod units;
 
 use std::process::ExitCode;
@@ -54,7 +63,7 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("microfid: error: {err:#}");
+            eprintln!("microfid: error: {}", errors::chain(&err));
             ExitCode::from(2)
         }
     }

@@ -28,37 +28,13 @@ impl PoseEstimator {
     /// Reads a calibration written by `microfid calibrate --output` and keeps the marker side
     /// in the unit the user gave (so `tvec` comes out in that unit).
     pub fn load(path: &Path, marker_size: Length) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read calibration {}", path.display()))?;
-        let v: Value = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not JSON", path.display()))?;
-        let k = &v["camera_matrix"];
-        let num = |x: &Value| x.as_f64().context("camera_matrix must hold numbers");
-        let k = nalgebra::Matrix3::new(
-            num(&k[0][0])?,
-            num(&k[0][1])?,
-            num(&k[0][2])?,
-            num(&k[1][0])?,
-            num(&k[1][1])?,
-            num(&k[1][2])?,
-            num(&k[2][0])?,
-            num(&k[2][1])?,
-            num(&k[2][2])?,
-        );
-        let dist: Vec<f64> = v["dist_coeffs"]
-            .as_array()
-            .context("dist_coeffs missing")?
-            .iter()
-            .map(num)
-            .collect::<anyhow::Result<_>>()?;
-        let camera = CameraModel::from_camera_matrix(&k, &dist)
+        // `Calibration::load` names the file in its errors and checks the image size,
+        // the focal lengths and the principal point.
+        let calib = microfid_calib::Calibration::load(path)?;
+        let camera = calib
+            .camera()
             .with_context(|| format!("{}: invalid camera", path.display()))?;
-        let image_size = v["image_size"].as_array().and_then(|s| {
-            Some((
-                u32::try_from(s.first()?.as_u64()?).ok()?,
-                u32::try_from(s.get(1)?.as_u64()?).ok()?,
-            ))
-        });
+        let image_size = Some((calib.image_size[0], calib.image_size[1]));
         Ok(Self {
             camera,
             image_size,
@@ -89,7 +65,37 @@ impl PoseEstimator {
                 expected.1
             );
         }
-        let poses: Vec<Option<PlanarPose<Marker>>> = found.iter().map(|d| self.solve(d)).collect();
+        let mut poses: Vec<Option<PlanarPose<Marker>>> = Vec::with_capacity(found.len());
+        for d in found {
+            // A marker whose pose cannot be solved is an error, not a silent `null`: with
+            // sane inputs the solver always finds one, so the calibration or the marker size
+            // is wrong.
+            let p = solve_square_marker(&self.camera, self.side, &d.corners).map_err(|e| {
+                anyhow::anyhow!(
+                    "no pose for marker {} ({e}; marker size {}): check --calib and --marker-size",
+                    d.id,
+                    self.side
+                )
+            })?;
+            poses.push(Some(p));
+        }
+        for (p, d) in poses.iter().zip(found) {
+            if let Some(p) = p {
+                let finite = |v: nalgebra::Vector3<f64>| v.iter().all(|x| x.is_finite());
+                if !(finite(p.best.pose.rvec())
+                    && finite(p.best.pose.tvec())
+                    && p.best.rms_error_px.is_finite())
+                {
+                    anyhow::bail!(
+                        "the pose of marker {} is not a finite number (marker size {}, focal \
+                         length {:e} px): check --calib and --marker-size",
+                        d.id,
+                        self.side,
+                        self.camera.camera_matrix()[(0, 0)]
+                    );
+                }
+            }
+        }
         let reference_pose = reference.and_then(|id| {
             found
                 .iter()

@@ -69,8 +69,11 @@ impl Default for Smoothing {
 
 /// Parameters of the [`Detector`](crate::Detector). `Default` gives values that work for
 /// markers of 14 px to several hundred px on 8-bit microscope frames.
+///
+/// In JSON (`detect --config`), every field is optional (missing ones take the default) and
+/// an unknown field is an error, so that a misspelt name is not silently ignored.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct DetectorConfig {
     /// Which printings to look for.
     pub polarity: PolarityMode,
@@ -120,6 +123,15 @@ pub struct DetectorConfig {
     /// single-core cost. Needs the `rayon` feature; without it detection is always
     /// single-threaded. Results are the same either way.
     pub parallel: bool,
+    /// Per-frame budget: most candidates (quads that passed the cheap border check) whose
+    /// corners are refined and cells decoded in one frame. Larger quads go first; the rest
+    /// are skipped and counted in [`FrameStats::budget_skipped`](crate::FrameStats). Bounds
+    /// the cost of a frame full of marker-like squares.
+    pub max_refined_per_frame: usize,
+    /// Per-frame budget: most small candidates (cells under 5 px) read with the blurred
+    /// pattern fit, the detector's most expensive step (about 1 ms each), in one frame;
+    /// larger candidates go first, the rest are skipped and counted as above.
+    pub max_pattern_fits_per_frame: usize,
 }
 
 impl Default for DetectorConfig {
@@ -141,11 +153,18 @@ impl Default for DetectorConfig {
             min_ground_contrast: 0.3,
             min_confidence: 0.02,
             parallel: true,
+            max_refined_per_frame: Self::DEFAULT_MAX_REFINED,
+            max_pattern_fits_per_frame: Self::DEFAULT_MAX_PATTERN_FITS,
         }
     }
 }
 
 impl DetectorConfig {
+    /// Default of [`DetectorConfig::max_refined_per_frame`].
+    pub const DEFAULT_MAX_REFINED: usize = 512;
+    /// Default of [`DetectorConfig::max_pattern_fits_per_frame`].
+    pub const DEFAULT_MAX_PATTERN_FITS: usize = 48;
+
     /// Checks every parameter; the detector calls this in [`Detector::new`](crate::Detector::new).
     pub fn validate(&self) -> Result<(), DetectError> {
         let bad =
@@ -196,7 +215,13 @@ impl DetectorConfig {
                 0.25,
                 "must be in [1e-4, 0.25]",
             ),
-            ("min_side_px", self.min_side_px, 4.0, 1e6, "must be ≥ 4 px"),
+            (
+                "min_side_px",
+                self.min_side_px,
+                4.0,
+                1e6,
+                "must be in [4, 1e6] px",
+            ),
             (
                 "max_perimeter_rate",
                 self.max_perimeter_rate,
@@ -209,7 +234,7 @@ impl DetectorConfig {
                 self.min_border_distance_px,
                 0.0,
                 1e6,
-                "must be ≥ 0",
+                "must be in [0, 1e6] px",
             ),
             (
                 "max_area_mismatch",

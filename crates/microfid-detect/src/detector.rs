@@ -70,6 +70,11 @@ pub struct FrameStats {
     /// Wall time of corner refinement and decoding (all candidates, on the rayon pool when
     /// `parallel`).
     pub decode_time: Duration,
+    /// Candidates skipped because the frame's budget for expensive work was spent
+    /// ([`DetectorConfig::max_refined_per_frame`],
+    /// [`DetectorConfig::max_pattern_fits_per_frame`]); 0 on ordinary frames. When it is not
+    /// 0, markers among the skipped candidates were not looked at.
+    pub budget_skipped: usize,
 }
 
 enum Smoother {
@@ -273,26 +278,60 @@ impl Detector {
         let t2 = Instant::now();
         self.stats.contour_time = t2 - t1;
         let config = &self.config;
-        let decode =
-            |(quad, polarity): &(Quad, Polarity)| decode_quad(image, quad, *polarity, config);
+        // Cheap rejections first (the border check), on every candidate.
+        let check = |(quad, polarity): &(Quad, Polarity)| {
+            !config.refine_corners
+                || plausible_border(image, quad, *polarity == Polarity::Bright, config)
+        };
         #[cfg(feature = "rayon")]
-        let decoded: Vec<Outcome> = if config.parallel {
+        let plausible: Vec<bool> = if config.parallel {
             use rayon::prelude::*;
-            quads.par_iter().map(decode).collect()
+            quads.par_iter().map(check).collect()
         } else {
-            quads.iter().map(decode).collect()
+            quads.iter().map(check).collect()
         };
         #[cfg(not(feature = "rayon"))]
-        let decoded: Vec<Outcome> = quads.iter().map(decode).collect();
+        let plausible: Vec<bool> = quads.iter().map(check).collect();
+        // Then the budget for the expensive steps, larger candidates first (deterministic:
+        // ties keep the tracing order).
+        let mut order: Vec<usize> = (0..quads.len()).filter(|&i| plausible[i]).collect();
+        order.sort_by(|&a, &b| quads[b].0.mean_side().total_cmp(&quads[a].0.mean_side()));
+        let (mut refined_left, mut fits_left) = (
+            config.max_refined_per_frame,
+            config.max_pattern_fits_per_frame,
+        );
+        let mut work: Vec<(usize, bool)> = Vec::with_capacity(order.len());
+        for i in order {
+            let small = quads[i].0.mean_side() / 6.0 < SMALL_CELL_PX && config.refine_corners;
+            if refined_left == 0 || (small && fits_left == 0) {
+                self.stats.budget_skipped += 1;
+                continue;
+            }
+            refined_left -= 1;
+            if small {
+                fits_left -= 1;
+            }
+            work.push((i, small));
+        }
+        work.sort_unstable();
+        let decode = |&(i, _): &(usize, bool)| {
+            let (quad, polarity) = &quads[i];
+            refine_and_decode(image, quad, *polarity, config)
+        };
+        #[cfg(feature = "rayon")]
+        let decoded: Vec<Option<Detection>> = if config.parallel {
+            use rayon::prelude::*;
+            work.par_iter().map(decode).collect()
+        } else {
+            work.iter().map(decode).collect()
+        };
+        #[cfg(not(feature = "rayon"))]
+        let decoded: Vec<Option<Detection>> = work.iter().map(decode).collect();
         for outcome in decoded {
-            match outcome {
-                Outcome::Rejected => {}
-                Outcome::Refined(None) => self.stats.refined += 1,
-                Outcome::Refined(Some(det)) => {
-                    self.stats.refined += 1;
-                    self.stats.decoded += 1;
-                    out.push(det);
-                }
+            self.stats.refined += 1;
+            if let Some(det) = outcome {
+                self.stats.decoded += 1;
+                out.push(det);
             }
         }
         self.stats.decode_time = t2.elapsed();
@@ -363,28 +402,6 @@ fn collect_quads(
             quads.push((q, polarity));
         }
     }
-}
-
-/// What became of one quad candidate.
-enum Outcome {
-    /// Dropped by the cheap border check before refinement.
-    Rejected,
-    /// Refined (or taken as is when refinement is off), then decoded or not.
-    Refined(Option<Detection>),
-}
-
-/// Checks, refines, unwarps and decodes one candidate.
-fn decode_quad(
-    image: &GrayImage,
-    quad: &Quad,
-    polarity: Polarity,
-    config: &DetectorConfig,
-) -> Outcome {
-    let border_bright = polarity == Polarity::Bright;
-    if config.refine_corners && !plausible_border(image, quad, border_bright, config) {
-        return Outcome::Rejected;
-    }
-    Outcome::Refined(refine_and_decode(image, quad, polarity, config))
 }
 
 /// Refines the corners of a candidate that passed the border check, unwarps and decodes it.

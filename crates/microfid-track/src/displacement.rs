@@ -206,6 +206,14 @@ impl DisplacementSensor {
         detections: &[Detection],
     ) -> Result<DisplacementSample> {
         let cfg = self.config;
+        // A needed ID seen twice (a second physical marker with that ID, or a misread) would
+        // make the measurement depend on which one comes first: refuse the frame instead.
+        for id in [cfg.a, cfg.b, cfg.c] {
+            let count = detections.iter().filter(|d| d.id == id).count();
+            if count > 1 {
+                return Err(TrackError::AmbiguousMarker { id, count });
+            }
+        }
         let find = |id: u16| detections.iter().find(|d| d.id == id);
         let (a, b, c) = (find(cfg.a), find(cfg.b), find(cfg.c));
         let missing: Vec<u16> = [
@@ -392,6 +400,25 @@ mod tests {
             );
             assert!(m.fit_residual_px.unwrap() < 1e-9);
         }
+    }
+
+    #[test]
+    fn a_needed_marker_seen_twice_is_an_error_not_a_guess() {
+        let mut s = DisplacementSensor::new(config()).unwrap();
+        s.measure(0, &scene(0.0)).unwrap();
+        let mut twice = scene(5.0);
+        // A second marker 3 at another place (e.g. 53 px away: 39 µm at 0.74 µm/px).
+        twice.insert(0, detection(3, 203.0, 200.0, 40.0));
+        let err = s.measure(1, &twice).unwrap_err();
+        assert!(
+            matches!(err, TrackError::AmbiguousMarker { id: 3, count: 2 }),
+            "{err}"
+        );
+        // An unneeded marker seen twice does not matter.
+        let mut other = scene(5.0);
+        other.push(detection(99, 500.0, 100.0, 40.0));
+        other.push(detection(99, 560.0, 100.0, 40.0));
+        assert!(s.measure(2, &other).unwrap().displacement.is_some());
     }
 
     #[test]

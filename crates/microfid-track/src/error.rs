@@ -21,6 +21,14 @@ pub enum TrackError {
         /// What the decoder said.
         message: String,
     },
+    /// A frame exceeds a stated limit (file size, pixels, side); see `docs/reliability.md`.
+    #[error("frame {name}: {message}")]
+    Limit {
+        /// The frame's name.
+        name: String,
+        /// Which limit, and by how much.
+        message: String,
+    },
     /// A piped byte stream is neither binary PGM (`P5`) nor PNG, or is truncated.
     #[error("bad frame stream at byte {offset}: {message}")]
     Stream {
@@ -54,6 +62,14 @@ pub enum TrackError {
         c: u16,
         /// Their centre-to-centre distance on the image, pixels.
         distance_px: f64,
+    },
+    /// A marker the measurement needs was seen more than once in one frame.
+    #[error("marker {id} is seen {count} times in the frame: which one is meant is ambiguous")]
+    AmbiguousMarker {
+        /// The marker's ID.
+        id: u16,
+        /// How many times it was seen.
+        count: usize,
     },
     /// A least-squares fit had no unique solution (too few or degenerate points).
     #[error("degenerate fit: {0}")]

@@ -1,12 +1,29 @@
-//! Live output that never blocks the tracking loop: lines go through a bounded channel to a
-//! writer thread, which sends each to every sink (stdout, a UDP peer, TCP peers). When the
-//! channel is full — the consumer is slower than the camera — the newest line is dropped and
-//! counted, so latency stays bounded.
+//! Live output through a writer thread: lines go through a bounded channel to a thread which
+//! sends each to every sink (stdout, a UDP peer, TCP peers).
+//!
+//! Two ways to queue a line: [`LineWriter::send_blocking`] waits for room (back-pressure: a
+//! slow consumer slows the producer and no line is lost — what files, pipes and TCP peers
+//! get), [`LineWriter::send`] drops the line and counts it when the channel is full (for a
+//! live datagram sink whose consumer prefers fresh data to complete data).
+//!
+//! A sink that fails is dropped from the writer (UDP send errors are only counted: a datagram
+//! peer may come and go); the first error is kept in [`WriterStats::first_error`], and when no
+//! sink is left the thread ends, so that [`LineWriter::send_blocking`] returns false. TCP
+//! sockets have connect and write timeouts ([`DEFAULT_TCP_TIMEOUT`]), so a peer that stops
+//! reading cannot hang the writer for longer than that.
 
 use std::io::Write;
 use std::net::{TcpListener, TcpStream, ToSocketAddrs, UdpSocket};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Connect and write timeout of TCP sinks unless given otherwise: a peer that accepts no data
+/// for this long is dropped with an error.
+pub const DEFAULT_TCP_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Largest queue of a [`LineWriter`], lines: the channel's buffer is allocated up front.
+pub const MAX_QUEUE: usize = 1 << 20;
 
 /// Where the writer thread sends lines.
 #[derive(Debug)]
@@ -18,12 +35,15 @@ pub enum Sink {
     /// A TCP connection to a listening control program: newline-terminated lines.
     Tcp(TcpStream),
     /// A TCP server: clients that connect (checked before each line, non-blocking accept)
-    /// get every following line; a client that fails is dropped.
+    /// get every following line; a client that fails (or accepts no data within `timeout`)
+    /// is dropped.
     TcpServer {
         /// The listening socket (set non-blocking).
         listener: TcpListener,
         /// The connected clients.
         clients: Vec<TcpStream>,
+        /// Write timeout of each client.
+        timeout: Duration,
     },
 }
 
@@ -48,21 +68,58 @@ impl Sink {
         Ok(Self::Udp(socket))
     }
 
-    /// A TCP sink connected to a listening program at `addr`.
+    /// A TCP sink connected to a listening program at `addr`, with [`DEFAULT_TCP_TIMEOUT`]
+    /// for connecting and for each write.
     pub fn tcp_connect(addr: impl ToSocketAddrs) -> std::io::Result<Self> {
-        let s = TcpStream::connect(addr)?;
-        s.set_nodelay(true)?;
-        Ok(Self::Tcp(s))
+        Self::tcp_connect_timeout(addr, DEFAULT_TCP_TIMEOUT)
     }
 
-    /// A TCP server listening on `addr` for control programs.
+    /// A TCP sink connected to `addr` within `timeout` (each address tried in turn); a write
+    /// that cannot complete within `timeout` fails (the peer stopped reading).
+    pub fn tcp_connect_timeout(
+        addr: impl ToSocketAddrs,
+        timeout: Duration,
+    ) -> std::io::Result<Self> {
+        let timeout = timeout.max(Duration::from_millis(1));
+        let mut last = None;
+        for a in addr.to_socket_addrs()? {
+            match TcpStream::connect_timeout(&a, timeout) {
+                Ok(s) => {
+                    s.set_nodelay(true)?;
+                    s.set_write_timeout(Some(timeout))?;
+                    return Ok(Self::Tcp(s));
+                }
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last
+            .unwrap_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "no address")))
+    }
+
+    /// A TCP server listening on `addr` for control programs ([`DEFAULT_TCP_TIMEOUT`] per
+    /// write to a client).
     pub fn tcp_listen(addr: impl ToSocketAddrs) -> std::io::Result<Self> {
+        Self::tcp_listen_timeout(addr, DEFAULT_TCP_TIMEOUT)
+    }
+
+    /// A TCP server listening on `addr`; a client that accepts no data for `timeout` is
+    /// dropped.
+    pub fn tcp_listen_timeout(
+        addr: impl ToSocketAddrs,
+        timeout: Duration,
+    ) -> std::io::Result<Self> {
         let listener = TcpListener::bind(addr)?;
         listener.set_nonblocking(true)?;
         Ok(Self::TcpServer {
             listener,
             clients: Vec::new(),
+            timeout: timeout.max(Duration::from_millis(1)),
         })
+    }
+
+    /// True for a datagram sink, whose send errors are counted but do not remove it.
+    fn is_datagram(&self) -> bool {
+        matches!(self, Self::Udp(_))
     }
 
     fn send(&mut self, line: &str) -> std::io::Result<()> {
@@ -77,10 +134,17 @@ impl Sink {
                 s.write_all(line.as_bytes())?;
                 s.write_all(b"\n")
             }
-            Self::TcpServer { listener, clients } => {
+            Self::TcpServer {
+                listener,
+                clients,
+                timeout,
+            } => {
                 while let Ok((c, _)) = listener.accept() {
-                    // Blocking writes to accepted clients; a stuck client stalls only this thread.
-                    if c.set_nonblocking(false).is_ok() {
+                    // Blocking writes (with a timeout) to accepted clients: every line arrives,
+                    // and a client that stops reading is dropped after the timeout.
+                    if c.set_nonblocking(false).is_ok()
+                        && c.set_write_timeout(Some(*timeout)).is_ok()
+                    {
                         let _ = c.set_nodelay(true);
                         clients.push(c);
                     }
@@ -97,28 +161,35 @@ impl Sink {
 }
 
 /// Counts of a finished writer.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct WriterStats {
     /// Lines accepted into the channel.
     pub queued: u64,
-    /// Lines dropped because the channel was full.
+    /// Lines dropped: the channel was full ([`LineWriter::send`]) or the writer had stopped
+    /// because every sink had failed.
     pub dropped: u64,
     /// Send failures (summed over sinks).
     pub errors: u64,
+    /// The first send failure, in words.
+    pub first_error: Option<String>,
 }
+
+/// What the writer thread reports when it ends.
+type ThreadReport = (u64, Option<String>);
 
 /// A writer thread fed through a bounded channel.
 #[derive(Debug)]
 pub struct LineWriter {
     tx: Option<SyncSender<String>>,
-    handle: Option<JoinHandle<u64>>,
+    handle: Option<JoinHandle<ThreadReport>>,
     stats: WriterStats,
 }
 
 impl LineWriter {
-    /// Starts the writer thread with room for `capacity` pending lines.
+    /// Starts the writer thread with room for `capacity` pending lines (1 to [`MAX_QUEUE`];
+    /// clamped).
     pub fn spawn(sinks: Vec<Sink>, capacity: usize) -> Self {
-        let (tx, rx) = sync_channel::<String>(capacity.max(1));
+        let (tx, rx) = sync_channel::<String>(capacity.clamp(1, MAX_QUEUE));
         let handle = std::thread::spawn(move || write_loop(sinks, &rx));
         Self {
             tx: Some(tx),
@@ -162,22 +233,34 @@ impl LineWriter {
     pub fn finish(mut self) -> WriterStats {
         self.tx = None;
         if let Some(h) = self.handle.take() {
-            self.stats.errors = h.join().unwrap_or(1);
+            let (errors, first) = h
+                .join()
+                .unwrap_or_else(|_| (1, Some("the writer thread panicked".to_owned())));
+            self.stats.errors = errors;
+            self.stats.first_error = first;
         }
         self.stats
     }
 }
 
-fn write_loop(mut sinks: Vec<Sink>, rx: &Receiver<String>) -> u64 {
+fn write_loop(mut sinks: Vec<Sink>, rx: &Receiver<String>) -> ThreadReport {
     let mut errors = 0;
+    let mut first = None;
     while let Ok(line) = rx.recv() {
-        for s in &mut sinks {
-            if s.send(&line).is_err() {
+        sinks.retain_mut(|s| match s.send(&line) {
+            Ok(()) => true,
+            Err(e) => {
                 errors += 1;
+                first.get_or_insert_with(|| e.to_string());
+                s.is_datagram()
             }
+        });
+        if sinks.is_empty() {
+            // Nothing left to write to: end, so that blocking senders see it.
+            break;
         }
     }
-    errors
+    (errors, first)
 }
 
 #[cfg(test)]

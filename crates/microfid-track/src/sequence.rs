@@ -44,25 +44,122 @@ impl FrameInput {
     }
 }
 
+/// Largest frame file (or piped frame) read, bytes (256 MiB): a file larger than this, or a
+/// device such as `/dev/zero`, is an error rather than an unbounded read.
+pub const MAX_FRAME_FILE_BYTES: u64 = 256 << 20;
+
+/// Largest frame decoded, pixels (8192 × 8192 = 67 108 864).
+pub const MAX_FRAME_PIXELS: u64 = 8192 * 8192;
+
+/// Largest side of a frame decoded, pixels.
+pub const MAX_FRAME_SIDE: u32 = 65_535;
+
+/// Largest allocation the image decoder may make for one frame, bytes (1 GiB).
+pub const MAX_DECODE_ALLOC: u64 = 1 << 30;
+
+/// Reads a frame file whole, refusing files (and devices) larger than
+/// [`MAX_FRAME_FILE_BYTES`] without reading more than one byte past the limit.
+pub fn read_frame_file(path: &Path) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let io = |source| TrackError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FRAME_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_FRAME_FILE_BYTES {
+        return Err(TrackError::Limit {
+            name: path.display().to_string(),
+            message: format!("larger than {} MiB", MAX_FRAME_FILE_BYTES >> 20),
+        });
+    }
+    Ok(bytes)
+}
+
 /// Reads and decodes one image file to 8-bit gray.
 ///
 /// Colour frames are converted with the usual luma weights, 16-bit frames scaled to 8 bits.
+/// The limits [`MAX_FRAME_FILE_BYTES`], [`MAX_FRAME_PIXELS`] and [`MAX_FRAME_SIDE`] apply.
 pub fn load_gray(path: &Path) -> Result<GrayImage> {
-    let bytes = std::fs::read(path).map_err(|source| TrackError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
+    let bytes = read_frame_file(path)?;
     decode_gray(&bytes, &path.display().to_string())
 }
 
 /// Decodes an encoded frame (PNG, PGM, JPEG, TIFF) to 8-bit gray; `name` is for the error.
+/// See [`decode_image`] for the checks.
 pub fn decode_gray(bytes: &[u8], name: &str) -> Result<GrayImage> {
-    image::load_from_memory(bytes)
-        .map(|img| img.to_luma8())
-        .map_err(|e| TrackError::Decode {
-            name: name.to_owned(),
-            message: e.to_string(),
-        })
+    decode_image(bytes, name).map(|img| img.to_luma8())
+}
+
+/// Decodes an encoded frame as it is (any depth and colour type), with the frame limits
+/// ([`MAX_FRAME_PIXELS`], [`MAX_FRAME_SIDE`], [`MAX_DECODE_ALLOC`]) and a completeness check
+/// the decoders do not make: a JPEG must end with its end-of-image marker after its last scan
+/// (a truncated JPEG otherwise decodes to a partly grey frame without an error). An empty
+/// (0 × 0) image is an error too.
+pub fn decode_image(bytes: &[u8], name: &str) -> Result<image::DynamicImage> {
+    let decode_err = |message: String| TrackError::Decode {
+        name: name.to_owned(),
+        message,
+    };
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| decode_err(e.to_string()))
+    };
+    let probe = reader()?;
+    if probe.format().is_none() {
+        return Err(decode_err("not an image in a known format".into()));
+    }
+    if probe.format() == Some(image::ImageFormat::Jpeg) && !jpeg_complete(bytes) {
+        return Err(decode_err(
+            "truncated JPEG (no end-of-image marker after the last scan)".into(),
+        ));
+    }
+    let (w, h) = probe
+        .into_dimensions()
+        .map_err(|e| decode_err(e.to_string()))?;
+    check_frame_size(w, h, name)?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_FRAME_SIDE);
+    limits.max_image_height = Some(MAX_FRAME_SIDE);
+    limits.max_alloc = Some(MAX_DECODE_ALLOC);
+    let mut r = reader()?;
+    r.limits(limits);
+    r.decode().map_err(|e| decode_err(e.to_string()))
+}
+
+/// Checks a frame's size against [`MAX_FRAME_PIXELS`] and [`MAX_FRAME_SIDE`] (and that it
+/// is not empty).
+pub fn check_frame_size(width: u32, height: u32, name: &str) -> Result<()> {
+    let limit = |message: String| TrackError::Limit {
+        name: name.to_owned(),
+        message,
+    };
+    if width == 0 || height == 0 {
+        return Err(limit(format!("the image is empty ({width} × {height})")));
+    }
+    let pixels = u64::from(width) * u64::from(height);
+    if width > MAX_FRAME_SIDE || height > MAX_FRAME_SIDE || pixels > MAX_FRAME_PIXELS {
+        return Err(limit(format!(
+            "{width} × {height} is larger than the largest frame ({MAX_FRAME_PIXELS} pixels, \
+             at most {MAX_FRAME_SIDE} a side)"
+        )));
+    }
+    Ok(())
+}
+
+/// True when a JPEG stream has an end-of-image marker (`FF D9`) after its last start-of-scan
+/// (`FF DA`). Inside entropy-coded data every `FF` byte is followed by `00` or a restart
+/// marker, so an `FF D9` there is the real end.
+pub fn jpeg_complete(bytes: &[u8]) -> bool {
+    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+    let Some(sos) = last_sos else {
+        return false;
+    };
+    bytes[sos..].windows(2).any(|w| w == [0xFF, 0xD9])
 }
 
 /// Frame times from a sidecar file, keyed by file name and/or frame index.
@@ -117,7 +214,8 @@ impl Timestamps {
                 }
                 return Err(format!("line {}: `{time}` is not a time in seconds", n + 1));
             };
-            out.insert(frame, t);
+            out.insert(frame, t)
+                .map_err(|e| format!("line {}: {e}", n + 1))?;
         }
         Ok(out)
     }
@@ -132,13 +230,13 @@ impl Timestamps {
                     let t = v
                         .as_f64()
                         .ok_or_else(|| format!("time of `{k}` is not a number"))?;
-                    out.insert(&k, t);
+                    out.insert(&k, t)?;
                 }
             }
             serde_json::Value::Array(items) => {
                 for (i, item) in items.iter().enumerate() {
                     if let Some(t) = item.as_f64() {
-                        out.by_index.insert(i, t);
+                        out.insert(&i.to_string(), t)?;
                         continue;
                     }
                     let t = item
@@ -146,10 +244,10 @@ impl Timestamps {
                         .and_then(serde_json::Value::as_f64)
                         .ok_or_else(|| format!("entry {i} has no numeric `time`"))?;
                     match item.get("frame") {
-                        Some(serde_json::Value::String(s)) => out.insert(s, t),
+                        Some(serde_json::Value::String(s)) => out.insert(s, t)?,
                         Some(v) if v.as_u64().is_some() => {
                             let k = v.as_u64().and_then(|k| usize::try_from(k).ok());
-                            out.by_index.insert(k.unwrap_or(i), t);
+                            out.insert(&k.unwrap_or(i).to_string(), t)?;
                         }
                         _ => return Err(format!("entry {i} has no `frame`")),
                     }
@@ -160,14 +258,20 @@ impl Timestamps {
         Ok(out)
     }
 
-    fn insert(&mut self, frame: &str, t: f64) {
-        match frame.parse::<usize>() {
-            Ok(i) => {
-                self.by_index.insert(i, t);
-            }
-            Err(_) => {
-                self.by_name.insert(file_name(frame), t);
-            }
+    fn insert(&mut self, frame: &str, t: f64) -> std::result::Result<(), String> {
+        if !t.is_finite() {
+            return Err(format!(
+                "time of `{frame}` is {t}, not a finite number of seconds"
+            ));
+        }
+        let fresh = match frame.parse::<usize>() {
+            Ok(i) => self.by_index.insert(i, t).is_none(),
+            Err(_) => self.by_name.insert(file_name(frame), t).is_none(),
+        };
+        if fresh {
+            Ok(())
+        } else {
+            Err(format!("frame `{frame}` has two times"))
         }
     }
 
@@ -214,7 +318,20 @@ impl TimeBase {
         }
     }
 
-    /// Assigns times to the frames of a recorded sequence (in place), by precedence.
+    /// Assigns times to the frames of a recorded sequence (in place), by precedence, and
+    /// checks them: every time must be finite and later than the previous frame's (an
+    /// error names the first frame that breaks this). Modification times are exempt from the
+    /// order check (copying files reorders them; they are a fallback).
+    pub fn assign_checked(&self, frames: &mut [FrameInput]) -> Result<()> {
+        self.assign(frames);
+        if self.sidecar.is_none() {
+            return Ok(());
+        }
+        check_times(frames.iter().map(|f| (f.name.as_str(), f.time)))
+    }
+
+    /// Assigns times to the frames of a recorded sequence (in place), by precedence, without
+    /// checks (see [`TimeBase::assign_checked`]).
     pub fn assign(&self, frames: &mut [FrameInput]) {
         if let Some(sidecar) = &self.sidecar {
             for (i, f) in frames.iter_mut().enumerate() {
@@ -248,6 +365,34 @@ impl TimeBase {
     }
 }
 
+/// Checks a sequence of frame times: finite, and strictly increasing over the frames that
+/// have one.
+pub fn check_times<'a>(times: impl IntoIterator<Item = (&'a str, Option<f64>)>) -> Result<()> {
+    let mut previous: Option<(&str, f64)> = None;
+    for (name, t) in times {
+        let Some(t) = t else { continue };
+        if !t.is_finite() {
+            return Err(TrackError::InvalidParameter {
+                name: "timestamps",
+                message: format!("{name}: time {t} is not a finite number of seconds"),
+            });
+        }
+        if let Some((pname, p)) = previous
+            && t <= p
+        {
+            return Err(TrackError::InvalidParameter {
+                name: "timestamps",
+                message: format!(
+                    "{name}: time {t} s is not after the previous frame's ({pname}: {p} s); \
+                     times must increase"
+                ),
+            });
+        }
+        previous = Some((name, t));
+    }
+    Ok(())
+}
+
 fn seconds_between(t0: SystemTime, t: SystemTime) -> f64 {
     match t.duration_since(t0) {
         Ok(d) => d.as_secs_f64(),
@@ -256,22 +401,31 @@ fn seconds_between(t0: SystemTime, t: SystemTime) -> f64 {
 }
 
 /// The file extensions a watched folder picks up (case-insensitive).
-pub const FRAME_EXTENSIONS: [&str; 7] = ["png", "pgm", "pnm", "tif", "tiff", "jpg", "jpeg"];
+pub const FRAME_EXTENSIONS: [&str; 9] = [
+    "png", "pgm", "ppm", "pam", "pnm", "tif", "tiff", "jpg", "jpeg",
+];
+
+/// What identifies one version of a file: its size and modification time.
+type Signature = (u64, Option<SystemTime>);
 
 /// A folder watched for new frames, by polling.
 ///
-/// Each poll lists the folder; a file with a frame extension that was not seen before and
-/// whose size did not change since the previous poll (so a writer has finished it) is a new
-/// frame. New frames are returned in file-name order. Files present when watching starts are
-/// skipped unless `include_existing` is set.
+/// Each poll lists the folder; a file with a frame extension ([`FRAME_EXTENSIONS`]) that was
+/// not seen before, or that changed (size or modification time) since it was returned, and
+/// whose size and modification time did not change since the previous poll (so a writer has
+/// finished it) is a new frame: a file replaced under the same name is read again. Empty
+/// files wait (they are not frames yet) without counting as activity. New frames are
+/// returned in file-name order. Files present when watching starts are skipped unless
+/// `include_existing` is set. A folder that disappears (or cannot be listed) is an error.
 #[derive(Debug)]
 pub struct WatchDir {
     dir: PathBuf,
-    seen: BTreeSet<PathBuf>,
-    pending: HashMap<PathBuf, u64>,
+    seen: HashMap<PathBuf, Signature>,
+    pending: HashMap<PathBuf, Signature>,
     /// Time between polls.
     pub poll_interval: Duration,
-    /// Stop when no new frame arrived for this long (`None`: watch until interrupted).
+    /// Stop when no new frame arrived (and no file grew) for this long (`None`: watch until
+    /// interrupted).
     pub idle_timeout: Option<Duration>,
     last_new: Instant,
 }
@@ -281,20 +435,21 @@ impl WatchDir {
     pub fn new(dir: impl Into<PathBuf>, include_existing: bool) -> Result<Self> {
         let dir = dir.into();
         let mut w = Self {
-            seen: BTreeSet::new(),
+            seen: HashMap::new(),
             pending: HashMap::new(),
             poll_interval: Duration::from_millis(20),
             idle_timeout: Some(Duration::from_secs(10)),
             last_new: Instant::now(),
             dir,
         };
+        let listed = w.list()?;
         if !include_existing {
-            w.seen = w.list()?.into_iter().map(|(p, _)| p).collect();
+            w.seen = listed.into_iter().collect();
         }
         Ok(w)
     }
 
-    fn list(&self) -> Result<Vec<(PathBuf, u64)>> {
+    fn list(&self) -> Result<Vec<(PathBuf, Signature)>> {
         let rd = std::fs::read_dir(&self.dir).map_err(|source| TrackError::Io {
             path: self.dir.clone(),
             source,
@@ -312,7 +467,7 @@ impl WatchDir {
             if let Ok(meta) = entry.metadata()
                 && meta.is_file()
             {
-                out.push((path, meta.len()));
+                out.push((path, (meta.len(), meta.modified().ok())));
             }
         }
         out.sort();
@@ -322,25 +477,49 @@ impl WatchDir {
     /// Polls once: the new, complete frames in name order (maybe none).
     pub fn poll(&mut self) -> Result<Vec<PathBuf>> {
         let mut ready = Vec::new();
-        for (path, size) in self.list()? {
-            if self.seen.contains(&path) {
+        let mut activity = false;
+        let listed = self.list()?;
+        let present: BTreeSet<&PathBuf> = listed.iter().map(|(p, _)| p).collect();
+        self.pending.retain(|p, _| present.contains(p));
+        self.seen.retain(|p, _| present.contains(p));
+        for (path, sig) in listed {
+            if self.seen.get(&path) == Some(&sig) {
                 continue;
             }
             match self.pending.get(&path) {
-                Some(&prev) if prev == size && size > 0 => {
+                Some(prev) if *prev == sig && sig.0 > 0 => {
                     self.pending.remove(&path);
-                    self.seen.insert(path.clone());
+                    self.seen.insert(path.clone(), sig);
                     ready.push(path);
                 }
+                Some(prev) if *prev == sig => {} // Still empty: not activity.
                 _ => {
-                    self.pending.insert(path, size);
+                    self.pending.insert(path, sig);
+                    activity = true;
                 }
             }
         }
-        if !ready.is_empty() || !self.pending.is_empty() {
+        if !ready.is_empty() || activity {
             self.last_new = Instant::now();
         }
         Ok(ready)
+    }
+
+    /// True when `path` changed (size or modification time) since [`WatchDir::poll`]
+    /// returned it, or is gone: a frame that failed to decode and changed since was still
+    /// being written, and the watch returns it again once it is stable.
+    pub fn changed_since_returned(&self, path: &Path) -> bool {
+        let now = std::fs::metadata(path)
+            .ok()
+            .map(|m| (m.len(), m.modified().ok()));
+        now.as_ref() != self.seen.get(path)
+    }
+
+    /// True when the idle timeout has passed: no new frame and no file that grew for
+    /// `idle_timeout` (never without one).
+    pub fn is_idle(&self) -> bool {
+        self.idle_timeout
+            .is_some_and(|t| self.last_new.elapsed() >= t)
     }
 
     /// Blocks until new frames arrive (returns them) or the idle timeout passes (returns an
@@ -352,11 +531,7 @@ impl WatchDir {
             if !ready.is_empty() {
                 return Ok(ready);
             }
-            if stop()
-                || self
-                    .idle_timeout
-                    .is_some_and(|t| self.last_new.elapsed() >= t)
-            {
+            if stop() || self.is_idle() {
                 return Ok(Vec::new());
             }
             std::thread::sleep(self.poll_interval);
@@ -436,5 +611,72 @@ mod tests {
             "idle timeout ends the watch"
         );
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn watch_dir_rereads_replaced_files_ends_on_empty_files_and_errors_when_gone() {
+        let dir =
+            std::env::temp_dir().join(format!("microfid-track-watch2-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = WatchDir::new(&dir, false).unwrap();
+        w.poll_interval = Duration::from_millis(1);
+        w.idle_timeout = Some(Duration::from_millis(100));
+        std::fs::write(dir.join("empty.png"), b"").unwrap();
+        std::fs::write(dir.join("f.ppm"), b"abc").unwrap();
+        let start = Instant::now();
+        assert_eq!(w.wait(&|| false).unwrap(), vec![dir.join("f.ppm")]);
+        // An empty file does not keep the watch alive.
+        assert!(w.wait(&|| false).unwrap().is_empty());
+        assert!(start.elapsed() < Duration::from_secs(5));
+        // The same name with new content is a new frame.
+        std::thread::sleep(Duration::from_millis(20));
+        std::fs::write(dir.join("f.ppm"), b"abcdef").unwrap();
+        assert!(w.changed_since_returned(&dir.join("f.ppm")));
+        assert_eq!(w.wait(&|| false).unwrap(), vec![dir.join("f.ppm")]);
+        assert!(!w.changed_since_returned(&dir.join("f.ppm")));
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(w.poll().is_err(), "a deleted folder is an error");
+    }
+
+    #[test]
+    fn bad_timestamps_are_errors() {
+        assert!(Timestamps::parse_csv("a.png,nan\n").is_err());
+        assert!(Timestamps::parse_csv("a.png,inf\n").is_err());
+        assert!(Timestamps::parse_csv("a.png,1\na.png,2\n").is_err());
+        assert!(Timestamps::parse_json("[0, 1, 1e999]").is_err());
+        let tb = TimeBase {
+            sidecar: Some(Timestamps::parse_csv("a.png,1\nb.png,0.5\n").unwrap()),
+            ..TimeBase::default()
+        };
+        let mut frames = vec![FrameInput::new("a.png"), FrameInput::new("b.png")];
+        let err = tb.assign_checked(&mut frames).unwrap_err().to_string();
+        assert!(err.contains("b.png") && err.contains("increase"), "{err}");
+        assert!(check_times([("a", Some(1.0)), ("b", Some(1.0))]).is_err());
+        assert!(check_times([("a", Some(1.0)), ("b", None), ("c", Some(2.0))]).is_ok());
+    }
+
+    #[test]
+    fn frame_limits_and_truncated_jpeg() {
+        assert!(check_frame_size(8192, 8192, "x").is_ok());
+        assert!(matches!(
+            check_frame_size(8193, 8192, "x"),
+            Err(TrackError::Limit { .. })
+        ));
+        assert!(check_frame_size(0, 5, "x").is_err());
+        // A PGM header claiming a huge frame fails on the size, before any allocation.
+        let err = decode_gray(b"P5 100000 100000 255\n\0", "big").unwrap_err();
+        assert!(matches!(err, TrackError::Limit { .. }), "{err}");
+        let img = GrayImage::from_fn(64, 48, |x, y| image::Luma([(x * 3 + y) as u8]));
+        let mut jpeg = Vec::new();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut jpeg),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+        assert!(decode_gray(&jpeg, "ok.jpg").is_ok());
+        let cut = &jpeg[..jpeg.len() * 2 / 3];
+        let err = decode_gray(cut, "cut.jpg").unwrap_err().to_string();
+        assert!(err.contains("truncated JPEG"), "{err}");
     }
 }

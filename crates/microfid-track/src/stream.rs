@@ -52,13 +52,16 @@ pub struct FrameStreamReader<R> {
 }
 
 impl<R: BufRead> FrameStreamReader<R> {
-    /// Wraps a buffered reader (e.g. `stdin().lock()`). Frames larger than 512 MiB are
-    /// rejected as corrupt.
+    /// Wraps a buffered reader (e.g. `stdin().lock()`). Frames larger than
+    /// [`MAX_FRAME_FILE_BYTES`](crate::sequence::MAX_FRAME_FILE_BYTES) (256 MiB), or whose
+    /// header claims more than [`MAX_FRAME_PIXELS`](crate::sequence::MAX_FRAME_PIXELS)
+    /// pixels, are rejected as corrupt before their raster is read.
     pub fn new(inner: R) -> Self {
         Self {
             inner,
             offset: 0,
-            max_frame_bytes: 512 << 20,
+            max_frame_bytes: usize::try_from(crate::sequence::MAX_FRAME_FILE_BYTES)
+                .unwrap_or(usize::MAX),
         }
     }
 
@@ -273,6 +276,15 @@ impl<R: BufRead> FrameStreamReader<R> {
         };
         if width == 0 || height == 0 || depth == 0 || depth > 4 || maxval == 0 || maxval > 65535 {
             return Err(bad_pgm(start, "bad width, height, depth or maximum value"));
+        }
+        if width.saturating_mul(height) > crate::sequence::MAX_FRAME_PIXELS {
+            return Err(bad_pgm(
+                start,
+                &format!(
+                    "{width} × {height} is larger than the largest frame ({} pixels)",
+                    crate::sequence::MAX_FRAME_PIXELS
+                ),
+            ));
         }
         let sample = if maxval < 256 { 1 } else { 2 };
         let size = width

@@ -68,8 +68,11 @@ impl std::str::FromStr for Board {
                 .trim()
                 .parse()
                 .with_context(|| format!("bad row count `{r}`"))?;
-            if cols < 2 || rows < 2 {
-                bail!("a chessboard needs at least 2 x 2 inner corners");
+            if cols < 2 || rows < 2 || cols.saturating_mul(rows) > 100_000 {
+                bail!(
+                    "a chessboard has at least 2 x 2 and at most 100000 inner corners, got \
+                     {cols} x {rows}"
+                );
             }
             Ok(Self::Chessboard {
                 cols,
@@ -161,8 +164,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let mut initial = None;
     if let Some(g) = &args.guess {
-        let c =
-            Calibration::load(g).with_context(|| format!("cannot read --guess {}", g.display()))?;
+        let c = Calibration::load(g).context("--guess")?;
         let mut cam = c.camera()?;
         if args.no_k3 {
             cam.distortion.k3 = 0.0;
@@ -183,15 +185,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut found: Vec<(String, Found)> = Vec::with_capacity(args.images.len());
     let mut gray_images: Vec<Option<GrayImage>> = Vec::new();
     let mut read_error = false;
+    // One view per distinct image: the same pixels given twice (a repeated or copied file)
+    // would count one view twice and shrink the uncertainties without new information.
+    let mut pixels_seen: std::collections::HashMap<(u32, u32, u64), String> =
+        std::collections::HashMap::new();
     for path in &args.images {
         let name = path.display().to_string();
         bar.set_message(name.clone());
         let result = match load_gray(path) {
             Err(e) => {
-                eprintln!("microfid: {e:#}");
+                let msg = crate::errors::chain(&e);
+                eprintln!("microfid: error: {msg}");
                 read_error = true;
                 gray_images.push(None);
-                Found::Unused(format!("cannot read image: {e:#}"))
+                Found::Unused(format!("cannot read image: {msg}"))
             }
             Ok(img) => {
                 let dims = img.dimensions();
@@ -207,6 +214,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                     .context(format!("{name}: all views must have the same size")));
                 }
                 size = Some(dims);
+                let key = (dims.0, dims.1, fnv1a(img.as_raw()));
+                if let Some(first) = pixels_seen.get(&key) {
+                    eprintln!("microfid: warning: {name}: the same image as {first}; not used");
+                    gray_images.push(None);
+                    found.push((name, Found::Unused(format!("the same image as {first}"))));
+                    bar.inc(1);
+                    continue;
+                }
+                pixels_seen.insert(key, name.clone());
                 let r = source.find(&img);
                 gray_images.push(args.report.is_some().then_some(img));
                 r
@@ -241,6 +257,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let names: Vec<String> = used.iter().map(|&i| found[i].0.clone()).collect();
     let mut calib = Calibration::from_result(&result, &names, flags);
     calib.unit = Some(source.unit());
+    // A solution the file format refuses (e.g. the principal point outside the image) is no
+    // calibration: fail instead of writing it.
+    calib
+        .validate()
+        .context("calibration failed: the solution is not a usable camera")?;
     let mut used_iter = calib.views.clone().into_iter();
     calib.views = found
         .iter()
@@ -272,9 +293,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 json!(matrix_rows(&result.initial_camera.camera_matrix())),
             );
         }
-        println!("{}", serde_json::to_string(&value)?);
+        outln!("{}", serde_json::to_string(&value)?);
     } else {
-        print_summary(&calib, &result);
+        print_summary(&calib, &result)?;
     }
     for w in &result.warnings {
         eprintln!("microfid: warning: {w}");
@@ -283,6 +304,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
+    })
+}
+
+/// 64-bit FNV-1a hash of the pixels (to find the same image given twice).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
     })
 }
 
@@ -373,12 +401,12 @@ impl Source {
     }
 }
 
-fn print_summary(calib: &Calibration, result: &CalibrationResult) {
+fn print_summary(calib: &Calibration, result: &CalibrationResult) -> anyhow::Result<()> {
     let k = calib.camera_matrix;
     let s = &calib.std_devs;
     let d = &calib.dist_coeffs;
     let used = calib.views.iter().filter(|v| v.used).count();
-    println!(
+    outln!(
         "calibrated from {used} of {} views, image {} x {}: rms {:.4} px ({} iterations, {:?})",
         calib.views.len(),
         calib.image_size[0],
@@ -387,15 +415,21 @@ fn print_summary(calib: &Calibration, result: &CalibrationResult) {
         result.iterations,
         result.stop_reason
     );
-    println!(
+    outln!(
         "  fx = {:.4} ± {:.4}   fy = {:.4} ± {:.4} px",
-        k[0][0], s.fx, k[1][1], s.fy
+        k[0][0],
+        s.fx,
+        k[1][1],
+        s.fy
     );
-    println!(
+    outln!(
         "  cx = {:.4} ± {:.4}   cy = {:.4} ± {:.4} px",
-        k[0][2], s.cx, k[1][2], s.cy
+        k[0][2],
+        s.cx,
+        k[1][2],
+        s.cy
     );
-    println!(
+    outln!(
         "  k1 = {:.6} ± {:.6}   k2 = {:.6} ± {:.6}   k3 = {:.6} ± {:.6}",
         d[0],
         s.k1,
@@ -404,17 +438,27 @@ fn print_summary(calib: &Calibration, result: &CalibrationResult) {
         d.get(4).copied().unwrap_or(0.0),
         s.k3
     );
-    println!(
+    outln!(
         "  p1 = {:.6} ± {:.6}   p2 = {:.6} ± {:.6}",
-        d[2], s.p1, d[3], s.p2
+        d[2],
+        s.p1,
+        d[3],
+        s.p2
     );
     for v in &calib.views {
         match (v.used, v.rms, &v.reason) {
-            (true, Some(rms), _) => println!("  {}: rms {rms:.4} px", v.image),
-            (_, _, Some(reason)) => println!("  {}: not used: {reason}", v.image),
-            _ => println!("  {}: not used", v.image),
+            (true, Some(rms), _) => {
+                outln!("  {}: rms {rms:.4} px", v.image)
+            }
+            (_, _, Some(reason)) => {
+                outln!("  {}: not used: {reason}", v.image)
+            }
+            _ => {
+                outln!("  {}: not used", v.image)
+            }
         }
     }
+    Ok(())
 }
 
 /// Residual arrows per view (on the image) and a coverage map of all corners.

@@ -38,9 +38,10 @@ pub struct Args {
     /// Machine output: one JSON object per image on stdout (JSON Lines).
     #[arg(long)]
     pub json: bool,
-    /// Which printings to look for (bright = bright border on a dark ground).
-    #[arg(long, value_enum, default_value = "auto")]
-    pub polarity: PolarityArg,
+    /// Which printings to look for (bright = bright border on a dark ground) [default: auto,
+    /// or the `--config` file's].
+    #[arg(long, value_enum)]
+    pub polarity: Option<PolarityArg>,
     /// Camera calibration (written by `microfid calibrate --output`); with --marker-size adds
     /// each marker's pose.
     #[arg(long, value_name = "CALIB.json")]
@@ -57,19 +58,22 @@ pub struct Args {
     /// Draw the markers found on every image into this folder (one PNG per image).
     #[arg(long, value_name = "DIR")]
     pub overlay_dir: Option<PathBuf>,
-    /// Adaptive threshold block size, odd, in pixels.
-    #[arg(long, default_value_t = DetectorConfig::default().threshold_block_size)]
-    pub block_size: u32,
-    /// How far (grey levels) marker pixels stand out from their local mean.
-    #[arg(long, default_value_t = DetectorConfig::default().threshold_offset)]
-    pub threshold_offset: f64,
-    /// Gaussian smoothing σ (pixels) before thresholding; 0 = none. Default: automatic
-    /// (a 3 × 3 box filter on frames whose noise σ is at least 3 grey levels).
+    /// Adaptive threshold block size, odd, in pixels [default: 31, or the `--config`
+    /// file's].
     #[arg(long)]
+    pub block_size: Option<u32>,
+    /// How far (grey levels) marker pixels stand out from their local mean [default: 7, or
+    /// the `--config` file's].
+    #[arg(long, allow_negative_numbers = true)]
+    pub threshold_offset: Option<f64>,
+    /// Gaussian smoothing σ (pixels, 0 to 20) before thresholding; 0 = none. Default:
+    /// automatic (a 3 × 3 box filter on frames whose noise σ is at least 3 grey levels).
+    #[arg(long, allow_negative_numbers = true)]
     pub smooth: Option<f32>,
-    /// Smallest marker side worth decoding, in pixels.
-    #[arg(long, default_value_t = DetectorConfig::default().min_side_px)]
-    pub min_side: f64,
+    /// Smallest marker side worth decoding, in pixels (4 to 1e6) [default: 12, or the
+    /// `--config` file's].
+    #[arg(long, allow_negative_numbers = true)]
+    pub min_side: Option<f64>,
     /// Detector configuration as JSON (fields of `DetectorConfig`); options given on the
     /// command line are applied on top.
     #[arg(long, value_name = "CONFIG.json")]
@@ -103,20 +107,31 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 
     let bar = progress_bar(args.images.len() as u64, "detecting");
     let mut failed = 0usize;
-    for path in &args.images {
-        let line = match process(path, &mut detector, pose.as_ref(), args) {
+    let overlays = overlay_paths(args);
+    for (path, overlay) in args.images.iter().zip(&overlays) {
+        let line = match process(
+            path,
+            &mut detector,
+            pose.as_ref(),
+            overlay.as_deref(),
+            args.reference,
+        ) {
             Ok(line) => line,
             Err(err) => {
                 failed += 1;
-                let msg = format!("{err:#}");
-                bar.suspend(|| eprintln!("microfid detect: {}: {msg}", path.display()));
+                let msg = crate::errors::chain(&err);
+                bar.suspend(|| eprintln!("microfid detect: {msg}"));
                 json!({ "image": path.display().to_string(), "error": msg })
             }
         };
         if args.json {
-            bar.suspend(|| println!("{line}"));
+            bar.suspend(|| -> anyhow::Result<()> {
+                outln!("{line}");
+                Ok(())
+            })?;
         } else {
-            bar.suspend(|| print_human(&line));
+            // Errors went to stderr above; stdout gets only results.
+            bar.suspend(|| print_human(&line))?;
         }
         bar.inc(1);
     }
@@ -138,15 +153,27 @@ fn build_config(args: &Args) -> anyhow::Result<DetectorConfig> {
         }
         None => DetectorConfig::default(),
     };
-    config.polarity = match args.polarity {
-        PolarityArg::Auto => PolarityMode::Auto,
-        PolarityArg::Bright => PolarityMode::Bright,
-        PolarityArg::Dark => PolarityMode::Dark,
-    };
-    config.threshold_block_size = args.block_size;
-    config.threshold_offset = args.threshold_offset;
-    config.min_side_px = args.min_side;
+    // Options given on the command line override the file; the others keep its values.
+    if let Some(p) = args.polarity {
+        config.polarity = match p {
+            PolarityArg::Auto => PolarityMode::Auto,
+            PolarityArg::Bright => PolarityMode::Bright,
+            PolarityArg::Dark => PolarityMode::Dark,
+        };
+    }
+    if let Some(b) = args.block_size {
+        config.threshold_block_size = b;
+    }
+    if let Some(t) = args.threshold_offset {
+        config.threshold_offset = t;
+    }
+    if let Some(m) = args.min_side {
+        config.min_side_px = m;
+    }
     match args.smooth {
+        Some(sigma) if !(sigma.is_finite() && (0.0..=20.0).contains(&sigma)) => {
+            bail!("--smooth {sigma}: expected a σ from 0 (no smoothing) to 20 pixels")
+        }
         Some(sigma) if sigma > 0.0 => config.smoothing = Smoothing::Gaussian { sigma },
         Some(_) => config.smoothing = Smoothing::None,
         None => {}
@@ -158,7 +185,8 @@ fn process(
     path: &Path,
     detector: &mut Detector,
     pose: Option<&PoseEstimator>,
-    args: &Args,
+    overlay: Option<&Path>,
+    reference: Option<u16>,
 ) -> anyhow::Result<Value> {
     let gray = load_gray(path)?;
     let start = Instant::now();
@@ -168,21 +196,30 @@ fn process(
         pose.annotate(
             &found,
             &mut markers,
-            args.reference,
+            reference,
             (gray.width(), gray.height()),
         )?;
     }
     let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
-    if let Some(out) = overlay_path(path, args) {
-        write_overlay(&gray, &found, pose, &out)?;
+    if let Some(out) = overlay {
+        write_overlay(&gray, &found, pose, out)?;
     }
-    Ok(json!({
+    let mut line = json!({
         "image": path.display().to_string(),
         "width": gray.width(),
         "height": gray.height(),
         "markers": markers,
         "elapsed_ms": round_to(elapsed_ms, 3),
-    }))
+    });
+    if let Some(out) = overlay {
+        line["overlay"] = json!(out.display().to_string());
+    }
+    // The per-frame budget of expensive work was spent: say how much was left undone.
+    let skipped = detector.stats().budget_skipped;
+    if skipped > 0 {
+        line["budget_skipped"] = json!(skipped);
+    }
+    Ok(line)
 }
 
 /// The contract's per-marker object (without pose).
@@ -204,15 +241,32 @@ pub fn round_to(v: f64, digits: i32) -> f64 {
     (v * s).round() / s
 }
 
-fn overlay_path(image: &Path, args: &Args) -> Option<PathBuf> {
+/// The overlay file of every image: `--overlay`, or `DIR/STEM.overlay.png` with
+/// `--overlay-dir`, where images whose file stems collide (`a/x.png`, `b/x.png`, `x.jpg`)
+/// get `STEM-2.overlay.png`, `STEM-3…` in the order given, so no overlay overwrites another.
+fn overlay_paths(args: &Args) -> Vec<Option<PathBuf>> {
     if let Some(p) = &args.overlay {
-        return Some(p.clone());
+        return args.images.iter().map(|_| Some(p.clone())).collect();
     }
-    let dir = args.overlay_dir.as_ref()?;
-    let stem = image
-        .file_stem()
-        .map_or_else(|| "image".into(), |s| s.to_string_lossy().into_owned());
-    Some(dir.join(format!("{stem}.overlay.png")))
+    let Some(dir) = args.overlay_dir.as_ref() else {
+        return args.images.iter().map(|_| None).collect();
+    };
+    let mut used = std::collections::HashSet::new();
+    args.images
+        .iter()
+        .map(|image| {
+            let stem = image
+                .file_stem()
+                .map_or_else(|| "image".into(), |s| s.to_string_lossy().into_owned());
+            let mut name = format!("{stem}.overlay.png");
+            let mut k = 2;
+            while !used.insert(name.clone()) {
+                name = format!("{stem}-{k}.overlay.png");
+                k += 1;
+            }
+            Some(dir.join(name))
+        })
+        .collect()
 }
 
 fn write_overlay(
@@ -236,14 +290,13 @@ fn write_overlay(
         .with_context(|| format!("cannot write overlay {}", out.display()))
 }
 
-fn print_human(line: &Value) {
+fn print_human(line: &Value) -> anyhow::Result<()> {
     let image = line["image"].as_str().unwrap_or("?");
-    if let Some(err) = line.get("error").and_then(Value::as_str) {
-        println!("{image}: error: {err}");
-        return;
+    if line.get("error").is_some() {
+        return Ok(());
     }
     let markers = line["markers"].as_array().map_or(&[][..], Vec::as_slice);
-    println!(
+    outln!(
         "{image}: {} × {}, {} marker{} ({:.2} ms)",
         line["width"],
         line["height"],
@@ -251,6 +304,9 @@ fn print_human(line: &Value) {
         if markers.len() == 1 { "" } else { "s" },
         line["elapsed_ms"].as_f64().unwrap_or(0.0)
     );
+    if let Some(n) = line.get("budget_skipped") {
+        outln!("  detection budget spent: {n} candidate(s) not examined");
+    }
     for m in markers {
         let c = &m["center"];
         let mut s = format!(
@@ -271,8 +327,9 @@ fn print_human(line: &Value) {
                 p["reprojection_error_px"].as_f64().unwrap_or(f64::NAN)
             ));
         }
-        println!("{s}");
+        outln!("{s}");
     }
+    Ok(())
 }
 
 #[cfg(test)]

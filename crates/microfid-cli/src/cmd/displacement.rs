@@ -28,8 +28,8 @@ pub struct Args {
     /// True centre-to-centre distance of B and C (e.g. `244.29um`; a bare number is in µm).
     #[arg(long, value_name = "LENGTH")]
     pub reference_distance: Length,
-    /// The marker on the moving part (ID).
-    #[arg(long, value_name = "A")]
+    /// The marker on the moving part (ID, 0..=2047).
+    #[arg(long, value_name = "A", value_parser = parse_id)]
     pub moving: u16,
     /// Measurement axis: `bc` (B→C, default), `x`, `y` (image axes as they lay in the first
     /// frame) or an angle in degrees counter-clockwise on screen from the image's +x axis.
@@ -77,12 +77,24 @@ pub struct FrameArgs {
     pub single_thread: bool,
 }
 
+/// A marker ID on the command line: 0 to 2047 (11 bits).
+pub(crate) fn parse_id(s: &str) -> Result<u16, String> {
+    let max = microfid_codec::MAX_ID;
+    match s.trim().parse::<u16>() {
+        Ok(id) if id <= max => Ok(id),
+        _ => Err(format!("`{s}` is not a marker ID (0 to {max})")),
+    }
+}
+
 fn parse_pair(s: &str) -> Result<(u16, u16), String> {
     let (b, c) = s
         .split_once(',')
         .ok_or_else(|| format!("`{s}`: expected B,C"))?;
-    let id = |t: &str| t.trim().parse::<u16>().map_err(|e| format!("`{t}`: {e}"));
-    Ok((id(b)?, id(c)?))
+    let (b, c) = (parse_id(b)?, parse_id(c)?);
+    if b == c {
+        return Err(format!("`{s}`: B and C must be two different markers"));
+    }
+    Ok((b, c))
 }
 
 fn parse_axis(s: &str) -> Result<Axis, String> {
@@ -155,7 +167,7 @@ impl FrameArgs {
             bail!("`-` (frames on stdin) is only supported by `microfid monitor`");
         }
         let mut inputs: Vec<FrameInput> = names.into_iter().map(FrameInput::new).collect();
-        self.time_base(true)?.assign(&mut inputs);
+        self.time_base(true)?.assign_checked(&mut inputs)?;
         Ok(inputs)
     }
 
@@ -260,8 +272,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         None => None,
     };
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = crate::stdout::buffered();
     if !args.json {
         writeln!(
             out,
@@ -388,6 +399,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 ms.join(" ")
             )?;
         }
+    }
+    if values.is_empty() {
+        // Exit 1 below: a run that measured nothing is not a success.
+        eprintln!(
+            "microfid: error: no frame gave a displacement (markers {b}, {c} and {} never all seen)",
+            args.moving
+        );
+        failed = true;
     }
     let summary = Summary::of(&values);
     if args.json {
@@ -518,6 +537,9 @@ pub(crate) fn line_plot(
         let (dx, dy) = ((x1 - x0).max(1e-9) * 0.03, (y1 - y0).max(1e-9) * 0.08);
         (x0, x1, y0, y1) = (x0 - dx, x1 + dx, y0 - dy, y1 + dy);
     }
+    // The usual failure (no such folder, no permission) as a plain I/O error, before the
+    // plotting library reports it in its own (Debug) words.
+    std::fs::File::create(path).with_context(|| format!("cannot write plot {}", path.display()))?;
     let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
     let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("plot {}: {e}", path.display());
     root.fill(&WHITE).map_err(|e| err(&e))?;

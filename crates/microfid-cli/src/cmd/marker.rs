@@ -66,11 +66,11 @@ pub struct Args {
     /// output the drawn polygons are the bright area, i.e. the metal of a mask.
     #[arg(long, value_enum, default_value = "bright")]
     pub polarity: PolarityArg,
-    /// GDSII layer of the polygons.
-    #[arg(long, value_name = "L", default_value_t = 1)]
+    /// GDSII layer of the polygons (0 to 32767).
+    #[arg(long, value_name = "L", default_value_t = 1, value_parser = clap::value_parser!(i16).range(0..))]
     pub layer: i16,
-    /// GDSII datatype of the polygons.
-    #[arg(long, value_name = "D", default_value_t = 0)]
+    /// GDSII datatype of the polygons (0 to 32767).
+    #[arg(long, value_name = "D", default_value_t = 0, value_parser = clap::value_parser!(i16).range(0..))]
     pub datatype: i16,
     /// Where to write the layout (every marker's ID, position and size). A sheet (`--ids`)
     /// writes `LAYOUT.json` beside the output by default; a single marker only with this option.
@@ -131,6 +131,10 @@ fn build_layout(args: &Args) -> anyhow::Result<Layout> {
         .with_context(|| format!("--cell {} needs a unit, e.g. `5um`", args.cell))?;
     let unit = Unit::from_symbol(cell_unit.symbol())
         .with_context(|| format!("unit `{}` is not supported", cell_unit.symbol()))?;
+    let cell_m = args.cell.value * cell_unit.metres();
+    if !(1e-9..=1.0).contains(&cell_m) {
+        bail!("--cell {}: the cell size must be 1 nm to 1 m", args.cell);
+    }
     let style = MarkerStyle {
         cell_size: args.cell.value,
         unit,
@@ -219,7 +223,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "pixels": pixels,
             "layout": layout_path.as_ref().map(|p| p.display().to_string()),
         });
-        println!("{summary}");
+        outln!("{summary}");
     } else {
         let n = layout.markers.len();
         let what = if n == 1 {
@@ -227,7 +231,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         } else {
             format!("{n} markers, {} x {}", layout.cols, layout.rows)
         };
-        println!(
+        outln!(
             "wrote {} ({}): {what}, cell {}{u}, marker {}{u}, sheet {} x {} {u}",
             out.display(),
             format.name(),
@@ -237,10 +241,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             layout.sheet_size[1],
         );
         if let Some([w, h]) = pixels {
-            println!("  {w} x {h} pixels, {} px per cell", args.cell_px);
+            outln!("  {w} x {h} pixels, {} px per cell", args.cell_px);
         }
         if let Some(k) = shapes {
-            println!(
+            outln!(
                 "  {k} {}",
                 if format == Format::Gds {
                     "boundaries"
@@ -250,7 +254,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             );
         }
         if let Some(p) = &layout_path {
-            println!("  layout {}", p.display());
+            outln!("  layout {}", p.display());
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -268,12 +272,12 @@ fn run_annotate(args: &Args, format: Format) -> anyhow::Result<ExitCode> {
     std::fs::write(&args.output, text)
         .with_context(|| format!("writing {}", args.output.display()))?;
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({"output": args.output.display().to_string(), "format": "svg", "annotated": true, "ids": [id]})
         );
     } else {
-        println!(
+        outln!(
             "wrote {} (annotated picture of marker {id})",
             args.output.display()
         );

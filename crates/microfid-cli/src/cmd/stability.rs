@@ -54,7 +54,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             let (b, c) = r
                 .split_once(',')
                 .ok_or_else(|| anyhow::anyhow!("--reference: expected B,C"))?;
-            let (b, c): (u16, u16) = (b.trim().parse()?, c.trim().parse()?);
+            let id = |t: &str| {
+                super::displacement::parse_id(t).map_err(|e| anyhow::anyhow!("--reference: {e}"))
+            };
+            let (b, c) = (id(b)?, id(c)?);
             if b == c {
                 bail!("--reference needs two different IDs");
             }
@@ -98,6 +101,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         _ => None,
     };
+    if frames.iter().all(BTreeMap::is_empty) {
+        // Exit 1 below: a run that saw no marker measured nothing.
+        eprintln!("microfid: error: no marker seen in any frame");
+        failed = true;
+    }
     let tau0 = frame_interval(&times);
     let report = analyze_jitter(&frames, tau0.unwrap_or(1.0));
     let tau_unit = if tau0.is_some() { "s" } else { "frames" };
@@ -129,9 +137,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let line = json!({"frames": report.frames, "tau0": report.tau0, "tau_unit": tau_unit,
             "scale_um_per_px": scale, "markers": markers, "by_count": counts,
             "allan": allan_json(&report.allan_all)});
-        println!("{line}");
+        outln!("{line}");
     } else {
-        let mut out = std::io::stdout().lock();
+        let mut out = crate::stdout::buffered();
         let f = |px: f64| match um(px) {
             Some(u) => format!("{px:.4} px = {:.1} nm", u * 1e3),
             None => format!("{px:.4} px"),
@@ -176,6 +184,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         for a in &report.allan_all {
             writeln!(out, "  τ = {:>10.4} {tau_unit}: {}", a.tau, f(a.deviation))?;
         }
+        out.flush()?;
     }
     if let Some(p) = &args.plot {
         let (k, unit) = match scale {

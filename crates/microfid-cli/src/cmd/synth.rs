@@ -177,6 +177,14 @@ struct Job {
     stem: String,
 }
 
+/// Most frames one run writes.
+pub const MAX_FRAMES: usize = 1_000_000;
+/// Most chessboard views one run renders (their scenes are drawn together up front).
+pub const MAX_CHESSBOARD_VIEWS: usize = 10_000;
+/// Largest rendered frame, pixels (the frame limit of every reader, 8192 × 8192): the
+/// renderer needs about 47 bytes per pixel at its peak (docs/reliability.md).
+pub const MAX_PIXELS: u64 = microfid_track::sequence::MAX_FRAME_PIXELS;
+
 fn parse_levels(s: &str) -> anyhow::Result<Levels> {
     let parts: Vec<&str> = s.split(',').collect();
     let [d, b] = parts.as_slice() else {
@@ -190,6 +198,13 @@ fn parse_levels(s: &str) -> anyhow::Result<Levels> {
         .trim()
         .parse()
         .with_context(|| format!("bad bright level in `{s}`"))?;
+    let grey = 0.0..=255.0;
+    if !(grey.contains(&dark) && grey.contains(&bright)) {
+        bail!("--levels {s}: grey levels are 0 to 255");
+    }
+    if dark >= bright {
+        bail!("--levels {s}: the dark level must be below the bright one");
+    }
     Ok(Levels { dark, bright })
 }
 
@@ -207,29 +222,93 @@ fn stem(args: &Args, index: usize) -> String {
     format!("{}{index:04}", args.prefix)
 }
 
-fn build_jobs(args: &Args) -> anyhow::Result<Vec<Job>> {
-    let frames = args.frames.max(1);
+/// Checks the options that every preset shares.
+fn check_args(args: &Args) -> anyhow::Result<()> {
+    if args.frames == 0 {
+        bail!("--frames 0: nothing to render (give 1 to {MAX_FRAMES})");
+    }
+    if args.frames > MAX_FRAMES {
+        bail!(
+            "--frames {}: at most {MAX_FRAMES} frames per run",
+            args.frames
+        );
+    }
+    let p = &args.prefix;
+    if p.is_empty() || p.contains(['/', '\\']) || p.contains("..") || p.contains('\0') {
+        bail!("--prefix `{p}`: a file-name prefix without path separators or `..`");
+    }
+    Ok(())
+}
+
+/// The frames to write, built one at a time (a million frames need no more memory than one).
+enum Jobs {
+    /// Each frame's scene from its index.
+    Lazy {
+        count: usize,
+        make: Box<dyn Fn(usize) -> anyhow::Result<Scene>>,
+    },
+    /// Scenes drawn together (chessboard views).
+    Eager(Vec<Scene>),
+}
+
+impl Jobs {
+    fn len(&self) -> usize {
+        match self {
+            Self::Lazy { count, .. } => *count,
+            Self::Eager(v) => v.len(),
+        }
+    }
+
+    fn job(&self, args: &Args, i: usize) -> anyhow::Result<Job> {
+        let scene = match self {
+            Self::Lazy { make, .. } => make(i)?,
+            Self::Eager(v) => v.get(i).cloned().context("no such frame")?,
+        };
+        let (w, h) = (scene.camera.width, scene.camera.height);
+        if u64::from(w) * u64::from(h) > MAX_PIXELS {
+            bail!("the scene is {w} × {h}: at most {MAX_PIXELS} pixels (8192 × 8192) per frame");
+        }
+        let l = scene.levels;
+        if !((0.0..=255.0).contains(&l.dark)
+            && (0.0..=255.0).contains(&l.bright)
+            && l.dark < l.bright)
+        {
+            bail!(
+                "levels {},{}: grey levels are 0 to 255, dark below bright",
+                l.dark,
+                l.bright
+            );
+        }
+        Ok(Job {
+            scene,
+            stem: stem(args, i),
+        })
+    }
+}
+
+fn build_jobs(args: &Args) -> anyhow::Result<Jobs> {
+    check_args(args)?;
+    let frames = args.frames;
     let levels = args.levels.as_deref().map(parse_levels).transpose()?;
-    let mut jobs = Vec::with_capacity(frames);
+    let lazy = |make: Box<dyn Fn(usize) -> anyhow::Result<Scene>>| Jobs::Lazy {
+        count: frames,
+        make,
+    };
     if let Some(path) = &args.scene {
         let text =
             fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
         let base: Scene = serde_json::from_str(&text)
             .with_context(|| format!("{} is not a valid scene", path.display()))?;
-        for i in 0..frames {
+        return Ok(lazy(Box::new(move |i| {
             let mut scene = base.clone();
             if frames > 1 {
                 scene.sensor.seed = frame_seed(base.sensor.seed, i);
             }
-            jobs.push(Job {
-                scene,
-                stem: stem(args, i),
-            });
-        }
-        return Ok(jobs);
+            Ok(scene)
+        })));
     }
     let preset = args.preset.context("give --scene FILE or --preset NAME")?;
-    match preset {
+    Ok(match preset {
         Preset::Nanopositioner => {
             let mut nano = Nanopositioner {
                 waveform: args.waveform.into(),
@@ -258,12 +337,9 @@ fn build_jobs(args: &Args) -> anyhow::Result<Vec<Job>> {
                 };
                 nano.ids = [*a, *b, *c];
             }
-            for i in 0..frames {
-                jobs.push(Job {
-                    scene: nano.frame(i)?,
-                    stem: stem(args, i),
-                });
-            }
+            // The first frame now, so that a bad option fails before anything is written.
+            nano.frame(0)?;
+            lazy(Box::new(move |i| Ok(nano.frame(i)?)))
         }
         Preset::Marker => {
             let mut marker = SingleMarker {
@@ -280,52 +356,58 @@ fn build_jobs(args: &Args) -> anyhow::Result<Vec<Job>> {
             if let Some(l) = levels {
                 marker.levels = l;
             }
-            for i in 0..frames {
-                marker.seed = frame_seed(args.seed, i);
-                jobs.push(Job {
-                    scene: marker.scene()?,
-                    stem: stem(args, i),
-                });
-            }
+            let seed = args.seed;
+            marker.scene()?;
+            lazy(Box::new(move |i| {
+                let mut m = marker.clone();
+                m.seed = frame_seed(seed, i);
+                Ok(m.scene()?)
+            }))
         }
         Preset::Multi => {
             let count = args.count.unwrap_or(8);
             let ids = args.ids.as_deref().map(parse_id_list).transpose()?;
-            for i in 0..frames {
+            let polarity: Polarity = args.polarity.into();
+            let (tilt, seed) = (args.tilt, args.seed);
+            let (blur, noise) = (args.blur.unwrap_or(0.8), args.noise.unwrap_or(2.0));
+            let make = move |i: usize| -> anyhow::Result<Scene> {
                 let multi = MultiMarker {
                     count,
                     ids: ids.clone(),
-                    tilt_deg: args.tilt,
-                    polarity: args.polarity.into(),
-                    blur: args.blur.unwrap_or(0.8),
-                    noise: args.noise.unwrap_or(2.0),
+                    tilt_deg: tilt,
+                    polarity,
+                    blur,
+                    noise,
                     textured: true,
-                    seed: frame_seed(args.seed, i),
+                    seed: frame_seed(seed, i),
                     ..MultiMarker::default()
                 };
                 let mut scene = multi.scene()?;
                 if let Some(l) = levels {
                     scene.levels = l;
                 }
-                jobs.push(Job {
-                    scene,
-                    stem: stem(args, i),
-                });
-            }
+                Ok(scene)
+            };
+            make(0)?;
+            lazy(Box::new(make))
         }
         Preset::Clutter => {
-            for i in 0..frames {
+            let (blur, noise, seed) = (
+                args.blur.unwrap_or(0.8),
+                args.noise.unwrap_or(2.0),
+                args.seed,
+            );
+            let make = move |i: usize| -> anyhow::Result<Scene> {
                 let clutter = Clutter {
-                    blur: args.blur.unwrap_or(0.8),
-                    noise: args.noise.unwrap_or(2.0),
-                    seed: frame_seed(args.seed, i),
+                    blur,
+                    noise,
+                    seed: frame_seed(seed, i),
                     ..Clutter::default()
                 };
-                jobs.push(Job {
-                    scene: clutter.scene()?,
-                    stem: stem(args, i),
-                });
-            }
+                Ok(clutter.scene()?)
+            };
+            make(0)?;
+            lazy(Box::new(make))
         }
         Preset::Chessboard => {
             let (cols, rows) = parse_board(&args.board)?;
@@ -334,6 +416,9 @@ fn build_jobs(args: &Args) -> anyhow::Result<Vec<Job>> {
             } else {
                 args.count.unwrap_or(1)
             };
+            if count == 0 || count > MAX_CHESSBOARD_VIEWS {
+                bail!("chessboard views: 1 to {MAX_CHESSBOARD_VIEWS}, got {count}");
+            }
             let views = ChessboardViews {
                 cols,
                 rows,
@@ -345,38 +430,45 @@ fn build_jobs(args: &Args) -> anyhow::Result<Vec<Job>> {
                 seed: args.seed,
                 ..ChessboardViews::default()
             };
-            for (i, mut scene) in views.scenes()?.into_iter().enumerate() {
-                if let Some(l) = levels {
+            let mut scenes = views.scenes()?;
+            if let Some(l) = levels {
+                for scene in &mut scenes {
                     scene.levels = l;
                 }
-                jobs.push(Job {
-                    scene,
-                    stem: stem(args, i),
-                });
             }
+            Jobs::Eager(scenes)
         }
-    }
-    Ok(jobs)
+    })
 }
 
+/// Encodes a frame as PNG in memory and writes it with one checked write, so that a full
+/// disk is an error (an image crate `save` loses the error of its final buffered write).
 fn write_png(
     scene_frame: &microfid_synth::Rendered,
     path: &Path,
     sixteen: bool,
 ) -> anyhow::Result<()> {
+    let mut bytes = std::io::Cursor::new(Vec::new());
     let result = if sixteen {
-        scene_frame.image.to_gray16().save(path)
+        scene_frame
+            .image
+            .to_gray16()
+            .write_to(&mut bytes, image::ImageFormat::Png)
     } else {
-        scene_frame.image.to_gray8().save(path)
+        scene_frame
+            .image
+            .to_gray8()
+            .write_to(&mut bytes, image::ImageFormat::Png)
     };
-    result.with_context(|| format!("cannot write {}", path.display()))
+    result.with_context(|| format!("cannot encode {}", path.display()))?;
+    fs::write(path, bytes.into_inner()).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Runs `microfid synth`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let jobs = build_jobs(args)?;
     if let Some(out) = &args.output {
-        let job = jobs.first().context("no frame to render")?;
+        let job = &jobs.job(args, 0)?;
         let frame = job.scene.render()?;
         write_png(&frame, out, args.sixteen_bit)?;
         let mut truth: GroundTruth = frame.truth;
@@ -391,7 +483,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("cannot write {}", p.display()))?;
         }
         if args.json {
-            println!("{}", serde_json::to_string(&truth)?);
+            outln!("{}", serde_json::to_string(&truth)?);
         }
         eprintln!("wrote {} and {}", out.display(), truth_path.display());
         return Ok(ExitCode::SUCCESS);
@@ -399,8 +491,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     fs::create_dir_all(&args.output_dir)
         .with_context(|| format!("cannot create {}", args.output_dir.display()))?;
     let truth_path = args.output_dir.join("truth.jsonl");
-    let mut truth_file = fs::File::create(&truth_path)
-        .with_context(|| format!("cannot create {}", truth_path.display()))?;
+    let mut truth_file = std::io::BufWriter::new(
+        fs::File::create(&truth_path)
+            .with_context(|| format!("cannot create {}", truth_path.display()))?,
+    );
     let progress = if jobs.len() > 1 && std::io::stderr().is_terminal() {
         let bar = indicatif::ProgressBar::new(jobs.len() as u64);
         if let Ok(style) =
@@ -412,8 +506,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let stdout = std::io::stdout();
-    for job in &jobs {
+    for i in 0..jobs.len() {
+        let job = &jobs.job(args, i)?;
         let frame = job
             .scene
             .render()
@@ -431,12 +525,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("cannot write {}", p.display()))?;
         }
         if args.json {
-            writeln!(stdout.lock(), "{line}")?;
+            outln!("{line}");
         }
         if let Some(bar) = &progress {
             bar.inc(1);
         }
     }
+    truth_file
+        .flush()
+        .with_context(|| format!("cannot write {}", truth_path.display()))?;
     if let Some(bar) = progress {
         bar.finish_and_clear();
     }
