@@ -899,3 +899,79 @@ fn messages_state_the_real_bounds_once_and_only_on_stderr() {
     );
     assert!(r.stdout.is_empty(), "{}", r.stdout);
 }
+
+// ---------------------------------------------------------------- 18, 23. calibrate inputs
+
+#[test]
+fn calibrate_counts_the_same_image_once_and_refuses_bad_guesses() {
+    let dir = tempfile::tempdir().unwrap();
+    let view = dir.path().join("v.png");
+    let r = run(&["synth", "--preset", "chessboard", "--output", s(&view)]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let copy = dir.path().join("copy.png");
+    std::fs::copy(&view, &copy).unwrap();
+    let mut args = vec!["calibrate", "--board", "chessboard:9x6:25mm"];
+    for _ in 0..7 {
+        args.push(s(&view));
+    }
+    args.push(s(&copy));
+    let r = run(&args);
+    r.assert_no_panic();
+    assert_eq!(
+        r.code,
+        Some(2),
+        "one distinct view cannot calibrate: {}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("the same image as"), "{}", r.stderr);
+    // A guess with the principal point outside the image.
+    let guess = calib_file(
+        dir.path(),
+        "guess.json",
+        r#"{"image_size": [640, 480], "camera_matrix": [[900, 0, -50], [0, 900, 240], [0, 0, 1]], "dist_coeffs": [0, 0, 0, 0, 0]}"#,
+    );
+    let r = run(&[
+        "calibrate",
+        "--board",
+        "chessboard:9x6:25mm",
+        "--guess",
+        s(&guess),
+        s(&view),
+    ]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("principal point") && r.stderr.contains("guess.json"),
+        "{}",
+        r.stderr
+    );
+    // The real bounds of a chessboard.
+    let r = run(&["calibrate", "--board", "chessboard:1000000x2:1mm", s(&view)]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    assert!(r.stderr.contains("at most 100000"), "{}", r.stderr);
+}
+
+#[test]
+fn plot_errors_are_plain_words() {
+    let f = nano_frames();
+    let r = run(&[
+        "displacement",
+        "--reference",
+        "2,5",
+        "--reference-distance",
+        "244.29um",
+        "--moving",
+        "20",
+        "--plot",
+        "/nonexistent/dir/p.png",
+        s(&f.1[0]),
+        s(&f.1[1]),
+    ]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("cannot write plot /nonexistent/dir/p.png"),
+        "{}",
+        r.stderr
+    );
+    assert!(!r.stderr.contains("Os {"), "Debug text: {}", r.stderr);
+}

@@ -163,7 +163,7 @@ impl DetectorConfig {
     /// Default of [`DetectorConfig::max_refined_per_frame`].
     pub const DEFAULT_MAX_REFINED: usize = 512;
     /// Default of [`DetectorConfig::max_pattern_fits_per_frame`].
-    pub const DEFAULT_MAX_PATTERN_FITS: usize = 48;
+    pub const DEFAULT_MAX_PATTERN_FITS: usize = 32;
 
     /// Checks every parameter; the detector calls this in [`Detector::new`](crate::Detector::new).
     pub fn validate(&self) -> Result<(), DetectError> {
