@@ -95,7 +95,8 @@ pub fn gds_library(layout: &Layout, options: &GdsOptions) -> Result<GdsLibrary, 
     }
     let map = BrightMap::new(layout)?;
     let per_db = layout.unit.metres() / options.db_unit_m; // database units per layout unit
-    if !(layout.cell_size * per_db >= 1.0) {
+    let cell_db = layout.cell_size * per_db;
+    if cell_db.is_nan() || cell_db < 1.0 {
         return Err(ArtworkError::InvalidParameter {
             name: "cell_size",
             reason: format!(

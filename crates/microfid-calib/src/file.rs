@@ -208,7 +208,13 @@ impl Calibration {
         let p = path.as_ref();
         let text = std::fs::read_to_string(p)
             .map_err(|e| CalibError::File(format!("{}: {e}", p.display())))?;
-        Self::from_json_str(&text).map_err(|e| CalibError::File(format!("{}: {e}", p.display())))
+        Self::from_json_str(&text).map_err(|e| {
+            let why = match e {
+                CalibError::File(m) => m,
+                other => other.to_string(),
+            };
+            CalibError::File(format!("{}: {why}", p.display()))
+        })
     }
 
     /// Writes a calibration file (pretty JSON).

@@ -129,8 +129,8 @@ pub struct DetectorConfig {
     /// the cost of a frame full of marker-like squares.
     pub max_refined_per_frame: usize,
     /// Per-frame budget: most small candidates (cells under 5 px) read with the blurred
-    /// pattern fit, the detector's most expensive step (about 1 ms each), in one frame;
-    /// larger candidates go first, the rest are skipped and counted as above.
+    /// pattern fit, the detector's most expensive step (milliseconds per candidate), in one
+    /// frame; larger candidates go first, the rest are skipped and counted as above.
     pub max_pattern_fits_per_frame: usize,
 }
 

@@ -133,7 +133,11 @@ fn build_layout(args: &Args) -> anyhow::Result<Layout> {
         .with_context(|| format!("unit `{}` is not supported", cell_unit.symbol()))?;
     let cell_m = args.cell.value * cell_unit.metres();
     if !(1e-9..=1.0).contains(&cell_m) {
-        bail!("--cell {}: the cell size must be 1 nm to 1 m", args.cell);
+        bail!(
+            "--cell {:e}{}: the cell size must be 1 nm to 1 m",
+            args.cell.value,
+            cell_unit.symbol()
+        );
     }
     let style = MarkerStyle {
         cell_size: args.cell.value,
