@@ -34,7 +34,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let microscope = match args.get(5).map(String::as_str) {
         None | Some("flat") => Microscope::flat(),
         Some("bright-field") => Microscope::bright_field(),
-        Some(other) => return Err(format!("unknown condition {other:?} (flat|bright-field)").into()),
+        Some(other) => {
+            return Err(format!("unknown condition {other:?} (flat|bright-field)").into());
+        }
     };
     std::fs::create_dir_all(&dir)?;
     let preset = ChessboardViews {

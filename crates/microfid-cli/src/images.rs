@@ -3,6 +3,7 @@
 use std::io::IsTerminal;
 use std::path::Path;
 
+use anyhow::Context;
 use image::GrayImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use microfid_threshold::FrameLoader;
@@ -10,9 +11,15 @@ use microfid_threshold::FrameLoader;
 /// Reads an image file (any format the `image` crate reads here: PNG, JPEG, TIFF, PNM) and
 /// converts it to 8-bit gray by the one frame rule of [`microfid_threshold::frame`]: colour to
 /// luma, 16-bit frames by a fixed scale from their bit depth (given, or found in the first
-/// 16-bit frame `loader` reads and then kept for every later frame of the command).
+/// 16-bit frame `loader` reads and then kept for every later frame of the command). The frame
+/// limits of `microfid_track::sequence` apply (file size, pixels; a truncated JPEG is an
+/// error); see `docs/reliability.md`.
 pub fn load_gray(loader: &mut FrameLoader, path: &Path) -> anyhow::Result<GrayImage> {
-    loader.load(path).map_err(anyhow::Error::from)
+    let bytes = microfid_track::sequence::read_frame_file(path)?;
+    let img = microfid_track::sequence::decode_image(&bytes, &path.display().to_string())?;
+    loader
+        .convert(&img)
+        .with_context(|| format!("cannot convert {} to gray", path.display()))
 }
 
 /// A progress bar on stderr, shown only when stderr is a terminal and there is enough work

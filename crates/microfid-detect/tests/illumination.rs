@@ -84,14 +84,22 @@ fn an_illumination_gradient_of_ten_percent_does_not_move_the_corners() {
             };
             let (a, truth) = detect(&flat);
             let (b, _) = detect(&lit);
-            let (rms, max) = (rms_shift(&a.corners, &b.corners), max_shift(&a.corners, &b.corners));
-            eprintln!("{polarity:?}, gradient at {direction}°: corners moved {rms:.4} px RMS, {max:.4} px at most");
+            let (rms, max) = (
+                rms_shift(&a.corners, &b.corners),
+                max_shift(&a.corners, &b.corners),
+            );
+            eprintln!(
+                "{polarity:?}, gradient at {direction}°: corners moved {rms:.4} px RMS, {max:.4} px at most"
+            );
             assert!(
                 rms < MAX_SHIFT_PX && max < MAX_CORNER_SHIFT_PX,
                 "{polarity:?}, gradient at {direction}°: corners moved {rms:.4} px RMS, {max:.4} px at most"
             );
             let err = max_shift(&b.corners, &truth.corner_points());
-            assert!(err < 0.03, "{polarity:?} {direction}°: corner error {err:.4} px");
+            assert!(
+                err < 0.03,
+                "{polarity:?} {direction}°: corner error {err:.4} px"
+            );
         }
     }
 }
@@ -112,8 +120,13 @@ fn four_percent_texture_does_not_move_the_corners() {
         };
         let (a, _) = detect(&flat);
         let (b, truth) = detect(&textured);
-        let (rms, max) = (rms_shift(&a.corners, &b.corners), max_shift(&a.corners, &b.corners));
-        eprintln!("{polarity:?}: texture moved the corners by {rms:.4} px RMS, {max:.4} px at most");
+        let (rms, max) = (
+            rms_shift(&a.corners, &b.corners),
+            max_shift(&a.corners, &b.corners),
+        );
+        eprintln!(
+            "{polarity:?}: texture moved the corners by {rms:.4} px RMS, {max:.4} px at most"
+        );
         assert!(
             rms < MAX_SHIFT_PX && max < MAX_CORNER_SHIFT_PX,
             "{polarity:?}: texture moved the corners by {rms:.4} px RMS, {max:.4} px at most"

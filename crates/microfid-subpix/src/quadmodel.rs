@@ -466,7 +466,12 @@ fn collect_ring(
     } else {
         1
     };
-    let firsts = [0, counts[0], counts[0] + counts[1], counts[0] + counts[1] + counts[2]];
+    let firsts = [
+        0,
+        counts[0],
+        counts[0] + counts[1],
+        counts[0] + counts[1] + counts[2],
+    ];
     let seg_len = [0, 1, 2, 3].map(|i| lengths[i] / counts[i] as f64);
     let dirs = [0, 1, 2, 3].map(|i| (corners[(i + 1) % 4] - corners[i]) / lengths[i].max(1e-12));
 
@@ -828,7 +833,11 @@ mod tests {
             tm[k] -= h;
             let num = -0.25 * (cost(&tp, &levels) - cost(&tm, &levels)) / h;
             let tol = 1e-4 * num.abs().max(1.0);
-            assert!((e.rg[k] - num).abs() < tol, "param {k}: {} vs {num}", e.rg[k]);
+            assert!(
+                (e.rg[k] - num).abs() < tol,
+                "param {k}: {} vs {num}",
+                e.rg[k]
+            );
         }
         for seg in 0..2 {
             for side in 0..NL {
@@ -882,13 +891,21 @@ mod tests {
         let full = a.lu().solve(&r).expect("solvable");
         for i in 0..G {
             let tol = 1e-4 * full[i].abs().max(1e-3);
-            assert!((full[i] - dg[i]).abs() < tol, "geometry {i}: {} vs {}", dg[i], full[i]);
+            assert!(
+                (full[i] - dg[i]).abs() < tol,
+                "geometry {i}: {} vs {}",
+                dg[i],
+                full[i]
+            );
         }
         for s in 0..2 {
             for side in 0..NL {
                 let step = dl.coef[s][side] - levels.coef[s][side];
                 let want = full[G + NL * s + side];
-                assert!((step - want).abs() < 1e-4 * want.abs().max(1e-3), "level {s}/{side}");
+                assert!(
+                    (step - want).abs() < 1e-4 * want.abs().max(1e-3),
+                    "level {s}/{side}"
+                );
             }
         }
     }

@@ -98,7 +98,13 @@ impl Scene {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let mut data = raster::render(&prims, &self.camera.model, w, h, &self.sampling);
         post::illuminate(&mut data, w, h, &self.optics.illumination);
-        post::blur_varying(&mut data, w, h, self.optics.blur_sigma, self.optics.blur_gradient);
+        post::blur_varying(
+            &mut data,
+            w,
+            h,
+            self.optics.blur_sigma,
+            self.optics.blur_gradient,
+        );
         post::add_noise(&mut data, w, &self.sensor);
         Ok(FloatImage {
             width: self.camera.width,

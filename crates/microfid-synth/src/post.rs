@@ -148,7 +148,12 @@ pub(crate) fn blur_varying(
             + gradient[1] * (y as f64 - yc) / height as f64;
         (sigma * rel).max(0.0)
     };
-    let corners = [(0, 0), (width - 1, 0), (0, height - 1), (width - 1, height - 1)];
+    let corners = [
+        (0, 0),
+        (width - 1, 0),
+        (0, height - 1),
+        (width - 1, height - 1),
+    ];
     let (lo, hi) = corners
         .iter()
         .map(|&(x, y)| local(x, y))
@@ -157,7 +162,8 @@ pub(crate) fn blur_varying(
         blur(data, width, height, sigma);
         return;
     }
-    let steps = (((hi - lo) / (BLUR_LEVEL_STEP * hi)).ceil() as usize).clamp(1, MAX_BLUR_LEVELS - 1);
+    let steps =
+        (((hi - lo) / (BLUR_LEVEL_STEP * hi)).ceil() as usize).clamp(1, MAX_BLUR_LEVELS - 1);
     let level = |k: usize| lo + (hi - lo) * k as f64 / steps as f64;
     let source = data.to_vec();
     let mut blurred = vec![0.0; data.len()];

@@ -34,6 +34,7 @@ pub struct Condition {
 impl Condition {
     /// The realistic condition: 65 px, tilt 0–60°, blur σ 1.2, noise σ 3, contrast 140, bright
     /// border, through [`Microscope::bright_field`].
+    #[allow(dead_code)] // `decode_bound` shares this module and uses only the flat conditions
     pub fn realistic() -> Self {
         Self {
             side_px: 65.0,
