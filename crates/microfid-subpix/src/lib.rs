@@ -30,5 +30,8 @@ pub use corner::{
 pub use error::SubpixError;
 pub use interp::{bilinear, rect_sub_pix};
 pub use line::{Line, fit_line_tls};
-pub use quad::{EdgeFit, LEVEL_SEGMENT_PX, Polarity, QuadRefineParams, RefinedQuad, refine_quad};
+pub use quad::{
+    EdgeFit, LEVEL_SEGMENT_PX, MIN_CELL_FOR_LEVEL_SEGMENTS_PX, Polarity, QuadRefineParams,
+    RefinedQuad, refine_quad,
+};
 pub use quadmodel::normal_cdf;

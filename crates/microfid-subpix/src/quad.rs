@@ -28,8 +28,11 @@ const MIN_CORNER_SIN: f64 = 1e-3;
 const OUTLIER_FLOOR_PX: f64 = 0.05;
 /// Smallest edge length (pixels) of a quad that can be refined.
 const MIN_EDGE_PX: f64 = 3.0;
-/// The edge model's ring reaches at most this many (estimated) blur sigmas …
+/// The edge model's ring reaches at most this many (estimated) blur sigmas when its levels
+/// may vary along the edges (their pieces must be known from their own pixels) …
 const RING_REACH_SIGMAS: f64 = 4.0;
+/// … or this many with one level pair for the whole ring …
+const RING_REACH_SIGMAS_ONE_LEVEL: f64 = 2.5;
 /// … plus this many pixels to either side of the boundary (and never beyond
 /// `model_inner_range` / `half_range`).
 const RING_REACH_PX: f64 = 1.0;
@@ -58,6 +61,10 @@ fn corner_exclusion_px(corners: &[Point2<f64>; 4], i: usize, sigma: f64) -> f64 
 /// Default length of the edge model's level segments (pixels), see
 /// [`QuadRefineParams::level_segment_px`].
 pub const LEVEL_SEGMENT_PX: f64 = 8.0;
+/// Cells (pixels) below which [`QuadRefineParams::for_cell_size`] fits one level pair only:
+/// on markers under 30 px the ring is a few pixels wide and per-piece levels cost more
+/// precision than they win (the small-marker reader refits those corners anyway).
+pub const MIN_CELL_FOR_LEVEL_SEGMENTS_PX: f64 = 5.0;
 
 /// Which side of the quad's edges is bright.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -130,7 +137,8 @@ impl QuadRefineParams {
     /// profile half range `0.75 · cell_px` (at least 1.5 px), step `half_range / 8` within
     /// 0.25–0.5 px, one profile every `0.3 · cell_px` within 1–4 px, corner margin equal to
     /// the half range (at least 2 px); one profile pass to start the model, two for cells
-    /// under 5 px.
+    /// under 5 px; level pieces of [`LEVEL_SEGMENT_PX`] from cells of
+    /// [`MIN_CELL_FOR_LEVEL_SEGMENTS_PX`] up, one level pair below.
     ///
     /// The profiles only start the model: on 60 px markers finer or repeated profiles change
     /// its corners by < 0.001 px RMS and cost a third of the time; on small markers (14–20 px)
@@ -152,7 +160,11 @@ impl QuadRefineParams {
             polarity: None,
             edge_model: true,
             model_inner_range: (0.5 * cell_px).max(1.0),
-            level_segment_px: LEVEL_SEGMENT_PX,
+            level_segment_px: if cell_px < MIN_CELL_FOR_LEVEL_SEGMENTS_PX {
+                f64::INFINITY
+            } else {
+                LEVEL_SEGMENT_PX
+            },
         }
     }
 
@@ -347,7 +359,12 @@ pub fn refine_quad(
         // ±(4 σ + 1 px) gave a corner RMS of 0.0165 / 0.0233 px (flat / bright-field) where
         // ±(2.5 σ + 1 px) gave 0.0176 / 0.0242 (40 markers each, scratch run of the
         // `accuracy` example's conditions).
-        let reach = RING_REACH_SIGMAS * sigma0 + RING_REACH_PX;
+        let sigmas = if params.level_segment_px.is_finite() {
+            RING_REACH_SIGMAS
+        } else {
+            RING_REACH_SIGMAS_ONE_LEVEL
+        };
+        let reach = sigmas * sigma0 + RING_REACH_PX;
         let ring = Ring {
             inner: params.model_inner_range.min(reach),
             outer: params.half_range.min(reach),

@@ -158,7 +158,7 @@ pub(crate) fn blur_varying(
         .iter()
         .map(|&(x, y)| local(x, y))
         .fold((f64::INFINITY, 0.0_f64), |(a, b), s| (a.min(s), b.max(s)));
-    if !(hi - lo > 1e-9 * hi) {
+    if hi - lo <= 1e-9 * hi || hi.is_nan() || lo.is_nan() {
         blur(data, width, height, sigma);
         return;
     }

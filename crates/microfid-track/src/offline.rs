@@ -85,9 +85,13 @@ where
         // Fix the sequence's 16-bit mapping from its first readable frame before the chunks
         // run in parallel (read errors are reported again where the frame is processed).
         for input in frames {
-            let decoded = std::fs::read(&input.path)
+            // The frame limits apply here too (`read_frame_file`: no unbounded read of a
+            // device such as /dev/zero).
+            let decoded = crate::sequence::read_frame_file(&input.path)
                 .ok()
-                .is_some_and(|bytes| loader.decode(&bytes, &input.name).is_ok());
+                .is_some_and(|bytes| {
+                    crate::sequence::decode_gray_with(&mut loader, &bytes, &input.name).is_ok()
+                });
             if decoded {
                 break;
             }
