@@ -1,6 +1,6 @@
 //! Writing to stdout without panicking: `println!` panics ("failed printing to stdout") when
 //! stdout is a closed pipe (`| head -1`) or a full disk (`> /dev/full`). Every line a command
-//! prints goes through [`line`] (the `outln!` macro), which returns the error instead, so the
+//! prints goes through [`line()`] (the `outln!` macro), which returns the error instead, so the
 //! command stops with `microfid: error: cannot write to stdout: …` and exit code 2.
 
 use std::io::Write;
