@@ -19,17 +19,17 @@ use pyo3::prelude::*;
 
 use crate::{MicrofidError, to_py_err};
 
-/// How 16-bit frames are mapped to the detector's 8 bits.
-///
-/// **THE ONE PLACE TO SWITCH the 16-bit rule.** `microfid-threshold`'s `Gray16Scaling` is
-/// being redefined; until then this is the option closest to "a fixed scale for the
-/// container's bit depth": `FullRange`, `[0, 65535] → [0, 255]` (`round(v / 257)`), the same
-/// for every frame (unlike the default `MinMax`, which follows each frame's content). Every
-/// 16-bit path of this crate (detection, calibration, the trackers, `to_gray8`) calls
-/// [`frame_to_gray`], which uses this constant and nothing else.
-pub const GRAY16_SCALING: Gray16Scaling = Gray16Scaling::FullRange;
+/// How 16-bit frames are mapped to the detector's 8 bits: the library's one rule
+/// ([`Gray16Scaling::Auto`], the default of `microfid_threshold`, the CLI and the trackers): a
+/// fixed scale from the frame's effective bit depth (8, 10, 12, 14 or 16, a few hot pixels
+/// ignored), so a 12-bit camera's frames use the whole 8-bit range and a frame's content
+/// never changes the mapping (unlike `MinMax`). Every 16-bit path of this crate (detection,
+/// calibration, the trackers, `to_gray8`) calls [`frame_to_gray`], which uses this constant and
+/// nothing else. Each array is mapped by its own depth; a camera's depth does not change from
+/// frame to frame.
+pub const GRAY16_SCALING: Gray16Scaling = Gray16Scaling::Auto;
 
-/// [`GRAY16_SCALING`]'s name (its `Debug` form, e.g. `FullRange`), exported to Python as
+/// [`GRAY16_SCALING`]'s name (its `Debug` form, e.g. `Auto`), exported to Python as
 /// `microfid.GRAY16_SCALING`.
 pub fn gray16_scaling_name() -> String {
     format!("{GRAY16_SCALING:?}")

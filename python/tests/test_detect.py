@@ -142,11 +142,19 @@ def test_uint16_goes_through_the_library_conversion() -> None:
             np.testing.assert_array_equal(a.corners, b.corners)
 
 
-def test_uint16_full_range_rule() -> None:
+def test_uint16_bit_depth_rule() -> None:
     """Tied to the rule chosen in python/src/frame.rs (GRAY16_SCALING): update together."""
-    assert microfid.GRAY16_SCALING == "FullRange"
-    v = np.array([[0, 128, 129, 257, 32896, 65535]], np.uint16)
-    np.testing.assert_array_equal(microfid.to_gray8(v), [[0, 0, 1, 1, 128, 255]])
+    assert microfid.GRAY16_SCALING == "Auto"
+    # 12-bit data in a 16-bit container use the whole 8-bit range (not the 16 codes of v/257).
+    twelve = np.linspace(0, 4095, 1000).astype(np.uint16).reshape(10, 100)
+    got = microfid.to_gray8(twelve).astype(np.int32)
+    want = np.round(twelve.astype(np.float64) * 255 / 4095).astype(np.int32)
+    assert got.max() == 255
+    assert np.abs(got - want).max() <= 1
+    # Full 16-bit data map by v/257 (rounded).
+    full = np.linspace(0, 65535, 1000).astype(np.uint16).reshape(10, 100)
+    want16 = np.round(full.astype(np.float64) / 257).astype(np.int32)
+    assert np.abs(microfid.to_gray8(full).astype(np.int32) - want16).max() <= 1
     img = load(GOLDEN / "nominal-60px.png")
     # v * 257 maps back to v exactly, so a 16-bit copy of a frame detects identically.
     np.testing.assert_array_equal(microfid.to_gray8(img.astype(np.uint16) * 257), img)
