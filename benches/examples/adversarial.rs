@@ -53,8 +53,14 @@ fn main() -> Result<(), Box<dyn Error>> {
             times.sort_by(f64::total_cmp);
             let s = detector.stats();
             println!(
-                "budget {refined:>6},{fits:<6} {name:<18} {:>9.2} ms  markers {found:>3}  quads {:>5}  refined {:>5}  skipped {:>5}",
-                times[2], s.quads, s.refined, s.budget_skipped
+                "budget {refined:>6},{fits:<6} {name:<18} {:>9.2} ms  markers {found:>3}  quads {:>5}  refined {:>5}  skipped {:>5}  (threshold {:.1}, contours {:.1}, decode {:.1} ms, last run)",
+                times[2],
+                s.quads,
+                s.refined,
+                s.budget_skipped,
+                s.threshold_time.as_secs_f64() * 1e3,
+                s.contour_time.as_secs_f64() * 1e3,
+                s.decode_time.as_secs_f64() * 1e3
             );
         }
     }

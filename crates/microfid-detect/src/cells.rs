@@ -6,7 +6,7 @@
 //! uses a per-marker threshold between the two cell classes.
 
 use image::GrayImage;
-use microfid_subpix::{bilinear, normal_cdf};
+use microfid_subpix::{bilinear, normal_cdf, normal_pdf_and_cdf};
 use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
 /// The marker's outer corners in cell units, in the detector's candidate order (clockwise on
@@ -384,6 +384,71 @@ impl CellPsf {
     pub fn shares(&self, x: f64, y: f64) -> Option<([f64; 7], [f64; 7])> {
         let (u, v) = self.to_cells(x, y)?;
         Some(self.shares_at_cells(u, v))
+    }
+
+    /// The blur in cell units along u and v, `(σ_u, σ_v)`.
+    #[must_use]
+    pub fn sigmas(&self) -> (f64, f64) {
+        (self.sigma_u, self.sigma_v)
+    }
+
+    /// The bright share of the point at cell coordinates `(u, v)` for the cell pattern `bright`
+    /// (image order, `true` = bright; the ground bright when `outside_bright`) and its partial
+    /// derivatives with respect to `u`, `v`, `σ_u` and `σ_v`, in that order: the value
+    /// [`CellPsf::shares_at_cells`] gives and what a fit of the geometry needs, from the same
+    /// 14 exponentials.
+    #[must_use]
+    pub fn share_with_partials(
+        &self,
+        u: f64,
+        v: f64,
+        bright: &[[bool; 6]; 6],
+        outside_bright: bool,
+    ) -> (f64, [f64; 4]) {
+        // Φ at each boundary k and its derivatives: dΦ/du = −φ/σ_u, dΦ/dσ_u = −φ·z/σ_u.
+        let axis = |t: f64, sigma: f64| {
+            let mut cdf = [0.0; 7];
+            let mut d_t = [0.0; 7];
+            let mut d_sigma = [0.0; 7];
+            for k in 0..7 {
+                let z = (k as f64 - t) / sigma;
+                let (pdf, c) = normal_pdf_and_cdf(z);
+                cdf[k] = c;
+                d_t[k] = -pdf / sigma;
+                d_sigma[k] = -pdf * z / sigma;
+            }
+            (cdf, d_t, d_sigma)
+        };
+        let (cu, du, dsu) = axis(u, self.sigma_u);
+        let (cv, dv, dsv) = axis(v, self.sigma_v);
+        let (mut s, mut s_u, mut s_v, mut s_su, mut s_sv) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (j, row) in bright.iter().enumerate() {
+            // The row's bright width along u and its derivatives.
+            let (mut a, mut a_u, mut a_su) = (0.0, 0.0, 0.0);
+            for (i, &b) in row.iter().enumerate() {
+                if b {
+                    a += cu[i + 1] - cu[i];
+                    a_u += du[i + 1] - du[i];
+                    a_su += dsu[i + 1] - dsu[i];
+                }
+            }
+            let fy = cv[j + 1] - cv[j];
+            s += fy * a;
+            s_u += fy * a_u;
+            s_su += fy * a_su;
+            s_v += (dv[j + 1] - dv[j]) * a;
+            s_sv += (dsv[j + 1] - dsv[j]) * a;
+        }
+        if outside_bright {
+            // The ground's share: 1 − (cu₆ − cu₀)(cv₆ − cv₀).
+            let (wu, wv) = (cu[6] - cu[0], cv[6] - cv[0]);
+            s += 1.0 - wu * wv;
+            s_u -= (du[6] - du[0]) * wv;
+            s_su -= (dsu[6] - dsu[0]) * wv;
+            s_v -= wu * (dv[6] - dv[0]);
+            s_sv -= wu * (dsv[6] - dsv[0]);
+        }
+        (s, [s_u, s_v, s_su, s_sv])
     }
 
     /// [`CellPsf::shares`] of the point at cell coordinates `(u, v)`.

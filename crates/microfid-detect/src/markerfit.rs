@@ -6,7 +6,11 @@
 //! cell, enough to spoil the reading of [`crate::codebook::match_codeword`]. Once a pattern is
 //! hypothesised, [`refine_with_pattern`] fits the four corners and the blur so that the blurred
 //! pattern ([`CellPsf`]) explains the pixels best, the two grey levels solved in closed form at
-//! every step (variable projection), by Levenberg–Marquardt with a forward-difference Jacobian.
+//! every step (variable projection), by Levenberg–Marquardt. The Jacobian is the exact one of
+//! the variable-projection residuals: the blurred pattern's derivatives with respect to the
+//! pixel's cell coordinates and the blur come analytically from the same exponentials as its
+//! value ([`CellPsf::share_with_partials`]); only the homography's dependence on the corners,
+//! which involves no pixel, is differenced.
 
 use image::GrayImage;
 use microfid_pose::homography_dlt;
@@ -20,8 +24,10 @@ const PARAMS: usize = 9;
 const MAX_ITERATIONS: usize = 8;
 /// The fit stops when no corner moves by more than this (pixels).
 const STEP_TOLERANCE_PX: f64 = 2e-3;
-/// Forward-difference step of every parameter (pixels).
-const DIFF_STEP: f64 = 1e-4;
+/// Forward-difference step of the corner coordinates (pixels) for the derivatives of the
+/// homography and of the blur in cell units (smooth functions of a few numbers, so the step can
+/// be small).
+const GEOMETRY_STEP: f64 = 1e-6;
 
 /// Result of [`refine_with_pattern`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,31 +80,136 @@ fn bright_shares(
     Some(())
 }
 
-/// Residuals `y − (a + c·u)` with the levels `a`, `c` fitted by least squares; `None` when the
-/// shares do not vary (no contrast to fit).
+/// The least-squares levels `y ≈ my + c·(u − mu)` of the values `y` on the shares `u`.
+struct Levels {
+    /// Mean share.
+    mu: f64,
+    /// Mean value.
+    my: f64,
+    /// Contrast (grey levels per unit share).
+    c: f64,
+    /// `Σ (u − mu)²`.
+    suu: f64,
+}
+
+impl Levels {
+    /// The levels of `values` on `shares`; `None` when the shares do not vary (no contrast to
+    /// fit).
+    fn fit(values: &[f64], shares: &[f64]) -> Option<Self> {
+        let n = values.len() as f64;
+        let (mu, my) = (
+            shares.iter().sum::<f64>() / n,
+            values.iter().sum::<f64>() / n,
+        );
+        let (mut suu, mut suy) = (0.0, 0.0);
+        for (&u, &y) in shares.iter().zip(values) {
+            suu += (u - mu) * (u - mu);
+            suy += (u - mu) * (y - my);
+        }
+        if suu.is_nan() || suu <= 1e-12 {
+            return None;
+        }
+        Some(Self {
+            mu,
+            my,
+            c: suy / suu,
+            suu,
+        })
+    }
+}
+
+/// Residuals `y − (a + c·u)` with the levels `a`, `c` fitted by least squares, and their sum
+/// of squares; `None` when the shares do not vary (no contrast to fit).
 fn residuals(values: &[f64], shares: &[f64], out: &mut Vec<f64>) -> Option<f64> {
-    let n = values.len() as f64;
-    let (mu, my) = (
-        shares.iter().sum::<f64>() / n,
-        values.iter().sum::<f64>() / n,
-    );
-    let (mut suu, mut suy) = (0.0, 0.0);
-    for (&u, &y) in shares.iter().zip(values) {
-        suu += (u - mu) * (u - mu);
-        suy += (u - mu) * (y - my);
-    }
-    if suu.is_nan() || suu <= 1e-12 {
-        return None;
-    }
-    let c = suy / suu;
+    let l = Levels::fit(values, shares)?;
     out.clear();
     out.extend(
         shares
             .iter()
             .zip(values)
-            .map(|(&u, &y)| y - my - c * (u - mu)),
+            .map(|(&u, &y)| y - l.my - l.c * (u - l.mu)),
     );
     Some(out.iter().map(|r| r * r).sum())
+}
+
+/// The residuals of [`residuals`] at `theta` (into `res`, with their sum of squares returned)
+/// and their Jacobian with respect to `theta` (into `jac`, a row per sample), the levels
+/// eliminated exactly: with `r = y − my − c·(s − mu)` and `c = Σ(s − mu)(y − my) / Σ(s − mu)²`,
+/// a change `ds` of the shares changes the residuals by `−dc·(s − mu) − c·(ds − mean ds)`.
+/// `None` where the geometry degenerates or the shares do not vary.
+fn residuals_and_jacobian(
+    samples: &Samples,
+    theta: &SVector<f64, PARAMS>,
+    bright: &[[bool; 6]; 6],
+    outside_bright: bool,
+    shares: &mut Vec<f64>,
+    res: &mut Vec<f64>,
+    jac: &mut [[f64; PARAMS]],
+) -> Option<f64> {
+    let psf_at = |theta: &SVector<f64, PARAMS>| {
+        let corners: [Point2<f64>; 4] =
+            std::array::from_fn(|i| Point2::new(theta[2 * i], theta[2 * i + 1]));
+        CellPsf::new(&homography_dlt(&CELL_SQUARE, &corners).ok()?, theta[8])
+    };
+    let psf = psf_at(theta)?;
+    // The geometry moved by each corner coordinate.
+    let mut moved = Vec::with_capacity(8);
+    for k in 0..8 {
+        let mut t = *theta;
+        t[k] += GEOMETRY_STEP;
+        moved.push(psf_at(&t)?);
+    }
+    let (su, sv) = psf.sigmas();
+    let d_sigmas: [(f64, f64); PARAMS] = std::array::from_fn(|k| match moved.get(k) {
+        Some(p) => {
+            let (a, b) = p.sigmas();
+            ((a - su) / GEOMETRY_STEP, (b - sv) / GEOMETRY_STEP)
+        }
+        // σ_u and σ_v are the image blur times geometry.
+        None => (su / theta[8], sv / theta[8]),
+    });
+    // The shares and their derivatives, sample by sample.
+    shares.clear();
+    for (&(x, y), row) in samples.xy.iter().zip(jac.iter_mut()) {
+        let (u, v) = psf.to_cells(x, y)?;
+        let (s, [s_u, s_v, s_su, s_sv]) = psf.share_with_partials(u, v, bright, outside_bright);
+        shares.push(s);
+        for (k, d) in row.iter_mut().enumerate() {
+            let (du, dv) = match moved.get(k) {
+                Some(p) => {
+                    let (uk, vk) = p.to_cells(x, y)?;
+                    ((uk - u) / GEOMETRY_STEP, (vk - v) / GEOMETRY_STEP)
+                }
+                None => (0.0, 0.0),
+            };
+            *d = s_u * du + s_v * dv + s_su * d_sigmas[k].0 + s_sv * d_sigmas[k].1;
+        }
+    }
+    let l = Levels::fit(&samples.values, shares)?;
+    let n = samples.values.len() as f64;
+    let mut mean_ds = [0.0; PARAMS];
+    let mut dc = [0.0; PARAMS];
+    for ((row, &s), &y) in jac.iter().zip(shares.iter()).zip(&samples.values) {
+        for k in 0..PARAMS {
+            mean_ds[k] += row[k] / n;
+            // d Σ(s − mu)(y − my) − c · d Σ(s − mu)², divided by Σ(s − mu)² below.
+            dc[k] += row[k] * ((y - l.my) - 2.0 * l.c * (s - l.mu));
+        }
+    }
+    for d in &mut dc {
+        *d /= l.suu;
+    }
+    res.clear();
+    let mut cost = 0.0;
+    for ((row, &s), &y) in jac.iter_mut().zip(shares.iter()).zip(&samples.values) {
+        let r = y - l.my - l.c * (s - l.mu);
+        res.push(r);
+        cost += r * r;
+        for k in 0..PARAMS {
+            row[k] = -dc[k] * (s - l.mu) - l.c * (row[k] - mean_ds[k]);
+        }
+    }
+    Some(cost)
 }
 
 /// Refines `corners` (candidate order, as for [`crate::cells::sample_cells`]) and the blur
@@ -139,18 +250,29 @@ pub fn refine_with_pattern(
         bright_shares(&samples, theta, bright, outside_bright, shares)?;
         residuals(&samples.values, shares, res)
     };
-    let mut cost = cost_at(&theta, &mut shares, &mut res)?;
     let mut lambda = 1e-3;
     let m = samples.values.len();
     let mut jac = vec![[0.0; PARAMS]; m];
-    for _ in 0..MAX_ITERATIONS {
-        for k in 0..PARAMS {
-            let mut t = theta;
-            t[k] += DIFF_STEP;
-            cost_at(&t, &mut shares, &mut res_step)?;
-            for (row, (&a, &b)) in jac.iter_mut().zip(res_step.iter().zip(&res)) {
-                row[k] = (a - b) / DIFF_STEP;
-            }
+    let mut cost = residuals_and_jacobian(
+        &samples,
+        &theta,
+        bright,
+        outside_bright,
+        &mut shares,
+        &mut res,
+        &mut jac,
+    )?;
+    for iteration in 0..MAX_ITERATIONS {
+        if iteration > 0 {
+            cost = residuals_and_jacobian(
+                &samples,
+                &theta,
+                bright,
+                outside_bright,
+                &mut shares,
+                &mut res,
+                &mut jac,
+            )?;
         }
         let mut jtj = SMatrix::<f64, PARAMS, PARAMS>::zeros();
         let mut jtr = SVector::<f64, PARAMS>::zeros();
@@ -218,6 +340,83 @@ mod tests {
     use super::*;
     use crate::cells::{classify, sample_cells};
     use microfid_synth::presets::SingleMarker;
+
+    /// The analytic Jacobian of the variable-projection residuals agrees with central
+    /// differences of the residuals themselves, on a tilted marker with a bright and a dark
+    /// ground.
+    #[test]
+    fn jacobian_matches_differences_of_the_residuals() {
+        let spec = SingleMarker {
+            id: 697,
+            side_px: 16.0,
+            rotation_deg: 23.0,
+            tilt_deg: 30.0,
+            blur: 1.2,
+            noise: 1.0,
+            microscope: microfid_synth::presets::Microscope::flat(),
+            ..SingleMarker::default()
+        };
+        let rendered = spec.scene().and_then(|s| s.render()).unwrap();
+        let image = rendered.image.to_gray8();
+        let truth = rendered.truth.markers[0]
+            .corners
+            .map(|p| Point2::new(p[0], p[1]));
+        let h = homography_dlt(&CELL_SQUARE, &truth).unwrap();
+        let pattern = classify(&sample_cells(&image, &h, 3).unwrap()).bright;
+        let region = CellPsf::new(&h, 1.3).unwrap().region(&image).unwrap();
+        let mut samples = Samples {
+            xy: Vec::new(),
+            values: Vec::new(),
+        };
+        for ((x, y), _, v) in region.pixels(&image) {
+            samples.xy.push((f64::from(x), f64::from(y)));
+            samples.values.push(v);
+        }
+        let mut theta = SVector::<f64, PARAMS>::zeros();
+        for (i, c) in truth.iter().enumerate() {
+            theta[2 * i] = c.x + 0.2 * (i as f64 - 1.5);
+            theta[2 * i + 1] = c.y - 0.15 * (i as f64 - 1.0);
+        }
+        theta[8] = 1.1;
+        for outside_bright in [false, true] {
+            let (mut shares, mut res, mut res2) = (Vec::new(), Vec::new(), Vec::new());
+            let mut jac = vec![[0.0; PARAMS]; samples.xy.len()];
+            let cost = residuals_and_jacobian(
+                &samples,
+                &theta,
+                &pattern,
+                outside_bright,
+                &mut shares,
+                &mut res,
+                &mut jac,
+            )
+            .unwrap();
+            let mut check = Vec::new();
+            bright_shares(&samples, &theta, &pattern, outside_bright, &mut check).unwrap();
+            assert!((residuals(&samples.values, &check, &mut res2).unwrap() - cost).abs() < 1e-6);
+            let step = 1e-5;
+            for k in 0..PARAMS {
+                let at = |d: f64| {
+                    let mut t = theta;
+                    t[k] += d;
+                    let (mut sh, mut r) = (Vec::new(), Vec::new());
+                    bright_shares(&samples, &t, &pattern, outside_bright, &mut sh).unwrap();
+                    residuals(&samples.values, &sh, &mut r).unwrap();
+                    r
+                };
+                let (plus, minus) = (at(step), at(-step));
+                let scale = jac.iter().map(|row| row[k].abs()).fold(0.0, f64::max);
+                for (i, row) in jac.iter().enumerate() {
+                    let numeric = (plus[i] - minus[i]) / (2.0 * step);
+                    assert!(
+                        (row[k] - numeric).abs() <= 1e-4 * scale + 1e-6,
+                        "parameter {k}, sample {i}: {} vs {numeric}",
+                        row[k]
+                    );
+                }
+            }
+        }
+    }
 
     /// A 14 px marker (cells of 2.3 px) blurred by σ 1.3 px, from corners 0.3–0.4 px off:
     /// the fit with the true pattern lands within a few hundredths of a pixel.

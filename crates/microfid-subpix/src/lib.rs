@@ -34,4 +34,4 @@ pub use quad::{
     EdgeFit, LEVEL_SEGMENT_PX, MIN_CELL_FOR_LEVEL_SEGMENTS_PX, Polarity, QuadRefineParams,
     RefinedQuad, refine_quad,
 };
-pub use quadmodel::normal_cdf;
+pub use quadmodel::{normal_cdf, normal_pdf_and_cdf};

@@ -203,8 +203,21 @@ impl Levels {
 /// The standard normal CDF `Φ(z)` (absolute error < 1.5e-7, exactly `Φ(−z) = 1 − Φ(z)`): the
 /// blurred image of a straight step edge under a Gaussian PSF, at `z` blur sigmas from it.
 #[must_use]
+#[inline]
 pub fn normal_cdf(z: f64) -> f64 {
     gauss_and_cdf(z).1
+}
+
+/// The standard normal density `φ(z)` and CDF `Φ(z)` (as [`normal_cdf`]) from one
+/// exponential: what a fit needs for a step edge's blurred value and its derivative
+/// (`dΦ(z)/dz = φ(z)`).
+#[must_use]
+#[inline]
+pub fn normal_pdf_and_cdf(z: f64) -> (f64, f64) {
+    /// `1/√(2π)`.
+    const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
+    let (g, cdf) = gauss_and_cdf(z);
+    (INV_SQRT_TAU * g, cdf)
 }
 
 /// `exp(-z²/2)` and the standard normal CDF `Φ(z)` from one exponential: Abramowitz–Stegun

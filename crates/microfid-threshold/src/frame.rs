@@ -18,6 +18,15 @@
 //!     the scale), kept for every later frame of the same loader, so one sequence has one
 //!     mapping.
 //!
+//! # Limits
+//!
+//! Every read is bounded, whatever the input: a file (or device) of more than
+//! [`MAX_FRAME_FILE_BYTES`] is refused after reading one byte past the limit, the size in the
+//! header is checked against [`MAX_FRAME_PIXELS`] and [`MAX_FRAME_SIDE`] before decoding, the
+//! decoder may allocate at most [`MAX_DECODE_ALLOC`], and a JPEG must end with its end-of-image
+//! marker (a truncated JPEG otherwise decodes to a partly grey frame without an error). Each is
+//! a [`FrameError::Limit`] or [`FrameError::Decode`] naming the frame.
+//!
 //! Never the frame's own min..max: one hot pixel would flatten the frame, and the mapping
 //! would change from frame to frame. MSB-aligned data (a 12-bit value shifted left by 4, as
 //! many cameras write PNG and TIFF) reads as 16-bit, which is then exact.
@@ -79,6 +88,127 @@ pub enum FrameError {
     /// An explicit bit depth outside `1..=16`.
     #[error("bit depth {0} must be in 1..=16")]
     InvalidBitDepth(u8),
+    /// The frame exceeds one of the limits of this module (file bytes, pixels, side), or is
+    /// empty.
+    #[error("frame {name}: {message}")]
+    Limit {
+        /// The frame's name.
+        name: String,
+        /// Which limit, with the frame's value.
+        message: String,
+    },
+}
+
+/// Largest frame file (or piped frame) read, bytes (256 MiB): a file larger than this, or a
+/// device such as `/dev/zero`, is an error rather than an unbounded read.
+pub const MAX_FRAME_FILE_BYTES: u64 = 256 << 20;
+
+/// Largest frame decoded, pixels (8192 × 8192 = 67 108 864).
+pub const MAX_FRAME_PIXELS: u64 = 8192 * 8192;
+
+/// Largest side of a frame decoded, pixels.
+pub const MAX_FRAME_SIDE: u32 = 65_535;
+
+/// Largest allocation the image decoder may make for one frame, bytes (1 GiB).
+pub const MAX_DECODE_ALLOC: u64 = 1 << 30;
+
+/// Reads a frame file whole, refusing files (and devices) larger than
+/// [`MAX_FRAME_FILE_BYTES`] without reading more than one byte past the limit.
+///
+/// # Errors
+/// [`FrameError::Io`] when the file cannot be read, [`FrameError::Limit`] when it is too large.
+pub fn read_frame_file(path: &Path) -> Result<Vec<u8>, FrameError> {
+    use std::io::Read;
+    let io = |source| FrameError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FRAME_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_FRAME_FILE_BYTES {
+        return Err(FrameError::Limit {
+            name: path.display().to_string(),
+            message: format!("larger than {} MiB", MAX_FRAME_FILE_BYTES >> 20),
+        });
+    }
+    Ok(bytes)
+}
+
+/// Decodes an encoded frame as it is (any depth and colour type), with the limits of this
+/// module ([`MAX_FRAME_PIXELS`], [`MAX_FRAME_SIDE`], [`MAX_DECODE_ALLOC`]) and a completeness
+/// check the decoders do not make ([`jpeg_complete`]). An empty (0 × 0) image is an error too.
+///
+/// # Errors
+/// [`FrameError::Decode`] for bytes that are no (complete) image, [`FrameError::Limit`] for a
+/// frame over the limits.
+pub fn decode_image(bytes: &[u8], name: &str) -> Result<DynamicImage, FrameError> {
+    let decode_err = |message: String| FrameError::Decode {
+        name: name.to_owned(),
+        message,
+    };
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| decode_err(e.to_string()))
+    };
+    let probe = reader()?;
+    if probe.format().is_none() {
+        return Err(decode_err("not an image in a known format".into()));
+    }
+    if probe.format() == Some(image::ImageFormat::Jpeg) && !jpeg_complete(bytes) {
+        return Err(decode_err(
+            "truncated JPEG (no end-of-image marker after the last scan)".into(),
+        ));
+    }
+    let (w, h) = probe
+        .into_dimensions()
+        .map_err(|e| decode_err(e.to_string()))?;
+    check_frame_size(w, h, name)?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_FRAME_SIDE);
+    limits.max_image_height = Some(MAX_FRAME_SIDE);
+    limits.max_alloc = Some(MAX_DECODE_ALLOC);
+    let mut r = reader()?;
+    r.limits(limits);
+    r.decode().map_err(|e| decode_err(e.to_string()))
+}
+
+/// Checks a frame's size against [`MAX_FRAME_PIXELS`] and [`MAX_FRAME_SIDE`] (and that it
+/// is not empty).
+///
+/// # Errors
+/// [`FrameError::Limit`] naming the frame and its size.
+pub fn check_frame_size(width: u32, height: u32, name: &str) -> Result<(), FrameError> {
+    let limit = |message: String| FrameError::Limit {
+        name: name.to_owned(),
+        message,
+    };
+    if width == 0 || height == 0 {
+        return Err(limit(format!("the image is empty ({width} × {height})")));
+    }
+    let pixels = u64::from(width) * u64::from(height);
+    if width > MAX_FRAME_SIDE || height > MAX_FRAME_SIDE || pixels > MAX_FRAME_PIXELS {
+        return Err(limit(format!(
+            "{width} × {height} is larger than the largest frame ({MAX_FRAME_PIXELS} pixels, \
+             at most {MAX_FRAME_SIDE} a side)"
+        )));
+    }
+    Ok(())
+}
+
+/// True when a JPEG stream has an end-of-image marker (`FF D9`) after its last start-of-scan
+/// (`FF DA`). Inside entropy-coded data every `FF` byte is followed by `00` or a restart
+/// marker, so an `FF D9` there is the real end.
+#[must_use]
+pub fn jpeg_complete(bytes: &[u8]) -> bool {
+    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+    let Some(sos) = last_sos else {
+        return false;
+    };
+    bytes[sos..].windows(2).any(|w| w == [0xFF, 0xD9])
 }
 
 /// Loads frames with one 16-bit mapping for the whole sequence (see the module docs).
@@ -123,28 +253,24 @@ impl FrameLoader {
         self.bit_depth
     }
 
-    /// Reads, decodes and converts one file.
+    /// Reads, decodes and converts one file, within the limits of the module docs.
     ///
     /// # Errors
-    /// [`FrameError::Io`], [`FrameError::Decode`], [`FrameError::Convert`].
+    /// [`FrameError::Io`], [`FrameError::Limit`], [`FrameError::Decode`],
+    /// [`FrameError::Convert`].
     pub fn load(&mut self, path: impl AsRef<Path>) -> Result<GrayImage, FrameError> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| FrameError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
+        let bytes = read_frame_file(path)?;
         self.decode(&bytes, &path.display().to_string())
     }
 
-    /// Decodes and converts an encoded frame (PNG, JPEG, TIFF, PNM); `name` names it in errors.
+    /// Decodes and converts an encoded frame (PNG, JPEG, TIFF, PNM) within the limits of the
+    /// module docs; `name` names it in errors.
     ///
     /// # Errors
-    /// [`FrameError::Decode`], [`FrameError::Convert`].
+    /// [`FrameError::Limit`], [`FrameError::Decode`], [`FrameError::Convert`].
     pub fn decode(&mut self, bytes: &[u8], name: &str) -> Result<GrayImage, FrameError> {
-        let img = image::load_from_memory(bytes).map_err(|e| FrameError::Decode {
-            name: name.to_owned(),
-            message: e.to_string(),
-        })?;
+        let img = decode_image(bytes, name)?;
         self.convert(&img).map_err(|source| FrameError::Convert {
             name: name.to_owned(),
             source,
@@ -326,5 +452,37 @@ mod tests {
         assert!(matches!(&err, FrameError::Decode { name, .. } if name == "junk.png"));
         let err = load_frame("/nonexistent/frame.png").unwrap_err();
         assert!(matches!(err, FrameError::Io { .. }));
+    }
+
+    /// A device without end and an oversized header are limit errors, not unbounded reads or
+    /// allocations; a truncated JPEG is a decode error.
+    #[test]
+    fn reads_are_bounded() {
+        #[cfg(unix)]
+        {
+            let err = load_frame("/dev/zero").unwrap_err();
+            assert!(
+                matches!(&err, FrameError::Limit { message, .. } if message.contains("256 MiB")),
+                "{err}"
+            );
+        }
+        // A PGM header claiming 100 000 × 100 000 pixels.
+        let err = decode_frame(b"P5 100000 100000 255\n\0\0", "huge.pgm").unwrap_err();
+        assert!(
+            matches!(&err, FrameError::Limit { name, .. } if name == "huge.pgm"),
+            "{err}"
+        );
+        assert!(check_frame_size(0, 5, "empty").is_err());
+        assert!(check_frame_size(8192, 8192, "largest").is_ok());
+        let mut jpeg = std::io::Cursor::new(Vec::new());
+        DynamicImage::ImageLuma8(GrayImage::new(16, 16))
+            .write_to(&mut jpeg, image::ImageFormat::Jpeg)
+            .unwrap();
+        let jpeg = jpeg.into_inner();
+        assert!(jpeg_complete(&jpeg));
+        let err = decode_frame(&jpeg[..jpeg.len() - 2], "cut.jpg").unwrap_err();
+        assert!(
+            matches!(&err, FrameError::Decode { message, .. } if message.contains("truncated"))
+        );
     }
 }

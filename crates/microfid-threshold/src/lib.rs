@@ -61,7 +61,7 @@ pub use adaptive::{
 };
 pub use boxfilter::{BoxFilter, box_filter, box_filter_into};
 pub use error::ThresholdError;
-pub use frame::{FrameError, FrameLoader, decode_frame, load_frame};
+pub use frame::{FrameError, FrameLoader, decode_frame, decode_image, load_frame};
 pub use gaussian::{GaussianBlur, gaussian_blur, gaussian_blur_into};
 pub use gray::{
     CAMERA_BIT_DEPTHS, Gray16Scaling, RGB2GRAY_WEIGHTS, effective_bit_depth, hot_pixel_allowance,

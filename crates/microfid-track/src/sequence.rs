@@ -45,39 +45,14 @@ impl FrameInput {
     }
 }
 
-/// Largest frame file (or piped frame) read, bytes (256 MiB): a file larger than this, or a
-/// device such as `/dev/zero`, is an error rather than an unbounded read.
-pub const MAX_FRAME_FILE_BYTES: u64 = 256 << 20;
+pub use microfid_threshold::frame::{
+    MAX_DECODE_ALLOC, MAX_FRAME_FILE_BYTES, MAX_FRAME_PIXELS, MAX_FRAME_SIDE, jpeg_complete,
+};
 
-/// Largest frame decoded, pixels (8192 × 8192 = 67 108 864).
-pub const MAX_FRAME_PIXELS: u64 = 8192 * 8192;
-
-/// Largest side of a frame decoded, pixels.
-pub const MAX_FRAME_SIDE: u32 = 65_535;
-
-/// Largest allocation the image decoder may make for one frame, bytes (1 GiB).
-pub const MAX_DECODE_ALLOC: u64 = 1 << 30;
-
-/// Reads a frame file whole, refusing files (and devices) larger than
-/// [`MAX_FRAME_FILE_BYTES`] without reading more than one byte past the limit.
+/// [`microfid_threshold::frame::read_frame_file`] with this crate's error: reads a frame file
+/// whole, refusing files (and devices) larger than [`MAX_FRAME_FILE_BYTES`].
 pub fn read_frame_file(path: &Path) -> Result<Vec<u8>> {
-    use std::io::Read;
-    let io = |source| TrackError::Io {
-        path: path.to_owned(),
-        source,
-    };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let mut bytes = Vec::new();
-    file.take(MAX_FRAME_FILE_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(io)?;
-    if bytes.len() as u64 > MAX_FRAME_FILE_BYTES {
-        return Err(TrackError::Limit {
-            name: path.display().to_string(),
-            message: format!("larger than {} MiB", MAX_FRAME_FILE_BYTES >> 20),
-        });
-    }
-    Ok(bytes)
+    microfid_threshold::frame::read_frame_file(path).map_err(frame_error)
 }
 
 /// Reads and decodes one image file to 8-bit gray by the frame rule of
@@ -120,6 +95,7 @@ pub(crate) fn frame_error(e: FrameError) -> TrackError {
             name,
             message: source.to_string(),
         },
+        FrameError::Limit { name, message } => TrackError::Limit { name, message },
         FrameError::InvalidBitDepth(bits) => TrackError::InvalidParameter {
             name: "bit_depth",
             message: format!("{bits} is not in 1..=16"),
@@ -131,72 +107,16 @@ pub(crate) fn frame_error(e: FrameError) -> TrackError {
     }
 }
 
-/// Decodes an encoded frame as it is (any depth and colour type), with the frame limits
-/// ([`MAX_FRAME_PIXELS`], [`MAX_FRAME_SIDE`], [`MAX_DECODE_ALLOC`]) and a completeness check
-/// the decoders do not make: a JPEG must end with its end-of-image marker after its last scan
-/// (a truncated JPEG otherwise decodes to a partly grey frame without an error). An empty
-/// (0 × 0) image is an error too.
+/// [`microfid_threshold::frame::decode_image`] with this crate's error: decodes an encoded
+/// frame as it is (any depth and colour type) within the frame limits, a truncated JPEG and an
+/// empty image being errors.
 pub fn decode_image(bytes: &[u8], name: &str) -> Result<image::DynamicImage> {
-    let decode_err = |message: String| TrackError::Decode {
-        name: name.to_owned(),
-        message,
-    };
-    let reader = || {
-        image::ImageReader::new(std::io::Cursor::new(bytes))
-            .with_guessed_format()
-            .map_err(|e| decode_err(e.to_string()))
-    };
-    let probe = reader()?;
-    if probe.format().is_none() {
-        return Err(decode_err("not an image in a known format".into()));
-    }
-    if probe.format() == Some(image::ImageFormat::Jpeg) && !jpeg_complete(bytes) {
-        return Err(decode_err(
-            "truncated JPEG (no end-of-image marker after the last scan)".into(),
-        ));
-    }
-    let (w, h) = probe
-        .into_dimensions()
-        .map_err(|e| decode_err(e.to_string()))?;
-    check_frame_size(w, h, name)?;
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_FRAME_SIDE);
-    limits.max_image_height = Some(MAX_FRAME_SIDE);
-    limits.max_alloc = Some(MAX_DECODE_ALLOC);
-    let mut r = reader()?;
-    r.limits(limits);
-    r.decode().map_err(|e| decode_err(e.to_string()))
+    microfid_threshold::frame::decode_image(bytes, name).map_err(frame_error)
 }
 
-/// Checks a frame's size against [`MAX_FRAME_PIXELS`] and [`MAX_FRAME_SIDE`] (and that it
-/// is not empty).
+/// [`microfid_threshold::frame::check_frame_size`] with this crate's error.
 pub fn check_frame_size(width: u32, height: u32, name: &str) -> Result<()> {
-    let limit = |message: String| TrackError::Limit {
-        name: name.to_owned(),
-        message,
-    };
-    if width == 0 || height == 0 {
-        return Err(limit(format!("the image is empty ({width} × {height})")));
-    }
-    let pixels = u64::from(width) * u64::from(height);
-    if width > MAX_FRAME_SIDE || height > MAX_FRAME_SIDE || pixels > MAX_FRAME_PIXELS {
-        return Err(limit(format!(
-            "{width} × {height} is larger than the largest frame ({MAX_FRAME_PIXELS} pixels, \
-             at most {MAX_FRAME_SIDE} a side)"
-        )));
-    }
-    Ok(())
-}
-
-/// True when a JPEG stream has an end-of-image marker (`FF D9`) after its last start-of-scan
-/// (`FF DA`). Inside entropy-coded data every `FF` byte is followed by `00` or a restart
-/// marker, so an `FF D9` there is the real end.
-pub fn jpeg_complete(bytes: &[u8]) -> bool {
-    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
-    let Some(sos) = last_sos else {
-        return false;
-    };
-    bytes[sos..].windows(2).any(|w| w == [0xFF, 0xD9])
+    microfid_threshold::frame::check_frame_size(width, height, name).map_err(frame_error)
 }
 
 /// Frame times from a sidecar file, keyed by file name and/or frame index.
