@@ -79,6 +79,53 @@ pub fn sample_cells(
     Some(CellMeans { means })
 }
 
+/// Grid sizes [`grid_fit_errors`] compares: the marker's 6 and its neighbours that are not
+/// divisors or multiples of it (a 3 × 3 or 12 × 12 model also explains a 6 × 6 pattern).
+pub const GRID_SIZES: [usize; 4] = [5, 6, 7, 8];
+
+/// Samples per marker side for [`grid_fit_errors`] (divisible by every size of
+/// [`GRID_SIZES`] but 7, so that 5, 6 and 8 cells get whole samples; a 7-grid's cells share
+/// at most one sample column with a neighbour).
+const GRID_CHECK_SAMPLES: usize = 120;
+
+/// How well `n × n` cells of constant grey explain the candidate, for each `n` of
+/// [`GRID_SIZES`]: the residual sum of squares of a piecewise-constant fit on a regular
+/// `GRID_CHECK_SAMPLES`² lattice of bilinear samples over the outer square (cell coordinates
+/// 0..=6 through `h`, as for [`sample_cells`]). A marker is best explained by its own 6 × 6
+/// grid; a bordered 5 × 5, 7 × 7 or 8 × 8 structure (test patterns, perforated plates) by its
+/// own. `None` when a sample maps to infinity.
+pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID_SIZES.len()]> {
+    let m = GRID_CHECK_SAMPLES;
+    // Per grid size: Σv and Σv² and the count of every cell.
+    let mut sums: [Vec<(f64, f64, u32)>; GRID_SIZES.len()] =
+        std::array::from_fn(|g| vec![(0.0, 0.0, 0); GRID_SIZES[g] * GRID_SIZES[g]]);
+    for j in 0..m {
+        let v = 6.0 * (j as f64 + 0.5) / m as f64;
+        for i in 0..m {
+            let u = 6.0 * (i as f64 + 0.5) / m as f64;
+            let p = h * Vector3::new(u, v, 1.0);
+            if p.z.abs() < 1e-12 {
+                return None;
+            }
+            let value = bilinear(image, p.x / p.z, p.y / p.z);
+            for (g, &n) in GRID_SIZES.iter().enumerate() {
+                let cell = (j * n / m) * n + i * n / m;
+                let s = &mut sums[g][cell];
+                s.0 += value;
+                s.1 += value * value;
+                s.2 += 1;
+            }
+        }
+    }
+    Some(std::array::from_fn(|g| {
+        sums[g]
+            .iter()
+            .filter(|s| s.2 > 0)
+            .map(|&(sum, sq, count)| sq - sum * sum / f64::from(count))
+            .sum()
+    }))
+}
+
 /// Splits the 36 cell means into a bright and a dark class with Otsu's criterion (the split of
 /// the sorted values that maximises the between-class variance) and places the threshold midway
 /// between the class means.

@@ -11,8 +11,8 @@ use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianB
 use nalgebra::{Matrix3, Point2};
 
 use crate::cells::{
-    CELL_SQUARE, CellReading, CellSystem, classify, equalize, ground_contrast, sample_cells,
-    samples_for_cell,
+    CELL_SQUARE, CellReading, CellSystem, GRID_SIZES, classify, equalize, grid_fit_errors,
+    ground_contrast, sample_cells, samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
 use crate::markerfit::refine_with_pattern;
@@ -521,6 +521,9 @@ fn refine_and_decode(
             return None;
         }
     }
+    if cell_px >= SMALL_CELL_PX && !six_by_six(image, &h) {
+        return None;
+    }
     let ordered = decoded.order_corners(corners);
     // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
     let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
@@ -537,6 +540,29 @@ fn refine_and_decode(
         polarity,
         homography: hm,
     })
+}
+
+/// Whether the candidate's pixels are explained better by the marker's 6 × 6 cells than by a
+/// 5 × 5, 7 × 7 or 8 × 8 grid over the same square ([`grid_fit_errors`]): a bordered grid of
+/// another size can read as a valid 6 × 6 pattern (one random interior in eight is a codeword),
+/// but its own grid explains it better. On rendered markers of 30–90 px (blur 0.8, noise 2,
+/// bright-field illumination) the best other grid leaves 2–6 times the 6 × 6 residual; on
+/// 5 × 5, 7 × 7 and 8 × 8 grids a fifth to a third of it (`tests/lookalike_grids.rs`).
+/// Applied to cells of at least [`SMALL_CELL_PX`]: on smaller ones the blur spreads every
+/// cell over its neighbours, a piecewise-constant grid explains nothing well, and the finer
+/// 7 × 7 and 8 × 8 grids (more levels) win on real markers.
+fn six_by_six(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> bool {
+    let Some(errors) = grid_fit_errors(image, h) else {
+        return false;
+    };
+    let six = GRID_SIZES.iter().position(|&n| n == 6).map(|i| errors[i]);
+    let best_other = GRID_SIZES
+        .iter()
+        .zip(errors)
+        .filter(|&(&n, _)| n != 6)
+        .map(|(_, e)| e)
+        .fold(f64::INFINITY, f64::min);
+    six.is_some_and(|six| six <= best_other)
 }
 
 /// Whether two readings agree on the 16 interior cells.
