@@ -108,7 +108,11 @@ bench:
     cargo bench -p microfid-benches
 
 # Everything CI runs, in order.
-ci: fmt-check lint test doc nostd capi-test python-test
+# Every command of the README's Usage section, run as written from the repository root.
+readme:
+    tools/readme_check.sh
+
+ci: fmt-check lint test doc nostd capi-test python-test readme
 
 # Fuzz every target for SECONDS each (cargo-fuzz, libFuzzer; see docs/reliability.md). On a
 # stable toolchain RUSTC_BOOTSTRAP=1 lets cargo-fuzz use the nightly-only sanitizer flags.

@@ -142,6 +142,32 @@ impl Calibration {
         }
     }
 
+    /// The calibration of a camera known exactly (a rendered scene's, or one measured
+    /// elsewhere): `camera` at `image_size` (`[width, height]`, pixels), with no views, a
+    /// zero RMS and no standard deviations, in length `unit` if given.
+    #[must_use]
+    pub fn from_camera(camera: &CameraModel, image_size: [u32; 2], unit: Option<String>) -> Self {
+        let k = camera.camera_matrix();
+        Self {
+            image_size,
+            camera_matrix: [
+                [k[(0, 0)], k[(0, 1)], k[(0, 2)]],
+                [k[(1, 0)], k[(1, 1)], k[(1, 2)]],
+                [k[(2, 0)], k[(2, 1)], k[(2, 2)]],
+            ],
+            dist_coeffs: camera.dist_coeffs().to_vec(),
+            rms: 0.0,
+            std_devs: IntrinsicStdDevs::default(),
+            views: Vec::new(),
+            unit,
+            flags: None,
+            iterations: None,
+            stop_reason: None,
+            warnings: Vec::new(),
+            warning_details: Vec::new(),
+        }
+    }
+
     /// The camera model (validates the matrix and coefficients).
     pub fn camera(&self) -> Result<CameraModel, CalibError> {
         let m = self.camera_matrix;
@@ -250,6 +276,18 @@ impl Calibration {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn known_camera_round_trips() {
+        let k = Matrix3::new(2000.0, 0.0, 799.5, 0.0, 2001.0, 599.5, 0.0, 0.0, 1.0);
+        let cam = CameraModel::from_camera_matrix(&k, &[-0.2, 0.05, 1e-4, -2e-4, 0.01]).unwrap();
+        let c = Calibration::from_camera(&cam, [1600, 1200], Some("um".into()));
+        c.validate().unwrap();
+        assert_eq!(c.camera().unwrap(), cam);
+        assert!(c.views.is_empty() && c.rms == 0.0);
+        let again = Calibration::from_json_str(&c.to_json_string().unwrap()).unwrap();
+        assert_eq!(again, c);
+    }
 
     #[test]
     fn minimal_file_round_trips() {

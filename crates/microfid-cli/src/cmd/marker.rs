@@ -30,7 +30,7 @@ impl From<PolarityArg> for Polarity {
 /// Options of `microfid marker`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Output file; the format follows the extension: .png (raster), .svg (vector, physical
+    /// Output file (its folder is created if needed); the format follows the extension: .png (raster), .svg (vector, physical
     /// units) or .gds (GDSII mask layout).
     #[arg(long, short = 'o', value_name = "FILE")]
     pub output: PathBuf,
@@ -169,6 +169,10 @@ fn build_layout(args: &Args) -> anyhow::Result<Layout> {
 /// Runs `microfid marker`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let format = Format::from_path(&args.output)?;
+    // The output's folder is created like `synth --output-dir`'s.
+    if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     if args.annotate {
         return run_annotate(args, format);
     }

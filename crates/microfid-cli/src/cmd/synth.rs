@@ -108,6 +108,10 @@ pub struct Args {
     /// Also write each frame's scene description (`frame0000.scene.json`).
     #[arg(long)]
     pub write_scene: bool,
+    /// Also write the scene's camera (exact, as rendered) as a calibration file for `--calib`
+    /// of the other commands.
+    #[arg(long, value_name = "FILE.json")]
+    pub calib_out: Option<PathBuf>,
     /// Read noise σ, grey levels (preset default: nanopositioner 3, marker 0, others 2).
     #[arg(long, value_name = "SIGMA")]
     pub noise: Option<f64>,
@@ -467,6 +471,9 @@ fn write_png(
 /// Runs `microfid synth`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let jobs = build_jobs(args)?;
+    if let Some(path) = &args.calib_out {
+        write_camera(&jobs.job(args, 0)?.scene, path)?;
+    }
     if let Some(out) = &args.output {
         let job = &jobs.job(args, 0)?;
         let frame = job.scene.render()?;
@@ -544,4 +551,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.output_dir.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writes the camera of `scene` as a calibration file (`--calib-out`).
+fn write_camera(scene: &microfid_synth::Scene, path: &std::path::Path) -> anyhow::Result<()> {
+    let camera = &scene.camera;
+    let calib = microfid_calib::Calibration::from_camera(
+        &camera.model,
+        [camera.width, camera.height],
+        Some(scene.unit.clone()),
+    );
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    calib.save(path)?;
+    eprintln!("wrote the scene's camera to {}", path.display());
+    Ok(())
 }
