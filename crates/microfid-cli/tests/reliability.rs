@@ -975,3 +975,78 @@ fn plot_errors_are_plain_words() {
     );
     assert!(!r.stderr.contains("Os {"), "Debug text: {}", r.stderr);
 }
+
+// ------------------------------------------- results that mean nothing are said so (issue 18)
+
+#[test]
+fn meaningless_results_are_warned_and_time_bases_stated() {
+    let f = nano_frames();
+    let frames: Vec<&str> = f.1.iter().map(|p| s(p)).collect();
+    // Marker 20 moves in these frames: its "jitter" is the motion.
+    let mut args = vec!["stability", "--json", "--single-thread", "--fps", "10"];
+    args.extend(&frames);
+    let r = run(&args);
+    r.assert_no_panic();
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert!(r.stderr.contains("marker(s) 20 moved"), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("frame times: 10 frames per second"),
+        "{}",
+        r.stderr
+    );
+    let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).unwrap();
+    assert_eq!(v["moving_ids"], serde_json::json!([20]));
+    // Without a rate or a sidecar the modification times are used, and said to be.
+    let mut args = vec!["stability", "--json", "--single-thread"];
+    args.extend(&frames);
+    assert!(
+        run(&args)
+            .stderr
+            .contains("frame times: file modification times")
+    );
+    // A reference marker that no frame shows.
+    let mut args = vec!["monitor", "--reference", "7", "--fps", "10"];
+    args.extend(&frames);
+    let r = run(&args);
+    r.assert_no_panic();
+    assert!(
+        r.stderr.contains("reference marker 7 was never seen"),
+        "{}",
+        r.stderr
+    );
+    let mut args = vec!["monitor", "--reference", "2", "--fps", "10"];
+    args.extend(&frames);
+    assert!(!run(&args).stderr.contains("never seen"));
+}
+
+#[test]
+fn a_layout_of_another_sheet_is_not_overwritten_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.png");
+    let b = dir.path().join("b.png");
+    let layout = dir.path().join("LAYOUT.json");
+    let sheet = |ids: &str, out: &Path, force: bool| {
+        let mut args = vec!["marker", "--ids", ids, "--cols", "2", "--cell-px", "4"];
+        args.extend(["--output", s(out)]);
+        if force {
+            args.push("--force");
+        }
+        run(&args)
+    };
+    assert_eq!(sheet("0-3", &a, false).code, Some(0));
+    let first = std::fs::read_to_string(&layout).unwrap();
+    // The same sheet again keeps its layout.
+    assert_eq!(sheet("0-3", &a, false).code, Some(0));
+    let r = sheet("4-7", &b, false);
+    r.assert_no_panic();
+    assert_eq!(r.code, Some(2));
+    assert!(
+        r.stderr.contains("describes another layout"),
+        "{}",
+        r.stderr
+    );
+    assert_eq!(std::fs::read_to_string(&layout).unwrap(), first);
+    assert!(!b.exists(), "the artwork is not written without its layout");
+    assert_eq!(sheet("4-7", &b, true).code, Some(0));
+    assert_ne!(std::fs::read_to_string(&layout).unwrap(), first);
+}

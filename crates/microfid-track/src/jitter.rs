@@ -206,6 +206,39 @@ fn subsets(ids: &[u16], k: usize, cap: usize) -> Vec<Vec<u16>> {
         .collect()
 }
 
+/// Spread σ (pixels) above which a marker of a "static" sequence is taken to move whatever the
+/// others do: static jitter under a microscope is hundredths of a pixel.
+pub const MOVING_SIGMA_PX: f64 = 1.0;
+
+/// A marker's σ above this many times the median σ of all markers (and above
+/// [`MOVING_MIN_SIGMA_PX`]) marks it as moving.
+pub const MOVING_SIGMA_RATIO: f64 = 10.0;
+
+/// Smallest σ (pixels) that [`MOVING_SIGMA_RATIO`] applies to: below it, a marker ten times
+/// noisier than very quiet ones is still static jitter.
+pub const MOVING_MIN_SIGMA_PX: f64 = 0.1;
+
+impl JitterReport {
+    /// The markers whose spread shows motion rather than jitter (σ over [`MOVING_SIGMA_PX`],
+    /// or over [`MOVING_MIN_SIGMA_PX`] and [`MOVING_SIGMA_RATIO`] times the median σ of all
+    /// markers), in ID order: their σ, and every average that includes them, measure the motion,
+    /// not the sensor's jitter.
+    #[must_use]
+    pub fn moving_markers(&self) -> Vec<u16> {
+        let mut sigmas: Vec<f64> = self.markers.iter().map(|m| m.spread.sigma).collect();
+        sigmas.sort_by(f64::total_cmp);
+        let median = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0);
+        self.markers
+            .iter()
+            .filter(|m| {
+                let s = m.spread.sigma;
+                s > MOVING_SIGMA_PX || (s > MOVING_MIN_SIGMA_PX && s > MOVING_SIGMA_RATIO * median)
+            })
+            .map(|m| m.id)
+            .collect()
+    }
+}
+
 /// The estimated frame interval: the median difference of consecutive known times (seconds),
 /// or `None` when fewer than two times are known or they do not increase.
 pub fn frame_interval(times: &[Option<f64>]) -> Option<f64> {
@@ -241,6 +274,36 @@ mod tests {
                 .sum::<f64>()
                 - 6.0
         }
+    }
+
+    #[test]
+    fn a_marker_that_moves_is_flagged_and_quiet_ones_are_not() {
+        let mut n = noise(3);
+        let frames: Vec<BTreeMap<u16, Point2<f64>>> = (0..50)
+            .map(|i| {
+                let mut f = BTreeMap::new();
+                f.insert(2, Point2::new(100.0 + 0.02 * n(), 50.0 + 0.02 * n()));
+                // Twice as noisy, still static.
+                f.insert(5, Point2::new(300.0 + 0.04 * n(), 50.0 + 0.04 * n()));
+                // A stage moving 0.5 px a frame.
+                f.insert(
+                    20,
+                    Point2::new(200.0 + 0.5 * f64::from(i), 150.0 + 0.02 * n()),
+                );
+                f
+            })
+            .collect();
+        assert_eq!(analyze(&frames, 0.1).moving_markers(), vec![20]);
+        let still: Vec<_> = frames
+            .iter()
+            .map(|f| {
+                f.iter()
+                    .filter(|(id, _)| **id != 20)
+                    .map(|(k, v)| (*k, *v))
+                    .collect()
+            })
+            .collect();
+        assert!(analyze(&still, 0.1).moving_markers().is_empty());
     }
 
     #[test]

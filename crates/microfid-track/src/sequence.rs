@@ -264,6 +264,18 @@ pub struct TimeBase {
 }
 
 impl TimeBase {
+    /// What the frame times come from, for reports: `"timestamps sidecar"`, `"30 frames per
+    /// second"`, `"file modification times"` or `"none (frame numbers)"`.
+    #[must_use]
+    pub fn describe(&self) -> String {
+        match (&self.sidecar, self.fps) {
+            (Some(_), _) => "timestamps sidecar".to_owned(),
+            (None, Some(f)) => format!("{f} frames per second"),
+            (None, None) if self.use_mtime => "file modification times".to_owned(),
+            (None, None) => "none (frame numbers)".to_owned(),
+        }
+    }
+
     /// Validates the frame rate.
     pub fn validate(&self) -> Result<()> {
         match self.fps {

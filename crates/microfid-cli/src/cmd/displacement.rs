@@ -167,7 +167,9 @@ impl FrameArgs {
             bail!("`-` (frames on stdin) is only supported by `microfid monitor`");
         }
         let mut inputs: Vec<FrameInput> = names.into_iter().map(FrameInput::new).collect();
-        self.time_base(true)?.assign_checked(&mut inputs)?;
+        let time_base = self.time_base(true)?;
+        time_base.assign_checked(&mut inputs)?;
+        eprintln!("microfid: frame times: {}", time_base.describe());
         Ok(inputs)
     }
 

@@ -76,6 +76,10 @@ pub struct Args {
     /// writes `LAYOUT.json` beside the output by default; a single marker only with this option.
     #[arg(long, value_name = "FILE")]
     pub layout: Option<PathBuf>,
+    /// Replace an existing layout file that describes another layout (without it, a
+    /// `LAYOUT.json` left by another sheet is an error, and one of the same sheet is kept).
+    #[arg(long)]
+    pub force: bool,
     /// Write the annotated documentation picture of one marker (cell indices, bit numbers,
     /// corners, origin, axes) instead of the artwork; needs `--id` and an .svg output.
     #[arg(long)]
@@ -178,6 +182,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let layout = build_layout(args)?;
     let out = &args.output;
+    let layout_path = match (&args.layout, &args.ids) {
+        (Some(p), _) => Some(p.clone()),
+        (None, Some(_)) => Some(out.with_file_name("LAYOUT.json")),
+        (None, None) => None,
+    };
+    if let Some(p) = layout_path.as_ref().filter(|p| p.exists() && !args.force) {
+        // Checked before anything is written: the artwork and its layout stay a pair.
+        if Layout::load(p).ok().as_ref() != Some(&layout) {
+            bail!(
+                "{} exists and describes another layout: give --force to replace it, or \
+                 --layout FILE (or another output folder) to keep both",
+                p.display()
+            );
+        }
+    }
     let mut pixels = None;
     let shapes = match format {
         Format::Png => {
@@ -202,11 +221,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                     .with_context(|| format!("writing {}", out.display()))?,
             )
         }
-    };
-    let layout_path = match (&args.layout, &args.ids) {
-        (Some(p), _) => Some(p.clone()),
-        (None, Some(_)) => Some(out.with_file_name("LAYOUT.json")),
-        (None, None) => None,
     };
     if let Some(p) = &layout_path {
         layout

@@ -374,6 +374,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut fatal = None;
     let mut index = 0usize;
     let mut udp_dropped = 0u64;
+    // Frames in which the reference marker was seen.
+    let mut reference_seen = 0usize;
     let mut last_time: Option<f64> = None;
     let mut stdout_closed = false;
     while let Ok(event) = frames.recv() {
@@ -474,6 +476,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             text
         };
         index += 1;
+        reference_seen += usize::from(record.reference_seen);
         if !console.send_blocking(text) {
             stdout_closed = true;
             break;
@@ -513,6 +516,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         return Err(e.context(format!("after {index} frame(s)")));
     }
     eprintln!("microfid: {index} frame(s) processed");
+    if index > 0 && reference_seen == 0 {
+        eprintln!(
+            "microfid: warning: the reference marker {} was never seen: no position could be \
+             given in its frame",
+            args.reference
+        );
+    }
     if index == 0 {
         eprintln!("microfid: error: no frame arrived");
         return Ok(ExitCode::from(1));

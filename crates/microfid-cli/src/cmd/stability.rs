@@ -109,6 +109,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let tau0 = frame_interval(&times);
     let report = analyze_jitter(&frames, tau0.unwrap_or(1.0));
     let tau_unit = if tau0.is_some() { "s" } else { "frames" };
+    let moving = report.moving_markers();
+    if !moving.is_empty() {
+        let ids: Vec<String> = moving.iter().map(u16::to_string).collect();
+        eprintln!(
+            "microfid: warning: marker(s) {} moved during the sequence (σ over {} px, or {}× the \
+             median σ): their σ and every average including them measure the motion, not the \
+             jitter; `stability` is for static markers",
+            ids.join(", "),
+            microfid_track::jitter::MOVING_SIGMA_PX,
+            microfid_track::jitter::MOVING_SIGMA_RATIO
+        );
+    }
     let um = |px: f64| scale.map(|s| s * px);
     let allan_json = |a: &[AllanPoint]| -> Vec<serde_json::Value> {
         a.iter()
@@ -135,7 +147,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             })
             .collect();
         let line = json!({"frames": report.frames, "tau0": report.tau0, "tau_unit": tau_unit,
-            "scale_um_per_px": scale, "markers": markers, "by_count": counts,
+            "scale_um_per_px": scale, "moving_ids": moving, "markers": markers, "by_count": counts,
             "allan": allan_json(&report.allan_all)});
         outln!("{line}");
     } else {
