@@ -253,27 +253,18 @@ pub fn refine_with_pattern(
     let mut lambda = 1e-3;
     let m = samples.values.len();
     let mut jac = vec![[0.0; PARAMS]; m];
-    let mut cost = residuals_and_jacobian(
-        &samples,
-        &theta,
-        bright,
-        outside_bright,
-        &mut shares,
-        &mut res,
-        &mut jac,
-    )?;
-    for iteration in 0..MAX_ITERATIONS {
-        if iteration > 0 {
-            cost = residuals_and_jacobian(
-                &samples,
-                &theta,
-                bright,
-                outside_bright,
-                &mut shares,
-                &mut res,
-                &mut jac,
-            )?;
-        }
+    // The cost at `theta`, set at the start of every iteration (the loop runs at least once).
+    let mut cost = f64::INFINITY;
+    for _ in 0..MAX_ITERATIONS {
+        cost = residuals_and_jacobian(
+            &samples,
+            &theta,
+            bright,
+            outside_bright,
+            &mut shares,
+            &mut res,
+            &mut jac,
+        )?;
         let mut jtj = SMatrix::<f64, PARAMS, PARAMS>::zeros();
         let mut jtr = SVector::<f64, PARAMS>::zeros();
         for (row, &r) in jac.iter().zip(&res) {
