@@ -1,5 +1,5 @@
 //! Criterion benchmarks of `microfid-threshold`: adaptive threshold (mean 31 and 51,
-//! Gaussian 11) and RGB → gray on synthetic 640×480, 1600×1200 and 2592×1944 frames.
+//! Gaussian 11), RGB → gray and 12-bit-in-16 → gray on synthetic 640×480, 1600×1200 and 2592×1944 frames.
 //!
 //! Run: `cargo bench -p microfid-benches --bench threshold -- --warm-up-time 1 --measurement-time 3`
 
@@ -77,6 +77,26 @@ fn bench_gray(c: &mut Criterion) {
                 });
             },
         );
+        // A 12-bit camera frame in a 16-bit container: the default rule finds its depth, a
+        // known depth skips that pass.
+        let g = synthetic_gray(w, h);
+        let raw: Vec<u16> = g.as_raw().iter().map(|&v| u16::from(v) * 16).collect();
+        let Some(img16) = image::ImageBuffer::<Luma<u16>, _>::from_raw(w, h, raw) else {
+            continue;
+        };
+        let src16 = DynamicImage::ImageLuma16(img16);
+        for (name, scaling) in [
+            ("gray16_auto", Gray16Scaling::Auto),
+            ("gray16_12bit", Gray16Scaling::BitDepth(12)),
+        ] {
+            group.bench_with_input(
+                BenchmarkId::new(name, format!("{w}x{h}")),
+                &src16,
+                |b, src| {
+                    b.iter(|| to_gray_into(src, scaling, &mut dst).expect("same size"));
+                },
+            );
+        }
     }
     group.finish();
 }

@@ -76,7 +76,32 @@ struct Map16 {
     range: u32,
 }
 
+/// Frames of more pixels than this are mapped through a 65 536-entry table ([`Map16::table`])
+/// instead of one division per pixel; the table costs about as much as mapping this many
+/// pixels directly.
+const TABLE_MIN_PIXELS: usize = 1 << 16;
+
 impl Map16 {
+    /// The map of every 16-bit value, `table[v] == self.apply(v)`.
+    fn table(self) -> Vec<u8> {
+        (0..=u16::MAX).map(|v| self.apply(v)).collect()
+    }
+
+    /// Maps `values` into `out` (pairwise), through [`Map16::table`] for large frames: the same
+    /// results either way.
+    fn apply_all(self, values: impl Iterator<Item = u16>, n: usize, out: &mut [u8]) {
+        if n > TABLE_MIN_PIXELS {
+            let table = self.table();
+            for (o, v) in out.iter_mut().zip(values) {
+                *o = table[usize::from(v)];
+            }
+        } else {
+            for (o, v) in out.iter_mut().zip(values) {
+                *o = self.apply(v);
+            }
+        }
+    }
+
     #[inline(always)]
     fn apply(self, v: u16) -> u8 {
         if self.range == 0 {
@@ -220,16 +245,12 @@ pub fn to_gray_into(
         DynamicImage::ImageLuma16(src) => {
             let raw = src.as_raw();
             let map = map_for(scaling, raw.iter().copied())?;
-            for (o, &v) in out.iter_mut().zip(raw) {
-                *o = map.apply(v);
-            }
+            map.apply_all(raw.iter().copied(), raw.len(), out);
         }
         DynamicImage::ImageLumaA16(src) => {
             let raw = src.as_raw();
             let map = map_for(scaling, raw.chunks_exact(2).map(|p| p[0]))?;
-            for (o, p) in out.iter_mut().zip(raw.chunks_exact(2)) {
-                *o = map.apply(p[0]);
-            }
+            map.apply_all(raw.chunks_exact(2).map(|p| p[0]), raw.len() / 2, out);
         }
         DynamicImage::ImageRgb16(src) => gray16_channels(src.as_raw(), 3, scaling, out)?,
         DynamicImage::ImageRgba16(src) => gray16_channels(src.as_raw(), 4, scaling, out)?,
@@ -248,9 +269,11 @@ fn gray16_channels(
 ) -> Result<(), ThresholdError> {
     let luma = |p: &[u16]| rgb16_to_gray16(p[0], p[1], p[2]);
     let map = map_for(scaling, raw.chunks_exact(channels).map(luma))?;
-    for (o, p) in out.iter_mut().zip(raw.chunks_exact(channels)) {
-        *o = map.apply(luma(p));
-    }
+    map.apply_all(
+        raw.chunks_exact(channels).map(luma),
+        raw.len() / channels,
+        out,
+    );
     Ok(())
 }
 
@@ -279,6 +302,29 @@ mod tests {
         assert_eq!(rgb_to_gray(0, 0, 255), 29);
         assert_eq!(RGB2GRAY_WEIGHTS.iter().sum::<u32>(), 1 << 15);
         assert_eq!(rgb16_to_gray16(65535, 65535, 65535), 65535);
+    }
+
+    /// Large frames go through the lookup table, small ones through the division: the same
+    /// map, value for value.
+    #[test]
+    fn table_and_direct_maps_agree() {
+        let n = TABLE_MIN_PIXELS + 4321;
+        let raw: Vec<u16> = (0..n).map(|i| ((i * 937) % 65536) as u16).collect();
+        let img = DynamicImage::ImageLuma16(
+            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(n as u32, 1, raw.clone()).unwrap(),
+        );
+        for scaling in [
+            Gray16Scaling::Auto,
+            Gray16Scaling::FullRange,
+            Gray16Scaling::BitDepth(12),
+            Gray16Scaling::MinMax,
+        ] {
+            let map = map_for(scaling, raw.iter().copied()).unwrap();
+            let gray = to_gray(&img, scaling).unwrap();
+            for (&v, &g) in raw.iter().zip(gray.as_raw()) {
+                assert_eq!(g, map.apply(v), "{scaling:?} at {v}");
+            }
+        }
     }
 
     #[test]
