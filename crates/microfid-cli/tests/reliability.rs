@@ -1050,3 +1050,38 @@ fn a_layout_of_another_sheet_is_not_overwritten_without_force() {
     assert_eq!(sheet("4-7", &b, true).code, Some(0));
     assert_ne!(std::fs::read_to_string(&layout).unwrap(), first);
 }
+
+#[test]
+fn human_detect_output_gives_units_and_reference_offsets() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    let calib = seq.join("calib.json");
+    let r = run(&[
+        "synth",
+        "--preset",
+        "nanopositioner",
+        "--frames",
+        "1",
+        "--output-dir",
+        s(&seq),
+        "--calib-out",
+        s(&calib),
+    ]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let frame = seq.join("frame0000.png");
+    let r = run(&[
+        "detect",
+        "--calib",
+        s(&calib),
+        "--marker-size",
+        "48um",
+        "--reference",
+        "2",
+        s(&frame),
+    ]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert_eq!(r.stdout.matches(") um  reproj").count(), 3, "{}", r.stdout);
+    // Markers 5 and 20 relative to 2; 5 lies 244.29 µm along the reference's X axis.
+    assert!(r.stdout.contains("relative to 2 (244."), "{}", r.stdout);
+    assert_eq!(r.stdout.matches("relative to 2").count(), 2, "{}", r.stdout);
+}

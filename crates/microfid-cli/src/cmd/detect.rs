@@ -139,7 +139,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             })?;
         } else {
             // Errors went to stderr above; stdout gets only results.
-            bar.suspend(|| print_human(&line))?;
+            let unit = args.marker_size.map(|m| m.symbol_or("calibration units"));
+            bar.suspend(|| print_human(&line, unit))?;
         }
         bar.inc(1);
     }
@@ -299,7 +300,8 @@ fn write_overlay(
         .with_context(|| format!("cannot write overlay {}", out.display()))
 }
 
-fn print_human(line: &Value) -> anyhow::Result<()> {
+/// The human report of one image's line; `tvec_unit` is the marker size's unit (`tvec`'s).
+fn print_human(line: &Value, tvec_unit: Option<&str>) -> anyhow::Result<()> {
     let image = line["image"].as_str().unwrap_or("?");
     if line.get("error").is_some() {
         return Ok(());
@@ -329,11 +331,23 @@ fn print_human(line: &Value) -> anyhow::Result<()> {
         if let Some(p) = m.get("pose") {
             let t = &p["tvec"];
             s.push_str(&format!(
-                "  tvec ({:.4}, {:.4}, {:.4})  reproj {:.3} px",
+                "  tvec ({:.4}, {:.4}, {:.4}) {}  reproj {:.3} px",
                 t[0].as_f64().unwrap_or(f64::NAN),
                 t[1].as_f64().unwrap_or(f64::NAN),
                 t[2].as_f64().unwrap_or(f64::NAN),
+                tvec_unit.unwrap_or(""),
                 p["reprojection_error_px"].as_f64().unwrap_or(f64::NAN)
+            ));
+        }
+        if let Some(r) = m.get("relative_to_reference") {
+            let t = &r["tvec"];
+            s.push_str(&format!(
+                "  relative to {} ({:.4}, {:.4}, {:.4}) {}",
+                r["reference"],
+                t[0].as_f64().unwrap_or(f64::NAN),
+                t[1].as_f64().unwrap_or(f64::NAN),
+                t[2].as_f64().unwrap_or(f64::NAN),
+                tvec_unit.unwrap_or(""),
             ));
         }
         outln!("{s}");
