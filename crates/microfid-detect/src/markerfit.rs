@@ -46,6 +46,13 @@ struct Samples {
     values: Vec<f64>,
 }
 
+/// The blurred cell footprint of the parameters `theta` (four corners, then the blur σ).
+fn psf_of(theta: &SVector<f64, PARAMS>) -> Option<CellPsf> {
+    let corners: [Point2<f64>; 4] =
+        std::array::from_fn(|i| Point2::new(theta[2 * i], theta[2 * i + 1]));
+    CellPsf::new(&homography_dlt(&CELL_SQUARE, &corners).ok()?, theta[8])
+}
+
 /// The model's bright share of every sample for corners + blur `theta`, or `None` where the
 /// geometry degenerates.
 fn bright_shares(
@@ -55,10 +62,7 @@ fn bright_shares(
     outside_bright: bool,
     out: &mut Vec<f64>,
 ) -> Option<()> {
-    let corners: [Point2<f64>; 4] =
-        std::array::from_fn(|i| Point2::new(theta[2 * i], theta[2 * i + 1]));
-    let h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
-    let psf = CellPsf::new(&h, theta[8])?;
+    let psf = psf_of(theta)?;
     out.clear();
     for &(x, y) in &samples.xy {
         let (cu, cv) = psf.shares(x, y)?;
@@ -146,18 +150,13 @@ fn residuals_and_jacobian(
     res: &mut Vec<f64>,
     jac: &mut [[f64; PARAMS]],
 ) -> Option<f64> {
-    let psf_at = |theta: &SVector<f64, PARAMS>| {
-        let corners: [Point2<f64>; 4] =
-            std::array::from_fn(|i| Point2::new(theta[2 * i], theta[2 * i + 1]));
-        CellPsf::new(&homography_dlt(&CELL_SQUARE, &corners).ok()?, theta[8])
-    };
-    let psf = psf_at(theta)?;
+    let psf = psf_of(theta)?;
     // The geometry moved by each corner coordinate.
     let mut moved = Vec::with_capacity(8);
     for k in 0..8 {
         let mut t = *theta;
         t[k] += GEOMETRY_STEP;
-        moved.push(psf_at(&t)?);
+        moved.push(psf_of(&t)?);
     }
     let (su, sv) = psf.sigmas();
     let d_sigmas: [(f64, f64); PARAMS] = std::array::from_fn(|k| match moved.get(k) {
