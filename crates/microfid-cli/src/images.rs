@@ -1,9 +1,10 @@
-//! Reading frames from disk and showing progress: shared by every command that takes images.
+//! Reading frames from disk, expanding the globs a shell left quoted, and showing progress:
+//! shared by every command that takes images.
 
 use std::io::IsTerminal;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use image::GrayImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use microfid_threshold::FrameLoader;
@@ -35,4 +36,38 @@ pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
     bar.set_style(style);
     bar.set_message(what.to_string());
     bar
+}
+
+/// Expands the frame arguments the same way in every command: an argument naming an existing
+/// file is kept, anything else with glob characters (`*`, `?`, `[`) is expanded (sorted; an
+/// error when nothing matches), so a quoted `'frames/*.png'` works where a shell did not
+/// expand it; `-` is kept as is.
+pub fn expand_frames(args: &[String]) -> anyhow::Result<Vec<String>> {
+    let mut out = Vec::new();
+    for a in args {
+        if a == "-" || Path::new(a).exists() || !a.contains(['*', '?', '[']) {
+            out.push(a.clone());
+            continue;
+        }
+        let mut matched: Vec<String> = glob::glob(a)
+            .with_context(|| format!("bad glob pattern `{a}`"))?
+            .filter_map(Result::ok)
+            .map(|p| p.display().to_string())
+            .collect();
+        if matched.is_empty() {
+            bail!("no frame matches `{a}`");
+        }
+        matched.sort();
+        out.extend(matched);
+    }
+    Ok(out)
+}
+
+/// [`expand_frames`] for image paths.
+pub fn expand_paths(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    Ok(expand_frames(&names)?
+        .into_iter()
+        .map(PathBuf::from)
+        .collect())
 }

@@ -1085,3 +1085,19 @@ fn human_detect_output_gives_units_and_reference_offsets() {
     assert!(r.stdout.contains("relative to 2 (244."), "{}", r.stdout);
     assert_eq!(r.stdout.matches("relative to 2").count(), 2, "{}", r.stdout);
 }
+
+#[test]
+fn every_command_expands_a_quoted_glob() {
+    let f = nano_frames();
+    let dir = f.0.path();
+    let glob = format!("{}/n*.png", dir.display());
+    let r = run(&["detect", "--json", &glob]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert_eq!(r.stdout.lines().count(), 3, "{}", r.stdout);
+    let r = run(&["stability", "--json", "--single-thread", &glob]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let nothing = format!("{}/none*.png", dir.display());
+    let r = run(&["detect", &nothing]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    assert!(r.stderr.contains("no frame matches"), "{}", r.stderr);
+}

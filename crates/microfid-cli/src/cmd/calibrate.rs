@@ -32,7 +32,7 @@ use serde_json::json;
 
 use microfid_threshold::FrameLoader;
 
-use crate::images::{load_gray, progress_bar};
+use crate::images::{expand_paths, load_gray, progress_bar};
 use crate::units::Length;
 
 /// The calibration target given with `--board`.
@@ -99,7 +99,8 @@ pub struct Args {
     /// unit, e.g. `chessboard:9x6:25mm`) or `markers:LAYOUT.json`.
     #[arg(long, value_name = "BOARD")]
     pub board: Board,
-    /// Views of the board (PNG, JPEG, TIFF, PGM), all of the same size.
+    /// Views of the board (PNG, JPEG, TIFF, PGM), all of the same size; shell globs are
+    /// expanded if the shell did not.
     #[arg(required = true)]
     pub images: Vec<PathBuf>,
     /// Machine output: one JSON object on stdout.
@@ -182,9 +183,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
 
     let mut source = Source::new(&args.board, args.subpix_window)?;
-    let bar = progress_bar(args.images.len() as u64, "finding the board");
+    let images = expand_paths(&args.images)?;
+    let bar = progress_bar(images.len() as u64, "finding the board");
     let mut size: Option<(u32, u32)> = None;
-    let mut found: Vec<(String, Found)> = Vec::with_capacity(args.images.len());
+    let mut found: Vec<(String, Found)> = Vec::with_capacity(images.len());
     let mut gray_images: Vec<Option<GrayImage>> = Vec::new();
     let mut read_error = false;
     let mut loader = FrameLoader::new();
@@ -192,7 +194,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // would count one view twice and shrink the uncertainties without new information.
     let mut pixels_seen: std::collections::HashMap<(u32, u32, u64), String> =
         std::collections::HashMap::new();
-    for path in &args.images {
+    for path in &images {
         let name = path.display().to_string();
         bar.set_message(name.clone());
         let result = match load_gray(&mut loader, path) {

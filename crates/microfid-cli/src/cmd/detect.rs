@@ -14,7 +14,7 @@ use microfid_detect::{Detection, Detector, DetectorConfig, PolarityMode, Smoothi
 use microfid_threshold::FrameLoader;
 use serde_json::{Value, json};
 
-use crate::images::{load_gray, progress_bar};
+use crate::images::{expand_paths, load_gray, progress_bar};
 use crate::overlay::draw_detection;
 use crate::pose::PoseEstimator;
 use crate::units::Length;
@@ -33,7 +33,8 @@ pub enum PolarityArg {
 /// Options of `microfid detect`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Images to process (PNG, JPEG, TIFF, PGM/PPM; 8- or 16-bit, gray or colour).
+    /// Images to process (PNG, JPEG, TIFF, PGM/PPM; 8- or 16-bit, gray or colour); shell
+    /// globs such as `frames/*.png` are expanded if the shell did not.
     #[arg(required = true)]
     pub images: Vec<PathBuf>,
     /// Machine output: one JSON object per image on stdout (JSON Lines).
@@ -88,10 +89,11 @@ pub struct Args {
 
 /// Runs `microfid detect`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if args.overlay.is_some() && args.images.len() != 1 {
+    let images = expand_paths(&args.images)?;
+    if args.overlay.is_some() && images.len() != 1 {
         bail!(
             "--overlay takes one image; use --overlay-dir for {} images",
-            args.images.len()
+            images.len()
         );
     }
     if args.marker_size.is_some() != args.calib.is_some() {
@@ -112,10 +114,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
 
     let mut loader = FrameLoader::with_optional_bit_depth(args.bit_depth)?;
-    let bar = progress_bar(args.images.len() as u64, "detecting");
+    let bar = progress_bar(images.len() as u64, "detecting");
     let mut failed = 0usize;
-    let overlays = overlay_paths(args);
-    for (path, overlay) in args.images.iter().zip(&overlays) {
+    let overlays = overlay_paths(args, &images);
+    for (path, overlay) in images.iter().zip(&overlays) {
         let line = match process(
             path,
             &mut loader,
@@ -254,15 +256,15 @@ pub fn round_to(v: f64, digits: i32) -> f64 {
 /// The overlay file of every image: `--overlay`, or `DIR/STEM.overlay.png` with
 /// `--overlay-dir`, where images whose file stems collide (`a/x.png`, `b/x.png`, `x.jpg`)
 /// get `STEM-2.overlay.png`, `STEM-3…` in the order given, so no overlay overwrites another.
-fn overlay_paths(args: &Args) -> Vec<Option<PathBuf>> {
+fn overlay_paths(args: &Args, images: &[PathBuf]) -> Vec<Option<PathBuf>> {
     if let Some(p) = &args.overlay {
-        return args.images.iter().map(|_| Some(p.clone())).collect();
+        return images.iter().map(|_| Some(p.clone())).collect();
     }
     let Some(dir) = args.overlay_dir.as_ref() else {
-        return args.images.iter().map(|_| None).collect();
+        return images.iter().map(|_| None).collect();
     };
     let mut used = std::collections::HashSet::new();
-    args.images
+    images
         .iter()
         .map(|image| {
             let stem = image

@@ -118,29 +118,6 @@ pub(crate) fn parse_polarity(s: &str) -> Result<PolarityMode, String> {
     }
 }
 
-/// Expands the frame arguments: an argument naming an existing file is kept, anything else
-/// with glob characters is expanded (sorted); `-` is kept as is.
-pub(crate) fn expand_frames(args: &[String]) -> anyhow::Result<Vec<String>> {
-    let mut out = Vec::new();
-    for a in args {
-        if a == "-" || Path::new(a).exists() || !a.contains(['*', '?', '[']) {
-            out.push(a.clone());
-            continue;
-        }
-        let mut matched: Vec<String> = glob::glob(a)
-            .with_context(|| format!("bad glob pattern `{a}`"))?
-            .filter_map(Result::ok)
-            .map(|p| p.display().to_string())
-            .collect();
-        if matched.is_empty() {
-            bail!("no frame matches `{a}`");
-        }
-        matched.sort();
-        out.extend(matched);
-    }
-    Ok(out)
-}
-
 impl FrameArgs {
     /// The time base chosen by the options (sidecar > fps > modification time).
     pub(crate) fn time_base(&self, use_mtime: bool) -> anyhow::Result<TimeBase> {
@@ -159,7 +136,7 @@ impl FrameArgs {
 
     /// The frames of a recorded sequence with their times.
     pub(crate) fn inputs(&self) -> anyhow::Result<Vec<FrameInput>> {
-        let names = expand_frames(&self.frames)?;
+        let names = crate::images::expand_frames(&self.frames)?;
         if names.is_empty() {
             bail!("no frames given");
         }

@@ -34,7 +34,8 @@ use microfid_track::{
     FrameStreamReader, InPlaneModel, LineWriter, MonitorOptions, Sink, Tracker, WatchDir,
 };
 
-use super::displacement::{FrameArgs, event_name, expand_frames};
+use super::displacement::{FrameArgs, event_name};
+use crate::images::expand_frames;
 use crate::units::Length;
 
 /// Options of `microfid monitor`.
