@@ -83,10 +83,10 @@ pub fn sample_cells(
 /// divisors or multiples of it (a 3 × 3 or 12 × 12 model also explains a 6 × 6 pattern).
 pub const GRID_SIZES: [usize; 4] = [5, 6, 7, 8];
 
-/// Samples per marker side for [`grid_fit_errors`] (divisible by every size of
-/// [`GRID_SIZES`] but 7, so that 5, 6 and 8 cells get whole samples; a 7-grid's cells share
-/// at most one sample column with a neighbour).
-const GRID_CHECK_SAMPLES: usize = 120;
+/// Samples per marker side for [`grid_fit_errors`] (a multiple of 5 and 6, so that those
+/// grids get whole samples; the cells of 7- and 8-grids get 8 or 9 and 7 or 8). 3 600 samples
+/// a candidate: the check runs on decoded candidates only.
+const GRID_CHECK_SAMPLES: usize = 60;
 
 /// How well `n × n` cells of constant grey explain the candidate, for each `n` of
 /// [`GRID_SIZES`]: the residual sum of squares of a piecewise-constant fit on a regular
