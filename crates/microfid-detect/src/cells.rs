@@ -84,9 +84,9 @@ pub fn sample_cells(
 pub const GRID_SIZES: [usize; 4] = [5, 6, 7, 8];
 
 /// Samples per marker side for [`grid_fit_errors`] (a multiple of 5 and 6, so that those
-/// grids get whole samples; the cells of 7- and 8-grids get 8 or 9 and 7 or 8). 3 600 samples
-/// a candidate: the check runs on decoded candidates only.
-const GRID_CHECK_SAMPLES: usize = 60;
+/// grids get whole samples; the cells of 7- and 8-grids get 4 or 5 and 3 or 4). 900 samples
+/// a candidate (about 30 µs): the check runs on decoded candidates only.
+const GRID_CHECK_SAMPLES: usize = 30;
 
 /// How well `n × n` cells of constant grey explain the candidate, for each `n` of
 /// [`GRID_SIZES`]: the residual sum of squares of a piecewise-constant fit on a regular
@@ -99,6 +99,9 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
     // Per grid size: Σv and Σv² and the count of every cell.
     let mut sums: [Vec<(f64, f64, u32)>; GRID_SIZES.len()] =
         std::array::from_fn(|g| vec![(0.0, 0.0, 0); GRID_SIZES[g] * GRID_SIZES[g]]);
+    // The cell column (and row) of every sample index, per grid size: no division per sample.
+    let cell_of: [[usize; GRID_CHECK_SAMPLES]; GRID_SIZES.len()] =
+        std::array::from_fn(|g| std::array::from_fn(|i| i * GRID_SIZES[g] / m));
     for j in 0..m {
         let v = 6.0 * (j as f64 + 0.5) / m as f64;
         for i in 0..m {
@@ -109,7 +112,7 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
             }
             let value = bilinear(image, p.x / p.z, p.y / p.z);
             for (g, &n) in GRID_SIZES.iter().enumerate() {
-                let cell = (j * n / m) * n + i * n / m;
+                let cell = cell_of[g][j] * n + cell_of[g][i];
                 let s = &mut sums[g][cell];
                 s.0 += value;
                 s.1 += value * value;

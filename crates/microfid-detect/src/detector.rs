@@ -546,8 +546,8 @@ fn refine_and_decode(
 /// 5 × 5, 7 × 7 or 8 × 8 grid over the same square ([`grid_fit_errors`]): a bordered grid of
 /// another size can read as a valid 6 × 6 pattern (one random interior in eight is a codeword),
 /// but its own grid explains it better. On rendered markers of 30–90 px (blur 0.8, noise 2,
-/// bright-field illumination) the best other grid leaves 2–8 times the 6 × 6 residual; on
-/// 5 × 5, 7 × 7 and 8 × 8 grids 0.14–0.40 times it (`tests/lookalike_grids.rs`).
+/// bright-field illumination) the best other grid leaves 2.3–68 times the 6 × 6 residual; on
+/// 5 × 5, 7 × 7 and 8 × 8 grids 0.04–0.46 times it (`tests/lookalike_grids.rs`).
 /// Applied to cells of at least [`SMALL_CELL_PX`]: on smaller ones the blur spreads every
 /// cell over its neighbours, a piecewise-constant grid explains nothing well, and the finer
 /// 7 × 7 and 8 × 8 grids (more levels) win on real markers.
