@@ -15,7 +15,6 @@ mod cmd;
 mod errors;
 mod images;
 mod overlay;
-mod pose;
 mod stdout;
 mod units;
 

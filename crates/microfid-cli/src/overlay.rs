@@ -5,8 +5,9 @@
 
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
+use microfid::record::MarkerPoser;
 use microfid_detect::Detection;
-use nalgebra::Point2;
+use nalgebra::{Point2, Point3};
 
 /// Outline colour.
 const OUTLINE: Rgb<u8> = Rgb([255, 200, 0]);
@@ -129,6 +130,33 @@ pub fn draw_detection(img: &mut RgbImage, det: &Detection) {
         scale,
         LABEL,
     );
+}
+
+/// Draws a marker's pose as 3-D axes from its origin, half a side long: X green, Y red, Z blue
+/// (out of the face, towards the camera), as in the paper's Fig. 2. Nothing is drawn for a
+/// marker without a pose.
+pub fn draw_axes(img: &mut RgbImage, poser: &MarkerPoser, d: &Detection) {
+    let Ok(p) = poser.solve(d) else { return };
+    let s = poser.side() * 0.5;
+    let pose = &p.best.pose;
+    let project = |x: f64, y: f64, z: f64| {
+        poser
+            .camera()
+            .project(&pose.transform_point(&Point3::new(x, y, z)))
+            .ok()
+    };
+    let width = (d.side_px() / 25.0).clamp(1.0, 5.0);
+    if let Some(o) = project(0.0, 0.0, 0.0) {
+        for (end, colour) in [
+            (project(s, 0.0, 0.0), X_AXIS),
+            (project(0.0, s, 0.0), Y_AXIS),
+            (project(0.0, 0.0, s), Z_AXIS),
+        ] {
+            if let Some(e) = end {
+                thick_line(img, o, e, width, colour);
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -56,3 +56,14 @@ pub mod track {
         analyze_jitter, track_files,
     };
 }
+
+mod records;
+
+/// The typed records of `microfid detect --json` (`cli-contract.md`): serializing one gives
+/// the contract's JSON line; the command line prints its human report from the same record.
+pub mod record {
+    pub use crate::records::{
+        AmbiguityRecord, ImageError, ImageLine, ImageRecord, MarkerPoser, MarkerRecord, PoseRecord,
+        PoseRecordError, RelativeRecord, SolutionRecord, round_to,
+    };
+}

@@ -10,13 +10,13 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use image::GrayImage;
+use microfid::record::{ImageError, ImageLine, ImageRecord, MarkerPoser, round_to};
+use microfid_calib::Calibration;
 use microfid_detect::{Detection, Detector, DetectorConfig, PolarityMode, Smoothing};
 use microfid_threshold::FrameLoader;
-use serde_json::{Value, json};
 
 use crate::images::{expand_paths, load_gray, progress_bar};
-use crate::overlay::draw_detection;
-use crate::pose::PoseEstimator;
+use crate::overlay::{draw_axes, draw_detection};
 use crate::units::Length;
 
 /// Which marker printings to look for.
@@ -90,11 +90,60 @@ pub struct Args {
 /// Runs `microfid detect`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let images = expand_paths(&args.images)?;
-    if args.overlay.is_some() && images.len() != 1 {
-        bail!(
-            "--overlay takes one image; use --overlay-dir for {} images",
-            images.len()
-        );
+    check_args(args, images.len())?;
+    let config = build_config(args)?;
+    let mut detector = Detector::new(config).context("invalid detector configuration")?;
+    let poser = match (&args.calib, &args.marker_size) {
+        (Some(calib), Some(size)) => Some(
+            MarkerPoser::from_calibration(&Calibration::load(calib)?, size.value)
+                .with_context(|| format!("{}: invalid camera", calib.display()))?,
+        ),
+        _ => None,
+    };
+    let tvec_unit = args.marker_size.map(|m| m.symbol_or("calibration units"));
+    let mut loader = FrameLoader::with_optional_bit_depth(args.bit_depth)?;
+    let bar = progress_bar(images.len() as u64, "detecting");
+    let mut failed = 0usize;
+    for (path, overlay) in images.iter().zip(overlay_paths(args, &images)) {
+        let frame = Frame {
+            path,
+            overlay: overlay.as_deref(),
+            poser: poser.as_ref(),
+            reference: args.reference,
+        };
+        let line = match process(&frame, &mut loader, &mut detector) {
+            Ok(record) => ImageLine::Image(record),
+            Err(err) => {
+                failed += 1;
+                let error = crate::errors::chain(&err);
+                bar.suspend(|| eprintln!("microfid detect: {error}"));
+                let image = path.display().to_string();
+                ImageLine::Error(ImageError { image, error })
+            }
+        };
+        bar.suspend(|| -> anyhow::Result<()> {
+            match (&line, args.json) {
+                (_, true) => outln!("{}", serde_json::to_string(&line)?),
+                // Errors went to stderr above; stdout gets only results.
+                (ImageLine::Image(r), false) => print_human(r, tvec_unit)?,
+                (ImageLine::Error(_), false) => {}
+            }
+            Ok(())
+        })?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(if failed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// Refuses option combinations that cannot work, before any image is read.
+fn check_args(args: &Args, images: usize) -> anyhow::Result<()> {
+    if args.overlay.is_some() && images != 1 {
+        bail!("--overlay takes one image; use --overlay-dir for {images} images");
     }
     if args.marker_size.is_some() != args.calib.is_some() {
         bail!("--calib and --marker-size go together (pose needs both)");
@@ -106,52 +155,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create overlay folder {}", dir.display()))?;
     }
-    let config = build_config(args)?;
-    let mut detector = Detector::new(config).context("invalid detector configuration")?;
-    let pose = match (&args.calib, &args.marker_size) {
-        (Some(calib), Some(size)) => Some(PoseEstimator::load(calib, *size)?),
-        _ => None,
-    };
-
-    let mut loader = FrameLoader::with_optional_bit_depth(args.bit_depth)?;
-    let bar = progress_bar(images.len() as u64, "detecting");
-    let mut failed = 0usize;
-    let overlays = overlay_paths(args, &images);
-    for (path, overlay) in images.iter().zip(&overlays) {
-        let line = match process(
-            path,
-            &mut loader,
-            &mut detector,
-            pose.as_ref(),
-            overlay.as_deref(),
-            args.reference,
-        ) {
-            Ok(line) => line,
-            Err(err) => {
-                failed += 1;
-                let msg = crate::errors::chain(&err);
-                bar.suspend(|| eprintln!("microfid detect: {msg}"));
-                json!({ "image": path.display().to_string(), "error": msg })
-            }
-        };
-        if args.json {
-            bar.suspend(|| -> anyhow::Result<()> {
-                outln!("{line}");
-                Ok(())
-            })?;
-        } else {
-            // Errors went to stderr above; stdout gets only results.
-            let unit = args.marker_size.map(|m| m.symbol_or("calibration units"));
-            bar.suspend(|| print_human(&line, unit))?;
-        }
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    Ok(if failed > 0 {
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(())
 }
 
 fn build_config(args: &Args) -> anyhow::Result<DetectorConfig> {
@@ -192,65 +196,40 @@ fn build_config(args: &Args) -> anyhow::Result<DetectorConfig> {
     Ok(config)
 }
 
+/// One image to process and what to add to its record.
+struct Frame<'a> {
+    path: &'a Path,
+    overlay: Option<&'a Path>,
+    poser: Option<&'a MarkerPoser>,
+    reference: Option<u16>,
+}
+
 fn process(
-    path: &Path,
+    frame: &Frame<'_>,
     loader: &mut FrameLoader,
     detector: &mut Detector,
-    pose: Option<&PoseEstimator>,
-    overlay: Option<&Path>,
-    reference: Option<u16>,
-) -> anyhow::Result<Value> {
-    let gray = load_gray(loader, path)?;
+) -> anyhow::Result<ImageRecord> {
+    let gray = load_gray(loader, frame.path)?;
     let start = Instant::now();
     let found = detector.detect(&gray);
-    let mut markers: Vec<Value> = found.iter().map(marker_json).collect();
-    if let Some(pose) = pose {
-        pose.annotate(
-            &found,
-            &mut markers,
-            reference,
-            (gray.width(), gray.height()),
-        )?;
+    let mut record = ImageRecord::new(
+        frame.path.display().to_string(),
+        gray.dimensions(),
+        &found,
+        0.0,
+    );
+    if let Some(poser) = frame.poser {
+        poser.annotate(&mut record, &found, frame.reference)?;
     }
-    let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
-    if let Some(out) = overlay {
-        write_overlay(&gray, &found, pose, out)?;
-    }
-    let mut line = json!({
-        "image": path.display().to_string(),
-        "width": gray.width(),
-        "height": gray.height(),
-        "markers": markers,
-        "elapsed_ms": round_to(elapsed_ms, 3),
-    });
-    if let Some(out) = overlay {
-        line["overlay"] = json!(out.display().to_string());
+    record.elapsed_ms = round_to(start.elapsed().as_secs_f64() * 1e3, 3);
+    if let Some(out) = frame.overlay {
+        write_overlay(&gray, &found, frame.poser, out)?;
+        record.overlay = Some(out.display().to_string());
     }
     // The per-frame budget of expensive work was spent: say how much was left undone.
     let skipped = detector.stats().budget_skipped;
-    if skipped > 0 {
-        line["budget_skipped"] = json!(skipped);
-    }
-    Ok(line)
-}
-
-/// The contract's per-marker object (without pose).
-fn marker_json(d: &Detection) -> Value {
-    let pt = |p: &nalgebra::Point2<f64>| json!([round_to(p.x, 4), round_to(p.y, 4)]);
-    json!({
-        "id": d.id,
-        "corners": d.corners.iter().map(pt).collect::<Vec<_>>(),
-        "center": pt(&d.center),
-        "rotation": d.rotation,
-        "confidence": round_to(d.confidence, 4),
-        "polarity": d.polarity,
-    })
-}
-
-/// Rounds to `digits` decimals for printing (1e-4 px is far below any corner's precision).
-pub fn round_to(v: f64, digits: i32) -> f64 {
-    let s = 10f64.powi(digits);
-    (v * s).round() / s
+    record.budget_skipped = (skipped > 0).then_some(skipped);
+    Ok(record)
 }
 
 /// The overlay file of every image: `--overlay`, or `DIR/STEM.overlay.png` with
@@ -284,14 +263,14 @@ fn overlay_paths(args: &Args, images: &[PathBuf]) -> Vec<Option<PathBuf>> {
 fn write_overlay(
     gray: &GrayImage,
     found: &[Detection],
-    pose: Option<&PoseEstimator>,
+    poser: Option<&MarkerPoser>,
     out: &Path,
 ) -> anyhow::Result<()> {
     let mut rgb = image::DynamicImage::ImageLuma8(gray.clone()).to_rgb8();
     for d in found {
         draw_detection(&mut rgb, d);
-        if let Some(pose) = pose {
-            pose.draw_axes(&mut rgb, d);
+        if let Some(poser) = poser {
+            draw_axes(&mut rgb, poser, d);
         }
     }
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -302,54 +281,38 @@ fn write_overlay(
         .with_context(|| format!("cannot write overlay {}", out.display()))
 }
 
-/// The human report of one image's line; `tvec_unit` is the marker size's unit (`tvec`'s).
-fn print_human(line: &Value, tvec_unit: Option<&str>) -> anyhow::Result<()> {
-    let image = line["image"].as_str().unwrap_or("?");
-    if line.get("error").is_some() {
-        return Ok(());
-    }
-    let markers = line["markers"].as_array().map_or(&[][..], Vec::as_slice);
+/// The human report of one image; `tvec_unit` is the marker size's unit (`tvec`'s).
+fn print_human(r: &ImageRecord, tvec_unit: Option<&str>) -> anyhow::Result<()> {
+    let n = r.markers.len();
     outln!(
-        "{image}: {} × {}, {} marker{} ({:.2} ms)",
-        line["width"],
-        line["height"],
-        markers.len(),
-        if markers.len() == 1 { "" } else { "s" },
-        line["elapsed_ms"].as_f64().unwrap_or(0.0)
+        "{}: {} × {}, {n} marker{} ({:.2} ms)",
+        r.image,
+        r.width,
+        r.height,
+        if n == 1 { "" } else { "s" },
+        r.elapsed_ms
     );
-    if let Some(n) = line.get("budget_skipped") {
+    if let Some(n) = r.budget_skipped {
         outln!("  detection budget spent: {n} candidate(s) not examined");
     }
-    for m in markers {
-        let c = &m["center"];
+    let unit = tvec_unit.unwrap_or("");
+    for m in &r.markers {
         let mut s = format!(
             "  id {:>4}  centre ({:>9.3}, {:>9.3})  rotation {}  confidence {:.2}",
-            m["id"],
-            c[0].as_f64().unwrap_or(f64::NAN),
-            c[1].as_f64().unwrap_or(f64::NAN),
-            m["rotation"],
-            m["confidence"].as_f64().unwrap_or(0.0),
+            m.id, m.center[0], m.center[1], m.rotation, m.confidence,
         );
-        if let Some(p) = m.get("pose") {
-            let t = &p["tvec"];
+        if let Some(p) = &m.pose {
+            let t = p.best.tvec;
             s.push_str(&format!(
-                "  tvec ({:.4}, {:.4}, {:.4}) {}  reproj {:.3} px",
-                t[0].as_f64().unwrap_or(f64::NAN),
-                t[1].as_f64().unwrap_or(f64::NAN),
-                t[2].as_f64().unwrap_or(f64::NAN),
-                tvec_unit.unwrap_or(""),
-                p["reprojection_error_px"].as_f64().unwrap_or(f64::NAN)
+                "  tvec ({:.4}, {:.4}, {:.4}) {unit}  reproj {:.3} px",
+                t[0], t[1], t[2], p.best.reprojection_error_px
             ));
         }
-        if let Some(r) = m.get("relative_to_reference") {
-            let t = &r["tvec"];
+        if let Some(rel) = &m.relative_to_reference {
+            let t = rel.tvec;
             s.push_str(&format!(
-                "  relative to {} ({:.4}, {:.4}, {:.4}) {}",
-                r["reference"],
-                t[0].as_f64().unwrap_or(f64::NAN),
-                t[1].as_f64().unwrap_or(f64::NAN),
-                t[2].as_f64().unwrap_or(f64::NAN),
-                tvec_unit.unwrap_or(""),
+                "  relative to {} ({:.4}, {:.4}, {:.4}) {unit}",
+                rel.reference, t[0], t[1], t[2]
             ));
         }
         outln!("{s}");
