@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrackError};
 use crate::geometry::{Affine2, PlaneModel, unit};
+use crate::tracker::{TrackEvent, TrackedFrame};
 
 /// The direction along which the displacement is measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -166,6 +167,74 @@ pub struct DisplacementSample {
     pub reference_distance_px: Option<f64>,
 }
 
+/// The output unit of a displacement run: its symbol and its size in micrometres (for the
+/// scale, which is always printed in µm per pixel).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutputUnit {
+    /// The unit's symbol as printed (`um`, `mm`, …).
+    pub symbol: String,
+    /// Micrometres in one unit (1 for µm, 1000 for mm).
+    pub micrometres: f64,
+}
+
+/// A frame handed to [`DisplacementSensor::line`]: where it is in the sequence and what the
+/// tracker made of it.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameResult<'a> {
+    /// The frame's name (its file).
+    pub name: &'a str,
+    /// Index in the sequence, 0-based.
+    pub index: usize,
+    /// Time, seconds, if known.
+    pub time: Option<f64>,
+    /// The tracked frame, or why the frame could not be processed.
+    pub tracked: std::result::Result<&'a TrackedFrame, &'a str>,
+    /// Something about the frame the user should know (e.g. its size differs).
+    pub warning: Option<&'a str>,
+}
+
+/// One line of `microfid displacement --json` (`cli-contract.md`): a frame's measurement, or
+/// why there is none.
+///
+/// `displacement` is `null` when a needed marker is missing (listed in `missing`) or the
+/// frame failed (`error`); such frames are left out of the [`Summary`](crate::Summary).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[non_exhaustive]
+pub struct DisplacementLine {
+    /// The frame's name.
+    pub frame: String,
+    /// Index in the sequence, 0-based.
+    pub index: usize,
+    /// `A`'s displacement since the reference frame along the axis, in `unit`.
+    pub displacement: Option<f64>,
+    /// The unit of every length of the line.
+    pub unit: String,
+    /// The frame's calibration from `B` and `C`, µm per pixel.
+    pub scale_um_per_px: Option<f64>,
+    /// IDs detected in the frame, ascending.
+    pub markers_seen: Vec<u16>,
+    /// Time, seconds, if known.
+    pub time: Option<f64>,
+    /// The needed markers not seen (absent when none).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub missing: Vec<u16>,
+    /// `A`'s centre in plane coordinates (origin `B`, x along `B → C`), in `unit`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position: Option<[f64; 2]>,
+    /// RMS residual of the template fit, pixels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fit_residual_px: Option<f64>,
+    /// Why the frame gave no measurement (unreadable, a degenerate reference, …).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// A warning about the frame.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
+    /// Markers acquired, dropped or reacquired in this frame.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<TrackEvent>,
+}
+
 /// The displacement sensor: feed it each frame's detections in order.
 #[derive(Debug, Clone)]
 pub struct DisplacementSensor {
@@ -194,6 +263,45 @@ impl DisplacementSensor {
     /// The reference frame's state, once a frame with all three markers was seen.
     pub fn reference(&self) -> Option<&Reference> {
         self.reference.as_ref()
+    }
+
+    /// Measures one tracked frame into its output line (lengths in `unit`).
+    pub fn line(&mut self, frame: FrameResult<'_>, unit: &OutputUnit) -> DisplacementLine {
+        let mut line = DisplacementLine {
+            frame: frame.name.to_owned(),
+            index: frame.index,
+            displacement: None,
+            unit: unit.symbol.clone(),
+            scale_um_per_px: None,
+            markers_seen: Vec::new(),
+            time: frame.time,
+            missing: Vec::new(),
+            position: None,
+            fit_residual_px: None,
+            error: None,
+            warning: frame.warning.map(str::to_owned),
+            events: Vec::new(),
+        };
+        let tracked = match frame.tracked {
+            Ok(t) => t,
+            Err(e) => {
+                line.error = Some(e.to_owned());
+                return line;
+            }
+        };
+        line.markers_seen = tracked.detections.iter().map(|d| d.id).collect();
+        line.events.clone_from(&tracked.events);
+        match self.measure(frame.index, &tracked.detections) {
+            Ok(s) => {
+                line.displacement = s.displacement;
+                line.scale_um_per_px = s.scale.map(|k| k * unit.micrometres);
+                line.missing = s.missing;
+                line.position = s.position;
+                line.fit_residual_px = s.fit_residual_px;
+            }
+            Err(e) => line.error = Some(e.to_string()),
+        }
+        line
     }
 
     /// Measures one frame (`index` is only recorded for the reference frame).
@@ -384,6 +492,55 @@ mod tests {
 
     fn config() -> DisplacementConfig {
         DisplacementConfig::new(7, 8, 3, 330.0 * 0.74)
+    }
+
+    fn tracked(index: usize, detections: Vec<Detection>) -> TrackedFrame {
+        TrackedFrame {
+            index,
+            detections,
+            events: Vec::new(),
+            full_search: true,
+        }
+    }
+
+    #[test]
+    fn lines_carry_the_measurement_the_gaps_and_the_errors() {
+        let mut s = DisplacementSensor::new(config()).unwrap();
+        let mm = OutputUnit {
+            symbol: "mm".into(),
+            micrometres: 1000.0,
+        };
+        let frame = |index, tracked| FrameResult {
+            name: "f.png",
+            index,
+            time: Some(index as f64 / 30.0),
+            tracked,
+            warning: None,
+        };
+        let first = tracked(0, scene(0.0));
+        let line = s.line(frame(0, Ok(&first)), &mm);
+        assert_eq!(line.displacement, Some(0.0));
+        assert_eq!(line.unit, "mm");
+        // 330 × 0.74 "mm" over 330 px is 0.74 mm/px = 740 µm/px.
+        assert!((line.scale_um_per_px.unwrap() - 740.0).abs() < 1e-9);
+        assert_eq!(line.markers_seen, vec![7, 8, 3]);
+        assert!(line.missing.is_empty() && line.error.is_none());
+
+        let mut without_a = scene(2.0);
+        without_a.retain(|d| d.id != 3);
+        let second = tracked(1, without_a);
+        let line = s.line(frame(1, Ok(&second)), &mm);
+        assert_eq!((line.displacement, line.missing.clone()), (None, vec![3]));
+        assert!(
+            line.scale_um_per_px.is_some(),
+            "B and C still give the scale"
+        );
+
+        let line = s.line(frame(2, Err("cannot decode")), &mm);
+        assert_eq!(line.error.as_deref(), Some("cannot decode"));
+        assert_eq!((line.displacement, line.index), (None, 2));
+        let json = serde_json::to_value(&line).unwrap();
+        assert!(json["displacement"].is_null() && json.get("missing").is_none());
     }
 
     #[test]

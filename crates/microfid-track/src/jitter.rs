@@ -16,6 +16,7 @@ use std::collections::BTreeMap;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
+use crate::error::{Result, TrackError};
 use crate::stats::{AllanPoint, mean, overlapping_allan, std_dev};
 
 /// Standard deviations of a 2-D position series.
@@ -255,6 +256,197 @@ pub fn frame_interval(times: &[Option<f64>]) -> Option<f64> {
     Some(d[d.len() / 2])
 }
 
+/// Where the µm-per-pixel scale of a stability report comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Scale {
+    /// No scale: pixels only.
+    Unknown,
+    /// A known scale on the sample, µm per pixel.
+    Known(f64),
+    /// Two markers `b` and `c` a known distance apart (µm): the scale is that distance over
+    /// their mean centre-to-centre distance on the image.
+    Reference {
+        /// First reference marker.
+        b: u16,
+        /// Second reference marker.
+        c: u16,
+        /// Their true centre-to-centre distance, µm.
+        distance_um: f64,
+    },
+}
+
+impl Scale {
+    /// The scale in µm per pixel over `frames` (centres per frame), `None` for
+    /// [`Scale::Unknown`].
+    ///
+    /// # Errors
+    /// A known scale that is not positive, or reference markers never seen at least a pixel
+    /// apart.
+    pub fn um_per_px(&self, frames: &[BTreeMap<u16, Point2<f64>>]) -> Result<Option<f64>> {
+        match *self {
+            Self::Unknown => Ok(None),
+            Self::Known(s) if s.is_finite() && s > 0.0 => Ok(Some(s)),
+            Self::Known(s) => Err(TrackError::InvalidParameter {
+                name: "scale_um_per_px",
+                message: format!("{s} must be positive"),
+            }),
+            Self::Reference { b, c, distance_um } => {
+                let d: Vec<f64> = frames
+                    .iter()
+                    .filter_map(|f| Some((f.get(&c)? - f.get(&b)?).norm()))
+                    .collect();
+                match mean(&d) {
+                    Some(m) if m >= 1.0 => Ok(Some(distance_um / m)),
+                    _ => Err(TrackError::NotEnoughData(format!(
+                        "reference markers {b} and {c} never seen apart: no scale"
+                    ))),
+                }
+            }
+        }
+    }
+}
+
+/// One point of an Allan curve in the stability record: pixels, and µm with a scale.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AllanLine {
+    /// Averaging time, in the record's `tau_unit`.
+    pub tau: f64,
+    /// Averaging factor (consecutive samples averaged).
+    pub m: usize,
+    /// The deviation, pixels.
+    pub px: f64,
+    /// The deviation, µm (`null` without a scale).
+    pub um: Option<f64>,
+}
+
+/// One marker's jitter in the stability record.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MarkerJitterLine {
+    /// The marker's ID.
+    pub id: u16,
+    /// Frames it was seen in.
+    pub samples: usize,
+    /// Mean centre, pixels.
+    pub mean_px: [f64; 2],
+    /// Standard deviation of x, pixels.
+    pub sigma_x_px: f64,
+    /// Standard deviation of y, pixels.
+    pub sigma_y_px: f64,
+    /// Per-axis RMS of the two, pixels.
+    pub sigma_px: f64,
+    /// `sigma_px` in µm (`null` without a scale).
+    pub sigma_um: Option<f64>,
+    /// Allan deviation of x.
+    pub allan_x: Vec<AllanLine>,
+    /// Allan deviation of y.
+    pub allan_y: Vec<AllanLine>,
+}
+
+/// The jitter of the position averaged over `count` markers, in the stability record.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CountJitterLine {
+    /// Markers averaged.
+    pub count: usize,
+    /// Subsets of `count` markers evaluated.
+    pub subsets: usize,
+    /// Mean subset σ, pixels.
+    pub sigma_px: f64,
+    /// Smallest subset σ, pixels.
+    pub sigma_min_px: f64,
+    /// Largest subset σ, pixels.
+    pub sigma_max_px: f64,
+    /// `sigma_px` in µm (`null` without a scale).
+    pub sigma_um: Option<f64>,
+}
+
+/// What `microfid stability --json` prints: the [`JitterReport`] of a static sequence with
+/// its time base, its scale and the markers that moved.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[non_exhaustive]
+pub struct StabilityRecord {
+    /// Frames analysed.
+    pub frames: usize,
+    /// Sample interval of the Allan curves, in `tau_unit`.
+    pub tau0: f64,
+    /// `s` when frame times are known, else `frames`.
+    pub tau_unit: &'static str,
+    /// The scale, µm per pixel, if known.
+    pub scale_um_per_px: Option<f64>,
+    /// Markers that moved ([`JitterReport::moving_markers`]): their σ is motion, not jitter.
+    pub moving_ids: Vec<u16>,
+    /// Per marker, in ID order.
+    pub markers: Vec<MarkerJitterLine>,
+    /// Against the number of averaged markers.
+    pub by_count: Vec<CountJitterLine>,
+    /// Allan deviation of the all-marker average.
+    pub allan: Vec<AllanLine>,
+}
+
+impl StabilityRecord {
+    /// Analyses a static sequence: `frames[i]` holds the marker centres (pixels) of frame `i`,
+    /// `times[i]` its time in seconds if known.
+    ///
+    /// # Errors
+    /// From [`Scale::um_per_px`].
+    pub fn analyze(
+        frames: &[BTreeMap<u16, Point2<f64>>],
+        times: &[Option<f64>],
+        scale: Scale,
+    ) -> Result<Self> {
+        let scale = scale.um_per_px(frames)?;
+        let tau0 = frame_interval(times);
+        let report = analyze(frames, tau0.unwrap_or(1.0));
+        let um = |px: f64| scale.map(|s| s * px);
+        let allan = |a: &[AllanPoint]| -> Vec<AllanLine> {
+            a.iter()
+                .map(|p| AllanLine {
+                    tau: p.tau,
+                    m: p.m,
+                    px: p.deviation,
+                    um: um(p.deviation),
+                })
+                .collect()
+        };
+        let markers = report
+            .markers
+            .iter()
+            .map(|m| MarkerJitterLine {
+                id: m.id,
+                samples: m.spread.samples,
+                mean_px: m.spread.mean,
+                sigma_x_px: m.spread.sigma_x,
+                sigma_y_px: m.spread.sigma_y,
+                sigma_px: m.spread.sigma,
+                sigma_um: um(m.spread.sigma),
+                allan_x: allan(&m.allan_x),
+                allan_y: allan(&m.allan_y),
+            })
+            .collect();
+        let by_count = report
+            .by_count
+            .iter()
+            .map(|c| CountJitterLine {
+                count: c.count,
+                subsets: c.subsets,
+                sigma_px: c.sigma,
+                sigma_min_px: c.sigma_min,
+                sigma_max_px: c.sigma_max,
+                sigma_um: um(c.sigma),
+            })
+            .collect();
+        Ok(Self {
+            frames: report.frames,
+            tau0: report.tau0,
+            tau_unit: if tau0.is_some() { "s" } else { "frames" },
+            scale_um_per_px: scale,
+            moving_ids: report.moving_markers(),
+            markers,
+            by_count,
+            allan: allan(&report.allan_all),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -338,6 +530,43 @@ mod tests {
         }
         assert!((r.allan_all[0].tau - 0.1).abs() < 1e-12);
         assert!((r.allan_all[0].deviation / (sigma / 2.0) - 1.0).abs() < 0.08);
+    }
+
+    #[test]
+    fn the_record_scales_from_the_reference_pair_or_refuses() {
+        let mut n = noise(11);
+        let frames: Vec<BTreeMap<u16, Point2<f64>>> = (0..20)
+            .map(|_| {
+                BTreeMap::from([
+                    (1, Point2::new(100.0 + 0.02 * n(), 50.0 + 0.02 * n())),
+                    (2, Point2::new(300.0 + 0.02 * n(), 50.0 + 0.02 * n())),
+                ])
+            })
+            .collect();
+        let times: Vec<Option<f64>> = (0..20).map(|i| Some(f64::from(i) * 0.1)).collect();
+        let scale = Scale::Reference {
+            b: 1,
+            c: 2,
+            distance_um: 100.0,
+        };
+        let r = StabilityRecord::analyze(&frames, &times, scale).unwrap();
+        let s = r.scale_um_per_px.unwrap();
+        assert!((s - 0.5).abs() < 1e-3, "{s}");
+        assert_eq!((r.tau_unit, r.markers.len()), ("s", 2));
+        assert!((r.tau0 - 0.1).abs() < 1e-12);
+        let m = &r.markers[0];
+        assert_eq!(m.sigma_um, Some(m.sigma_px * s));
+        assert!(r.moving_ids.is_empty());
+
+        let unseen = Scale::Reference {
+            b: 1,
+            c: 9,
+            distance_um: 100.0,
+        };
+        assert!(StabilityRecord::analyze(&frames, &times, unseen).is_err());
+        assert!(Scale::Known(-1.0).um_per_px(&frames).is_err());
+        let none = StabilityRecord::analyze(&frames, &[], Scale::Unknown).unwrap();
+        assert_eq!((none.tau_unit, none.scale_um_per_px), ("frames", None));
     }
 
     #[test]

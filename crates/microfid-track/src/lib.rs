@@ -29,10 +29,13 @@ pub mod stats;
 pub mod stream;
 pub mod tracker;
 
-pub use displacement::{Axis, DisplacementConfig, DisplacementSample, DisplacementSensor};
+pub use displacement::{
+    Axis, DisplacementConfig, DisplacementLine, DisplacementSample, DisplacementSensor,
+    FrameResult, OutputUnit,
+};
 pub use error::{Result, TrackError};
 pub use geometry::{Affine2, PlaneModel};
-pub use jitter::{JitterReport, analyze as analyze_jitter};
+pub use jitter::{JitterReport, Scale, StabilityRecord, analyze as analyze_jitter};
 pub use monitor::{
     InPlaneModel, MonitorOptions, MonitorRecord, MonitoredMarker, RelativeInPlane, RelativePose,
 };

@@ -12,10 +12,10 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use microfid_detect::{Detector, DetectorConfig, PolarityMode};
 use microfid_track::{
-    Axis, DisplacementConfig, DisplacementSensor, FrameInput, FrameOutcome, OfflineOptions,
-    PlaneModel, Summary, TimeBase, Timestamps, TrackerConfig, track_files,
+    Axis, DisplacementConfig, DisplacementLine, DisplacementSensor, FrameInput, FrameOutcome,
+    FrameResult, OfflineOptions, OutputUnit, PlaneModel, Summary, TimeBase, Timestamps,
+    TrackerConfig, track_files,
 };
-use serde_json::json;
 
 use crate::units::{Length, LengthUnit};
 
@@ -86,7 +86,7 @@ pub(crate) fn parse_id(s: &str) -> Result<u16, String> {
     }
 }
 
-fn parse_pair(s: &str) -> Result<(u16, u16), String> {
+pub(crate) fn parse_pair(s: &str) -> Result<(u16, u16), String> {
     let (b, c) = s
         .split_once(',')
         .ok_or_else(|| format!("`{s}`: expected B,C"))?;
@@ -220,213 +220,188 @@ pub(crate) fn size_warnings(outcomes: &[FrameOutcome]) -> Vec<Option<String>> {
 
 /// Runs `microfid displacement`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let (b, c) = args.reference;
     let unit = args
         .reference_distance
         .unit
         .unwrap_or(LengthUnit::Micrometre);
-    let distance = args.reference_distance.in_unit(unit);
-    let um_per_unit = unit.metres() / LengthUnit::Micrometre.metres();
-    let mut config = DisplacementConfig::new(b, c, args.moving, distance);
+    let (b, c) = args.reference;
+    let mut config =
+        DisplacementConfig::new(b, c, args.moving, args.reference_distance.in_unit(unit));
     config.axis = args.axis;
     config.model = args.model;
     config.marker_size = args.marker_size.map(|s| s.in_unit(unit));
     let mut sensor = DisplacementSensor::new(config)?;
+    let output_unit = OutputUnit {
+        symbol: unit.symbol().to_owned(),
+        micrometres: unit.metres() / LengthUnit::Micrometre.metres(),
+    };
     let inputs = args.frames.inputs()?;
     let outcomes = args.frames.track(&inputs)?;
     let warnings = size_warnings(&outcomes);
-
-    let mut csv = match &args.csv {
-        Some(p) => {
-            let mut f = std::io::BufWriter::new(
-                std::fs::File::create(p)
-                    .with_context(|| format!("cannot create {}", p.display()))?,
-            );
-            writeln!(
-                f,
-                "index,frame,time_s,displacement_{},scale_um_per_px,missing",
-                unit.symbol()
-            )?;
-            Some(f)
-        }
-        None => None,
-    };
-    let mut out = crate::stdout::buffered();
-    if !args.json {
-        writeln!(
-            out,
-            "{:>6}  {:>10}  {:>14}  {:>10}  {:<12} frame",
-            "index",
-            "time_s",
-            format!("displ_{}", unit.symbol()),
-            "um/px",
-            "markers"
-        )?;
-    }
+    let lines: Vec<DisplacementLine> = outcomes
+        .iter()
+        .zip(&warnings)
+        .map(|(o, w)| {
+            let error = o.result.as_ref().err().map(ToString::to_string);
+            let frame = FrameResult {
+                name: &o.name,
+                index: o.index,
+                time: o.time,
+                tracked: o
+                    .result
+                    .as_ref()
+                    .map_err(|_| error.as_deref().unwrap_or("")),
+                warning: w.as_deref(),
+            };
+            sensor.line(frame, &output_unit)
+        })
+        .collect();
+    let values: Vec<f64> = lines.iter().filter_map(|l| l.displacement).collect();
+    let summary = Summary::of(&values);
     let mut failed = false;
-    let mut values = Vec::new();
-    let mut series = Vec::new();
-    for (o, warning) in outcomes.iter().zip(warnings) {
-        let tracked = match &o.result {
-            Ok(t) => t,
-            Err(e) => {
-                failed = true;
-                eprintln!("microfid: error: {}: {e}", o.name);
-                if args.json {
-                    let line = json!({"frame": o.name, "index": o.index, "error": e.to_string()});
-                    writeln!(out, "{line}")?;
-                } else {
-                    writeln!(
-                        out,
-                        "{:>6}  {:>10}  {:>14}  {:>10}  {:<12} {} (error: {e})",
-                        o.index, "", "-", "-", "-", o.name
-                    )?;
-                }
-                if let Some(f) = &mut csv {
-                    writeln!(f, "{},{},,,,", o.index, csv_field(&o.name))?;
-                }
-                continue;
-            }
-        };
-        let seen: Vec<u16> = tracked.detections.iter().map(|d| d.id).collect();
-        let (sample, error) = match sensor.measure(o.index, &tracked.detections) {
-            Ok(s) => (Some(s), None),
-            Err(e) => {
-                eprintln!("microfid: error: {}: {e}", o.name);
-                failed = true;
-                (None, Some(e.to_string()))
-            }
-        };
-        let displacement = sample.as_ref().and_then(|s| s.displacement);
-        let scale = sample
-            .as_ref()
-            .and_then(|s| s.scale)
-            .map(|s| s * um_per_unit);
-        let missing = sample
-            .as_ref()
-            .map(|s| s.missing.clone())
-            .unwrap_or_default();
-        if let Some(d) = displacement {
-            values.push(d);
-            series.push((o.time.unwrap_or(o.index as f64), d));
-        }
-        if args.json {
-            let mut line = json!({
-                "frame": o.name,
-                "index": o.index,
-                "displacement": displacement,
-                "unit": unit.symbol(),
-                "scale_um_per_px": scale,
-                "markers_seen": seen,
-                "time": o.time,
-            });
-            if !missing.is_empty() {
-                line["missing"] = json!(missing);
-            }
-            if let Some(s) = &sample {
-                line["position"] = json!(s.position);
-                line["fit_residual_px"] = json!(s.fit_residual_px);
-            }
-            if let Some(e) = &error {
-                line["error"] = json!(e);
-            }
-            if let Some(w) = &warning {
-                line["warning"] = json!(w);
-            }
-            if !tracked.events.is_empty() {
-                line["events"] = json!(tracked.events);
-            }
-            writeln!(out, "{line}")?;
-        } else {
-            let d = displacement.map_or_else(|| "-".to_owned(), |d| format!("{d:.4}"));
-            let s = scale.map_or_else(|| "-".to_owned(), |s| format!("{s:.5}"));
-            let t = o.time.map_or_else(String::new, |t| format!("{t:.3}"));
-            let ids: Vec<String> = seen.iter().map(u16::to_string).collect();
-            let mut note = String::new();
-            if !missing.is_empty() {
-                note = format!(" (missing {missing:?})");
-            }
-            if let Some(e) = &error {
-                note.push_str(&format!(" (error: {e})"));
-            }
-            if let Some(w) = &warning {
-                note.push_str(&format!(" (warning: {w})"));
-            }
-            for e in &tracked.events {
-                if !matches!(e.kind, microfid_track::EventKind::Acquired) || o.index > 0 {
-                    note.push_str(&format!(" ({} {})", e.id, event_name(&e.kind)));
-                }
-            }
-            writeln!(
-                out,
-                "{:>6}  {t:>10}  {d:>14}  {s:>10}  {:<12} {}{note}",
-                o.index,
-                ids.join(","),
-                o.name
-            )?;
-        }
-        if let Some(f) = &mut csv {
-            let ms: Vec<String> = missing.iter().map(u16::to_string).collect();
-            writeln!(
-                f,
-                "{},{},{},{},{},{}",
-                o.index,
-                csv_field(&o.name),
-                o.time.map_or_else(String::new, |t| t.to_string()),
-                displacement.map_or_else(String::new, |d| d.to_string()),
-                scale.map_or_else(String::new, |s| s.to_string()),
-                ms.join(" ")
-            )?;
+    for l in &lines {
+        if let Some(e) = &l.error {
+            eprintln!("microfid: error: {}: {e}", l.frame);
+            failed = true;
         }
     }
     if values.is_empty() {
-        // Exit 1 below: a run that measured nothing is not a success.
+        // Exit 1: a run that measured nothing is not a success.
         eprintln!(
             "microfid: error: no frame gave a displacement (markers {b}, {c} and {} never all seen)",
             args.moving
         );
         failed = true;
     }
-    let summary = Summary::of(&values);
-    if args.json {
-        writeln!(out, "{}", json!({"summary": summary}))?;
-    } else {
-        let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
-        writeln!(
-            out,
-            "summary: {} frames, min {}, max {}, range {}, std {} {}",
-            summary.frames,
-            f(summary.min),
-            f(summary.max),
-            f(summary.range),
-            f(summary.std),
-            unit.symbol()
-        )?;
-    }
-    out.flush()?;
-    if let Some(mut f) = csv {
-        f.flush()?;
+    print_lines(args.json, &lines, &summary, &output_unit.symbol)?;
+    if let Some(p) = &args.csv {
+        write_csv(p, &lines, &output_unit.symbol)?;
     }
     if let Some(p) = &args.plot {
-        let xlabel = if outcomes.iter().any(|o| o.time.is_some()) {
-            "time (s)"
-        } else {
-            "frame"
-        };
-        line_plot(
-            p,
-            "Displacement of A relative to B",
-            xlabel,
-            &format!("displacement ({})", unit.symbol()),
-            &[("A", series)],
-            false,
-        )?;
+        plot_displacement(p, &lines, &output_unit.symbol)?;
     }
     Ok(if failed {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Prints every frame's line and the summary: JSON Lines, or the human table.
+fn print_lines(
+    json: bool,
+    lines: &[DisplacementLine],
+    summary: &Summary,
+    unit: &str,
+) -> anyhow::Result<()> {
+    let mut out = crate::stdout::buffered();
+    if json {
+        for l in lines {
+            writeln!(out, "{}", serde_json::to_string(l)?)?;
+        }
+        writeln!(out, "{}", serde_json::json!({ "summary": summary }))?;
+        out.flush()?;
+        return Ok(());
+    }
+    let displ = format!("displ_{unit}");
+    writeln!(
+        out,
+        "{:>6}  {:>10}  {displ:>14}  {:>10}  {:<12} frame",
+        "index", "time_s", "um/px", "markers"
+    )?;
+    for l in lines {
+        writeln!(out, "{}", human_row(l))?;
+    }
+    let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
+    writeln!(
+        out,
+        "summary: {} frames, min {}, max {}, range {}, std {} {unit}",
+        summary.frames,
+        f(summary.min),
+        f(summary.max),
+        f(summary.range),
+        f(summary.std),
+    )?;
+    out.flush()?;
+    Ok(())
+}
+
+/// One frame of the human table.
+fn human_row(l: &DisplacementLine) -> String {
+    let d = l
+        .displacement
+        .map_or_else(|| "-".to_owned(), |d| format!("{d:.4}"));
+    let s = l
+        .scale_um_per_px
+        .map_or_else(|| "-".to_owned(), |s| format!("{s:.5}"));
+    let t = l.time.map_or_else(String::new, |t| format!("{t:.3}"));
+    let ids: Vec<String> = l.markers_seen.iter().map(u16::to_string).collect();
+    let mut note = String::new();
+    if !l.missing.is_empty() {
+        note = format!(" (missing {:?})", l.missing);
+    }
+    if let Some(e) = &l.error {
+        note.push_str(&format!(" (error: {e})"));
+    }
+    if let Some(w) = &l.warning {
+        note.push_str(&format!(" (warning: {w})"));
+    }
+    for e in &l.events {
+        // Every marker is "acquired" in the first frame: not worth a note.
+        if !matches!(e.kind, microfid_track::EventKind::Acquired) || l.index > 0 {
+            note.push_str(&format!(" ({} {})", e.id, event_name(&e.kind)));
+        }
+    }
+    format!(
+        "{:>6}  {t:>10}  {d:>14}  {s:>10}  {:<12} {}{note}",
+        l.index,
+        ids.join(","),
+        l.frame
+    )
+}
+
+/// Writes the lines as CSV (index, frame, time, displacement, scale, missing).
+fn write_csv(path: &Path, lines: &[DisplacementLine], unit: &str) -> anyhow::Result<()> {
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut f = std::io::BufWriter::new(file);
+    writeln!(
+        f,
+        "index,frame,time_s,displacement_{unit},scale_um_per_px,missing"
+    )?;
+    let opt = |v: Option<f64>| v.map_or_else(String::new, |v| v.to_string());
+    for l in lines {
+        let missing: Vec<String> = l.missing.iter().map(u16::to_string).collect();
+        writeln!(
+            f,
+            "{},{},{},{},{},{}",
+            l.index,
+            csv_field(&l.frame),
+            opt(l.time),
+            opt(l.displacement),
+            opt(l.scale_um_per_px),
+            missing.join(" ")
+        )?;
+    }
+    f.flush()
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The displacement against time (or frame index without times), like the paper's Fig. 8.
+fn plot_displacement(path: &Path, lines: &[DisplacementLine], unit: &str) -> anyhow::Result<()> {
+    let timed = lines.iter().any(|l| l.time.is_some());
+    let series: Vec<(f64, f64)> = lines
+        .iter()
+        .filter_map(|l| Some((l.time.unwrap_or(l.index as f64), l.displacement?)))
+        .collect();
+    line_plot(
+        path,
+        "Displacement of A relative to B",
+        if timed { "time (s)" } else { "frame" },
+        &format!("displacement ({unit})"),
+        &[("A", series)],
+        false,
+    )
 }
 
 /// A track event in words, for the human-readable output.

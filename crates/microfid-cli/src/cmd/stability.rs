@@ -7,16 +7,16 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::bail;
-use microfid_track::jitter::frame_interval;
-use microfid_track::{AllanPoint, analyze_jitter};
-use serde_json::json;
+use microfid_track::jitter::{MOVING_SIGMA_PX, MOVING_SIGMA_RATIO};
+use microfid_track::{Scale, StabilityRecord};
+use nalgebra::Point2;
 
-use super::displacement::{FrameArgs, line_plot, size_warnings};
-use crate::units::Length;
+use super::displacement::{FrameArgs, line_plot, parse_pair, size_warnings};
+use crate::units::{Length, LengthUnit};
 
 /// Options of `microfid stability`.
 #[derive(Debug, clap::Args)]
@@ -27,8 +27,8 @@ pub struct Args {
     #[arg(long, value_name = "S", conflicts_with = "reference")]
     pub scale_um_per_px: Option<f64>,
     /// Two markers B,C at a known distance that give the scale.
-    #[arg(long, value_name = "B,C", requires = "reference_distance")]
-    pub reference: Option<String>,
+    #[arg(long, value_name = "B,C", requires = "reference_distance", value_parser = parse_pair)]
+    pub reference: Option<(u16, u16)>,
     /// True centre-to-centre distance of the `--reference` markers (bare number: µm).
     #[arg(long, value_name = "LENGTH")]
     pub reference_distance: Option<Length>,
@@ -43,45 +43,32 @@ pub struct Args {
 
 /// Runs `microfid stability`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if args
-        .scale_um_per_px
-        .is_some_and(|s| !(s.is_finite() && s > 0.0))
-    {
-        bail!("--scale-um-per-px must be positive");
-    }
-    let reference = match &args.reference {
-        Some(r) => {
-            let (b, c) = r
-                .split_once(',')
-                .ok_or_else(|| anyhow::anyhow!("--reference: expected B,C"))?;
-            let id = |t: &str| {
-                super::displacement::parse_id(t).map_err(|e| anyhow::anyhow!("--reference: {e}"))
-            };
-            let (b, c) = (id(b)?, id(c)?);
-            if b == c {
-                bail!("--reference needs two different IDs");
-            }
-            Some((b, c))
+    let scale = match (
+        args.scale_um_per_px,
+        args.reference,
+        args.reference_distance,
+    ) {
+        (Some(s), _, _) if !(s.is_finite() && s > 0.0) => {
+            bail!("--scale-um-per-px must be positive")
         }
-        None => None,
+        (Some(s), _, _) => Scale::Known(s),
+        (None, Some((b, c)), Some(d)) => Scale::Reference {
+            b,
+            c,
+            distance_um: d.in_unit(LengthUnit::Micrometre),
+        },
+        _ => Scale::Unknown,
     };
     let inputs = args.frames.inputs()?;
     let outcomes = args.frames.track(&inputs)?;
     size_warnings(&outcomes);
     let mut failed = false;
-    let mut frames: Vec<BTreeMap<u16, _>> = Vec::new();
+    let mut frames: Vec<BTreeMap<u16, Point2<f64>>> = Vec::new();
     let mut times = Vec::new();
-    let mut bc_px = Vec::new();
     for o in &outcomes {
         match &o.result {
             Ok(t) => {
-                let f: BTreeMap<u16, _> = t.detections.iter().map(|d| (d.id, d.center)).collect();
-                if let Some((b, c)) = reference
-                    && let (Some(pb), Some(pc)) = (f.get(&b), f.get(&c))
-                {
-                    bc_px.push((pc - pb).norm());
-                }
-                frames.push(f);
+                frames.push(t.detections.iter().map(|d| (d.id, d.center)).collect());
                 times.push(o.time);
             }
             Err(e) => {
@@ -90,169 +77,135 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    let scale = match (args.scale_um_per_px, reference, args.reference_distance) {
-        (Some(s), _, _) => Some(s),
-        (None, Some((b, c)), Some(d)) => {
-            let mean = bc_px.iter().sum::<f64>() / bc_px.len().max(1) as f64;
-            if bc_px.is_empty() || mean < 1.0 {
-                bail!("reference markers {b} and {c} never seen apart: no scale");
-            }
-            Some(d.in_unit(crate::units::LengthUnit::Micrometre) / mean)
-        }
-        _ => None,
-    };
     if frames.iter().all(BTreeMap::is_empty) {
         // Exit 1 below: a run that saw no marker measured nothing.
         eprintln!("microfid: error: no marker seen in any frame");
         failed = true;
     }
-    let tau0 = frame_interval(&times);
-    let report = analyze_jitter(&frames, tau0.unwrap_or(1.0));
-    let tau_unit = if tau0.is_some() { "s" } else { "frames" };
-    let moving = report.moving_markers();
-    if !moving.is_empty() {
-        let ids: Vec<String> = moving.iter().map(u16::to_string).collect();
-        eprintln!(
-            "microfid: warning: marker(s) {} moved during the sequence (σ over {} px, or {}× the \
-             median σ): their σ and every average including them measure the motion, not the \
-             jitter; `stability` is for static markers",
-            ids.join(", "),
-            microfid_track::jitter::MOVING_SIGMA_PX,
-            microfid_track::jitter::MOVING_SIGMA_RATIO
-        );
-    }
-    let um = |px: f64| scale.map(|s| s * px);
-    let allan_json = |a: &[AllanPoint]| -> Vec<serde_json::Value> {
-        a.iter()
-            .map(|p| json!({"tau": p.tau, "m": p.m, "px": p.deviation, "um": um(p.deviation)}))
-            .collect()
-    };
+    let record = StabilityRecord::analyze(&frames, &times, scale)?;
+    warn_moving(&record);
     if args.json {
-        let markers: Vec<_> = report
-            .markers
-            .iter()
-            .map(|m| {
-                let s = &m.spread;
-                json!({"id": m.id, "samples": s.samples, "mean_px": s.mean,
-                    "sigma_x_px": s.sigma_x, "sigma_y_px": s.sigma_y, "sigma_px": s.sigma,
-                    "sigma_um": um(s.sigma), "allan_x": allan_json(&m.allan_x), "allan_y": allan_json(&m.allan_y)})
-            })
-            .collect();
-        let counts: Vec<_> = report
-            .by_count
-            .iter()
-            .map(|c| {
-                json!({"count": c.count, "subsets": c.subsets, "sigma_px": c.sigma,
-                "sigma_min_px": c.sigma_min, "sigma_max_px": c.sigma_max, "sigma_um": um(c.sigma)})
-            })
-            .collect();
-        let line = json!({"frames": report.frames, "tau0": report.tau0, "tau_unit": tau_unit,
-            "scale_um_per_px": scale, "moving_ids": moving, "markers": markers, "by_count": counts,
-            "allan": allan_json(&report.allan_all)});
-        outln!("{line}");
+        outln!("{}", serde_json::to_string(&record)?);
     } else {
-        let mut out = crate::stdout::buffered();
-        let f = |px: f64| match um(px) {
-            Some(u) => format!("{px:.4} px = {:.1} nm", u * 1e3),
-            None => format!("{px:.4} px"),
-        };
-        writeln!(
-            out,
-            "{} frames, τ0 = {} {tau_unit}",
-            report.frames, report.tau0
-        )?;
-        if let Some(s) = scale {
-            writeln!(out, "scale {s:.5} µm/px")?;
-        }
-        writeln!(
-            out,
-            "per marker (σ = per-axis RMS standard deviation of the centre):"
-        )?;
-        for m in &report.markers {
-            let s = &m.spread;
-            writeln!(
-                out,
-                "  id {:>4}: σ {} (σx {:.4}, σy {:.4} px), {} frames",
-                m.id,
-                f(s.sigma),
-                s.sigma_x,
-                s.sigma_y,
-                s.samples
-            )?;
-        }
-        writeln!(out, "position averaged over k markers:")?;
-        for c in &report.by_count {
-            writeln!(
-                out,
-                "  k = {}: σ {} ({} subsets, {:.4}–{:.4} px)",
-                c.count,
-                f(c.sigma),
-                c.subsets,
-                c.sigma_min,
-                c.sigma_max
-            )?;
-        }
-        writeln!(out, "Allan deviation of the all-marker average:")?;
-        for a in &report.allan_all {
-            writeln!(out, "  τ = {:>10.4} {tau_unit}: {}", a.tau, f(a.deviation))?;
-        }
-        out.flush()?;
+        print_human(&record)?;
     }
     if let Some(p) = &args.plot {
-        let (k, unit) = match scale {
-            Some(s) => (s, "µm"),
-            None => (1.0, "px"),
-        };
-        let counts: Vec<(f64, f64)> = report
-            .by_count
-            .iter()
-            .map(|c| (c.count as f64, c.sigma * k))
-            .collect();
-        line_plot(
-            p,
-            "Jitter against the number of averaged markers",
-            "markers averaged",
-            &format!("σ ({unit})"),
-            &[("σ", counts)],
-            false,
-        )?;
-        let mut series: Vec<(String, Vec<(f64, f64)>)> = vec![(
-            "average of all".to_owned(),
-            report
-                .allan_all
-                .iter()
-                .map(|a| (a.tau, a.deviation * k))
-                .collect(),
-        )];
-        for m in report.markers.iter().take(5) {
-            let pts = m.allan_x.iter().zip(&m.allan_y).map(|(x, y)| {
-                (
-                    x.tau,
-                    k * ((x.deviation.powi(2) + y.deviation.powi(2)) / 2.0).sqrt(),
-                )
-            });
-            series.push((format!("marker {}", m.id), pts.collect()));
-        }
-        let named: Vec<(&str, Vec<(f64, f64)>)> = series
-            .iter()
-            .map(|(n, s)| (n.as_str(), s.clone()))
-            .collect();
-        let stem = p
-            .file_stem()
-            .map_or_else(|| "stability".into(), |s| s.to_string_lossy().into_owned());
-        let allan = p.with_file_name(format!("{stem}-allan.png"));
-        line_plot(
-            &allan,
-            "Overlapping Allan deviation",
-            &format!("τ ({tau_unit})"),
-            &format!("σ_A ({unit})"),
-            &named,
-            true,
-        )?;
+        plot(p, &record)?;
     }
     Ok(if failed {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Warns (stderr) that markers moved: `stability` measures static markers.
+fn warn_moving(record: &StabilityRecord) {
+    if record.moving_ids.is_empty() {
+        return;
+    }
+    let ids: Vec<String> = record.moving_ids.iter().map(u16::to_string).collect();
+    eprintln!(
+        "microfid: warning: marker(s) {} moved during the sequence (σ over {} px, or {}× the \
+         median σ): their σ and every average including them measure the motion, not the \
+         jitter; `stability` is for static markers",
+        ids.join(", "),
+        MOVING_SIGMA_PX,
+        MOVING_SIGMA_RATIO
+    );
+}
+
+/// The human report, from the same record as the JSON.
+fn print_human(r: &StabilityRecord) -> anyhow::Result<()> {
+    let mut out = crate::stdout::buffered();
+    let f = |px: f64| match r.scale_um_per_px {
+        Some(s) => format!("{px:.4} px = {:.1} nm", s * px * 1e3),
+        None => format!("{px:.4} px"),
+    };
+    let tau_unit = r.tau_unit;
+    writeln!(out, "{} frames, τ0 = {} {tau_unit}", r.frames, r.tau0)?;
+    if let Some(s) = r.scale_um_per_px {
+        writeln!(out, "scale {s:.5} µm/px")?;
+    }
+    writeln!(
+        out,
+        "per marker (σ = per-axis RMS standard deviation of the centre):"
+    )?;
+    for m in &r.markers {
+        writeln!(
+            out,
+            "  id {:>4}: σ {} (σx {:.4}, σy {:.4} px), {} frames",
+            m.id,
+            f(m.sigma_px),
+            m.sigma_x_px,
+            m.sigma_y_px,
+            m.samples
+        )?;
+    }
+    writeln!(out, "position averaged over k markers:")?;
+    for c in &r.by_count {
+        writeln!(
+            out,
+            "  k = {}: σ {} ({} subsets, {:.4}–{:.4} px)",
+            c.count,
+            f(c.sigma_px),
+            c.subsets,
+            c.sigma_min_px,
+            c.sigma_max_px
+        )?;
+    }
+    writeln!(out, "Allan deviation of the all-marker average:")?;
+    for a in &r.allan {
+        writeln!(out, "  τ = {:>10.4} {tau_unit}: {}", a.tau, f(a.px))?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
+/// σ against the number of averaged markers (`FILE.png`) and the Allan deviations of the
+/// average and of the first five markers (`FILE-allan.png`), in µm with a scale.
+fn plot(path: &Path, r: &StabilityRecord) -> anyhow::Result<()> {
+    let (k, unit) = match r.scale_um_per_px {
+        Some(s) => (s, "µm"),
+        None => (1.0, "px"),
+    };
+    let counts: Vec<(f64, f64)> = r
+        .by_count
+        .iter()
+        .map(|c| (c.count as f64, c.sigma_px * k))
+        .collect();
+    line_plot(
+        path,
+        "Jitter against the number of averaged markers",
+        "markers averaged",
+        &format!("σ ({unit})"),
+        &[("σ", counts)],
+        false,
+    )?;
+    let mut series: Vec<(String, Vec<(f64, f64)>)> = vec![(
+        "average of all".to_owned(),
+        r.allan.iter().map(|a| (a.tau, a.px * k)).collect(),
+    )];
+    for m in r.markers.iter().take(5) {
+        let pts = m.allan_x.iter().zip(&m.allan_y).map(|(x, y)| {
+            let rms = ((x.px.powi(2) + y.px.powi(2)) / 2.0).sqrt();
+            (x.tau, k * rms)
+        });
+        series.push((format!("marker {}", m.id), pts.collect()));
+    }
+    let named: Vec<(&str, Vec<(f64, f64)>)> = series
+        .iter()
+        .map(|(n, s)| (n.as_str(), s.clone()))
+        .collect();
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "stability".into(), |s| s.to_string_lossy().into_owned());
+    line_plot(
+        &path.with_file_name(format!("{stem}-allan.png")),
+        "Overlapping Allan deviation",
+        &format!("τ ({})", r.tau_unit),
+        &format!("σ_A ({unit})"),
+        &named,
+        true,
+    )
 }
