@@ -18,6 +18,7 @@ mod error;
 pub mod file;
 pub mod markers;
 pub mod solver;
+pub mod views;
 pub mod zhang;
 
 pub use chessboard::{ChessboardConfig, ChessboardSpec, find_chessboard};
@@ -28,3 +29,4 @@ pub use solver::{
     CalibWarning, CalibrationFlags, CalibrationOptions, CalibrationResult, IntrinsicStdDevs,
     StopReason, ViewPoints, calibrate,
 };
+pub use views::{BoardTarget, CalibrationRecord, ViewOutcome, ViewSet, ViewSetCalibration};

@@ -11,10 +11,12 @@ macro_rules! outln {
     };
 }
 
+mod calib_report;
 mod cmd;
 mod errors;
 mod images;
 mod overlay;
+mod plot;
 mod stdout;
 mod units;
 

@@ -15,21 +15,16 @@
 //! constrained data (few views, near-parallel views, poor coverage) go to stderr and into the
 //! JSON (`warnings`, `warning_details`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use image::{GrayImage, Rgb, RgbImage};
+use image::GrayImage;
 use microfid_artwork::Layout;
 use microfid_calib::{
-    CalibError, Calibration, CalibrationFlags, CalibrationOptions, CalibrationResult,
-    ChessboardConfig, ChessboardSpec, MarkerObservation, ViewPoints, ViewReport, calibrate,
-    find_chessboard, marker_board_view,
+    BoardTarget, Calibration, CalibrationFlags, CalibrationOptions, CalibrationResult,
+    ChessboardConfig, ChessboardSpec, ViewOutcome, ViewSet,
 };
-use microfid_detect::{Detector, DetectorConfig};
-use nalgebra::Point2;
-use serde_json::json;
-
 use microfid_threshold::FrameLoader;
 
 use crate::images::{expand_paths, load_gray, progress_bar};
@@ -148,14 +143,51 @@ pub struct Args {
     pub subpix_window: Option<u32>,
 }
 
-/// What one image gave.
-enum Found {
-    Points(ViewPoints),
-    Unused(String),
-}
-
 /// Runs `microfid calibrate`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let options = options(args)?;
+    let mut set = ViewSet::new(target(&args.board, args.subpix_window)?);
+    let images = expand_paths(&args.images)?;
+    let (kept, read_error) = collect_views(&mut set, &images, args.report.is_some())?;
+    if set.image_size().is_none() {
+        bail!("no image could be read");
+    }
+    let usable = set.used_points().len();
+    let cal = set.calibrate(&options).with_context(|| {
+        format!(
+            "calibration failed ({usable} of {} views usable)",
+            set.views().len()
+        )
+    })?;
+    if let Some(out) = &args.output {
+        cal.calibration
+            .save(out)
+            .with_context(|| format!("cannot write {}", out.display()))?;
+    }
+    if let Some(yaml) = &args.opencv_yaml {
+        std::fs::write(yaml, cal.calibration.to_opencv_yaml())
+            .with_context(|| format!("cannot write {}", yaml.display()))?;
+    }
+    if let Some(dir) = &args.report {
+        crate::calib_report::write_report(dir, &set, &cal, &kept)?;
+    }
+    if args.json {
+        outln!("{}", serde_json::to_string(&cal.record())?);
+    } else {
+        print_summary(&cal.calibration, &cal.result)?;
+    }
+    for w in &cal.result.warnings {
+        eprintln!("microfid: warning: {w}");
+    }
+    Ok(if read_error {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// The solver's options from the model flags and `--guess`.
+fn options(args: &Args) -> anyhow::Result<CalibrationOptions> {
     let mut flags = CalibrationFlags {
         fix_aspect_ratio: args.fix_aspect_ratio,
         fix_principal_point: args.fix_principal_point,
@@ -167,243 +199,79 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let mut initial = None;
     if let Some(g) = &args.guess {
-        let c = Calibration::load(g).context("--guess")?;
-        let mut cam = c.camera()?;
+        let mut cam = Calibration::load(g).context("--guess")?.camera()?;
         if args.no_k3 {
             cam.distortion.k3 = 0.0;
         }
         initial = Some(cam);
         flags.use_intrinsic_guess = true;
     }
-    let options = CalibrationOptions {
+    Ok(CalibrationOptions {
         flags,
         initial,
         max_iterations: args.max_iterations,
         ..Default::default()
-    };
+    })
+}
 
-    let mut source = Source::new(&args.board, args.subpix_window)?;
-    let images = expand_paths(&args.images)?;
+/// The board of `--board`, ready to be searched.
+fn target(board: &Board, subpix_window: Option<u32>) -> anyhow::Result<BoardTarget> {
+    Ok(match board {
+        Board::Chessboard { cols, rows, square } => BoardTarget::Chessboard {
+            spec: ChessboardSpec::new(*cols, *rows, square.value)?,
+            config: ChessboardConfig {
+                subpix_half_window: subpix_window,
+                ..Default::default()
+            },
+            unit: square.symbol_or("square").to_string(),
+        },
+        Board::Markers(path) => BoardTarget::markers(
+            Layout::load(path).with_context(|| format!("cannot read layout {}", path.display()))?,
+        )?,
+    })
+}
+
+/// Reads every image into the view set (a progress bar on a terminal); returns the images of
+/// the used views when `keep` (for the report) and whether an image could not be read.
+fn collect_views(
+    set: &mut ViewSet,
+    images: &[PathBuf],
+    keep: bool,
+) -> anyhow::Result<(Vec<Option<GrayImage>>, bool)> {
     let bar = progress_bar(images.len() as u64, "finding the board");
-    let mut size: Option<(u32, u32)> = None;
-    let mut found: Vec<(String, Found)> = Vec::with_capacity(images.len());
-    let mut gray_images: Vec<Option<GrayImage>> = Vec::new();
-    let mut read_error = false;
     let mut loader = FrameLoader::new();
-    // One view per distinct image: the same pixels given twice (a repeated or copied file)
-    // would count one view twice and shrink the uncertainties without new information.
-    let mut pixels_seen: std::collections::HashMap<(u32, u32, u64), String> =
-        std::collections::HashMap::new();
-    for path in &images {
+    let mut kept = Vec::with_capacity(images.len());
+    let mut read_error = false;
+    for path in images {
         let name = path.display().to_string();
         bar.set_message(name.clone());
-        let result = match load_gray(&mut loader, path) {
+        match load_gray(&mut loader, path) {
             Err(e) => {
                 let msg = crate::errors::chain(&e);
-                eprintln!("microfid: error: {msg}");
+                bar.suspend(|| eprintln!("microfid: error: {msg}"));
                 read_error = true;
-                gray_images.push(None);
-                Found::Unused(format!("cannot read image: {msg}"))
+                set.add_unreadable(name, &msg);
+                kept.push(None);
             }
             Ok(img) => {
-                let dims = img.dimensions();
-                if let Some(expected) = size.filter(|s| *s != dims) {
-                    // One camera, one sensor: a view of another size is a user error (another
-                    // camera, binning or crop), never silently dropped.
+                let outcome = set.add(name.clone(), &img).map_err(|e| {
                     bar.finish_and_clear();
-                    return Err(anyhow::Error::new(CalibError::MismatchedImageSize {
-                        index: found.len(),
-                        expected,
-                        got: dims,
-                    })
-                    .context(format!("{name}: all views must have the same size")));
+                    anyhow::Error::new(e)
+                        .context(format!("{name}: all views must have the same size"))
+                })?;
+                let used = matches!(outcome, ViewOutcome::Used(_));
+                if let ViewOutcome::Unused(reason) = outcome
+                    && reason.starts_with("the same image as")
+                {
+                    bar.suspend(|| eprintln!("microfid: warning: {name}: {reason}; not used"));
                 }
-                size = Some(dims);
-                let key = (dims.0, dims.1, fnv1a(img.as_raw()));
-                if let Some(first) = pixels_seen.get(&key) {
-                    eprintln!("microfid: warning: {name}: the same image as {first}; not used");
-                    gray_images.push(None);
-                    found.push((name, Found::Unused(format!("the same image as {first}"))));
-                    bar.inc(1);
-                    continue;
-                }
-                pixels_seen.insert(key, name.clone());
-                let r = source.find(&img);
-                gray_images.push(args.report.is_some().then_some(img));
-                r
+                kept.push((keep && used).then_some(img));
             }
-        };
-        found.push((name, result));
+        }
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let Some(size) = size else {
-        bail!("no image could be read")
-    };
-
-    let used: Vec<usize> = (0..found.len())
-        .filter(|&i| matches!(found[i].1, Found::Points(_)))
-        .collect();
-    let views: Vec<ViewPoints> = used
-        .iter()
-        .filter_map(|&i| match &found[i].1 {
-            Found::Points(v) => Some(v.clone()),
-            Found::Unused(_) => None,
-        })
-        .collect();
-    let result = calibrate(&views, size, &options).with_context(|| {
-        format!(
-            "calibration failed ({} of {} views usable)",
-            views.len(),
-            found.len()
-        )
-    })?;
-
-    let names: Vec<String> = used.iter().map(|&i| found[i].0.clone()).collect();
-    let mut calib = Calibration::from_result(&result, &names, flags);
-    calib.unit = Some(source.unit());
-    // A solution the file format refuses (e.g. the principal point outside the image) is no
-    // calibration: fail instead of writing it.
-    calib
-        .validate()
-        .context("calibration failed: the solution is not a usable camera")?;
-    let mut used_iter = calib.views.clone().into_iter();
-    calib.views = found
-        .iter()
-        .map(|(name, f)| match f {
-            Found::Points(_) => used_iter
-                .next()
-                .unwrap_or_else(|| ViewReport::unused(name.clone(), "internal")),
-            Found::Unused(reason) => ViewReport::unused(name.clone(), reason.clone()),
-        })
-        .collect();
-
-    if let Some(out) = &args.output {
-        calib
-            .save(out)
-            .with_context(|| format!("cannot write {}", out.display()))?;
-    }
-    if let Some(yaml) = &args.opencv_yaml {
-        std::fs::write(yaml, calib.to_opencv_yaml())
-            .with_context(|| format!("cannot write {}", yaml.display()))?;
-    }
-    if let Some(dir) = &args.report {
-        write_report(dir, &result, &views, &used, &found, &gray_images)?;
-    }
-    if args.json {
-        let mut value = serde_json::to_value(&calib)?;
-        if let Some(obj) = value.as_object_mut() {
-            obj.insert(
-                "initial_camera_matrix".into(),
-                json!(matrix_rows(&result.initial_camera.camera_matrix())),
-            );
-        }
-        outln!("{}", serde_json::to_string(&value)?);
-    } else {
-        print_summary(&calib, &result)?;
-    }
-    for w in &result.warnings {
-        eprintln!("microfid: warning: {w}");
-    }
-    Ok(if read_error {
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
-    })
-}
-
-/// 64-bit FNV-1a hash of the pixels (to find the same image given twice).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
-
-fn matrix_rows(k: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {
-    [
-        [k[(0, 0)], k[(0, 1)], k[(0, 2)]],
-        [k[(1, 0)], k[(1, 1)], k[(1, 2)]],
-        [k[(2, 0)], k[(2, 1)], k[(2, 2)]],
-    ]
-}
-
-/// Finds the board's correspondences in one image.
-enum Source {
-    Chessboard {
-        spec: ChessboardSpec,
-        config: ChessboardConfig,
-        unit: String,
-    },
-    Markers {
-        layout: Box<Layout>,
-        detector: Box<Detector>,
-    },
-}
-
-impl Source {
-    fn new(board: &Board, subpix_window: Option<u32>) -> anyhow::Result<Self> {
-        Ok(match board {
-            Board::Chessboard { cols, rows, square } => Self::Chessboard {
-                spec: ChessboardSpec::new(*cols, *rows, square.value)?,
-                config: ChessboardConfig {
-                    subpix_half_window: subpix_window,
-                    ..Default::default()
-                },
-                unit: square.symbol_or("square").to_string(),
-            },
-            Board::Markers(path) => {
-                let layout = Layout::load(path)
-                    .with_context(|| format!("cannot read layout {}", path.display()))?;
-                let detector =
-                    Detector::new(DetectorConfig::default()).context("detector configuration")?;
-                Self::Markers {
-                    layout: Box::new(layout),
-                    detector: Box::new(detector),
-                }
-            }
-        })
-    }
-
-    fn unit(&self) -> String {
-        match self {
-            Self::Chessboard { unit, .. } => unit.clone(),
-            Self::Markers { layout, .. } => serde_json::to_value(layout.unit)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_default(),
-        }
-    }
-
-    fn find(&mut self, img: &GrayImage) -> Found {
-        match self {
-            Self::Chessboard { spec, config, .. } => match find_chessboard(img, spec, config) {
-                Ok(corners) => Found::Points(ViewPoints {
-                    object: spec.object_points(),
-                    image: corners,
-                }),
-                Err(e) => Found::Unused(format!("board not found ({e})")),
-            },
-            Self::Markers { layout, detector } => {
-                let obs: Vec<MarkerObservation> = detector
-                    .detect(img)
-                    .iter()
-                    .map(|d| MarkerObservation {
-                        id: d.id,
-                        corners: d.corners,
-                    })
-                    .collect();
-                let view = marker_board_view(layout, &obs);
-                if view.ids.len() < 2 {
-                    Found::Unused(format!(
-                        "board not found ({} markers of the sheet detected)",
-                        view.ids.len()
-                    ))
-                } else {
-                    Found::Points(view.points)
-                }
-            }
-        }
-    }
+    Ok((kept, read_error))
 }
 
 fn print_summary(calib: &Calibration, result: &CalibrationResult) -> anyhow::Result<()> {
@@ -464,121 +332,6 @@ fn print_summary(calib: &Calibration, result: &CalibrationResult) -> anyhow::Res
         }
     }
     Ok(())
-}
-
-/// Residual arrows per view (on the image) and a coverage map of all corners.
-fn write_report(
-    dir: &Path,
-    result: &CalibrationResult,
-    views: &[ViewPoints],
-    used: &[usize],
-    found: &[(String, Found)],
-    images: &[Option<GrayImage>],
-) -> anyhow::Result<()> {
-    use imageproc::drawing::{draw_hollow_circle_mut, draw_hollow_rect_mut, draw_line_segment_mut};
-    use imageproc::rect::Rect;
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let (w, h) = result.image_size;
-    // One scale for every view: the largest residual becomes 5 % of the image diagonal.
-    let max_res = result
-        .residuals
-        .iter()
-        .flatten()
-        .map(|e| e.norm())
-        .fold(0.0, f64::max)
-        .max(1e-9);
-    let scale = 0.05 * f64::from(w).hypot(f64::from(h)) / max_res;
-    for (k, &i) in used.iter().enumerate() {
-        let Some(Some(gray)) = images.get(i) else {
-            continue;
-        };
-        let mut rgb = RgbImage::from_fn(w, h, |x, y| {
-            let g = gray.get_pixel(x, y)[0] / 2 + 64;
-            Rgb([g, g, g])
-        });
-        for (p, e) in views[k].image.iter().zip(&result.residuals[k]) {
-            let a = (p.x as f32, p.y as f32);
-            let b = ((p.x + scale * e.x) as f32, (p.y + scale * e.y) as f32);
-            draw_hollow_circle_mut(
-                &mut rgb,
-                (p.x.round() as i32, p.y.round() as i32),
-                2,
-                Rgb([0, 200, 0]),
-            );
-            draw_line_segment_mut(&mut rgb, a, b, Rgb([255, 40, 40]));
-        }
-        let stem = Path::new(&found[i].0)
-            .file_stem()
-            .map_or_else(|| format!("view{i}"), |s| s.to_string_lossy().into_owned());
-        let path = dir.join(format!("residuals_{stem}.png"));
-        rgb.save(&path)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    let mut cov = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
-    for gx in 1..4 {
-        let x = (f64::from(w) * f64::from(gx) / 4.0) as f32;
-        draw_line_segment_mut(&mut cov, (x, 0.0), (x, h as f32), Rgb([200, 200, 200]));
-        let y = (f64::from(h) * f64::from(gx) / 4.0) as f32;
-        draw_line_segment_mut(&mut cov, (0.0, y), (w as f32, y), Rgb([200, 200, 200]));
-    }
-    let palette = [
-        [230, 25, 75],
-        [60, 180, 75],
-        [0, 130, 200],
-        [245, 130, 48],
-        [145, 30, 180],
-        [70, 160, 160],
-        [240, 50, 230],
-        [128, 128, 0],
-    ];
-    for (k, v) in views.iter().enumerate() {
-        let c = palette[k % palette.len()];
-        for p in &v.image {
-            let r = Rect::at(p.x.round() as i32 - 1, p.y.round() as i32 - 1).of_size(3, 3);
-            draw_hollow_rect_mut(&mut cov, r, Rgb(c));
-        }
-        draw_outline(&mut cov, &v.image, Rgb(c));
-    }
-    let path = dir.join("coverage.png");
-    cov.save(&path)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    // What the pictures show, in numbers (the arrows have no legend).
-    let index = json!({
-        "coverage": "coverage.png",
-        "residual_arrow_scale": scale,
-        "residual_arrow_scale_note": "arrow length in image pixels per pixel of residual (projected − observed)",
-        "max_residual_px": max_res,
-        "views": used.iter().enumerate().map(|(k, &i)| {
-            let stem = Path::new(&found[i].0)
-                .file_stem()
-                .map_or_else(|| format!("view{i}"), |s| s.to_string_lossy().into_owned());
-            json!({
-                "image": found[i].0,
-                "picture": format!("residuals_{stem}.png"),
-                "rms": result.view_rms.get(k),
-            })
-        }).collect::<Vec<_>>(),
-    });
-    let path = dir.join("report.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&index)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
-}
-
-/// Joins consecutive points (board rows) lightly so the views can be told apart.
-fn draw_outline(img: &mut RgbImage, pts: &[Point2<f64>], c: Rgb<u8>) {
-    let faded = Rgb([c[0] / 2 + 127, c[1] / 2 + 127, c[2] / 2 + 127]);
-    for pair in pts.windows(2) {
-        let (a, b) = (pair[0], pair[1]);
-        if (b - a).norm() < 0.25 * f64::from(img.width()) {
-            imageproc::drawing::draw_line_segment_mut(
-                img,
-                (a.x as f32, a.y as f32),
-                (b.x as f32, b.y as f32),
-                faded,
-            );
-        }
-    }
 }
 
 #[cfg(test)]

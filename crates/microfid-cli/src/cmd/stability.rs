@@ -15,7 +15,8 @@ use microfid_track::jitter::{MOVING_SIGMA_PX, MOVING_SIGMA_RATIO};
 use microfid_track::{Scale, StabilityRecord};
 use nalgebra::Point2;
 
-use super::displacement::{FrameArgs, line_plot, parse_pair, size_warnings};
+use super::displacement::{FrameArgs, parse_pair, size_warnings};
+use crate::plot::line_plot;
 use crate::units::{Length, LengthUnit};
 
 /// Options of `microfid stability`.
