@@ -54,6 +54,7 @@ mod texture;
 mod truth;
 
 pub mod presets;
+pub mod sequence;
 
 pub use error::{Result, SynthError};
 pub use post::FloatImage;
@@ -62,6 +63,7 @@ pub use scene::{
     Materials, Object, Optics, Placement, RectObject, Sampling, SamplingMode, Scene, Sensor,
     SheetMarker, SheetObject,
 };
+pub use sequence::SceneSequence;
 pub use texture::Texture;
 pub use truth::{ChessboardTruth, GroundTruth, MarkerTruth};
 

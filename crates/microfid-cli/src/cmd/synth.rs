@@ -2,7 +2,7 @@
 //! (JSON), from a scene description file or a preset. See `docs/synth.md`.
 
 use std::fs;
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -10,10 +10,12 @@ use anyhow::{Context, bail};
 use microfid_artwork::parse_id_list;
 use microfid_codec::Polarity;
 use microfid_synth::presets::{
-    ChessboardViews, Clutter, MultiMarker, Nanopositioner, SingleMarker, Waveform, frame_seed,
+    ChessboardViews, Clutter, MultiMarker, Nanopositioner, SingleMarker, Waveform,
 };
-use microfid_synth::{GroundTruth, Levels, Scene};
+use microfid_synth::sequence::MAX_FRAMES;
+use microfid_synth::{GroundTruth, Levels, Scene, SceneSequence};
 
+use crate::images::progress_bar;
 use crate::units::{Length, LengthUnit};
 
 /// The ready-made scenes.
@@ -175,19 +177,9 @@ pub struct Args {
     pub square: Length,
 }
 
-/// One frame to write: its scene, and the file stem.
-struct Job {
-    scene: Scene,
-    stem: String,
-}
-
-/// Most frames one run writes.
-pub const MAX_FRAMES: usize = 1_000_000;
-/// Most chessboard views one run renders (their scenes are drawn together up front).
-pub const MAX_CHESSBOARD_VIEWS: usize = 10_000;
 /// Largest rendered frame, pixels (the frame limit of every reader, 8192 × 8192): the
 /// renderer needs about 47 bytes per pixel at its peak (docs/reliability.md).
-pub const MAX_PIXELS: u64 = microfid_track::sequence::MAX_FRAME_PIXELS;
+pub const MAX_PIXELS: u64 = microfid_threshold::frame::MAX_FRAME_PIXELS;
 
 fn parse_levels(s: &str) -> anyhow::Result<Levels> {
     let parts: Vec<&str> = s.split(',').collect();
@@ -228,12 +220,9 @@ fn stem(args: &Args, index: usize) -> String {
 
 /// Checks the options that every preset shares.
 fn check_args(args: &Args) -> anyhow::Result<()> {
-    if args.frames == 0 {
-        bail!("--frames 0: nothing to render (give 1 to {MAX_FRAMES})");
-    }
-    if args.frames > MAX_FRAMES {
+    if args.frames == 0 || args.frames > MAX_FRAMES {
         bail!(
-            "--frames {}: at most {MAX_FRAMES} frames per run",
+            "--frames {}: 1 to {MAX_FRAMES} frames per run (at most {MAX_FRAMES})",
             args.frames
         );
     }
@@ -244,204 +233,116 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The frames to write, built one at a time (a million frames need no more memory than one).
-enum Jobs {
-    /// Each frame's scene from its index.
-    Lazy {
-        count: usize,
-        make: Box<dyn Fn(usize) -> anyhow::Result<Scene>>,
-    },
-    /// Scenes drawn together (chessboard views).
-    Eager(Vec<Scene>),
-}
-
-impl Jobs {
-    fn len(&self) -> usize {
-        match self {
-            Self::Lazy { count, .. } => *count,
-            Self::Eager(v) => v.len(),
-        }
-    }
-
-    fn job(&self, args: &Args, i: usize) -> anyhow::Result<Job> {
-        let scene = match self {
-            Self::Lazy { make, .. } => make(i)?,
-            Self::Eager(v) => v.get(i).cloned().context("no such frame")?,
-        };
-        let (w, h) = (scene.camera.width, scene.camera.height);
-        if u64::from(w) * u64::from(h) > MAX_PIXELS {
-            bail!("the scene is {w} × {h}: at most {MAX_PIXELS} pixels (8192 × 8192) per frame");
-        }
-        let l = scene.levels;
-        if !((0.0..=255.0).contains(&l.dark)
-            && (0.0..=255.0).contains(&l.bright)
-            && l.dark < l.bright)
-        {
-            bail!(
-                "levels {},{}: grey levels are 0 to 255, dark below bright",
-                l.dark,
-                l.bright
-            );
-        }
-        Ok(Job {
-            scene,
-            stem: stem(args, i),
-        })
-    }
-}
-
-fn build_jobs(args: &Args) -> anyhow::Result<Jobs> {
+/// The frames the options describe: a scene file or a preset.
+fn sequence(args: &Args) -> anyhow::Result<SceneSequence> {
     check_args(args)?;
-    let frames = args.frames;
     let levels = args.levels.as_deref().map(parse_levels).transpose()?;
-    let lazy = |make: Box<dyn Fn(usize) -> anyhow::Result<Scene>>| Jobs::Lazy {
-        count: frames,
-        make,
-    };
-    if let Some(path) = &args.scene {
+    let frames = args.frames;
+    let seq = if let Some(path) = &args.scene {
         let text =
             fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
         let base: Scene = serde_json::from_str(&text)
             .with_context(|| format!("{} is not a valid scene", path.display()))?;
-        return Ok(lazy(Box::new(move |i| {
-            let mut scene = base.clone();
-            if frames > 1 {
-                scene.sensor.seed = frame_seed(base.sensor.seed, i);
+        SceneSequence::repeat(base, frames)?
+    } else {
+        match args.preset.context("give --scene FILE or --preset NAME")? {
+            Preset::Nanopositioner => {
+                SceneSequence::nanopositioner(nanopositioner(args, levels)?, frames)?
             }
-            Ok(scene)
-        })));
-    }
-    let preset = args.preset.context("give --scene FILE or --preset NAME")?;
-    Ok(match preset {
-        Preset::Nanopositioner => {
-            let mut nano = Nanopositioner {
-                waveform: args.waveform.into(),
-                amplitude_um: args.amplitude.in_unit(LengthUnit::Micrometre),
-                period_frames: args.period.unwrap_or(frames as f64),
-                reference_distance_um: args.reference_distance.in_unit(LengthUnit::Micrometre),
-                um_per_px: args.um_per_px,
-                cell_um: args.cell.in_unit(LengthUnit::Micrometre),
-                tilt_deg: args.tilt,
-                seed: args.seed,
-                ..Nanopositioner::default()
-            };
-            if let Some(n) = args.noise {
-                nano.noise = n;
-            }
-            if let Some(b) = args.blur {
-                nano.blur = b;
-            }
-            if let Some(l) = levels {
-                nano.levels = l;
-            }
-            if let Some(list) = &args.ids {
-                let ids = parse_id_list(list)?;
-                let [a, b, c] = ids.as_slice() else {
-                    bail!("--ids for the nanopositioner is A,B,C")
-                };
-                nano.ids = [*a, *b, *c];
-            }
-            // The first frame now, so that a bad option fails before anything is written.
-            nano.frame(0)?;
-            lazy(Box::new(move |i| Ok(nano.frame(i)?)))
-        }
-        Preset::Marker => {
-            let mut marker = SingleMarker {
-                id: args.id.unwrap_or(20),
-                side_px: args.side_px,
-                tilt_deg: args.tilt,
-                rotation_deg: args.rotation,
-                blur: args.blur.unwrap_or(0.0),
-                noise: args.noise.unwrap_or(0.0),
-                polarity: args.polarity.into(),
-                textured: args.textured,
-                ..SingleMarker::default()
-            };
-            if let Some(l) = levels {
-                marker.levels = l;
-            }
-            let seed = args.seed;
-            marker.scene()?;
-            lazy(Box::new(move |i| {
-                let mut m = marker.clone();
-                m.seed = frame_seed(seed, i);
-                Ok(m.scene()?)
-            }))
-        }
-        Preset::Multi => {
-            let count = args.count.unwrap_or(8);
-            let ids = args.ids.as_deref().map(parse_id_list).transpose()?;
-            let polarity: Polarity = args.polarity.into();
-            let (tilt, seed) = (args.tilt, args.seed);
-            let (blur, noise) = (args.blur.unwrap_or(0.8), args.noise.unwrap_or(2.0));
-            let make = move |i: usize| -> anyhow::Result<Scene> {
-                let multi = MultiMarker {
-                    count,
-                    ids: ids.clone(),
-                    tilt_deg: tilt,
-                    polarity,
-                    blur,
-                    noise,
-                    textured: true,
-                    seed: frame_seed(seed, i),
-                    ..MultiMarker::default()
-                };
-                let mut scene = multi.scene()?;
-                if let Some(l) = levels {
-                    scene.levels = l;
-                }
-                Ok(scene)
-            };
-            make(0)?;
-            lazy(Box::new(make))
-        }
-        Preset::Clutter => {
-            let (blur, noise, seed) = (
-                args.blur.unwrap_or(0.8),
-                args.noise.unwrap_or(2.0),
-                args.seed,
-            );
-            let make = move |i: usize| -> anyhow::Result<Scene> {
-                let clutter = Clutter {
-                    blur,
-                    noise,
-                    seed: frame_seed(seed, i),
+            Preset::Marker => SceneSequence::single_marker(single_marker(args, levels), frames)?,
+            Preset::Multi => SceneSequence::multi(multi(args)?, frames)?.with_levels(levels),
+            Preset::Clutter => SceneSequence::clutter(
+                Clutter {
+                    blur: args.blur.unwrap_or(0.8),
+                    noise: args.noise.unwrap_or(2.0),
+                    seed: args.seed,
                     ..Clutter::default()
-                };
-                Ok(clutter.scene()?)
-            };
-            make(0)?;
-            lazy(Box::new(make))
-        }
-        Preset::Chessboard => {
-            let (cols, rows) = parse_board(&args.board)?;
-            let count = if frames > 1 {
-                frames
-            } else {
-                args.count.unwrap_or(1)
-            };
-            if count == 0 || count > MAX_CHESSBOARD_VIEWS {
-                bail!("chessboard views: 1 to {MAX_CHESSBOARD_VIEWS}, got {count}");
+                },
+                frames,
+            )?,
+            Preset::Chessboard => {
+                SceneSequence::chessboard(&chessboard(args)?)?.with_levels(levels)
             }
-            let views = ChessboardViews {
-                cols,
-                rows,
-                square: args.square.value,
-                unit: args.square.symbol_or("mm").to_owned(),
-                count,
-                blur: args.blur.unwrap_or(0.7),
-                noise: args.noise.unwrap_or(1.5),
-                seed: args.seed,
-                ..ChessboardViews::default()
-            };
-            let mut scenes = views.scenes()?;
-            if let Some(l) = levels {
-                for scene in &mut scenes {
-                    scene.levels = l;
-                }
-            }
-            Jobs::Eager(scenes)
         }
+    };
+    Ok(seq.with_max_pixels(MAX_PIXELS))
+}
+
+fn nanopositioner(args: &Args, levels: Option<Levels>) -> anyhow::Result<Nanopositioner> {
+    let um = |l: &Length| l.in_unit(LengthUnit::Micrometre);
+    let mut nano = Nanopositioner {
+        waveform: args.waveform.into(),
+        amplitude_um: um(&args.amplitude),
+        period_frames: args.period.unwrap_or(args.frames as f64),
+        reference_distance_um: um(&args.reference_distance),
+        um_per_px: args.um_per_px,
+        cell_um: um(&args.cell),
+        tilt_deg: args.tilt,
+        seed: args.seed,
+        ..Nanopositioner::default()
+    };
+    nano.noise = args.noise.unwrap_or(nano.noise);
+    nano.blur = args.blur.unwrap_or(nano.blur);
+    nano.levels = levels.unwrap_or(nano.levels);
+    if let Some(list) = &args.ids {
+        let ids = parse_id_list(list)?;
+        let [a, b, c] = ids.as_slice() else {
+            bail!("--ids for the nanopositioner is A,B,C")
+        };
+        nano.ids = [*a, *b, *c];
+    }
+    Ok(nano)
+}
+
+fn single_marker(args: &Args, levels: Option<Levels>) -> SingleMarker {
+    let marker = SingleMarker {
+        id: args.id.unwrap_or(20),
+        side_px: args.side_px,
+        tilt_deg: args.tilt,
+        rotation_deg: args.rotation,
+        blur: args.blur.unwrap_or(0.0),
+        noise: args.noise.unwrap_or(0.0),
+        polarity: args.polarity.into(),
+        textured: args.textured,
+        seed: args.seed,
+        ..SingleMarker::default()
+    };
+    SingleMarker {
+        levels: levels.unwrap_or(marker.levels),
+        ..marker
+    }
+}
+
+fn multi(args: &Args) -> anyhow::Result<MultiMarker> {
+    Ok(MultiMarker {
+        count: args.count.unwrap_or(8),
+        ids: args.ids.as_deref().map(parse_id_list).transpose()?,
+        tilt_deg: args.tilt,
+        polarity: args.polarity.into(),
+        blur: args.blur.unwrap_or(0.8),
+        noise: args.noise.unwrap_or(2.0),
+        textured: true,
+        seed: args.seed,
+        ..MultiMarker::default()
+    })
+}
+
+fn chessboard(args: &Args) -> anyhow::Result<ChessboardViews> {
+    let (cols, rows) = parse_board(&args.board)?;
+    Ok(ChessboardViews {
+        cols,
+        rows,
+        square: args.square.value,
+        unit: args.square.symbol_or("mm").to_owned(),
+        count: if args.frames > 1 {
+            args.frames
+        } else {
+            args.count.unwrap_or(1)
+        },
+        blur: args.blur.unwrap_or(0.7),
+        noise: args.noise.unwrap_or(1.5),
+        seed: args.seed,
+        ..ChessboardViews::default()
     })
 }
 
@@ -470,87 +371,88 @@ fn write_png(
 
 /// Runs `microfid synth`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let jobs = build_jobs(args)?;
+    let seq = sequence(args)?;
     if let Some(path) = &args.calib_out {
-        write_camera(&jobs.job(args, 0)?.scene, path)?;
+        write_camera(&seq.scene(0)?, path)?;
     }
-    if let Some(out) = &args.output {
-        let job = &jobs.job(args, 0)?;
-        let frame = job.scene.render()?;
-        write_png(&frame, out, args.sixteen_bit)?;
-        let mut truth: GroundTruth = frame.truth;
-        truth.image = out.file_name().map(|n| n.to_string_lossy().into_owned());
-        let truth_path = out.with_extension("json");
-        let text = serde_json::to_string_pretty(&truth)?;
-        fs::write(&truth_path, text + "\n")
-            .with_context(|| format!("cannot write {}", truth_path.display()))?;
-        if args.write_scene {
-            let p = out.with_extension("scene.json");
-            fs::write(&p, serde_json::to_string_pretty(&job.scene)? + "\n")
-                .with_context(|| format!("cannot write {}", p.display()))?;
-        }
-        if args.json {
-            outln!("{}", serde_json::to_string(&truth)?);
-        }
-        eprintln!("wrote {} and {}", out.display(), truth_path.display());
-        return Ok(ExitCode::SUCCESS);
+    match &args.output {
+        Some(out) => write_single(args, &seq.scene(0)?, out)?,
+        None => write_sequence(args, &seq)?,
     }
-    fs::create_dir_all(&args.output_dir)
-        .with_context(|| format!("cannot create {}", args.output_dir.display()))?;
-    let truth_path = args.output_dir.join("truth.jsonl");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `-o FILE.png`: one frame, its truth beside it (`FILE.json`).
+fn write_single(args: &Args, scene: &Scene, out: &Path) -> anyhow::Result<()> {
+    let frame = scene.render()?;
+    write_png(&frame, out, args.sixteen_bit)?;
+    let mut truth: GroundTruth = frame.truth;
+    truth.image = out.file_name().map(|n| n.to_string_lossy().into_owned());
+    let truth_path = out.with_extension("json");
+    write_text(&truth_path, &serde_json::to_string_pretty(&truth)?)?;
+    if args.write_scene {
+        write_text(
+            &out.with_extension("scene.json"),
+            &serde_json::to_string_pretty(scene)?,
+        )?;
+    }
+    if args.json {
+        outln!("{}", serde_json::to_string(&truth)?);
+    }
+    eprintln!("wrote {} and {}", out.display(), truth_path.display());
+    Ok(())
+}
+
+/// The frames into `--output-dir` with `truth.jsonl` (a progress bar on a terminal).
+fn write_sequence(args: &Args, seq: &SceneSequence) -> anyhow::Result<()> {
+    let dir = &args.output_dir;
+    fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let truth_path = dir.join("truth.jsonl");
     let mut truth_file = std::io::BufWriter::new(
         fs::File::create(&truth_path)
             .with_context(|| format!("cannot create {}", truth_path.display()))?,
     );
-    let progress = if jobs.len() > 1 && std::io::stderr().is_terminal() {
-        let bar = indicatif::ProgressBar::new(jobs.len() as u64);
-        if let Ok(style) =
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {eta} left")
-        {
-            bar.set_style(style);
-        }
-        Some(bar)
-    } else {
-        None
-    };
-    for i in 0..jobs.len() {
-        let job = &jobs.job(args, i)?;
-        let frame = job
-            .scene
+    let bar = progress_bar(seq.len() as u64, "rendering");
+    for i in 0..seq.len() {
+        let (scene, stem) = (seq.scene(i)?, stem(args, i));
+        let frame = scene
             .render()
-            .with_context(|| format!("rendering {}", job.stem))?;
-        let name = format!("{}.png", job.stem);
-        write_png(&frame, &args.output_dir.join(&name), args.sixteen_bit)?;
+            .with_context(|| format!("rendering {stem}"))?;
+        let name = format!("{stem}.png");
+        write_png(&frame, &dir.join(&name), args.sixteen_bit)?;
         let mut truth = frame.truth;
         truth.image = Some(name);
         let line = serde_json::to_string(&truth)?;
         writeln!(truth_file, "{line}")
             .with_context(|| format!("cannot write {}", truth_path.display()))?;
         if args.write_scene {
-            let p = args.output_dir.join(format!("{}.scene.json", job.stem));
-            fs::write(&p, serde_json::to_string_pretty(&job.scene)? + "\n")
-                .with_context(|| format!("cannot write {}", p.display()))?;
+            let p = dir.join(format!("{stem}.scene.json"));
+            write_text(&p, &serde_json::to_string_pretty(&scene)?)?;
         }
         if args.json {
-            outln!("{line}");
+            bar.suspend(|| -> anyhow::Result<()> {
+                outln!("{line}");
+                Ok(())
+            })?;
         }
-        if let Some(bar) = &progress {
-            bar.inc(1);
-        }
+        bar.inc(1);
     }
     truth_file
         .flush()
         .with_context(|| format!("cannot write {}", truth_path.display()))?;
-    if let Some(bar) = progress {
-        bar.finish_and_clear();
-    }
+    bar.finish_and_clear();
     eprintln!(
         "wrote {} frame(s) and {} to {}",
-        jobs.len(),
+        seq.len(),
         truth_path.display(),
-        args.output_dir.display()
+        dir.display()
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(())
+}
+
+/// Writes `text` and a final newline to `path`.
+fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    fs::write(path, format!("{text}\n")).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Writes the camera of `scene` as a calibration file (`--calib-out`).
