@@ -5,7 +5,7 @@
 //! `stability`, `monitor`): frame-list expansion, timestamps, the detector factory, the
 //! progress bar and the plots.
 
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -170,31 +170,15 @@ impl FrameArgs {
     pub(crate) fn track(&self, inputs: &[FrameInput]) -> anyhow::Result<Vec<FrameOutcome>> {
         let config = self.detector_config();
         Detector::new(config.clone()).context("detector configuration")?;
-        let bar = if std::io::stderr().is_terminal() {
-            let bar = indicatif::ProgressBar::new(inputs.len() as u64);
-            if let Ok(style) = indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} frames ({per_sec}, eta {eta})",
-            ) {
-                bar.set_style(style.progress_chars("=> "));
-            }
-            Some(bar)
-        } else {
-            None
-        };
-        let progress = |k: usize| {
-            if let Some(b) = &bar {
-                b.set_position(k as u64);
-            }
-        };
+        let bar = crate::images::progress_bar(inputs.len() as u64, "tracking");
+        let progress = |k: usize| bar.set_position(k as u64);
         let options = OfflineOptions {
             tracker: self.tracker_config(),
             parallel: !self.single_thread,
             ..OfflineOptions::default()
         };
         let out = track_files(inputs, || Detector::new(config.clone()), options, &progress)?;
-        if let Some(b) = bar {
-            b.finish_and_clear();
-        }
+        bar.finish_and_clear();
         Ok(out)
     }
 }
