@@ -16,6 +16,7 @@ mod cmd;
 mod errors;
 mod images;
 mod overlay;
+mod parse;
 mod plot;
 mod stdout;
 mod units;

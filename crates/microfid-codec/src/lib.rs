@@ -255,8 +255,15 @@ impl Grid {
     }
 }
 
-/// Which colour the border is.
+/// Which colour the border is: the one polarity type of every stage (artwork, renderer,
+/// edge refinement, decoding, output). With the `serde` feature it is written `"bright"` or
+/// `"dark"`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "lowercase")
+)]
 pub enum Polarity {
     /// Bright border on a dark ground (gold on silicon, the paper's case): S cells are bright.
     Bright,

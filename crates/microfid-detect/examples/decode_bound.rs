@@ -231,7 +231,7 @@ fn run_marker(
     let reader_correct = homography_dlt(&CELL_SQUARE, &corners)
         .ok()
         .and_then(|h| CellSystem::build(&image, &h, sigma))
-        .and_then(|sys| match_codeword(&sys, c.polarity == CodecPolarity::Bright))
+        .and_then(|sys| match_codeword(&sys, c.polarity))
         .filter(|m| m.is_trusted())
         .and_then(|m| {
             decode(

@@ -6,6 +6,7 @@
 //! uses a per-marker threshold between the two cell classes.
 
 use image::GrayImage;
+use microfid_codec::Polarity;
 use microfid_subpix::{bilinear, normal_cdf, normal_pdf_and_cdf};
 use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
@@ -181,16 +182,16 @@ pub fn classify(cells: &CellMeans) -> CellReading {
 /// neighbours' colour, so one threshold for all cells (as in [`classify`]) misreads isolated
 /// cells. This fits, by least squares over the 36 cells, the linear model
 /// `mean = a + b·own + c·(bright 4-neighbours) + d·(bright diagonal neighbours)` to the current
-/// labels (cells outside the marker are ground, the colour opposite to the border:
-/// `border_bright` says which), then relabels every cell to whichever colour the model
+/// labels (cells outside the marker are ground, the colour opposite to the border of
+/// `polarity`), then relabels every cell to whichever colour the model
 /// predicts closer given its neighbours' labels, and repeats until nothing changes (at most
 /// four rounds). Starts from `first` (usually [`classify`]'s reading) and returns it unchanged
 /// when the fit is degenerate (the own-colour weight `b` must dominate the neighbours').
 ///
 /// The returned confidence is the smallest margin over the cells: how much closer the chosen
 /// colour's prediction is than the other's, relative to `b`, in [0, 1].
-pub fn equalize(cells: &CellMeans, first: &CellReading, border_bright: bool) -> CellReading {
-    let ground = !border_bright;
+pub fn equalize(cells: &CellMeans, first: &CellReading, polarity: Polarity) -> CellReading {
+    let ground = polarity.is_bright(false);
     let mut labels = first.bright;
     let label_at = |labels: &[[bool; 6]; 6], r: i32, c: i32| -> bool {
         if (0..6).contains(&r) && (0..6).contains(&c) {
@@ -627,7 +628,7 @@ impl CellSystem {
 /// For each of the four edges, averages a band outside the outer square (from 0.15 to 0.5 cell
 /// off the edge, over the middle 4 cells of its length) and compares it with the mean of the
 /// border cells along that edge. Returns the smallest step over the four edges in the direction
-/// `border_bright` predicts (border brighter than the ground when `true`), divided by the
+/// `polarity` predicts (border brighter than the ground for [`Polarity::Bright`]), divided by the
 /// reading's contrast: about 1 for a real marker on its ground, ≤ 0 where an "edge" has the
 /// border's colour on both sides. `None` when a sample maps to infinity.
 pub fn ground_contrast(
@@ -635,10 +636,14 @@ pub fn ground_contrast(
     h: &Matrix3<f64>,
     cells: &CellMeans,
     reading: &CellReading,
-    border_bright: bool,
+    polarity: Polarity,
 ) -> Option<f64> {
     const N: usize = 12;
-    let sign = if border_bright { 1.0 } else { -1.0 };
+    let sign = if polarity == Polarity::Bright {
+        1.0
+    } else {
+        -1.0
+    };
     let contrast = reading.contrast.max(1e-9);
     let mut worst = f64::INFINITY;
     for edge in 0..4 {
@@ -808,7 +813,7 @@ mod tests {
             let cells = blurred(&truth);
             let first = classify(&cells);
             misread_by_otsu += usize::from(first.bright != truth);
-            let eq = equalize(&cells, &first, true);
+            let eq = equalize(&cells, &first, Polarity::Bright);
             assert_eq!(eq.bright, truth, "id {id}");
             assert!(eq.confidence > 0.9, "id {id}: confidence {}", eq.confidence);
         }

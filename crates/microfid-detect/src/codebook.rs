@@ -125,14 +125,13 @@ impl CodewordMatch {
     }
 }
 
-/// Scores all 8192 valid patterns of a candidate whose border is bright (`border_bright`) or
-/// dark, and returns the best with its gap and excess (see the module docs). `None` when the
+/// Scores all 8192 valid patterns of a candidate whose border has `polarity`, and returns the best with its gap and excess (see the module docs). `None` when the
 /// system is degenerate or no pattern has the border's polarity.
 ///
 /// Cost: the 16 × 16 interior block and the linear terms are folded into 8-bit tables, so each
 /// pattern costs about twenty additions and table lookups (timing: not measured on its own).
 #[must_use]
-pub fn match_codeword(system: &CellSystem, border_bright: bool) -> Option<CodewordMatch> {
+pub fn match_codeword(system: &CellSystem, polarity: Polarity) -> Option<CodewordMatch> {
     let n = system.pixels as f64;
     let g = &system.ata;
     let b = &system.atb;
@@ -184,7 +183,11 @@ pub fn match_codeword(system: &CellSystem, border_bright: bool) -> Option<Codewo
         table
     });
     let mean_y = system.y_sum / n;
-    let sign = if border_bright { 1.0 } else { -1.0 };
+    let sign = if polarity == Polarity::Bright {
+        1.0
+    } else {
+        -1.0
+    };
     // Explained variance cov²/var of the best and second-best patterns.
     let (mut best, mut second) = ((f64::NEG_INFINITY, 0usize, 0.0, 0.0), f64::NEG_INFINITY);
     for (index, cw) in codewords().iter().enumerate() {
@@ -232,10 +235,10 @@ pub fn match_codeword(system: &CellSystem, border_bright: bool) -> Option<Codewo
         f64::INFINITY
     };
     let interior_bits = codewords()[best.1].interior;
-    let mut bright = [[border_bright; 6]; 6];
+    let mut bright = [[polarity.is_bright(true); 6]; 6];
     for k in 0..16 {
         let s = interior_bits >> k & 1 == 1;
-        bright[1 + k / 4][1 + k % 4] = s == border_bright;
+        bright[1 + k / 4][1 + k % 4] = polarity.is_bright(s);
     }
     Some(CodewordMatch {
         bright,
@@ -316,8 +319,7 @@ mod tests {
             let sigma = (1.3f64 * 1.3 + 1.0 / 12.0).sqrt();
             let image = rendered.image.to_gray8();
             let system = CellSystem::build(&image, &h, sigma).unwrap();
-            let bright = polarity == Polarity::Bright;
-            let m = match_codeword(&system, bright).unwrap();
+            let m = match_codeword(&system, polarity).unwrap();
             assert!(
                 m.is_trusted(),
                 "id {id}: gap {:.1}, excess {:.1}",
@@ -356,11 +358,11 @@ mod tests {
         let h = homography_dlt(&CELL_SQUARE, &corners).unwrap();
         for (name, image) in [("flat", &flat), ("ramp", &ramp), ("checks", &checks)] {
             let system = CellSystem::build(image, &h, 1.2).unwrap();
-            for bright in [true, false] {
-                if let Some(m) = match_codeword(&system, bright) {
+            for polarity in [Polarity::Bright, Polarity::Dark] {
+                if let Some(m) = match_codeword(&system, polarity) {
                     assert!(
                         !m.is_trusted(),
-                        "{name}, bright {bright}: gap {:.1}, excess {:.1}",
+                        "{name}, {polarity:?}: gap {:.1}, excess {:.1}",
                         m.gap,
                         m.excess
                     );

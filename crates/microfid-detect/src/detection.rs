@@ -3,15 +3,8 @@
 use nalgebra::{Matrix3, Point2};
 use serde::{Deserialize, Serialize};
 
-/// Which colour a marker's border has.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Polarity {
-    /// A bright border on a dark ground (gold on silicon, the paper's case).
-    Bright,
-    /// A dark border on a bright ground (ink on paper).
-    Dark,
-}
+/// Which colour a marker's border has (the codec's type, written `"bright"` or `"dark"`).
+pub use microfid_codec::Polarity;
 
 /// One decoded marker in an image.
 ///

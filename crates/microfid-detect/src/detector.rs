@@ -3,10 +3,10 @@
 use std::time::{Duration, Instant};
 
 use image::GrayImage;
-use microfid_codec::{DecodeOptions, Decoded, Polarity as CodecPolarity, decode};
+use microfid_codec::{DecodeOptions, Decoded, decode, is_border};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
 use microfid_pose::homography_dlt;
-use microfid_subpix::{Polarity as EdgePolarity, QuadRefineParams, refine_quad};
+use microfid_subpix::{QuadRefineParams, refine_quad};
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
 use nalgebra::{Matrix3, Point2};
 
@@ -281,8 +281,7 @@ impl Detector {
         let config = &self.config;
         // Cheap rejections first (the border check), on every candidate.
         let check = |(quad, polarity): &(Quad, Polarity)| {
-            !config.refine_corners
-                || plausible_border(image, quad, *polarity == Polarity::Bright, config)
+            !config.refine_corners || plausible_border(image, quad, *polarity, config)
         };
         #[cfg(feature = "rayon")]
         let plausible: Vec<bool> = if config.parallel {
@@ -413,13 +412,9 @@ fn refine_and_decode(
     config: &DetectorConfig,
 ) -> Option<Detection> {
     let cell_px = quad.mean_side() / 6.0;
-    let border_bright = polarity == Polarity::Bright;
     let (mut corners, blur) = if config.refine_corners {
         let mut params = QuadRefineParams::for_cell_size(cell_px);
-        params.polarity = Some(match polarity {
-            Polarity::Bright => EdgePolarity::BrightInside,
-            Polarity::Dark => EdgePolarity::DarkInside,
-        });
+        params.polarity = Some(polarity);
         match refine_quad(image, &quad.corners, &params) {
             Ok(r) => {
                 // The edge model's mean blur, when it fitted all four edges (no allocation:
@@ -446,10 +441,7 @@ fn refine_and_decode(
     let mut by_codeword = false;
     let reading = classify(&cells);
     let options = DecodeOptions {
-        polarity: Some(match polarity {
-            Polarity::Bright => CodecPolarity::Bright,
-            Polarity::Dark => CodecPolarity::Dark,
-        }),
+        polarity: Some(polarity),
         max_border_errors: config.border_tolerance,
     };
     // Small cells with a measured blur have a stronger reader below: a sampled reading of them
@@ -461,9 +453,9 @@ fn refine_and_decode(
     // its sampled reading or to start the codeword reading).
     let first_match = small_blur
         .and_then(|sigma| CellSystem::build(image, &h, sigma))
-        .and_then(|system| match_codeword(&system, border_bright));
+        .and_then(|system| match_codeword(&system, polarity));
     let sampled = if reading.contrast >= config.min_cell_contrast {
-        let equalized = equalize(&cells, &reading, border_bright);
+        let equalized = equalize(&cells, &reading, polarity);
         match decode(&equalized.bright, &options) {
             Ok(d) => Some((d, equalized)),
             Err(_) => decode(&reading.bright, &options).ok().map(|d| (d, reading)),
@@ -491,7 +483,7 @@ fn refine_and_decode(
                 &corners,
                 sigma,
                 first_match?,
-                border_bright,
+                polarity,
                 &options,
                 config,
             )?;
@@ -510,7 +502,7 @@ fn refine_and_decode(
         return None;
     }
     if config.min_ground_contrast > 0.0 {
-        let step = ground_contrast(image, &h, &cells, &reading, border_bright)?;
+        let step = ground_contrast(image, &h, &cells, &reading, polarity)?;
         // A codeword reading's contrast is the unblurred one, the sampled step a blurred one.
         let share = if by_codeword {
             CODEWORD_GROUND_CONTRAST_SHARE
@@ -590,20 +582,25 @@ fn read_by_codeword(
     corners: &[Point2<f64>; 4],
     blur_sigma: f64,
     first: CodewordMatch,
-    border_bright: bool,
+    polarity: Polarity,
     options: &DecodeOptions,
     config: &DetectorConfig,
 ) -> Option<CodewordRead> {
     let mut m = first;
     let mut corners = *corners;
     for _ in 0..CODEWORD_ROUNDS {
-        let Some(fit) = refine_with_pattern(image, &corners, blur_sigma, &m.bright, !border_bright)
-        else {
+        let Some(fit) = refine_with_pattern(
+            image,
+            &corners,
+            blur_sigma,
+            &m.bright,
+            polarity.is_bright(false),
+        ) else {
             break;
         };
         let h = homography_dlt(&CELL_SQUARE, &fit.corners).ok()?;
-        let Some(next) = CellSystem::build(image, &h, fit.blur_sigma)
-            .and_then(|s| match_codeword(&s, border_bright))
+        let Some(next) =
+            CellSystem::build(image, &h, fit.blur_sigma).and_then(|s| match_codeword(&s, polarity))
         else {
             break;
         };
@@ -697,7 +694,7 @@ const PREDECODE_MIN_CELL_PX: f64 = 8.0;
 fn plausible_border(
     image: &GrayImage,
     quad: &Quad,
-    border_bright: bool,
+    polarity: Polarity,
     config: &DetectorConfig,
 ) -> bool {
     let Ok(h) = homography_dlt(&CELL_SQUARE, &quad.corners) else {
@@ -718,8 +715,8 @@ fn plausible_border(
     }
     let wrong = (0..6)
         .flat_map(|r| (0..6).map(move |c| (r, c)))
-        .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5)
-        .filter(|&(r, c)| reading.bright[r][c] != border_bright)
+        .filter(|&(r, c)| is_border(r, c))
+        .filter(|&(r, c)| reading.bright[r][c] != polarity.is_bright(true))
         .count();
     if wrong > PREFILTER_MAX_BORDER_ERRORS && !small {
         return false;
@@ -728,11 +725,7 @@ fn plausible_border(
         return true;
     }
     let options = DecodeOptions {
-        polarity: Some(if border_bright {
-            CodecPolarity::Bright
-        } else {
-            CodecPolarity::Dark
-        }),
+        polarity: Some(polarity),
         max_border_errors: PREFILTER_MAX_BORDER_ERRORS as u8,
     };
     decode(&reading.bright, &options).is_ok()

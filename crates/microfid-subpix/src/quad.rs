@@ -66,14 +66,10 @@ pub const LEVEL_SEGMENT_PX: f64 = 8.0;
 /// precision than they win (the small-marker reader refits those corners anyway).
 pub const MIN_CELL_FOR_LEVEL_SEGMENTS_PX: f64 = 5.0;
 
-/// Which side of the quad's edges is bright.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Polarity {
-    /// The quad is brighter than its surroundings (e.g. a gold border on silicon).
-    BrightInside,
-    /// The quad is darker than its surroundings (e.g. ink on paper).
-    DarkInside,
-}
+/// Which side of the quad's edges is bright: [`Polarity::Bright`] when the quad is brighter
+/// than its surroundings (a marker's bright border on a dark ground), [`Polarity::Dark`]
+/// when it is darker (ink on paper). The marker's own polarity type.
+pub use microfid_codec::Polarity;
 
 /// Parameters of [`refine_quad`]. Lengths are in pixels.
 ///
@@ -242,7 +238,7 @@ pub struct EdgeFit {
     pub samples: usize,
     /// Number of profiles that gave no edge or were rejected as outliers.
     pub rejected: usize,
-    /// Step across the edge (inside minus outside for [`Polarity::BrightInside`], the
+    /// Step across the edge (inside minus outside for [`Polarity::Bright`], the
     /// reverse for dark), in grey levels: the fitted step of the edge model with
     /// [`QuadRefineParams::edge_model`], else the mean difference of the profile ends.
     pub contrast: f64,
@@ -393,8 +389,8 @@ pub fn refine_quad(
             fit.model_rms = Some(m.edge_rms[edge]);
             fit.level_segments = Some(m.segments);
             fit.contrast = match polarity {
-                Polarity::BrightInside => -m.step,
-                Polarity::DarkInside => m.step,
+                Polarity::Bright => -m.step,
+                Polarity::Dark => m.step,
             };
         }
         corners = intersect_all(&edges, quad, params)?;
@@ -589,9 +585,9 @@ impl EdgeProfiles {
         }
         // Index 0 is innermost: brighter outside means a dark quad.
         if total > 0.0 {
-            Polarity::DarkInside
+            Polarity::Dark
         } else {
-            Polarity::BrightInside
+            Polarity::Bright
         }
     }
 
@@ -604,8 +600,8 @@ impl EdgeProfiles {
     ) -> Result<EdgeFit, SubpixError> {
         // Outward derivative sign of the expected edge: bright inside means falling outwards.
         let sign = match polarity {
-            Polarity::BrightInside => -1.0,
-            Polarity::DarkInside => 1.0,
+            Polarity::Bright => -1.0,
+            Polarity::Dark => 1.0,
         };
         let profiles = self.values[edge].chunks_exact(self.len);
         let mut points = Vec::with_capacity(self.bases[edge].len());

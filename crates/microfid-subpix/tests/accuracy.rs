@@ -103,9 +103,9 @@ fn edge_model_is_accurate_with_noise_both_polarities() {
         println!("60 px, blur 1, noise 4, bright {bright}: edge-model RMS {e:.4} px");
         assert!(e < 0.06, "RMS {e}");
         let want = if bright {
-            Polarity::BrightInside
+            Polarity::Bright
         } else {
-            Polarity::DarkInside
+            Polarity::Dark
         };
         assert!(r.polarities.iter().all(|&p| p == want));
     }

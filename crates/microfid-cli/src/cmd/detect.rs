@@ -19,17 +19,6 @@ use crate::images::{expand_paths, load_gray, progress_bar};
 use crate::overlay::{draw_axes, draw_detection};
 use crate::units::Length;
 
-/// Which marker printings to look for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum PolarityArg {
-    /// Both printings in one pass.
-    Auto,
-    /// Bright border on a dark ground (gold on silicon).
-    Bright,
-    /// Dark border on a bright ground (ink on paper).
-    Dark,
-}
-
 /// Options of `microfid detect`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -42,8 +31,8 @@ pub struct Args {
     pub json: bool,
     /// Which printings to look for (bright = bright border on a dark ground) [default: auto,
     /// or the `--config` file's].
-    #[arg(long, value_enum)]
-    pub polarity: Option<PolarityArg>,
+    #[arg(long, value_parser = crate::parse::polarity_mode())]
+    pub polarity: Option<PolarityMode>,
     /// Camera calibration (written by `microfid calibrate --output`); with --marker-size adds
     /// each marker's pose.
     #[arg(long, value_name = "CALIB.json")]
@@ -170,11 +159,7 @@ fn build_config(args: &Args) -> anyhow::Result<DetectorConfig> {
     };
     // Options given on the command line override the file; the others keep its values.
     if let Some(p) = args.polarity {
-        config.polarity = match p {
-            PolarityArg::Auto => PolarityMode::Auto,
-            PolarityArg::Bright => PolarityMode::Bright,
-            PolarityArg::Dark => PolarityMode::Dark,
-        };
+        config.polarity = p;
     }
     if let Some(b) = args.block_size {
         config.threshold_block_size = b;

@@ -24,13 +24,13 @@ use crate::units::{Length, LengthUnit};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The two fixed reference markers B,C (IDs).
-    #[arg(long, value_name = "B,C", value_parser = parse_pair)]
+    #[arg(long, value_name = "B,C", value_parser = crate::parse::id_pair)]
     pub reference: (u16, u16),
     /// True centre-to-centre distance of B and C (e.g. `244.29um`; a bare number is in µm).
     #[arg(long, value_name = "LENGTH")]
     pub reference_distance: Length,
     /// The marker on the moving part (ID, 0..=2047).
-    #[arg(long, value_name = "A", value_parser = parse_id)]
+    #[arg(long, value_name = "A", value_parser = crate::parse::id)]
     pub moving: u16,
     /// Measurement axis: `bc` (B→C, default), `x`, `y` (image axes as they lay in the first
     /// frame) or an angle in degrees counter-clockwise on screen from the image's +x axis.
@@ -68,7 +68,7 @@ pub struct FrameArgs {
     #[arg(long, value_name = "FILE")]
     pub timestamps: Option<PathBuf>,
     /// Which marker printings to look for.
-    #[arg(long, default_value = "auto", value_parser = parse_polarity)]
+    #[arg(long, default_value = "auto", value_parser = crate::parse::polarity_mode())]
     pub polarity: PolarityMode,
     /// Search every frame whole instead of near each marker's last position.
     #[arg(long)]
@@ -76,26 +76,6 @@ pub struct FrameArgs {
     /// Process frames on one thread only.
     #[arg(long)]
     pub single_thread: bool,
-}
-
-/// A marker ID on the command line: 0 to 2047 (11 bits).
-pub(crate) fn parse_id(s: &str) -> Result<u16, String> {
-    let max = microfid_codec::MAX_ID;
-    match s.trim().parse::<u16>() {
-        Ok(id) if id <= max => Ok(id),
-        _ => Err(format!("`{s}` is not a marker ID (0 to {max})")),
-    }
-}
-
-pub(crate) fn parse_pair(s: &str) -> Result<(u16, u16), String> {
-    let (b, c) = s
-        .split_once(',')
-        .ok_or_else(|| format!("`{s}`: expected B,C"))?;
-    let (b, c) = (parse_id(b)?, parse_id(c)?);
-    if b == c {
-        return Err(format!("`{s}`: B and C must be two different markers"));
-    }
-    Ok((b, c))
 }
 
 fn parse_axis(s: &str) -> Result<Axis, String> {
@@ -107,15 +87,6 @@ fn parse_model(s: &str) -> Result<PlaneModel, String> {
         "similarity" => Ok(PlaneModel::Similarity),
         "affine" => Ok(PlaneModel::Affine),
         _ => Err(format!("`{s}`: expected similarity or affine")),
-    }
-}
-
-pub(crate) fn parse_polarity(s: &str) -> Result<PolarityMode, String> {
-    match s {
-        "auto" => Ok(PolarityMode::Auto),
-        "bright" => Ok(PolarityMode::Bright),
-        "dark" => Ok(PolarityMode::Dark),
-        _ => Err(format!("`{s}`: expected auto, bright or dark")),
     }
 }
 

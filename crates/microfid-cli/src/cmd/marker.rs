@@ -9,24 +9,6 @@ use microfid_artwork::{Layout, MarkerStyle, Polarity, Unit, gds, parse_id_list, 
 
 use crate::units::Length;
 
-/// Which colour the border is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum PolarityArg {
-    /// Bright border on a dark ground (gold on silicon): in a mask, the border is metal.
-    Bright,
-    /// Dark border on a bright ground (ink on paper): in a mask, the ground is metal.
-    Dark,
-}
-
-impl From<PolarityArg> for Polarity {
-    fn from(p: PolarityArg) -> Self {
-        match p {
-            PolarityArg::Bright => Polarity::Bright,
-            PolarityArg::Dark => Polarity::Dark,
-        }
-    }
-}
-
 /// Options of `microfid marker`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -64,8 +46,8 @@ pub struct Args {
     pub quiet_zone: u32,
     /// Which colour the border is (bright = bright border on a dark ground). In SVG and GDS
     /// output the drawn polygons are the bright area, i.e. the metal of a mask.
-    #[arg(long, value_enum, default_value = "bright")]
-    pub polarity: PolarityArg,
+    #[arg(long, default_value = "bright", value_parser = crate::parse::polarity())]
+    pub polarity: Polarity,
     /// GDSII layer of the polygons (0 to 32767).
     #[arg(long, value_name = "L", default_value_t = 1, value_parser = clap::value_parser!(i16).range(0..))]
     pub layer: i16,
@@ -147,7 +129,7 @@ fn build_layout(args: &Args) -> anyhow::Result<Layout> {
         cell_size: args.cell.value,
         unit,
         quiet_zone_cells: args.quiet_zone,
-        polarity: args.polarity.into(),
+        polarity: args.polarity,
     };
     let pitch = args.pitch.map(|p| p.in_unit(cell_unit));
     let layout = match (&args.ids, args.id) {
@@ -290,7 +272,7 @@ fn run_annotate(args: &Args, format: Format) -> anyhow::Result<ExitCode> {
     if format != Format::Svg {
         bail!("--annotate writes SVG: use an .svg output");
     }
-    let text = microfid_artwork::annotate::annotated_svg(id, args.polarity.into())?;
+    let text = microfid_artwork::annotate::annotated_svg(id, args.polarity)?;
     std::fs::write(&args.output, text)
         .with_context(|| format!("writing {}", args.output.display()))?;
     if args.json {

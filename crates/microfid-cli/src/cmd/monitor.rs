@@ -42,7 +42,7 @@ use crate::units::Length;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The reference marker (ID, 0..=2047); positions and rotations are in its frame.
-    #[arg(long, default_value_t = 1, value_parser = super::displacement::parse_id)]
+    #[arg(long, default_value_t = 1, value_parser = crate::parse::id)]
     pub reference: u16,
     /// Outer side of the markers: positions in this unit instead of cells; with `--calib`,
     /// adds the full 6-DoF relative pose.

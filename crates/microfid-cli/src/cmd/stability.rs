@@ -15,7 +15,7 @@ use microfid_track::jitter::{MOVING_SIGMA_PX, MOVING_SIGMA_RATIO};
 use microfid_track::{Scale, StabilityRecord};
 use nalgebra::Point2;
 
-use super::displacement::{FrameArgs, parse_pair, size_warnings};
+use super::displacement::{FrameArgs, size_warnings};
 use crate::plot::line_plot;
 use crate::units::{Length, LengthUnit};
 
@@ -28,7 +28,7 @@ pub struct Args {
     #[arg(long, value_name = "S", conflicts_with = "reference")]
     pub scale_um_per_px: Option<f64>,
     /// Two markers B,C at a known distance that give the scale.
-    #[arg(long, value_name = "B,C", requires = "reference_distance", value_parser = parse_pair)]
+    #[arg(long, value_name = "B,C", requires = "reference_distance", value_parser = crate::parse::id_pair)]
     pub reference: Option<(u16, u16)>,
     /// True centre-to-centre distance of the `--reference` markers (bare number: µm).
     #[arg(long, value_name = "LENGTH")]

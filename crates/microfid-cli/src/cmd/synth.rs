@@ -57,24 +57,6 @@ impl From<WaveformArg> for Waveform {
     }
 }
 
-/// Which colour the marker border is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum PolarityArg {
-    /// Bright border on a dark ground (gold on silicon).
-    Bright,
-    /// Dark border on a bright ground (ink on paper).
-    Dark,
-}
-
-impl From<PolarityArg> for Polarity {
-    fn from(p: PolarityArg) -> Self {
-        match p {
-            PolarityArg::Bright => Polarity::Bright,
-            PolarityArg::Dark => Polarity::Dark,
-        }
-    }
-}
-
 /// Options of `microfid synth`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -161,8 +143,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub rotation: f64,
     /// Marker and multi presets: border colour.
-    #[arg(long, value_enum, default_value = "bright")]
-    pub polarity: PolarityArg,
+    #[arg(long, default_value = "bright", value_parser = crate::parse::polarity())]
+    pub polarity: Polarity,
     /// Marker and multi presets: silicon/gold surface textures.
     #[arg(long)]
     pub textured: bool,
@@ -302,7 +284,7 @@ fn single_marker(args: &Args, levels: Option<Levels>) -> SingleMarker {
         rotation_deg: args.rotation,
         blur: args.blur.unwrap_or(0.0),
         noise: args.noise.unwrap_or(0.0),
-        polarity: args.polarity.into(),
+        polarity: args.polarity,
         textured: args.textured,
         seed: args.seed,
         ..SingleMarker::default()
@@ -318,7 +300,7 @@ fn multi(args: &Args) -> anyhow::Result<MultiMarker> {
         count: args.count.unwrap_or(8),
         ids: args.ids.as_deref().map(parse_id_list).transpose()?,
         tilt_deg: args.tilt,
-        polarity: args.polarity.into(),
+        polarity: args.polarity,
         blur: args.blur.unwrap_or(0.8),
         noise: args.noise.unwrap_or(2.0),
         textured: true,
