@@ -12,8 +12,9 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use image::GrayImage;
 use microfid_detect::{Detector, DetectorConfig};
+use microfid_io::{FrameInput, OfflineOptions, track_files};
 use microfid_synth::presets::{MultiMarker, Nanopositioner, frame_seed};
-use microfid_track::{FrameInput, OfflineOptions, Tracker, TrackerConfig, track_files};
+use microfid_track::{Tracker, TrackerConfig};
 
 const FRAMES: usize = 8;
 

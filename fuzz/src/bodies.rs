@@ -7,8 +7,8 @@
 use std::io::Cursor;
 
 use microfid_detect::{Detector, DetectorConfig};
-use microfid_track::FrameStreamReader;
-use microfid_track::sequence::decode_gray;
+use microfid_io::FrameStreamReader;
+use microfid_io::sequence::decode_gray;
 
 /// Frames larger than this (pixels) are decoded but not detected, to keep the fuzzer fast.
 const MAX_FUZZ_PIXELS: u32 = 1 << 20;
@@ -48,7 +48,7 @@ pub fn frame_stream(data: &[u8]) {
         assert!(r.offset() >= last, "stream offset went back");
         last = r.offset();
         if let Some(f) = frame {
-            assert!(f.bytes.len() as u64 <= microfid_track::sequence::MAX_FRAME_FILE_BYTES);
+            assert!(f.bytes.len() as u64 <= microfid_io::sequence::MAX_FRAME_FILE_BYTES);
             let _ = decode_gray(&f.bytes, "fuzz");
         }
     }
@@ -69,10 +69,10 @@ pub fn json_readers(data: &[u8]) {
         let _ = Detector::new(cfg);
     }
     let _ = microfid_artwork::Layout::from_json_str(text);
-    if let Ok(t) = microfid_track::Timestamps::parse_json(text) {
+    if let Ok(t) = microfid_io::Timestamps::parse_json(text) {
         let _ = t.lookup(0, "a.png");
     }
-    let _ = microfid_track::Timestamps::parse_csv(text);
+    let _ = microfid_io::Timestamps::parse_csv(text);
 }
 
 /// The codec: 36 cells from the input's bits decode or fail cleanly; an ID encodes and

@@ -13,11 +13,11 @@ use microfid_threshold::FrameLoader;
 /// converts it to 8-bit gray by the one frame rule of [`microfid_threshold::frame`]: colour to
 /// luma, 16-bit frames by a fixed scale from their bit depth (given, or found in the first
 /// 16-bit frame `loader` reads and then kept for every later frame of the command). The frame
-/// limits of `microfid_track::sequence` apply (file size, pixels; a truncated JPEG is an
+/// limits of `microfid_io::sequence` apply (file size, pixels; a truncated JPEG is an
 /// error); see `docs/reliability.md`.
 pub fn load_gray(loader: &mut FrameLoader, path: &Path) -> anyhow::Result<GrayImage> {
-    let bytes = microfid_track::sequence::read_frame_file(path)?;
-    let img = microfid_track::sequence::decode_image(&bytes, &path.display().to_string())?;
+    let bytes = microfid_io::sequence::read_frame_file(path)?;
+    let img = microfid_io::sequence::decode_image(&bytes, &path.display().to_string())?;
     loader
         .convert(&img)
         .with_context(|| format!("cannot convert {} to gray", path.display()))

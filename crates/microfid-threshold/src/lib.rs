@@ -6,7 +6,7 @@
 //!   RGB, RGBA, 32-bit float RGB and RGBA) to [`image::GrayImage`]. 8-bit colour is bit-exact with
 //!   `cv2.cvtColor(RGB2GRAY)`; 16-bit frames are scaled to 8 bits by [`Gray16Scaling`]
 //!   (default: a fixed scale from the frame's effective bit depth, [`effective_bit_depth`]).
-//! * [`load_frame`] / [`FrameLoader`]: **the** frame loader of the CLI, `microfid-track`, the
+//! * [`load_frame`] / [`FrameLoader`]: **the** frame loader of the CLI, `microfid-io`, the
 //!   `microfid` facade and the C API — decode a file, then one documented rule for 8/10/12/16-bit
 //!   and colour frames, with one mapping for a whole sequence (see [`frame`]).
 //! * [`BoxFilter`] / [`box_filter`]: normalised box filter, bit-exact with `cv::boxFilter`.

@@ -350,7 +350,7 @@ fn ideal_square(d: &Detection, side_px: f64) -> [Point2<f64>; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tracker::tests::detection;
+    use crate::testing::detection;
     use nalgebra::Matrix3;
 
     /// Applies an image-space affine map to a detection (corners, centre, homography).

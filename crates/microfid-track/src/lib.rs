@@ -6,13 +6,16 @@
 //! - [`jitter`]: the stability test of section 4.3 — standard deviation of static markers
 //!   against the number of markers averaged, and the overlapping Allan deviation.
 //! - [`monitor`]: section 5 — every marker's position and rotation relative to a reference
-//!   marker, streamed to control software ([`output`]).
+//!   marker, one record per frame for control software.
 //!
 //! Around them: [`tracker`] follows each ID from frame to frame, searching near its predicted
 //! position first and the whole frame when a marker is missing, and reports dropped and
-//! reacquired markers; [`offline`] runs a recorded sequence on all cores; [`sequence`] and
-//! [`stream`] get frames from files, watched folders and piped PGM/PNG streams, with
-//! timestamps.
+//! reacquired markers.
+//!
+//! This crate is pure and deterministic: it takes decoded frames and detections, and times
+//! only from its callers; it reads no files, opens no sockets and starts no threads. Getting
+//! frames (files, watched folders, piped PGM/PNG streams, timestamps), running a recorded
+//! sequence on all cores and streaming records to control software are `microfid-io`'s.
 //!
 //! Pixel coordinates follow OpenCV (centre of the top-left pixel at (0, 0), x right, y down);
 //! marker corners are origin first, counter-clockwise seen face-on (`marker-spec.md`).
@@ -22,11 +25,9 @@ mod error;
 pub mod geometry;
 pub mod jitter;
 pub mod monitor;
-pub mod offline;
-pub mod output;
-pub mod sequence;
 pub mod stats;
-pub mod stream;
+#[cfg(any(test, feature = "test-support"))]
+pub mod testing;
 pub mod tracker;
 
 pub use displacement::{Axis, DisplacementConfig, DisplacementSample, DisplacementSensor};
@@ -36,11 +37,7 @@ pub use jitter::{JitterReport, analyze as analyze_jitter};
 pub use monitor::{
     InPlaneModel, MonitorOptions, MonitorRecord, MonitoredMarker, RelativeInPlane, RelativePose,
 };
-pub use offline::{FrameOutcome, OfflineOptions, track_files};
-pub use output::{LineWriter, Sink};
-pub use sequence::{FrameInput, TimeBase, Timestamps, WatchDir};
 pub use stats::{AllanPoint, Summary};
-pub use stream::FrameStreamReader;
 pub use tracker::{
     EventKind, MarkerDetector, SearchRegion, TrackEvent, TrackedFrame, Tracker, TrackerConfig,
 };

@@ -254,7 +254,7 @@ pub fn monitor_record(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tracker::tests::detection;
+    use crate::testing::detection;
     use nalgebra::Matrix3;
 
     /// Turns a detection by `deg` counter-clockwise on screen about its centre.

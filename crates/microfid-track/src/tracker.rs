@@ -457,68 +457,9 @@ pub fn best_per_id(detections: Vec<Detection>) -> Vec<Detection> {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
-    use microfid_detect::Polarity;
-    use nalgebra::{Matrix3, Point2};
-
-    /// An exact axis-aligned detection: marker `id` with its origin at `(x, y)` (bottom-left on
-    /// screen), side `side` px, face-on and upright (cell v up = image y down).
-    pub(crate) fn detection(id: u16, x: f64, y: f64, side: f64) -> Detection {
-        let c = side / 6.0;
-        let homography = Matrix3::new(c, 0.0, x, 0.0, -c, y, 0.0, 0.0, 1.0);
-        let at = |u: f64, v: f64| Point2::new(x + c * u, y - c * v);
-        Detection::new(
-            id,
-            [at(0.0, 0.0), at(6.0, 0.0), at(6.0, 6.0), at(0.0, 6.0)],
-            at(3.0, 3.0),
-            0,
-            1.0,
-            Polarity::Bright,
-            homography,
-        )
-    }
-
-    /// A scripted detector: frame `i` contains `scenes[i]`; records every call.
-    pub(crate) struct Scripted {
-        pub scenes: Vec<Vec<Detection>>,
-        pub calls: Vec<(usize, Option<SearchRegion>)>,
-    }
-
-    impl Scripted {
-        fn inside(d: &Detection, r: &SearchRegion) -> bool {
-            d.corners.iter().all(|c| {
-                c.x >= f64::from(r.x)
-                    && c.y >= f64::from(r.y)
-                    && c.x <= f64::from(r.x + r.width)
-                    && c.y <= f64::from(r.y + r.height)
-            })
-        }
-    }
-
-    impl MarkerDetector for Scripted {
-        fn detect_full(&mut self, image: &GrayImage) -> Vec<Detection> {
-            let f = image.get_pixel(0, 0).0[0] as usize;
-            self.calls.push((f, None));
-            self.scenes[f].clone()
-        }
-        fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
-            let f = image.get_pixel(0, 0).0[0] as usize;
-            self.calls.push((f, Some(region)));
-            self.scenes[f]
-                .iter()
-                .filter(|d| Self::inside(d, &region))
-                .cloned()
-                .collect()
-        }
-    }
-
-    /// A 400 × 300 frame whose first pixel holds its index (for the scripted detector).
-    pub(crate) fn frame(i: usize) -> GrayImage {
-        let mut img = GrayImage::new(400, 300);
-        img.put_pixel(0, 0, image::Luma([i as u8]));
-        img
-    }
+    use crate::testing::{Scripted, detection, frame};
 
     #[test]
     fn windowed_search_follows_motion_and_reports_events() {

@@ -50,9 +50,13 @@ pub mod pose {
 pub mod track {
     pub use microfid_track::{
         AllanPoint, Axis, DisplacementConfig, DisplacementSample, DisplacementSensor, EventKind,
-        FrameInput, FrameOutcome, InPlaneModel, JitterReport, MarkerDetector, MonitorOptions,
-        MonitorRecord, MonitoredMarker, OfflineOptions, PlaneModel, RelativeInPlane, RelativePose,
-        SearchRegion, Summary, TrackError, TrackEvent, TrackedFrame, Tracker, TrackerConfig,
-        analyze_jitter, track_files,
+        InPlaneModel, JitterReport, MarkerDetector, MonitorOptions, MonitorRecord, MonitoredMarker,
+        PlaneModel, RelativeInPlane, RelativePose, SearchRegion, Summary, TrackError, TrackEvent,
+        TrackedFrame, Tracker, TrackerConfig, analyze_jitter,
     };
+}
+
+/// Recorded sequences of frame files, tracked on all cores.
+pub mod io {
+    pub use microfid_io::{FrameInput, FrameOutcome, IoError, OfflineOptions, track_files};
 }

@@ -11,9 +11,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use microfid_detect::{Detector, DetectorConfig, PolarityMode};
+use microfid_io::{FrameInput, FrameOutcome, OfflineOptions, TimeBase, Timestamps, track_files};
 use microfid_track::{
-    Axis, DisplacementConfig, DisplacementSensor, FrameInput, FrameOutcome, OfflineOptions,
-    PlaneModel, Summary, TimeBase, Timestamps, TrackerConfig, track_files,
+    Axis, DisplacementConfig, DisplacementSensor, PlaneModel, Summary, TrackerConfig,
 };
 use serde_json::json;
 

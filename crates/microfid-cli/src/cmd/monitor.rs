@@ -27,12 +27,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use image::GrayImage;
 use microfid_detect::Detector;
+use microfid_io::sequence::{decode_gray_with, load_gray_with};
+use microfid_io::{FrameStreamReader, LineWriter, Sink, WatchDir};
 use microfid_threshold::FrameLoader;
 use microfid_track::monitor::monitor_record;
-use microfid_track::sequence::{decode_gray_with, load_gray_with};
-use microfid_track::{
-    FrameStreamReader, InPlaneModel, LineWriter, MonitorOptions, Sink, Tracker, WatchDir,
-};
+use microfid_track::{InPlaneModel, MonitorOptions, Tracker};
 
 use super::displacement::{FrameArgs, event_name};
 use crate::images::expand_frames;
@@ -400,7 +399,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 );
             }
             if time_base.sidecar.is_some() {
-                microfid_track::sequence::check_times([
+                microfid_io::sequence::check_times([
                     ("the previous frame", last_time),
                     (arrival.name.as_str(), Some(time)),
                 ])?;
@@ -535,7 +534,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     })
 }
 
-fn report_network(what: &str, s: &microfid_track::output::WriterStats) {
+fn report_network(what: &str, s: &microfid_io::output::WriterStats) {
     eprintln!(
         "microfid: error: {what} output: {} send(s) failed, first: {}",
         s.errors,

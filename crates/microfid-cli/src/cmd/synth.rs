@@ -187,7 +187,7 @@ pub const MAX_FRAMES: usize = 1_000_000;
 pub const MAX_CHESSBOARD_VIEWS: usize = 10_000;
 /// Largest rendered frame, pixels (the frame limit of every reader, 8192 × 8192): the
 /// renderer needs about 47 bytes per pixel at its peak (docs/reliability.md).
-pub const MAX_PIXELS: u64 = microfid_track::sequence::MAX_FRAME_PIXELS;
+pub const MAX_PIXELS: u64 = microfid_io::sequence::MAX_FRAME_PIXELS;
 
 fn parse_levels(s: &str) -> anyhow::Result<Levels> {
     let parts: Vec<&str> = s.split(',').collect();

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant, SystemTime};
 use image::GrayImage;
 use microfid_threshold::{FrameError, FrameLoader};
 
-use crate::error::{Result, TrackError};
+use crate::error::{IoError, Result};
 
 /// One frame to process from disk: its name for reports, its path and (optional) time.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,27 +80,27 @@ pub fn decode_gray(bytes: &[u8], name: &str) -> Result<GrayImage> {
 /// [`decode_gray`] with a loader kept over a stream (one 16-bit mapping for all frames).
 pub fn decode_gray_with(loader: &mut FrameLoader, bytes: &[u8], name: &str) -> Result<GrayImage> {
     let img = decode_image(bytes, name)?;
-    loader.convert(&img).map_err(|e| TrackError::Decode {
+    loader.convert(&img).map_err(|e| IoError::Decode {
         name: name.to_owned(),
         message: e.to_string(),
     })
 }
 
 /// The frame loader's errors as this crate's.
-pub(crate) fn frame_error(e: FrameError) -> TrackError {
+pub(crate) fn frame_error(e: FrameError) -> IoError {
     match e {
-        FrameError::Io { path, source } => TrackError::Io { path, source },
-        FrameError::Decode { name, message } => TrackError::Decode { name, message },
-        FrameError::Convert { name, source } => TrackError::Decode {
+        FrameError::Io { path, source } => IoError::Io { path, source },
+        FrameError::Decode { name, message } => IoError::Decode { name, message },
+        FrameError::Convert { name, source } => IoError::Decode {
             name,
             message: source.to_string(),
         },
-        FrameError::Limit { name, message } => TrackError::Limit { name, message },
-        FrameError::InvalidBitDepth(bits) => TrackError::InvalidParameter {
+        FrameError::Limit { name, message } => IoError::Limit { name, message },
+        FrameError::InvalidBitDepth(bits) => IoError::InvalidParameter {
             name: "bit_depth",
             message: format!("{bits} is not in 1..=16"),
         },
-        other => TrackError::Decode {
+        other => IoError::Decode {
             name: String::new(),
             message: other.to_string(),
         },
@@ -135,11 +135,11 @@ impl Timestamps {
     /// - JSON: an object `{"f0001.png": 0.0, …}`, an array of numbers (times by index), or an
     ///   array of objects `{"frame": "f0001.png" | 0, "time": 0.0}`.
     pub fn from_sidecar(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| TrackError::Io {
+        let text = std::fs::read_to_string(path).map_err(|source| IoError::Io {
             path: path.to_owned(),
             source,
         })?;
-        let bad = |message: String| TrackError::Sidecar {
+        let bad = |message: String| IoError::Sidecar {
             path: path.to_owned(),
             message,
         };
@@ -279,7 +279,7 @@ impl TimeBase {
     /// Validates the frame rate.
     pub fn validate(&self) -> Result<()> {
         match self.fps {
-            Some(f) if !(f.is_finite() && f > 0.0) => Err(TrackError::InvalidParameter {
+            Some(f) if !(f.is_finite() && f > 0.0) => Err(IoError::InvalidParameter {
                 name: "fps",
                 message: format!("{f} is not a positive frame rate"),
             }),
@@ -341,7 +341,7 @@ pub fn check_times<'a>(times: impl IntoIterator<Item = (&'a str, Option<f64>)>) 
     for (name, t) in times {
         let Some(t) = t else { continue };
         if !t.is_finite() {
-            return Err(TrackError::InvalidParameter {
+            return Err(IoError::InvalidParameter {
                 name: "timestamps",
                 message: format!("{name}: time {t} is not a finite number of seconds"),
             });
@@ -349,7 +349,7 @@ pub fn check_times<'a>(times: impl IntoIterator<Item = (&'a str, Option<f64>)>) 
         if let Some((pname, p)) = previous
             && t <= p
         {
-            return Err(TrackError::InvalidParameter {
+            return Err(IoError::InvalidParameter {
                 name: "timestamps",
                 message: format!(
                     "{name}: time {t} s is not after the previous frame's ({pname}: {p} s); \
@@ -419,7 +419,7 @@ impl WatchDir {
     }
 
     fn list(&self) -> Result<Vec<(PathBuf, Signature)>> {
-        let rd = std::fs::read_dir(&self.dir).map_err(|source| TrackError::Io {
+        let rd = std::fs::read_dir(&self.dir).map_err(|source| IoError::Io {
             path: self.dir.clone(),
             source,
         })?;
@@ -563,7 +563,7 @@ mod tests {
 
     #[test]
     fn watch_dir_picks_up_complete_new_files_only() {
-        let dir = std::env::temp_dir().join(format!("microfid-track-watch-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("microfid-io-watch-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("old.png"), b"x").unwrap();
@@ -584,8 +584,7 @@ mod tests {
 
     #[test]
     fn watch_dir_rereads_replaced_files_ends_on_empty_files_and_errors_when_gone() {
-        let dir =
-            std::env::temp_dir().join(format!("microfid-track-watch2-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("microfid-io-watch2-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let mut w = WatchDir::new(&dir, false).unwrap();
@@ -630,12 +629,12 @@ mod tests {
         assert!(check_frame_size(8192, 8192, "x").is_ok());
         assert!(matches!(
             check_frame_size(8193, 8192, "x"),
-            Err(TrackError::Limit { .. })
+            Err(IoError::Limit { .. })
         ));
         assert!(check_frame_size(0, 5, "x").is_err());
         // A PGM header claiming a huge frame fails on the size, before any allocation.
         let err = decode_gray(b"P5 100000 100000 255\n\0", "big").unwrap_err();
-        assert!(matches!(err, TrackError::Limit { .. }), "{err}");
+        assert!(matches!(err, IoError::Limit { .. }), "{err}");
         let img = GrayImage::from_fn(64, 48, |x, y| image::Luma([(x * 3 + y) as u8]));
         let mut jpeg = Vec::new();
         img.write_to(

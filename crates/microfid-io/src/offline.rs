@@ -9,11 +9,11 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use crate::error::{Result, TrackError};
 use microfid_threshold::FrameLoader;
+use microfid_track::tracker::{EventLog, MarkerDetector, TrackedFrame, Tracker, TrackerConfig};
 
+use crate::error::{IoError, Result};
 use crate::sequence::{FrameInput, load_gray_with};
-use crate::tracker::{EventLog, MarkerDetector, TrackedFrame, Tracker, TrackerConfig};
 
 /// What became of one frame of a recorded sequence.
 #[derive(Debug)]
@@ -110,7 +110,7 @@ where
         .max(options.min_chunk_frames)
         .max(1);
     let run_chunk = |(c, chunk): (usize, &[FrameInput])| -> Result<Vec<FrameOutcome>> {
-        let detector = make_detector().map_err(|e| TrackError::Detector(e.to_string()))?;
+        let detector = make_detector().map_err(|e| IoError::Detector(e.to_string()))?;
         let mut tracker = Tracker::new(detector, options.tracker)?;
         let mut loader = loader.clone();
         let mut out = Vec::with_capacity(chunk.len());
@@ -166,13 +166,12 @@ fn renumber(outcomes: &mut [FrameOutcome]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tracker::EventKind;
-    use crate::tracker::tests::{Scripted, detection, frame};
+    use microfid_track::EventKind;
+    use microfid_track::testing::{Scripted, detection, frame};
 
     #[test]
     fn parallel_equals_sequential_and_keeps_order() {
-        let dir =
-            std::env::temp_dir().join(format!("microfid-track-offline-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("microfid-io-offline-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let n = 24;
         let mut inputs = Vec::new();
@@ -215,7 +214,7 @@ mod tests {
         let seq = track_files(&inputs, make, seq_opts, &|_| {}).unwrap();
         assert_eq!(count.load(Ordering::Relaxed), n + 1);
         assert_eq!(par.len(), n + 1);
-        assert!(matches!(par[5].result, Err(TrackError::Io { .. })));
+        assert!(matches!(par[5].result, Err(IoError::Io { .. })));
         for (i, (p, s)) in par.iter().zip(&seq).enumerate() {
             assert_eq!(p.index, i);
             assert_eq!(p.name, s.name);

@@ -14,7 +14,7 @@
 
 use std::io::{BufRead, ErrorKind};
 
-use crate::error::{Result, TrackError};
+use crate::error::{IoError, Result};
 
 const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
 
@@ -90,7 +90,7 @@ impl<R: BufRead> FrameStreamReader<R> {
                 StreamFormat::Png
             }
             other => {
-                return Err(TrackError::Stream {
+                return Err(IoError::Stream {
                     offset: start,
                     message: format!("byte 0x{other:02x} starts neither a PGM (P5) nor a PNG"),
                 });
@@ -163,7 +163,7 @@ impl<R: BufRead> FrameStreamReader<R> {
                 Ok(_) => break,
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => {
-                    return Err(TrackError::Stream {
+                    return Err(IoError::Stream {
                         offset: self.offset,
                         message: e.to_string(),
                     });
@@ -172,7 +172,7 @@ impl<R: BufRead> FrameStreamReader<R> {
         }
         // The data is buffered now; this second call does not read.
         let offset = self.offset;
-        self.inner.fill_buf().map_err(|e| TrackError::Stream {
+        self.inner.fill_buf().map_err(|e| IoError::Stream {
             offset,
             message: e.to_string(),
         })
@@ -191,7 +191,7 @@ impl<R: BufRead> FrameStreamReader<R> {
 
     fn read_exact_into(&mut self, out: &mut Vec<u8>, n: usize, start: u64) -> Result<()> {
         if out.len().saturating_add(n) > self.max_frame_bytes {
-            return Err(TrackError::Stream {
+            return Err(IoError::Stream {
                 offset: start,
                 message: format!("frame larger than {} bytes", self.max_frame_bytes),
             });
@@ -344,7 +344,7 @@ impl<R: BufRead> FrameStreamReader<R> {
     fn read_png(&mut self, out: &mut Vec<u8>, start: u64) -> Result<()> {
         self.read_exact_into(out, 8, start)?;
         if out[..8] != PNG_SIGNATURE {
-            return Err(TrackError::Stream {
+            return Err(IoError::Stream {
                 offset: start,
                 message: "bad PNG signature".into(),
             });
@@ -371,15 +371,15 @@ impl<R: BufRead> Iterator for FrameStreamReader<R> {
     }
 }
 
-fn truncated(start: u64) -> TrackError {
-    TrackError::Stream {
+fn truncated(start: u64) -> IoError {
+    IoError::Stream {
         offset: start,
         message: "stream ended inside a frame".into(),
     }
 }
 
-fn bad_pgm(start: u64, message: &str) -> TrackError {
-    TrackError::Stream {
+fn bad_pgm(start: u64, message: &str) -> IoError {
+    IoError::Stream {
         offset: start,
         message: format!("PNM: {message}"),
     }
@@ -492,7 +492,7 @@ mod tests {
         assert_eq!(r.next_frame().unwrap().unwrap().format, StreamFormat::Pgm);
         let err = r.next_frame().unwrap_err();
         assert!(
-            matches!(err, TrackError::Stream { offset, .. } if offset == garbage_at),
+            matches!(err, IoError::Stream { offset, .. } if offset == garbage_at),
             "{err}"
         );
         let f = r.recover().unwrap().unwrap();
@@ -515,7 +515,7 @@ mod tests {
         let mut s = pgm_bytes(&a, false);
         s.truncate(s.len() - 3);
         let mut r = FrameStreamReader::new(Cursor::new(s));
-        assert!(matches!(r.next_frame(), Err(TrackError::Stream { .. })));
+        assert!(matches!(r.next_frame(), Err(IoError::Stream { .. })));
         let mut r = FrameStreamReader::new(Cursor::new(b"GIF89a".to_vec()));
         assert!(r.next_frame().is_err());
         let mut r = FrameStreamReader::new(Cursor::new(b"P2 3 3 255\n".to_vec()));
