@@ -30,10 +30,10 @@ pub mod camera {
 /// that `microfid calibrate --output` writes.
 pub mod calib {
     pub use microfid_calib::{
-        CalibError, CalibWarning, Calibration, CalibrationFlags, CalibrationOptions,
-        CalibrationResult, ChessboardConfig, ChessboardSpec, IntrinsicStdDevs, MarkerBoardView,
-        MarkerObservation, StopReason, ViewPoints, ViewReport, calibrate, find_chessboard,
-        marker_board_view,
+        BoardTarget, CalibError, CalibWarning, Calibration, CalibrationFlags, CalibrationOptions,
+        CalibrationRecord, CalibrationResult, ChessboardConfig, ChessboardSpec, IntrinsicStdDevs,
+        MarkerBoardView, MarkerObservation, StopReason, ViewOutcome, ViewPoints, ViewReport,
+        ViewSet, ViewSetCalibration, calibrate, find_chessboard, marker_board_view,
     };
 }
 
@@ -49,12 +49,17 @@ pub mod pose {
 /// jitter analysis and monitoring.
 pub mod track {
     pub use microfid_track::{
-        AllanPoint, Axis, DisplacementConfig, DisplacementSample, DisplacementSensor, EventKind,
-        FrameInput, FrameOutcome, InPlaneModel, JitterReport, MarkerDetector, MonitorOptions,
-        MonitorRecord, MonitoredMarker, OfflineOptions, PlaneModel, RelativeInPlane, RelativePose,
-        SearchRegion, Summary, TrackError, TrackEvent, TrackedFrame, Tracker, TrackerConfig,
-        analyze_jitter, track_files,
+        AllanPoint, Axis, DisplacementConfig, DisplacementLine, DisplacementSample,
+        DisplacementSensor, EventKind, FrameResult, InPlaneModel, JitterReport, MarkerDetector,
+        MonitorOptions, MonitorRecord, MonitoredMarker, OutputUnit, PlaneModel, RelativeInPlane,
+        RelativePose, Scale, SearchRegion, StabilityRecord, Summary, TrackError, TrackEvent,
+        TrackedFrame, Tracker, TrackerConfig, analyze_jitter,
     };
+}
+
+/// Recorded sequences of frame files, tracked on all cores.
+pub mod io {
+    pub use microfid_io::{FrameInput, FrameOutcome, IoError, OfflineOptions, track_files};
 }
 
 mod records;

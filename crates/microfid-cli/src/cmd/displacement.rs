@@ -11,10 +11,10 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use microfid_detect::{Detector, DetectorConfig, PolarityMode};
+use microfid_io::{FrameInput, FrameOutcome, OfflineOptions, TimeBase, Timestamps, track_files};
 use microfid_track::{
-    Axis, DisplacementConfig, DisplacementLine, DisplacementSensor, FrameInput, FrameOutcome,
-    FrameResult, OfflineOptions, OutputUnit, PlaneModel, Summary, TimeBase, Timestamps,
-    TrackerConfig, track_files,
+    Axis, DisplacementConfig, DisplacementLine, DisplacementSensor, FrameResult, OutputUnit,
+    PlaneModel, Summary, TrackerConfig,
 };
 
 use crate::plot::line_plot;
