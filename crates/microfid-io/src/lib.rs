@@ -15,12 +15,14 @@
 //! configuration) is carried as [`IoError::Track`].
 
 mod error;
+pub mod live;
 pub mod offline;
 pub mod output;
 pub mod sequence;
 pub mod stream;
 
 pub use error::{IoError, Result};
+pub use live::{Arrival, Fanout, FanoutConfig, FrameSource, SourceEvent};
 pub use offline::{FrameOutcome, OfflineOptions, track_files};
 pub use output::{LineWriter, Sink};
 pub use sequence::{FrameInput, TimeBase, Timestamps, WatchDir};

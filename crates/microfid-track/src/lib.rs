@@ -38,7 +38,8 @@ pub use error::{Result, TrackError};
 pub use geometry::{Affine2, PlaneModel};
 pub use jitter::{JitterReport, Scale, StabilityRecord, analyze as analyze_jitter};
 pub use monitor::{
-    InPlaneModel, MonitorOptions, MonitorRecord, MonitoredMarker, RelativeInPlane, RelativePose,
+    InPlaneModel, MonitorLine, MonitorOptions, MonitorRecord, MonitoredMarker, RelativeInPlane,
+    RelativePose,
 };
 pub use stats::{AllanPoint, Summary};
 pub use tracker::{

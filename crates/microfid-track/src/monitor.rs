@@ -196,6 +196,34 @@ pub struct MonitorRecord {
     pub events: Vec<TrackEvent>,
 }
 
+/// One message of `microfid monitor`: a frame's record and how long it took, or why the
+/// frame gave none.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum MonitorLine {
+    /// A processed frame.
+    Frame {
+        /// Everything known about the frame.
+        #[serde(flatten)]
+        record: MonitorRecord,
+        /// From the frame's arrival to this message, milliseconds.
+        latency_ms: f64,
+        /// UDP datagrams dropped before this one (only in datagrams, when they may be
+        /// dropped).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        udp_dropped: Option<u64>,
+    },
+    /// A frame that could not be processed.
+    Error {
+        /// Frame name.
+        frame: String,
+        /// Frame index in the sequence (0-based).
+        index: usize,
+        /// Why, in words.
+        error: String,
+    },
+}
+
 /// One marker in a [`MonitorRecord`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MonitoredMarker {

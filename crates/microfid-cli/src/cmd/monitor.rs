@@ -18,20 +18,20 @@
 //! error stops the command (exit 2). `latency_ms` is the time from the frame's arrival (its
 //! bytes read, or its file found complete) to its message being queued.
 
-use std::io::BufRead;
+use std::io::BufReader;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::mpsc::sync_channel;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use image::GrayImage;
 use microfid_detect::Detector;
-use microfid_io::sequence::{decode_gray_with, load_gray_with};
-use microfid_io::{FrameStreamReader, LineWriter, Sink, WatchDir};
-use microfid_threshold::FrameLoader;
+use microfid_io::sequence::check_times;
+use microfid_io::{
+    Arrival, Fanout, FanoutConfig, FrameSource, Sink, SourceEvent, TimeBase, WatchDir,
+};
 use microfid_track::monitor::monitor_record;
-use microfid_track::{InPlaneModel, MonitorOptions, Tracker};
+use microfid_track::{InPlaneModel, MonitorLine, MonitorOptions, MonitorRecord, Tracker};
 
 use super::displacement::{FrameArgs, event_name};
 use crate::images::expand_frames;
@@ -128,33 +128,11 @@ fn parse_in_plane(s: &str) -> Result<InPlaneModel, String> {
     }
 }
 
-/// A frame as it arrives: name, arrival time and the decoded image (or why not).
-struct Arrival {
-    name: String,
-    arrived: Instant,
-    image: anyhow::Result<GrayImage>,
-}
-
-/// What the source thread sends: a frame, or the error that ended the source.
-enum Event {
-    Frame(Arrival),
-    Fatal(anyhow::Error),
-}
-
-/// How long a watched frame that failed to decode gets to change (its writer still writing)
-/// before its error is reported.
-const SETTLE: Duration = Duration::from_secs(1);
-
-/// Starts the thread that produces frames; it blocks when the tracker is two frames behind
-/// (back-pressure on the camera pipe rather than silently skipping frames).
-fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Event>> {
-    let (tx, rx) = sync_channel::<Event>(2);
+/// The frames of the options: a watched folder, stdin (`-`) or a list of files.
+fn source(args: &Args) -> anyhow::Result<FrameSource> {
     if let Some(dir) = &args.watch {
         let mut watch = WatchDir::new(dir, args.include_existing)
             .with_context(|| format!("--watch {}", dir.display()))?;
-        // Files that appear from now on are new frames; say so, so that a script can wait
-        // for this line before it starts writing frames.
-        eprintln!("microfid: watching {}", dir.display());
         watch.idle_timeout = if args.idle_timeout > 0.0 {
             Some(
                 Duration::try_from_secs_f64(args.idle_timeout)
@@ -163,66 +141,10 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Event>>
         } else {
             None
         };
-        let dir = dir.clone();
-        std::thread::spawn(move || {
-            let mut loader = FrameLoader::new();
-            // Frames that failed to decode, waiting to see whether their writer was still
-            // writing: (path, when, error).
-            let mut deferred: Vec<(PathBuf, Instant, anyhow::Error)> = Vec::new();
-            loop {
-                let paths = match watch.poll() {
-                    Ok(p) => p,
-                    Err(e) => {
-                        let e = anyhow::Error::from(e)
-                            .context(format!("--watch {}: the folder is gone", dir.display()));
-                        let _ = tx.send(Event::Fatal(e));
-                        return;
-                    }
-                };
-                let mut out = Vec::new();
-                for p in paths {
-                    deferred.retain(|(d, _, _)| *d != p);
-                    let arrived = Instant::now();
-                    match load_gray_with(&mut loader, &p) {
-                        Ok(image) => out.push(Arrival {
-                            name: p.display().to_string(),
-                            arrived,
-                            image: Ok(image),
-                        }),
-                        // A frame still being written fails to decode, then changes: the
-                        // watch returns it again once it is stable. Only a failure that
-                        // stays unchanged for SETTLE is reported.
-                        Err(e) => deferred.push((p, arrived, e.into())),
-                    }
-                }
-                let mut k = 0;
-                while k < deferred.len() {
-                    let (p, at, _) = &deferred[k];
-                    if watch.changed_since_returned(p) {
-                        deferred.swap_remove(k);
-                    } else if at.elapsed() >= SETTLE {
-                        let (p, at, e) = deferred.swap_remove(k);
-                        out.push(Arrival {
-                            name: p.display().to_string(),
-                            arrived: at,
-                            image: Err(e),
-                        });
-                    } else {
-                        k += 1;
-                    }
-                }
-                for a in out {
-                    if tx.send(Event::Frame(a)).is_err() {
-                        return;
-                    }
-                }
-                if deferred.is_empty() && watch.is_idle() {
-                    return;
-                }
-                std::thread::sleep(watch.poll_interval);
-            }
-        });
-        return Ok(rx);
+        // Files that appear from now on are new frames; say so, so that a script can wait
+        // for this line before it starts writing frames.
+        eprintln!("microfid: watching {}", dir.display());
+        return Ok(FrameSource::Watch(watch));
     }
     let names = expand_frames(&args.frames.frames)?;
     if names.is_empty() {
@@ -232,120 +154,30 @@ fn spawn_source(args: &Args) -> anyhow::Result<std::sync::mpsc::Receiver<Event>>
         if names.len() > 1 {
             bail!("`-` (stdin) cannot be combined with other frames");
         }
-        std::thread::spawn(move || {
-            let mut loader = FrameLoader::new();
-            let stdin = std::io::stdin();
-            let lock: Box<dyn BufRead> = Box::new(stdin.lock());
-            let mut reader = FrameStreamReader::new(lock);
-            let mut recovered = None;
-            for n in 0.. {
-                let name = format!("stdin#{n}");
-                let next = match recovered.take() {
-                    Some(raw) => Ok(Some(raw)),
-                    None => reader.next_frame(),
-                };
-                let raw = match next {
-                    Ok(Some(raw)) => raw,
-                    Ok(None) => return,
-                    Err(e) => {
-                        // Report the bad frame, then look for the next frame that can be cut
-                        // out whole, so one bad frame does not end a live stream.
-                        let at = reader.offset();
-                        let sent = tx.send(Event::Frame(Arrival {
-                            name,
-                            arrived: Instant::now(),
-                            image: Err(e.into()),
-                        }));
-                        if sent.is_err() {
-                            return;
-                        }
-                        match reader.recover() {
-                            Ok(Some(raw)) => {
-                                eprintln!(
-                                    "microfid: warning: stdin: skipped {} byte(s); next frame at byte {}",
-                                    raw.offset.saturating_sub(at),
-                                    raw.offset
-                                );
-                                recovered = Some(raw);
-                            }
-                            Ok(None) => return,
-                            Err(e) => {
-                                let e = anyhow::Error::from(e).context("stdin");
-                                let _ = tx.send(Event::Fatal(e));
-                                return;
-                            }
-                        }
-                        continue;
-                    }
-                };
-                let arrived = Instant::now();
-                let image =
-                    decode_gray_with(&mut loader, &raw.bytes, &name).map_err(anyhow::Error::from);
-                if tx
-                    .send(Event::Frame(Arrival {
-                        name,
-                        arrived,
-                        image,
-                    }))
-                    .is_err()
-                {
-                    return;
-                }
-            }
-        });
-        return Ok(rx);
+        return Ok(FrameSource::Stream(Box::new(BufReader::new(
+            std::io::stdin(),
+        ))));
     }
-    std::thread::spawn(move || {
-        let mut loader = FrameLoader::new();
-        for name in names {
-            let arrived = Instant::now();
-            let image = load_gray_with(&mut loader, std::path::Path::new(&name))
-                .map_err(anyhow::Error::from);
-            if tx
-                .send(Event::Frame(Arrival {
-                    name,
-                    arrived,
-                    image,
-                }))
-                .is_err()
-            {
-                return;
-            }
-        }
-    });
-    Ok(rx)
+    Ok(FrameSource::Files(
+        names.into_iter().map(PathBuf::from).collect(),
+    ))
 }
 
-/// Runs `microfid monitor`.
-pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let (camera, calib_size) = match &args.calib {
-        Some(p) => {
-            // The loader names the file in its errors.
-            let c = microfid_calib::Calibration::load(p)?;
-            let camera = c
-                .camera()
-                .with_context(|| format!("{}: invalid camera", p.display()))?;
-            (Some(camera), Some((c.image_size[0], c.image_size[1])))
-        }
-        None => (None, None),
-    };
-    let options = MonitorOptions {
-        reference: args.reference,
-        model: args.in_plane,
-        marker_size: args
-            .marker_size
-            .map(|s| (s.value, s.symbol_or("cal").to_owned())),
-        camera,
-    };
-    let time_base = args.frames.time_base(false)?;
+/// The console (stdout) and the network peers of the options.
+fn fanout(args: &Args) -> anyhow::Result<Fanout> {
     let tcp_timeout = Duration::from_secs_f64(args.tcp_timeout);
-    let mut udp_sinks = Vec::new();
+    let mut config = FanoutConfig {
+        queue: args.queue,
+        udp_drop: args.udp_drop,
+        ..FanoutConfig::default()
+    };
     for u in &args.udp {
-        udp_sinks.push(Sink::udp(u.as_str()).with_context(|| format!("--udp {u}"))?);
+        config
+            .udp
+            .push(Sink::udp(u.as_str()).with_context(|| format!("--udp {u}"))?);
     }
-    let mut tcp_sinks = Vec::new();
     if let Some(a) = &args.tcp {
-        tcp_sinks.push(
+        config.tcp.push(
             Sink::tcp_connect_timeout(a.as_str(), tcp_timeout)
                 .with_context(|| format!("--tcp {a}: no program listening"))?,
         );
@@ -358,157 +190,252 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         {
             eprintln!("microfid: listening on {addr}");
         }
-        tcp_sinks.push(s);
+        config.tcp.push(s);
     }
-    let mut tcp = (!tcp_sinks.is_empty()).then(|| LineWriter::spawn(tcp_sinks, args.queue));
-    let mut udp = (!udp_sinks.is_empty()).then(|| LineWriter::spawn(udp_sinks, args.queue));
-    let mut console =
-        LineWriter::spawn(vec![Sink::Writer(Box::new(std::io::stdout()))], args.queue);
+    Ok(Fanout::spawn(
+        Sink::Writer(Box::new(std::io::stdout())),
+        config,
+    ))
+}
 
-    let detector =
-        Detector::new(args.frames.detector_config()).context("detector configuration")?;
-    let mut tracker = Tracker::new(detector, args.frames.tracker_config())?;
-    let frames = spawn_source(args)?;
-    let mut first: Option<Instant> = None;
-    let mut failed = false;
-    let mut fatal = None;
-    let mut index = 0usize;
-    let mut udp_dropped = 0u64;
-    // Frames in which the reference marker was seen.
-    let mut reference_seen = 0usize;
-    let mut last_time: Option<f64> = None;
-    let mut stdout_closed = false;
-    while let Ok(event) = frames.recv() {
-        let arrival = match event {
-            Event::Frame(a) => a,
-            Event::Fatal(e) => {
-                fatal = Some(e);
-                break;
-            }
-        };
-        let first_arrival = *first.get_or_insert(arrival.arrived);
-        let time = time_base.live_time(index, &arrival.name, arrival.arrived, first_arrival);
-        let checked = arrival.image.and_then(|image| {
-            if let Some((w, h)) = calib_size
-                && image.dimensions() != (w, h)
-            {
-                bail!(
-                    "the frame is {} × {} but the calibration is for {w} × {h}",
-                    image.width(),
-                    image.height()
-                );
-            }
-            if time_base.sidecar.is_some() {
-                microfid_io::sequence::check_times([
-                    ("the previous frame", last_time),
-                    (arrival.name.as_str(), Some(time)),
-                ])?;
-            }
-            Ok(image)
-        });
-        let image = match checked {
-            Ok(i) => i,
+/// What to compute per frame, and the calibration's image size.
+fn monitor_options(args: &Args) -> anyhow::Result<(MonitorOptions, Option<(u32, u32)>)> {
+    let (camera, calib_size) = match &args.calib {
+        Some(p) => {
+            // The loader names the file in its errors.
+            let c = microfid_calib::Calibration::load(p)?;
+            let camera = c
+                .camera()
+                .with_context(|| format!("{}: invalid camera", p.display()))?;
+            (Some(camera), Some((c.image_size[0], c.image_size[1])))
+        }
+        None => (None, None),
+    };
+    let marker_size = args
+        .marker_size
+        .map(|s| (s.value, s.symbol_or("cal").to_owned()));
+    let options = MonitorOptions {
+        reference: args.reference,
+        model: args.in_plane,
+        marker_size,
+        camera,
+    };
+    Ok((options, calib_size))
+}
+
+/// The state of a live run.
+struct Session {
+    tracker: Tracker<Detector>,
+    options: MonitorOptions,
+    calib_size: Option<(u32, u32)>,
+    time_base: TimeBase,
+    json: bool,
+    out: Fanout,
+    first: Option<Instant>,
+    last_time: Option<f64>,
+    index: usize,
+    reference_seen: usize,
+    failed: bool,
+    stdout_closed: bool,
+}
+
+impl Session {
+    /// Handles one frame; false when stdout has closed (the run ends).
+    fn frame(&mut self, arrival: Arrival) -> anyhow::Result<bool> {
+        let first = *self.first.get_or_insert(arrival.arrived);
+        let (index, name) = (self.index, arrival.name);
+        let time = self
+            .time_base
+            .live_time(index, &name, arrival.arrived, first);
+        self.index += 1;
+        let image = match self.check(&name, time, arrival.image) {
+            Ok(image) => image,
             Err(e) => {
-                failed = true;
-                let msg = crate::errors::chain(&e);
-                eprintln!("microfid: error: {}: {msg}", arrival.name);
-                let line = serde_json::json!({"frame": arrival.name, "index": index, "error": msg});
-                if args.json && !console.send_blocking(line.to_string()) {
-                    stdout_closed = true;
-                    break;
-                }
-                index += 1;
-                continue;
+                self.failed = true;
+                let error = crate::errors::chain(&e);
+                eprintln!("microfid: error: {name}: {error}");
+                let line = MonitorLine::Error {
+                    frame: name,
+                    index,
+                    error,
+                };
+                return Ok(!self.json || self.console(serde_json::to_string(&line)?));
             }
         };
-        last_time = Some(time);
-        let tracked = tracker.process(&image);
+        self.last_time = Some(time);
+        let tracked = self.tracker.process(&image);
         let record = monitor_record(
             index,
-            arrival.name,
+            name,
             Some(time),
             &tracked.detections,
-            &options,
+            &self.options,
             tracked.events,
         );
-        let mut value = serde_json::to_value(&record)?;
         let latency_ms = arrival.arrived.elapsed().as_secs_f64() * 1e3;
-        value["latency_ms"] = serde_json::json!(latency_ms);
-        let line = value.to_string();
-        if !tcp.as_mut().is_none_or(|n| n.send_blocking(line.clone())) {
-            // Every TCP peer failed: say so, and keep tracking for the other outputs.
-            failed = true;
-            if let Some(n) = tcp.take() {
-                report_network("TCP", &n.finish());
-            }
-        }
-        if let Some(u) = &mut udp {
-            if args.udp_drop {
-                let mut v = value.clone();
-                v["udp_dropped"] = serde_json::json!(udp_dropped);
-                if !u.send(v.to_string()) {
-                    udp_dropped += 1;
-                }
-            } else {
-                u.send_blocking(line.clone());
-            }
-        }
-        let text = if args.json {
-            line
+        self.reference_seen += usize::from(record.reference_seen);
+        let text = if self.json {
+            String::new()
         } else {
-            let mut text = format!(
-                "{:>5} t={time:.3}s {:.1}ms ref {}:",
-                record.index, latency_ms, record.reference
-            );
-            if !record.reference_seen {
-                text.push_str(" not seen");
-            }
-            for m in &record.markers {
-                let p = m.in_plane.position.unwrap_or(m.in_plane.position_cells);
-                text.push_str(&format!(
-                    " [{} ({:.3}, {:.3}) {} {:.2}°]",
-                    m.in_plane.id, p[0], p[1], record.unit, m.in_plane.rotation_deg
-                ));
-            }
-            for e in &record.events {
-                text.push_str(&format!(" {{{} {}}}", e.id, event_name(&e.kind)));
-            }
-            text
+            human_line(&record, time, latency_ms)
         };
-        index += 1;
-        reference_seen += usize::from(record.reference_seen);
-        if !console.send_blocking(text) {
-            stdout_closed = true;
-            break;
+        let line = MonitorLine::Frame {
+            record,
+            latency_ms,
+            udp_dropped: None,
+        };
+        let json = serde_json::to_string(&line)?;
+        let failed_tcp = self.out.send_network(|dropped| match dropped {
+            None => json.clone(),
+            Some(n) => with_udp_dropped(&line, n),
+        });
+        if let Some(stats) = failed_tcp {
+            // Every TCP peer failed: say so, and keep tracking for the other outputs.
+            self.failed = true;
+            report_network("TCP", &stats);
+        }
+        Ok(self.console(if self.json { json } else { text }))
+    }
+
+    /// The frame as decoded, of the calibration's size, at a time after the previous one's.
+    fn check(
+        &self,
+        name: &str,
+        time: f64,
+        image: microfid_io::Result<GrayImage>,
+    ) -> anyhow::Result<GrayImage> {
+        let image = image?;
+        if let Some((w, h)) = self.calib_size
+            && image.dimensions() != (w, h)
+        {
+            bail!(
+                "the frame is {} × {} but the calibration is for {w} × {h}",
+                image.width(),
+                image.height()
+            );
+        }
+        if self.time_base.sidecar.is_some() {
+            check_times([("the previous frame", self.last_time), (name, Some(time))])?;
+        }
+        Ok(image)
+    }
+
+    fn console(&mut self, line: String) -> bool {
+        let ok = self.out.send_console(line);
+        self.stdout_closed |= !ok;
+        ok
+    }
+}
+
+/// A frame's message with the count of datagrams dropped before it.
+fn with_udp_dropped(line: &MonitorLine, n: u64) -> String {
+    let mut line = line.clone();
+    if let MonitorLine::Frame { udp_dropped, .. } = &mut line {
+        *udp_dropped = Some(n);
+    }
+    serde_json::to_string(&line).unwrap_or_default()
+}
+
+/// The human line of a frame's record.
+fn human_line(record: &MonitorRecord, time: f64, latency_ms: f64) -> String {
+    let mut text = format!(
+        "{:>5} t={time:.3}s {latency_ms:.1}ms ref {}:",
+        record.index, record.reference
+    );
+    if !record.reference_seen {
+        text.push_str(" not seen");
+    }
+    for m in &record.markers {
+        let p = m.in_plane.position.unwrap_or(m.in_plane.position_cells);
+        text.push_str(&format!(
+            " [{} ({:.3}, {:.3}) {} {:.2}°]",
+            m.in_plane.id, p[0], p[1], record.unit, m.in_plane.rotation_deg
+        ));
+    }
+    for e in &record.events {
+        text.push_str(&format!(" {{{} {}}}", e.id, event_name(&e.kind)));
+    }
+    text
+}
+
+/// Runs `microfid monitor`.
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let (options, calib_size) = monitor_options(args)?;
+    let time_base = args.frames.time_base(false)?;
+    let out = fanout(args)?;
+    let detector =
+        Detector::new(args.frames.detector_config()).context("detector configuration")?;
+    let tracker = Tracker::new(detector, args.frames.tracker_config())?;
+    let frames = source(args)?.spawn();
+    let mut s = Session {
+        tracker,
+        options,
+        calib_size,
+        time_base,
+        json: args.json,
+        out,
+        first: None,
+        last_time: None,
+        index: 0,
+        reference_seen: 0,
+        failed: false,
+        stdout_closed: false,
+    };
+    let mut fatal = None;
+    while let Ok(event) = frames.recv() {
+        match event {
+            SourceEvent::Frame(a) => {
+                if !s.frame(a)? {
+                    break;
+                }
+            }
+            SourceEvent::Resynced { skipped, offset } => eprintln!(
+                "microfid: warning: stdin: skipped {skipped} byte(s); next frame at byte {offset}"
+            ),
+            SourceEvent::Fatal(e) => {
+                fatal = Some(fatal_context(args, e));
+                break;
+            }
         }
     }
     drop(frames);
-    let c = console.finish();
-    if let Some(n) = tcp {
-        let s = n.finish();
-        if s.errors > 0 {
-            failed = true;
-            report_network("TCP", &s);
-        }
+    finish(args, s, fatal)
+}
+
+/// The error that ended the source, with what the user gave.
+fn fatal_context(args: &Args, e: microfid_io::IoError) -> anyhow::Error {
+    let e = anyhow::Error::from(e);
+    match &args.watch {
+        Some(dir) => e.context(format!("--watch {}: the folder is gone", dir.display())),
+        None => e.context("stdin"),
     }
-    if let Some(u) = udp {
-        let s = u.finish();
-        if s.errors > 0 {
-            eprintln!(
-                "microfid: warning: {} UDP send(s) failed ({})",
-                s.errors,
-                s.first_error.as_deref().unwrap_or("?")
-            );
-        }
+}
+
+/// Flushes the outputs and reports how the run ended.
+fn finish(args: &Args, s: Session, fatal: Option<anyhow::Error>) -> anyhow::Result<ExitCode> {
+    let (index, mut failed) = (s.index, s.failed);
+    let stats = s.out.finish();
+    if let Some(t) = stats.tcp.filter(|t| t.errors > 0) {
+        failed = true;
+        report_network("TCP", &t);
     }
-    if udp_dropped > 0 {
+    if let Some(u) = stats.udp.filter(|u| u.errors > 0) {
         eprintln!(
-            "microfid: warning: {udp_dropped} UDP datagram(s) dropped (--udp-drop; each datagram's udp_dropped counts them)"
+            "microfid: warning: {} UDP send(s) failed ({})",
+            u.errors,
+            u.first_error.as_deref().unwrap_or("?")
         );
     }
-    if let Some(e) = c
+    if stats.udp_dropped > 0 {
+        eprintln!(
+            "microfid: warning: {} UDP datagram(s) dropped (--udp-drop; each datagram's udp_dropped counts them)",
+            stats.udp_dropped
+        );
+    }
+    if let Some(e) = stats
+        .console
         .first_error
-        .or_else(|| stdout_closed.then(|| "closed".to_owned()))
+        .or_else(|| s.stdout_closed.then(|| "closed".to_owned()))
     {
         bail!("cannot write to stdout: {e} (after {index} frame(s))");
     }
@@ -516,7 +443,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         return Err(e.context(format!("after {index} frame(s)")));
     }
     eprintln!("microfid: {index} frame(s) processed");
-    if index > 0 && reference_seen == 0 {
+    if index > 0 && s.reference_seen == 0 {
         eprintln!(
             "microfid: warning: the reference marker {} was never seen: no position could be \
              given in its frame",
