@@ -45,6 +45,7 @@ pub mod annotate;
 pub mod gds;
 pub mod geometry;
 mod layout;
+pub mod output;
 pub mod raster;
 pub mod svg;
 mod unit;
@@ -53,6 +54,7 @@ use std::path::PathBuf;
 
 pub use layout::{LAYOUT_FORMAT, LAYOUT_VERSION, Layout, LayoutMarker, MarkerStyle, parse_id_list};
 pub use microfid_codec::Polarity;
+pub use output::{ArtworkFormat, ArtworkRecord, write_artwork};
 pub use unit::Unit;
 
 /// Errors of the artwork crate.

@@ -1,11 +1,14 @@
 //! `microfid marker`: write marker artwork (PNG, SVG or GDSII), one marker or a sheet with
 //! `LAYOUT.json` (`cli-contract.md`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use microfid_artwork::{Layout, MarkerStyle, Polarity, Unit, gds, parse_id_list, raster, svg};
+use microfid_artwork::gds::GdsOptions;
+use microfid_artwork::{
+    ArtworkFormat, ArtworkRecord, Layout, MarkerStyle, Polarity, Unit, parse_id_list, write_artwork,
+};
 
 use crate::units::Length;
 
@@ -71,44 +74,6 @@ pub struct Args {
     pub json: bool,
 }
 
-/// The output format, from the file extension.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Format {
-    Png,
-    Svg,
-    Gds,
-}
-
-impl Format {
-    fn from_path(path: &Path) -> anyhow::Result<Self> {
-        let ext = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase);
-        Ok(match ext.as_deref() {
-            Some("png") => Self::Png,
-            Some("svg") => Self::Svg,
-            Some("gds") | Some("gds2") | Some("gdsii") => Self::Gds,
-            Some(other) => bail!(
-                "unknown output format `.{other}` for {}: use .png, .svg or .gds",
-                path.display()
-            ),
-            None => bail!(
-                "output {} has no extension: use .png, .svg or .gds",
-                path.display()
-            ),
-        })
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Self::Png => "png",
-            Self::Svg => "svg",
-            Self::Gds => "gds",
-        }
-    }
-}
-
 /// Builds the layout the options describe.
 fn build_layout(args: &Args) -> anyhow::Result<Layout> {
     let cell_unit = args
@@ -154,7 +119,7 @@ fn build_layout(args: &Args) -> anyhow::Result<Layout> {
 
 /// Runs `microfid marker`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let format = Format::from_path(&args.output)?;
+    let format = ArtworkFormat::from_path(&args.output)?;
     // The output's folder is created like `synth --output-dir`'s.
     if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -179,97 +144,66 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             );
         }
     }
-    let mut pixels = None;
-    let shapes = match format {
-        Format::Png => {
-            let r = raster::write_png(&layout, args.cell_px, out)
-                .with_context(|| format!("writing {}", out.display()))?;
-            pixels = Some([r.image.width(), r.image.height()]);
-            None
-        }
-        Format::Svg => {
-            let text = svg::svg_string(&layout)?;
-            std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
-            Some(text.matches("<path ").count())
-        }
-        Format::Gds => {
-            let options = gds::GdsOptions {
-                layer: args.layer,
-                datatype: args.datatype,
-                ..Default::default()
-            };
-            Some(
-                gds::write_gds(&layout, &options, out)
-                    .with_context(|| format!("writing {}", out.display()))?,
-            )
-        }
+    let gds = GdsOptions {
+        layer: args.layer,
+        datatype: args.datatype,
+        ..Default::default()
     };
+    let mut record = write_artwork(&layout, format, args.cell_px, &gds, out)
+        .with_context(|| format!("writing {}", out.display()))?;
     if let Some(p) = &layout_path {
         layout
             .save(p)
             .with_context(|| format!("writing the layout {}", p.display()))?;
+        record.layout = Some(p.display().to_string());
     }
-    let u = layout.unit.symbol();
     if args.json {
-        let summary = serde_json::json!({
-            "output": out.display().to_string(),
-            "format": format.name(),
-            "ids": layout.markers.iter().map(|m| m.id).collect::<Vec<_>>(),
-            "cols": layout.cols,
-            "rows": layout.rows,
-            "unit": u,
-            "cell_size": layout.cell_size,
-            "marker_size": layout.marker_size,
-            "pitch": layout.pitch,
-            "sheet_size": layout.sheet_size,
-            "polarity": match layout.polarity { Polarity::Bright => "bright", Polarity::Dark => "dark" },
-            "shapes": shapes,
-            "pixels": pixels,
-            "layout": layout_path.as_ref().map(|p| p.display().to_string()),
-        });
-        outln!("{summary}");
+        outln!("{}", serde_json::to_string(&record)?);
     } else {
-        let n = layout.markers.len();
-        let what = if n == 1 {
-            format!("marker {}", layout.markers[0].id)
-        } else {
-            format!("{n} markers, {} x {}", layout.cols, layout.rows)
-        };
-        outln!(
-            "wrote {} ({}): {what}, cell {}{u}, marker {}{u}, sheet {} x {} {u}",
-            out.display(),
-            format.name(),
-            layout.cell_size,
-            layout.marker_size,
-            layout.sheet_size[0],
-            layout.sheet_size[1],
-        );
-        if let Some([w, h]) = pixels {
-            outln!("  {w} x {h} pixels, {} px per cell", args.cell_px);
-        }
-        if let Some(k) = shapes {
-            outln!(
-                "  {k} {}",
-                if format == Format::Gds {
-                    "boundaries"
-                } else {
-                    "paths"
-                }
-            );
-        }
-        if let Some(p) = &layout_path {
-            outln!("  layout {}", p.display());
-        }
+        print_human(&record, args.cell_px)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
+/// The human summary, from the same record as the JSON.
+fn print_human(r: &ArtworkRecord, cell_px: u32) -> anyhow::Result<()> {
+    let u = &r.unit;
+    let what = match r.ids.as_slice() {
+        [id] => format!("marker {id}"),
+        ids => format!("{} markers, {} x {}", ids.len(), r.cols, r.rows),
+    };
+    outln!(
+        "wrote {} ({}): {what}, cell {}{u}, marker {}{u}, sheet {} x {} {u}",
+        r.output,
+        r.format.name(),
+        r.cell_size,
+        r.marker_size,
+        r.sheet_size[0],
+        r.sheet_size[1],
+    );
+    if let Some([w, h]) = r.pixels {
+        outln!("  {w} x {h} pixels, {cell_px} px per cell");
+    }
+    if let Some(k) = r.shapes {
+        let kind = if r.format == ArtworkFormat::Gds {
+            "boundaries"
+        } else {
+            "paths"
+        };
+        outln!("  {k} {kind}");
+    }
+    if let Some(p) = &r.layout {
+        outln!("  layout {p}");
+    }
+    Ok(())
+}
+
 /// `--annotate`: the documentation picture of one marker.
-fn run_annotate(args: &Args, format: Format) -> anyhow::Result<ExitCode> {
+fn run_annotate(args: &Args, format: ArtworkFormat) -> anyhow::Result<ExitCode> {
     let Some(id) = args.id else {
         bail!("--annotate draws one marker: give --id N");
     };
-    if format != Format::Svg {
+    if format != ArtworkFormat::Svg {
         bail!("--annotate writes SVG: use an .svg output");
     }
     let text = microfid_artwork::annotate::annotated_svg(id, args.polarity)?;
@@ -287,24 +221,4 @@ fn run_annotate(args: &Args, format: Format) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn format_follows_extension() {
-        assert_eq!(Format::from_path(Path::new("a.PNG")).unwrap(), Format::Png);
-        assert_eq!(
-            Format::from_path(Path::new("d/a.svg")).unwrap(),
-            Format::Svg
-        );
-        assert_eq!(Format::from_path(Path::new("a.gds")).unwrap(), Format::Gds);
-        let err = Format::from_path(Path::new("a.pdf"))
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains(".pdf") && err.contains(".gds"), "{err}");
-        assert!(Format::from_path(Path::new("noext")).is_err());
-    }
 }
