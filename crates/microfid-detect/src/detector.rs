@@ -5,14 +5,14 @@ use std::time::{Duration, Instant};
 use image::GrayImage;
 use microfid_codec::{DecodeOptions, Decoded, decode, is_border};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
-use microfid_pose::homography_dlt;
+use microfid_pose::{apply_homography, homography_dlt};
 use microfid_subpix::{QuadRefineParams, refine_quad};
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
 use nalgebra::{Matrix3, Point2};
 
 use crate::cells::{
-    CELL_SQUARE, CellReading, CellSystem, GRID_SIZES, classify, equalize, grid_fit_errors,
-    ground_contrast, sample_cells, samples_for_cell,
+    CELL_SQUARE, CellMeans, CellReading, CellSystem, GRID_SIZES, classify, equalize,
+    grid_fit_errors, ground_contrast, sample_cells, samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
 use crate::markerfit::refine_with_pattern;
@@ -404,41 +404,94 @@ fn collect_quads(
     }
 }
 
-/// Refines the corners of a candidate that passed the border check, unwarps and decodes it.
+/// Refines the corners of a candidate that passed the border check, unwarps and decodes it:
+/// [`refine_candidate`], [`read_candidate`], [`accept_reading`], then the detection in the
+/// marker's frame.
 fn refine_and_decode(
     image: &GrayImage,
     quad: &Quad,
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> Option<Detection> {
+    let (corners, blur) = refine_candidate(image, quad, polarity, config)?;
+    let read = read_candidate(image, quad, corners, blur, polarity, config)?;
+    if !accept_reading(image, quad, &read, polarity, config) {
+        return None;
+    }
+    let ordered = read.decoded.order_corners(read.corners);
+    // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
+    let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
+    let center = apply_homography(&hm, &Point2::new(3.0, 3.0)).ok()?;
+    Some(Detection {
+        id: read.decoded.id,
+        corners: ordered,
+        center,
+        rotation: quarter_turns_on_screen(&ordered),
+        confidence: read.reading.confidence,
+        polarity,
+        homography: hm,
+    })
+}
+
+/// The candidate's subpixel corners and the edge model's mean blur σ (pixels, when it fitted
+/// all four edges); `None` when the refinement fails on a candidate that is not small.
+fn refine_candidate(
+    image: &GrayImage,
+    quad: &Quad,
+    polarity: Polarity,
+    config: &DetectorConfig,
+) -> Option<([Point2<f64>; 4], Option<f64>)> {
+    if !config.refine_corners {
+        return Some((quad.corners, None));
+    }
     let cell_px = quad.mean_side() / 6.0;
-    let (mut corners, blur) = if config.refine_corners {
-        let mut params = QuadRefineParams::for_cell_size(cell_px);
-        params.polarity = Some(polarity);
-        match refine_quad(image, &quad.corners, &params) {
-            Ok(r) => {
-                // The edge model's mean blur, when it fitted all four edges (no allocation:
-                // this runs for every refined candidate).
-                let blur = r
-                    .edges
-                    .iter()
-                    .try_fold(0.0, |sum, e| e.blur_sigma.map(|s| sum + s / 4.0));
-                (r.corners, blur)
-            }
-            // Small cells: the edge model (one level inside the border) can fail on them;
-            // the codeword reader refits the corners with the whole pattern, so it starts
-            // from the traced corners and a typical blur.
-            Err(_) if cell_px < SMALL_CELL_PX => (quad.corners, Some(UNREFINED_BLUR_PX)),
-            Err(_) => return None,
+    let mut params = QuadRefineParams::for_cell_size(cell_px);
+    params.polarity = Some(polarity);
+    match refine_quad(image, &quad.corners, &params) {
+        Ok(r) => {
+            // The edge model's mean blur, when it fitted all four edges (no allocation: this
+            // runs for every refined candidate).
+            let blur = r
+                .edges
+                .iter()
+                .try_fold(0.0, |sum, e| e.blur_sigma.map(|s| sum + s / 4.0));
+            Some((r.corners, blur))
         }
-    } else {
-        (quad.corners, None)
-    };
+        // Small cells: the edge model (one level inside the border) can fail on them; the
+        // codeword reader refits the corners with the whole pattern, so it starts from the
+        // traced corners and a typical blur.
+        Err(_) if cell_px < SMALL_CELL_PX => Some((quad.corners, Some(UNREFINED_BLUR_PX))),
+        Err(_) => None,
+    }
+}
+
+/// A decoded candidate: its corners (refit by the codeword reader on small cells), the cells
+/// under them and the reading that decoded.
+struct CandidateRead {
+    decoded: Decoded,
+    reading: CellReading,
+    corners: [Point2<f64>; 4],
+    h: Matrix3<f64>,
+    cells: CellMeans,
+    /// Whether the reading's contrast is the fitted, unblurred one of a codeword reading.
+    by_codeword: bool,
+}
+
+/// Unwarps the candidate and reads its cells: the sampled reading (equalised, then raw), or,
+/// on small cells the sampled reading cannot decode (blur also lowers their sampled
+/// contrast), the valid pattern that best explains the pixels through the measured blur.
+fn read_candidate(
+    image: &GrayImage,
+    quad: &Quad,
+    corners: [Point2<f64>; 4],
+    blur: Option<f64>,
+    polarity: Polarity,
+    config: &DetectorConfig,
+) -> Option<CandidateRead> {
+    let cell_px = quad.mean_side() / 6.0;
     // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
-    let mut h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
-    let mut cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
-    // Whether the reading's contrast is the fitted, unblurred one of a codeword reading.
-    let mut by_codeword = false;
+    let h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
+    let cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
     let reading = classify(&cells);
     let options = DecodeOptions {
         polarity: Some(polarity),
@@ -471,67 +524,70 @@ fn refine_and_decode(
     } else {
         None
     };
-    // Small cells that the sampled reading cannot decode (blur also lowers their sampled
-    // contrast): the valid pattern that best explains the pixels through the measured blur.
-    let (decoded, reading) = match sampled {
-        Some(found) => found,
-        None => {
-            let sigma = small_blur?;
-            by_codeword = true;
-            let read = read_by_codeword(
-                image,
-                &corners,
-                sigma,
-                first_match?,
-                polarity,
-                &options,
-                config,
-            )?;
-            corners = read.corners;
-            h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
-            cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
-            (read.decoded, read.reading)
-        }
-    };
+    if let Some((decoded, reading)) = sampled {
+        return Some(CandidateRead {
+            decoded,
+            reading,
+            corners,
+            h,
+            cells,
+            by_codeword: false,
+        });
+    }
+    let sigma = small_blur?;
+    let read = read_by_codeword(
+        image,
+        &corners,
+        sigma,
+        first_match?,
+        polarity,
+        &options,
+        config,
+    )?;
+    let h = homography_dlt(&CELL_SQUARE, &read.corners).ok()?;
+    Some(CandidateRead {
+        decoded: read.decoded,
+        reading: read.reading,
+        corners: read.corners,
+        h,
+        cells: sample_cells(image, &h, samples_for_cell(cell_px))?,
+        by_codeword: true,
+    })
+}
+
+/// Whether a decoded candidate is a marker: confident enough for its size, standing out from
+/// its ground, and (cells of [`SMALL_CELL_PX`] and more) a 6 × 6 grid rather than another.
+fn accept_reading(
+    image: &GrayImage,
+    quad: &Quad,
+    read: &CandidateRead,
+    polarity: Polarity,
+    config: &DetectorConfig,
+) -> bool {
     let min_confidence = if quad.mean_side() < SMALL_MARKER_SIDE_PX {
         config.min_confidence.max(SMALL_MARKER_MIN_CONFIDENCE)
     } else {
         config.min_confidence
     };
-    if reading.confidence < min_confidence {
-        return None;
+    if read.reading.confidence < min_confidence {
+        return false;
     }
     if config.min_ground_contrast > 0.0 {
-        let step = ground_contrast(image, &h, &cells, &reading, polarity)?;
+        let Some(step) = ground_contrast(image, &read.h, &read.cells, &read.reading, polarity)
+        else {
+            return false;
+        };
         // A codeword reading's contrast is the unblurred one, the sampled step a blurred one.
-        let share = if by_codeword {
+        let share = if read.by_codeword {
             CODEWORD_GROUND_CONTRAST_SHARE
         } else {
             1.0
         };
         if step < share * config.min_ground_contrast {
-            return None;
+            return false;
         }
     }
-    if cell_px >= SMALL_CELL_PX && !six_by_six(image, &h) {
-        return None;
-    }
-    let ordered = decoded.order_corners(corners);
-    // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
-    let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
-    let c = hm * nalgebra::Vector3::new(3.0, 3.0, 1.0);
-    if c.z.abs() < 1e-12 {
-        return None;
-    }
-    Some(Detection {
-        id: decoded.id,
-        corners: ordered,
-        center: Point2::new(c.x / c.z, c.y / c.z),
-        rotation: quarter_turns_on_screen(&ordered),
-        confidence: reading.confidence,
-        polarity,
-        homography: hm,
-    })
+    quad.mean_side() / 6.0 < SMALL_CELL_PX || six_by_six(image, &read.h)
 }
 
 /// Whether the candidate's pixels are explained better by the marker's 6 × 6 cells than by a
