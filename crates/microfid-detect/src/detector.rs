@@ -9,6 +9,7 @@ use microfid_pose::{apply_homography, homography_dlt};
 use microfid_subpix::{QuadRefineParams, refine_quad};
 use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
 use nalgebra::{Matrix3, Point2};
+use serde::{Deserialize, Serialize};
 
 use crate::cells::{
     CELL_SQUARE, CellMeans, CellReading, CellSystem, GRID_SIZES, classify, equalize,
@@ -19,8 +20,9 @@ use crate::markerfit::refine_with_pattern;
 use crate::quad::{Quad, quad_candidate};
 use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
 
-/// A rectangle of pixels `[x, x + width) × [y, y + height)` for region-limited detection.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// A rectangle of pixels `[x, x + width) × [y, y + height)`: where region-limited detection
+/// looks, and the tracker's search boxes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Region {
     /// Left column.
     pub x: u32,
@@ -45,6 +47,50 @@ impl Region {
             width: x1 - x0,
             height: y1 - y0,
         })
+    }
+
+    /// The box covering `[x0, x1] × [y0, y1]` (pixel coordinates, OpenCV convention), clipped
+    /// to a `width × height` image; `None` when nothing is left.
+    pub fn covering(x0: f64, y0: f64, x1: f64, y1: f64, width: u32, height: u32) -> Option<Self> {
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+            return None;
+        }
+        let clip = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as u32;
+        let (ax, ay) = (clip(x0.floor(), width), clip(y0.floor(), height));
+        let (bx, by) = (clip(x1.ceil() + 1.0, width), clip(y1.ceil() + 1.0, height));
+        (bx > ax && by > ay).then_some(Self {
+            x: ax,
+            y: ay,
+            width: bx - ax,
+            height: by - ay,
+        })
+    }
+
+    /// Whether two boxes overlap.
+    pub fn overlaps(&self, o: &Self) -> bool {
+        self.x < o.x + o.width
+            && o.x < self.x + self.width
+            && self.y < o.y + o.height
+            && o.y < self.y + self.height
+    }
+
+    /// The smallest box containing both.
+    pub fn union(&self, o: &Self) -> Self {
+        let x = self.x.min(o.x);
+        let y = self.y.min(o.y);
+        let x1 = (self.x + self.width).max(o.x + o.width);
+        let y1 = (self.y + self.height).max(o.y + o.height);
+        Self {
+            x,
+            y,
+            width: x1 - x,
+            height: y1 - y,
+        }
+    }
+
+    /// Area in pixels.
+    pub fn area(&self) -> u64 {
+        u64::from(self.width) * u64::from(self.height)
     }
 }
 

@@ -42,6 +42,4 @@ pub use monitor::{
     RelativePose,
 };
 pub use stats::{AllanPoint, Summary};
-pub use tracker::{
-    EventKind, MarkerDetector, SearchRegion, TrackEvent, TrackedFrame, Tracker, TrackerConfig,
-};
+pub use tracker::{EventKind, MarkerDetector, TrackEvent, TrackedFrame, Tracker, TrackerConfig};

@@ -6,7 +6,8 @@ use image::GrayImage;
 use microfid_detect::{Detection, Polarity};
 use nalgebra::{Matrix3, Point2};
 
-use crate::tracker::{MarkerDetector, SearchRegion};
+use crate::tracker::MarkerDetector;
+use microfid_detect::Region;
 
 /// An exact axis-aligned detection: marker `id` with its origin at `(x, y)` (bottom-left on
 /// screen), side `side` px, face-on and upright (cell v up = image y down).
@@ -31,11 +32,11 @@ pub struct Scripted {
     /// The detections of each frame, by frame index.
     pub scenes: Vec<Vec<Detection>>,
     /// Every call: the frame index and the searched region (`None`: the whole frame).
-    pub calls: Vec<(usize, Option<SearchRegion>)>,
+    pub calls: Vec<(usize, Option<Region>)>,
 }
 
 impl Scripted {
-    fn inside(d: &Detection, r: &SearchRegion) -> bool {
+    fn inside(d: &Detection, r: &Region) -> bool {
         d.corners.iter().all(|c| {
             c.x >= f64::from(r.x)
                 && c.y >= f64::from(r.y)
@@ -51,7 +52,7 @@ impl MarkerDetector for Scripted {
         self.calls.push((f, None));
         self.scenes[f].clone()
     }
-    fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
+    fn detect_region(&mut self, image: &GrayImage, region: Region) -> Vec<Detection> {
         let f = image.get_pixel(0, 0).0[0] as usize;
         self.calls.push((f, Some(region)));
         self.scenes[f]

@@ -11,70 +11,11 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use image::GrayImage;
-use microfid_detect::Detection;
+use microfid_detect::{Detection, Region};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrackError};
-
-/// An axis-aligned search box in pixels: columns `x .. x + width`, rows `y .. y + height`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct SearchRegion {
-    /// First column.
-    pub x: u32,
-    /// First row.
-    pub y: u32,
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-}
-
-impl SearchRegion {
-    /// The box covering `[x0, x1] × [y0, y1]` (pixel coordinates, OpenCV convention), clipped
-    /// to a `width × height` image; `None` when nothing is left.
-    pub fn covering(x0: f64, y0: f64, x1: f64, y1: f64, width: u32, height: u32) -> Option<Self> {
-        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
-            return None;
-        }
-        let clip = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as u32;
-        let (ax, ay) = (clip(x0.floor(), width), clip(y0.floor(), height));
-        let (bx, by) = (clip(x1.ceil() + 1.0, width), clip(y1.ceil() + 1.0, height));
-        (bx > ax && by > ay).then_some(Self {
-            x: ax,
-            y: ay,
-            width: bx - ax,
-            height: by - ay,
-        })
-    }
-
-    /// Whether two boxes overlap.
-    pub fn overlaps(&self, o: &Self) -> bool {
-        self.x < o.x + o.width
-            && o.x < self.x + self.width
-            && self.y < o.y + o.height
-            && o.y < self.y + self.height
-    }
-
-    /// The smallest box containing both.
-    pub fn union(&self, o: &Self) -> Self {
-        let x = self.x.min(o.x);
-        let y = self.y.min(o.y);
-        let x1 = (self.x + self.width).max(o.x + o.width);
-        let y1 = (self.y + self.height).max(o.y + o.height);
-        Self {
-            x,
-            y,
-            width: x1 - x,
-            height: y1 - y,
-        }
-    }
-
-    /// Area in pixels.
-    pub fn area(&self) -> u64 {
-        u64::from(self.width) * u64::from(self.height)
-    }
-}
 
 /// What the tracker needs from a marker detector. Implemented for
 /// [`microfid_detect::Detector`]; tests use scripted detectors.
@@ -82,7 +23,7 @@ pub trait MarkerDetector {
     /// Every marker in the whole image.
     fn detect_full(&mut self, image: &GrayImage) -> Vec<Detection>;
     /// Markers inside `region` only, with coordinates in the full image.
-    fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection>;
+    fn detect_region(&mut self, image: &GrayImage, region: Region) -> Vec<Detection>;
 }
 
 impl MarkerDetector for microfid_detect::Detector {
@@ -90,22 +31,8 @@ impl MarkerDetector for microfid_detect::Detector {
         self.detect(image)
     }
 
-    fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
-        let SearchRegion {
-            x,
-            y,
-            width,
-            height,
-        } = region;
-        self.detect_in_region(
-            image,
-            microfid_detect::Region {
-                x,
-                y,
-                width,
-                height,
-            },
-        )
+    fn detect_region(&mut self, image: &GrayImage, region: Region) -> Vec<Detection> {
+        self.detect_in_region(image, region)
     }
 }
 
@@ -114,7 +41,7 @@ impl<D: MarkerDetector + ?Sized> MarkerDetector for &mut D {
         (**self).detect_full(image)
     }
 
-    fn detect_region(&mut self, image: &GrayImage, region: SearchRegion) -> Vec<Detection> {
+    fn detect_region(&mut self, image: &GrayImage, region: Region) -> Vec<Detection> {
         (**self).detect_region(image, region)
     }
 }
@@ -401,8 +328,8 @@ impl<D: MarkerDetector> Tracker<D> {
     }
 
     /// The predicted search boxes of `ids`, merged where they overlap.
-    fn regions(&self, ids: &[u16], width: u32, height: u32) -> Vec<SearchRegion> {
-        let mut boxes: Vec<SearchRegion> = ids
+    fn regions(&self, ids: &[u16], width: u32, height: u32) -> Vec<Region> {
+        let mut boxes: Vec<Region> = ids
             .iter()
             .filter_map(|id| self.tracks.get(id))
             .filter_map(|t| {
@@ -413,7 +340,7 @@ impl<D: MarkerDetector> Tracker<D> {
                 let ys = t.last.corners.iter().map(|c| c.y + v.y);
                 let (x0, x1) = xs.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
                 let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), y| (a.min(y), b.max(y)));
-                SearchRegion::covering(
+                Region::covering(
                     x0 - margin,
                     y0 - margin,
                     x1 + margin,
@@ -607,14 +534,9 @@ mod tests {
 
     #[test]
     fn regions_are_clipped_and_merged() {
-        assert_eq!(
-            SearchRegion::covering(-5.0, -5.0, 3.2, 2.0, 10, 10)
-                .unwrap()
-                .x,
-            0
-        );
-        assert!(SearchRegion::covering(20.0, 20.0, 30.0, 30.0, 10, 10).is_none());
-        assert!(SearchRegion::covering(f64::NAN, 0.0, 1.0, 1.0, 10, 10).is_none());
+        assert_eq!(Region::covering(-5.0, -5.0, 3.2, 2.0, 10, 10).unwrap().x, 0);
+        assert!(Region::covering(20.0, 20.0, 30.0, 30.0, 10, 10).is_none());
+        assert!(Region::covering(f64::NAN, 0.0, 1.0, 1.0, 10, 10).is_none());
         let scenes = vec![
             vec![
                 detection(1, 50.0, 100.0, 30.0),

@@ -52,8 +52,8 @@ pub mod track {
         AllanPoint, Axis, DisplacementConfig, DisplacementLine, DisplacementSample,
         DisplacementSensor, EventKind, FrameResult, InPlaneModel, JitterReport, MarkerDetector,
         MonitorOptions, MonitorRecord, MonitoredMarker, OutputUnit, PlaneModel, RelativeInPlane,
-        RelativePose, Scale, SearchRegion, StabilityRecord, Summary, TrackError, TrackEvent,
-        TrackedFrame, Tracker, TrackerConfig, analyze_jitter,
+        RelativePose, Scale, StabilityRecord, Summary, TrackError, TrackEvent, TrackedFrame,
+        Tracker, TrackerConfig, analyze_jitter,
     };
 }
 
