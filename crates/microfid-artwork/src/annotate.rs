@@ -4,7 +4,8 @@
 use std::fmt::Write as _;
 
 use microfid_codec::{
-    BIT_CELLS, CORNER_A, CORNER_B, CORNER_C, CORNER_D, PARITY_CELL, Polarity, encode, is_border,
+    BIT_CELLS, CORNER_A, CORNER_B, CORNER_C, CORNER_D, GRID_SIZE, PARITY_CELL, Polarity, encode,
+    is_border,
 };
 
 use crate::ArtworkError;
@@ -69,8 +70,8 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
         w / 2.0
     );
     // Cells.
-    for j in 0..6 {
-        for i in 0..6 {
+    for j in 0..GRID_SIZE {
+        for i in 0..GRID_SIZE {
             let s = grid.get(i, j);
             let (x, y) = at(i as f64, j as f64 + 1.0);
             let _ = writeln!(
@@ -114,7 +115,7 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
         }
     }
     // Cell indices.
-    for k in 0..6 {
+    for k in 0..GRID_SIZE {
         let (x, y) = at(k as f64 + 0.5, 0.0);
         let _ = writeln!(
             o,

@@ -114,6 +114,12 @@ use core::fmt;
 /// Number of cells along each side of the marker (border included).
 pub const GRID_SIZE: usize = 6;
 
+/// Cells of a marker: `GRID_SIZE²` = 36.
+pub const CELL_COUNT: usize = GRID_SIZE * GRID_SIZE;
+
+/// The marker's side in cell units, for geometry (6.0): pixel sizes divide by it.
+pub const SIDE_CELLS: f64 = GRID_SIZE as f64;
+
 /// The largest ID a marker can carry (11 bits).
 pub const MAX_ID: u16 = 2047;
 

@@ -6,7 +6,7 @@
 //! uses a per-marker threshold between the two cell classes.
 
 use image::GrayImage;
-use microfid_codec::Polarity;
+use microfid_codec::{CELL_COUNT, GRID_SIZE, ImageCells, Polarity};
 use microfid_subpix::{bilinear, normal_cdf, normal_pdf_and_cdf};
 use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
@@ -25,11 +25,11 @@ pub const INNER_FRACTION: f64 = 0.6;
 
 /// Mean grey level of every cell of a candidate, in image order: `means[row][col]` where `col`
 /// runs along the candidate's first edge (corner 0 → corner 1) and `row` along its last edge
-/// (corner 0 → corner 3), both 0..6.
+/// (corner 0 → corner 3), both 0..GRID_SIZE.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CellMeans {
     /// Mean grey level per cell, in grey levels (0..=255).
-    pub means: [[f64; 6]; 6],
+    pub means: ImageCells<f64>,
 }
 
 /// The two-class reading of a candidate's cells.
@@ -37,7 +37,7 @@ pub struct CellMeans {
 pub struct CellReading {
     /// `true` where the cell is brighter than the marker's threshold, in the layout of
     /// [`CellMeans::means`].
-    pub bright: [[bool; 6]; 6],
+    pub bright: ImageCells<bool>,
     /// The per-marker threshold, in grey levels.
     pub threshold: f64,
     /// Mean of the bright class minus mean of the dark class, in grey levels.
@@ -57,7 +57,7 @@ pub fn sample_cells(
     samples_per_axis: usize,
 ) -> Option<CellMeans> {
     let n = samples_per_axis.max(1);
-    let mut means = [[0.0; 6]; 6];
+    let mut means = [[0.0; GRID_SIZE]; GRID_SIZE];
     let step = INNER_FRACTION / n as f64;
     let start = 0.5 - INNER_FRACTION / 2.0 + step / 2.0;
     for (row, means_row) in means.iter_mut().enumerate() {
@@ -134,7 +134,7 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
 /// the sorted values that maximises the between-class variance) and places the threshold midway
 /// between the class means.
 pub fn classify(cells: &CellMeans) -> CellReading {
-    let mut values = [0.0f64; 36];
+    let mut values = [0.0f64; CELL_COUNT];
     for (k, v) in cells.means.iter().flatten().enumerate() {
         values[k] = *v;
     }
@@ -142,10 +142,10 @@ pub fn classify(cells: &CellMeans) -> CellReading {
     let total: f64 = values.iter().sum();
     let mut best = (f64::NEG_INFINITY, 18usize);
     let mut low_sum = 0.0;
-    for split in 1..36 {
+    for split in 1..CELL_COUNT {
         low_sum += values[split - 1];
         let n_low = split as f64;
-        let n_high = (36 - split) as f64;
+        let n_high = (CELL_COUNT - split) as f64;
         let m_low = low_sum / n_low;
         let m_high = (total - low_sum) / n_high;
         let between = n_low * n_high * (m_high - m_low) * (m_high - m_low);
@@ -155,11 +155,11 @@ pub fn classify(cells: &CellMeans) -> CellReading {
     }
     let split = best.1;
     let m_low = values[..split].iter().sum::<f64>() / split as f64;
-    let m_high = values[split..].iter().sum::<f64>() / (36 - split) as f64;
+    let m_high = values[split..].iter().sum::<f64>() / (CELL_COUNT - split) as f64;
     let threshold = 0.5 * (m_low + m_high);
     let contrast = m_high - m_low;
     let half = (0.5 * contrast).max(1e-9);
-    let mut bright = [[false; 6]; 6];
+    let mut bright = [[false; GRID_SIZE]; GRID_SIZE];
     let mut confidence = 1.0f64;
     for (row, bright_row) in bright.iter_mut().enumerate() {
         for (col, b) in bright_row.iter_mut().enumerate() {
@@ -193,14 +193,14 @@ pub fn classify(cells: &CellMeans) -> CellReading {
 pub fn equalize(cells: &CellMeans, first: &CellReading, polarity: Polarity) -> CellReading {
     let ground = polarity.is_bright(false);
     let mut labels = first.bright;
-    let label_at = |labels: &[[bool; 6]; 6], r: i32, c: i32| -> bool {
-        if (0..6).contains(&r) && (0..6).contains(&c) {
+    let label_at = |labels: &ImageCells<bool>, r: i32, c: i32| -> bool {
+        if (0..GRID_SIZE as i32).contains(&r) && (0..GRID_SIZE as i32).contains(&c) {
             labels[r as usize][c as usize]
         } else {
             ground
         }
     };
-    let neighbours = |labels: &[[bool; 6]; 6], r: usize, c: usize| -> (f64, f64) {
+    let neighbours = |labels: &ImageCells<bool>, r: usize, c: usize| -> (f64, f64) {
         let (r, c) = (r as i32, c as i32);
         let n4 = [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
             .iter()
@@ -221,8 +221,8 @@ pub fn equalize(cells: &CellMeans, first: &CellReading, polarity: Polarity) -> C
     for _ in 0..4 {
         let mut ata = nalgebra::Matrix4::<f64>::zeros();
         let mut atb = nalgebra::Vector4::<f64>::zeros();
-        for r in 0..6 {
-            for c in 0..6 {
+        for r in 0..GRID_SIZE {
+            for c in 0..GRID_SIZE {
                 let (n4, n8) = neighbours(&labels, r, c);
                 let x = nalgebra::Vector4::new(1.0, f64::from(u8::from(labels[r][c])), n4, n8);
                 ata += x * x.transpose();
@@ -453,7 +453,7 @@ impl CellPsf {
         &self,
         u: f64,
         v: f64,
-        bright: &[[bool; 6]; 6],
+        bright: &ImageCells<bool>,
         outside_bright: bool,
     ) -> (f64, [f64; 4]) {
         // Φ at each boundary k and its derivatives: dΦ/du = −φ/σ_u, dΦ/dσ_u = −φ·z/σ_u.
@@ -550,12 +550,12 @@ impl CellSystem {
             idx[0] = 0;
             val[0] = 1.0 - (cu[6] - cu[0]) * (cv[6] - cv[0]);
             let mut n = 1;
-            for j in 0..6 {
+            for j in 0..GRID_SIZE {
                 let fy = cv[j + 1] - cv[j];
                 if fy < 1e-7 {
                     continue;
                 }
-                for i in 0..6 {
+                for i in 0..GRID_SIZE {
                     let k = fy * (cu[i + 1] - cu[i]);
                     if k >= 1e-7 {
                         idx[n] = 1 + 6 * j + i;
@@ -609,7 +609,7 @@ impl CellSystem {
     #[must_use]
     pub fn solve(&self) -> Option<CellMeans> {
         let levels = self.solve_levels()?;
-        let mut means = [[0.0; 6]; 6];
+        let mut means = [[0.0; GRID_SIZE]; GRID_SIZE];
         for (j, row) in means.iter_mut().enumerate() {
             for (i, m) in row.iter_mut().enumerate() {
                 *m = levels[1 + 6 * j + i];
@@ -709,8 +709,8 @@ mod tests {
         let h = Matrix3::new(10.0, 0.0, -0.5, 0.0, 10.0, -0.5, 0.0, 0.0, 1.0);
         let cells = sample_cells(&img, &h, 4).unwrap();
         let reading = classify(&cells);
-        for row in 0..6 {
-            for col in 0..6 {
+        for row in 0..GRID_SIZE {
+            for col in 0..GRID_SIZE {
                 assert_eq!(reading.bright[row][col], (row + col) % 2 == 0);
             }
         }
@@ -720,15 +720,18 @@ mod tests {
 
     /// Cell means of a blurred marker: each cell's mean is its own colour plus a share of its
     /// neighbours' (ground outside the marker is dark).
-    fn blurred(bright: &[[bool; 6]; 6]) -> CellMeans {
+    fn blurred(bright: &ImageCells<bool>) -> CellMeans {
         let at = |r: i32, c: i32| -> f64 {
-            if (0..6).contains(&r) && (0..6).contains(&c) && bright[r as usize][c as usize] {
+            if (0..GRID_SIZE as i32).contains(&r)
+                && (0..GRID_SIZE as i32).contains(&c)
+                && bright[r as usize][c as usize]
+            {
                 1.0
             } else {
                 0.0
             }
         };
-        let mut means = [[0.0; 6]; 6];
+        let mut means = [[0.0; GRID_SIZE]; GRID_SIZE];
         for (r, row) in means.iter_mut().enumerate() {
             for (c, m) in row.iter_mut().enumerate() {
                 let (r, c) = (r as i32, c as i32);

@@ -18,7 +18,7 @@
 
 use std::sync::OnceLock;
 
-use microfid_codec::{Polarity, Rotation, encode, image_cells};
+use microfid_codec::{GRID_SIZE, ImageCells, Polarity, Rotation, encode, image_cells};
 
 use crate::cells::{CellSystem, FIT_UNKNOWNS};
 
@@ -61,8 +61,8 @@ fn interior_unknown(k: usize) -> usize {
 /// The unknowns of [`CellSystem`] of the 20 border cells.
 fn border_unknowns() -> [usize; 20] {
     let mut out = [0; 20];
-    let cells = (0..6)
-        .flat_map(|r| (0..6).map(move |c| (r, c)))
+    let cells = (0..GRID_SIZE)
+        .flat_map(|r| (0..GRID_SIZE).map(move |c| (r, c)))
         .filter(|&(r, c)| r == 0 || r == 5 || c == 0 || c == 5);
     for (o, (r, c)) in out.iter_mut().zip(cells) {
         *o = 1 + 6 * r + c;
@@ -75,7 +75,7 @@ fn border_unknowns() -> [usize; 20] {
 pub struct CodewordMatch {
     /// The pattern in image order, `true` where the cell is bright (as
     /// [`crate::cells::CellReading::bright`]).
-    pub bright: [[bool; 6]; 6],
+    pub bright: ImageCells<bool>,
     /// Fitted metal level minus ground level, grey levels (positive for a bright border).
     pub contrast: f64,
     /// Fitted ground level, grey levels.
@@ -235,7 +235,7 @@ pub fn match_codeword(system: &CellSystem, polarity: Polarity) -> Option<Codewor
         f64::INFINITY
     };
     let interior_bits = codewords()[best.1].interior;
-    let mut bright = [[polarity.is_bright(true); 6]; 6];
+    let mut bright = [[polarity.is_bright(true); GRID_SIZE]; GRID_SIZE];
     for k in 0..16 {
         let s = interior_bits >> k & 1 == 1;
         bright[1 + k / 4][1 + k % 4] = polarity.is_bright(s);
@@ -263,7 +263,7 @@ mod tests {
     #[test]
     fn trust_needs_a_gap_and_an_excess_small_in_itself_or_next_to_the_gap() {
         let m = |gap, excess| CodewordMatch {
-            bright: [[true; 6]; 6],
+            bright: [[true; GRID_SIZE]; GRID_SIZE],
             contrast: 100.0,
             ground: 50.0,
             gap,

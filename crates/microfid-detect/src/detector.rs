@@ -3,7 +3,9 @@
 use std::time::{Duration, Instant};
 
 use image::GrayImage;
-use microfid_codec::{DecodeOptions, Decoded, decode, is_border};
+use microfid_codec::{
+    DecodeOptions, Decoded, GRID_SIZE, ImageCells, SIDE_CELLS, decode, is_border,
+};
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
 use microfid_pose::{apply_homography, homography_dlt};
 use microfid_subpix::{QuadRefineParams, refine_quad};
@@ -348,7 +350,7 @@ impl Detector {
         );
         let mut work: Vec<(usize, bool)> = Vec::with_capacity(order.len());
         for i in order {
-            let small = quads[i].0.mean_side() / 6.0 < SMALL_CELL_PX && config.refine_corners;
+            let small = quads[i].0.cell_px() < SMALL_CELL_PX && config.refine_corners;
             if refined_left == 0 || (small && fits_left == 0) {
                 self.stats.budget_skipped += 1;
                 continue;
@@ -490,7 +492,7 @@ fn refine_candidate(
     if !config.refine_corners {
         return Some((quad.corners, None));
     }
-    let cell_px = quad.mean_side() / 6.0;
+    let cell_px = quad.cell_px();
     let mut params = QuadRefineParams::for_cell_size(cell_px);
     params.polarity = Some(polarity);
     match refine_quad(image, &quad.corners, &params) {
@@ -534,7 +536,7 @@ fn read_candidate(
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> Option<CandidateRead> {
-    let cell_px = quad.mean_side() / 6.0;
+    let cell_px = quad.cell_px();
     // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
     let h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
     let cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
@@ -633,7 +635,7 @@ fn accept_reading(
             return false;
         }
     }
-    quad.mean_side() / 6.0 < SMALL_CELL_PX || six_by_six(image, &read.h)
+    quad.cell_px() < SMALL_CELL_PX || six_by_six(image, &read.h)
 }
 
 /// Whether the candidate's pixels are explained better by the marker's 6 × 6 cells than by a
@@ -660,7 +662,7 @@ fn six_by_six(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> bool {
 }
 
 /// Whether two readings agree on the 16 interior cells.
-fn same_interior(a: &[[bool; 6]; 6], b: &[[bool; 6]; 6]) -> bool {
+fn same_interior(a: &ImageCells<bool>, b: &ImageCells<bool>) -> bool {
     (1..5).all(|r| a[r][1..5] == b[r][1..5])
 }
 
@@ -806,7 +808,7 @@ fn plausible_border(
         return false;
     };
     let reading = classify(&cells);
-    let small = quad.mean_side() / 6.0 < PREFILTER_BORDER_MIN_CELL_PX;
+    let small = quad.cell_px() < PREFILTER_BORDER_MIN_CELL_PX;
     let min_contrast = if small {
         SMALL_PREFILTER_CONTRAST_SHARE * config.min_cell_contrast
     } else {
@@ -815,15 +817,15 @@ fn plausible_border(
     if reading.contrast < min_contrast {
         return false;
     }
-    let wrong = (0..6)
-        .flat_map(|r| (0..6).map(move |c| (r, c)))
+    let wrong = (0..GRID_SIZE)
+        .flat_map(|r| (0..GRID_SIZE).map(move |c| (r, c)))
         .filter(|&(r, c)| is_border(r, c))
         .filter(|&(r, c)| reading.bright[r][c] != polarity.is_bright(true))
         .count();
     if wrong > PREFILTER_MAX_BORDER_ERRORS && !small {
         return false;
     }
-    if quad.min_side() / 6.0 < PREDECODE_MIN_CELL_PX {
+    if quad.min_side() / SIDE_CELLS < PREDECODE_MIN_CELL_PX {
         return true;
     }
     let options = DecodeOptions {

@@ -8,6 +8,8 @@
 //! (`marker-spec.md`).
 
 pub mod cells;
+/// The marker codec this detector decodes (`GRID_SIZE`, `SIDE_CELLS`, `encode`, …).
+pub use microfid_codec as codec;
 pub mod codebook;
 mod config;
 mod detection;

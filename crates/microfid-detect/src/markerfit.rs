@@ -13,6 +13,7 @@
 //! which involves no pixel, is differenced.
 
 use image::GrayImage;
+use microfid_codec::ImageCells;
 use microfid_pose::homography_dlt;
 use nalgebra::{Point2, SMatrix, SVector};
 
@@ -58,7 +59,7 @@ fn psf_of(theta: &SVector<f64, PARAMS>) -> Option<CellPsf> {
 fn bright_shares(
     samples: &Samples,
     theta: &SVector<f64, PARAMS>,
-    bright: &[[bool; 6]; 6],
+    bright: &ImageCells<bool>,
     outside_bright: bool,
     out: &mut Vec<f64>,
 ) -> Option<()> {
@@ -144,7 +145,7 @@ fn residuals(values: &[f64], shares: &[f64], out: &mut Vec<f64>) -> Option<f64> 
 fn residuals_and_jacobian(
     samples: &Samples,
     theta: &SVector<f64, PARAMS>,
-    bright: &[[bool; 6]; 6],
+    bright: &ImageCells<bool>,
     outside_bright: bool,
     shares: &mut Vec<f64>,
     res: &mut Vec<f64>,
@@ -221,7 +222,7 @@ pub fn refine_with_pattern(
     image: &GrayImage,
     corners: &[Point2<f64>; 4],
     blur_sigma: f64,
-    bright: &[[bool; 6]; 6],
+    bright: &ImageCells<bool>,
     outside_bright: bool,
 ) -> Option<PatternFit> {
     let h = homography_dlt(&CELL_SQUARE, corners).ok()?;

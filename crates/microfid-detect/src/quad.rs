@@ -5,6 +5,7 @@
 //! vertices are returned clockwise on the image (y down), which is counter-clockwise seen
 //! face-on for a marker whose face looks at the camera.
 
+use microfid_codec::SIDE_CELLS;
 use microfid_contour::{Point, is_convex, signed_area};
 use nalgebra::Point2;
 
@@ -30,6 +31,11 @@ impl Quad {
     /// Mean side length in pixels.
     pub fn mean_side(&self) -> f64 {
         self.perimeter / 4.0
+    }
+
+    /// The mean cell size, pixels: the mean side over [`SIDE_CELLS`] (6).
+    pub fn cell_px(&self) -> f64 {
+        self.mean_side() / SIDE_CELLS
     }
 
     /// Shortest side length in pixels.

@@ -4,7 +4,7 @@
 
 use microfid_camera::CameraModel;
 use microfid_camera::{Pose, frame};
-use microfid_codec::{Grid, encode};
+use microfid_codec::{Grid, SIDE_CELLS, encode};
 use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::error::Result;
@@ -199,8 +199,8 @@ impl Prim {
             } => {
                 let i = (uv[0] / cell).floor();
                 let j = (uv[1] / cell).floor();
-                if (0.0..6.0).contains(&i)
-                    && (0.0..6.0).contains(&j)
+                if (0.0..SIDE_CELLS).contains(&i)
+                    && (0.0..SIDE_CELLS).contains(&j)
                     && grid.get(i as usize, j as usize)
                 {
                     (1, *metal, Material::Metal)
@@ -422,7 +422,7 @@ pub(crate) fn compile(scene: &Scene) -> Result<Vec<Prim>> {
 fn marker_prim(scene: &Scene, m: &crate::scene::MarkerObject, seed: u64) -> Result<Prim> {
     let pose = m.marker_pose()?;
     let grid = encode(m.id)?;
-    let cell = m.side / 6.0;
+    let cell = m.side / SIDE_CELLS;
     let quiet = m.quiet_zone * cell;
     let (metal, ground) = scene.levels.metal_ground(m.polarity);
     let kind = Kind::Marker {

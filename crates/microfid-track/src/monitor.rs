@@ -10,6 +10,8 @@
 //! small marker grow quadratically with distance).
 
 use microfid_detect::Detection;
+use microfid_detect::cells::CELL_SQUARE;
+use microfid_detect::codec::SIDE_CELLS;
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -18,9 +20,6 @@ use microfid_pose::{relative_pose, solve_square_marker};
 
 use crate::geometry::Affine2;
 use crate::tracker::TrackEvent;
-
-/// The cell-unit corners of every marker, origin first, counter-clockwise seen face-on.
-pub const CELL_CORNERS: [(f64, f64); 4] = [(0.0, 0.0), (6.0, 0.0), (6.0, 6.0), (0.0, 6.0)];
 
 /// How the image is mapped back into the reference marker's plane.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -48,7 +47,7 @@ impl PlaneMap {
         match model {
             InPlaneModel::Homography => reference.homography.try_inverse().map(Self::Homography),
             InPlaneModel::Affine => {
-                let cells = CELL_CORNERS.map(|(u, v)| Point2::new(u, v));
+                let cells = CELL_SQUARE;
                 Affine2::fit_affine(&cells, &reference.corners)
                     .ok()
                     .and_then(|a| a.inverse())
@@ -111,7 +110,7 @@ pub fn relative_in_plane(
     Some(RelativeInPlane {
         id: marker.id,
         position_cells: [c.x, c.y],
-        position: marker_size.map(|s| [c.x * s / 6.0, c.y * s / 6.0]),
+        position: marker_size.map(|s| [c.x * s / SIDE_CELLS, c.y * s / SIDE_CELLS]),
         rotation_deg,
         image_center: [marker.center.x, marker.center.y],
     })

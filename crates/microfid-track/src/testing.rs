@@ -12,7 +12,7 @@ use microfid_detect::Region;
 /// An exact axis-aligned detection: marker `id` with its origin at `(x, y)` (bottom-left on
 /// screen), side `side` px, face-on and upright (cell v up = image y down).
 pub fn detection(id: u16, x: f64, y: f64, side: f64) -> Detection {
-    let c = side / 6.0;
+    let c = side / microfid_detect::codec::SIDE_CELLS;
     let homography = Matrix3::new(c, 0.0, x, 0.0, -c, y, 0.0, 0.0, 1.0);
     let at = |u: f64, v: f64| Point2::new(x + c * u, y - c * v);
     Detection::new(
