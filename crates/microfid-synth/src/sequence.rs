@@ -84,40 +84,41 @@ impl SceneSequence {
         Self::each(frames, Box::new(move |i| nano.frame(i)))
     }
 
-    /// One marker, each frame with its own seed.
-    pub fn single_marker(marker: SingleMarker, frames: usize) -> Result<Self> {
+    /// A random preset over `frames` frames: frame `i` is `preset` with the seed
+    /// [`frame_seed`]`(base, i)`, set by `set_seed`, rendered by `scene`.
+    fn seeded<P: Clone + Send + Sync + 'static>(
+        preset: P,
+        base: u64,
+        frames: usize,
+        set_seed: fn(&mut P, u64),
+        scene: fn(&P) -> Result<Scene>,
+    ) -> Result<Self> {
         Self::each(
             frames,
             Box::new(move |i| {
-                let mut m = marker.clone();
-                m.seed = frame_seed(marker.seed, i);
-                m.scene()
+                let mut p = preset.clone();
+                set_seed(&mut p, frame_seed(base, i));
+                scene(&p)
             }),
         )
+    }
+
+    /// One marker, each frame with its own seed.
+    pub fn single_marker(marker: SingleMarker, frames: usize) -> Result<Self> {
+        let base = marker.seed;
+        Self::seeded(marker, base, frames, |m, s| m.seed = s, SingleMarker::scene)
     }
 
     /// Random markers, new positions and noise in every frame.
     pub fn multi(multi: MultiMarker, frames: usize) -> Result<Self> {
-        Self::each(
-            frames,
-            Box::new(move |i| {
-                let mut m = multi.clone();
-                m.seed = frame_seed(multi.seed, i);
-                m.scene()
-            }),
-        )
+        let base = multi.seed;
+        Self::seeded(multi, base, frames, |m, s| m.seed = s, MultiMarker::scene)
     }
 
     /// Marker-free clutter, new in every frame.
     pub fn clutter(clutter: Clutter, frames: usize) -> Result<Self> {
-        Self::each(
-            frames,
-            Box::new(move |i| {
-                let mut c = clutter.clone();
-                c.seed = frame_seed(clutter.seed, i);
-                c.scene()
-            }),
-        )
+        let base = clutter.seed;
+        Self::seeded(clutter, base, frames, |c, s| c.seed = s, Clutter::scene)
     }
 
     /// Chessboard views (`views.count` of them, drawn together so they cover the image).
