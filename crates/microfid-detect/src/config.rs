@@ -175,32 +175,24 @@ impl DetectorConfig {
                 format!("must be odd and ≥ 3, got {}", self.threshold_block_size),
             );
         }
-        match self.smoothing {
-            Smoothing::None => {}
-            Smoothing::Auto { min_noise } if !(min_noise.is_finite() && min_noise >= 0.0) => {
-                return bad(
-                    "smoothing",
-                    format!("auto min_noise must be finite and ≥ 0, got {min_noise}"),
-                );
+        self.smoothing.validate()?;
+        for (name, value, lo, hi, rule) in self.ranges() {
+            if !(value.is_finite() && value >= lo && value <= hi) {
+                return bad(name, format!("{rule}, got {value}"));
             }
-            Smoothing::Box { size } if size < 3 || size % 2 == 0 => {
-                return bad(
-                    "smoothing",
-                    format!("box size must be odd and ≥ 3, got {size}"),
-                );
-            }
-            Smoothing::Gaussian { sigma }
-                if !(sigma.is_finite() && sigma > 0.0 && sigma <= 20.0) =>
-            {
-                return bad(
-                    "smoothing",
-                    format!("gaussian sigma must be in (0, 20], got {sigma}"),
-                );
-            }
-            _ => {}
         }
-        // Real-valued parameters: (name, value, smallest, largest, what the error says).
-        let ranges: [(&'static str, f64, f64, f64, &str); 10] = [
+        if self.border_tolerance > 4 {
+            return bad(
+                "border_tolerance",
+                format!("must be ≤ 4 cells, got {}", self.border_tolerance),
+            );
+        }
+        Ok(())
+    }
+
+    /// The real-valued parameters: (name, value, smallest, largest, what the error says).
+    fn ranges(&self) -> [(&'static str, f64, f64, f64, &'static str); 10] {
+        [
             (
                 "threshold_offset",
                 self.threshold_offset,
@@ -271,19 +263,31 @@ impl DetectorConfig {
                 1.0,
                 "must be in [0, 1]",
             ),
-        ];
-        for (name, value, lo, hi, rule) in ranges {
-            if !(value.is_finite() && value >= lo && value <= hi) {
-                return bad(name, format!("{rule}, got {value}"));
+        ]
+    }
+}
+
+impl Smoothing {
+    /// Checks the smoothing's parameter.
+    fn validate(&self) -> Result<(), DetectError> {
+        let reason = match *self {
+            Smoothing::Auto { min_noise } if !(min_noise.is_finite() && min_noise >= 0.0) => {
+                format!("auto min_noise must be finite and ≥ 0, got {min_noise}")
             }
-        }
-        if self.border_tolerance > 4 {
-            return bad(
-                "border_tolerance",
-                format!("must be ≤ 4 cells, got {}", self.border_tolerance),
-            );
-        }
-        Ok(())
+            Smoothing::Box { size } if size < 3 || size % 2 == 0 => {
+                format!("box size must be odd and ≥ 3, got {size}")
+            }
+            Smoothing::Gaussian { sigma }
+                if !(sigma.is_finite() && sigma > 0.0 && sigma <= 20.0) =>
+            {
+                format!("gaussian sigma must be in (0, 20], got {sigma}")
+            }
+            _ => return Ok(()),
+        };
+        Err(DetectError::InvalidConfig {
+            name: "smoothing",
+            reason,
+        })
     }
 }
 
