@@ -271,16 +271,7 @@ impl Detector {
     fn run(&mut self, image: &GrayImage, out: &mut Vec<Detection>) {
         let t0 = Instant::now();
         let (w, h) = image.dimensions();
-        resize(&mut self.smoothed, w, h);
-        let smoothed_ok = match &mut self.smoother {
-            Smoother::None => false,
-            Smoother::Auto(f, min_noise) => {
-                noise_sigma(image).is_some_and(|sigma| sigma >= *min_noise)
-                    && f.apply_into(image, &mut self.smoothed).is_ok()
-            }
-            Smoother::Box(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
-            Smoother::Gaussian(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
-        };
+        let smoothed_ok = self.smooth(image);
         self.stats.smoothed = smoothed_ok;
         let src = if smoothed_ok { &self.smoothed } else { image };
         let want_bright = self.config.polarity != PolarityMode::Dark;
@@ -305,6 +296,48 @@ impl Detector {
         }
         let t1 = Instant::now();
         self.stats.threshold_time = t1 - t0;
+        let quads = self.collect_candidates(want_bright, want_dark);
+        let t2 = Instant::now();
+        self.stats.contour_time = t2 - t1;
+        let config = &self.config;
+        // Cheap rejections first (the border check), on every candidate.
+        let plausible = map_maybe_parallel(&quads, config.parallel, |(quad, polarity)| {
+            !config.refine_corners || plausible_border(image, quad, *polarity, config)
+        });
+        let work = self.schedule(&quads, &plausible);
+        let config = &self.config;
+        let decoded = map_maybe_parallel(&work, config.parallel, |&(i, _)| {
+            let (quad, polarity) = &quads[i];
+            refine_and_decode(image, quad, *polarity, config)
+        });
+        for outcome in decoded {
+            self.stats.refined += 1;
+            if let Some(det) = outcome {
+                self.stats.decoded += 1;
+                out.push(det);
+            }
+        }
+        self.stats.decode_time = t2.elapsed();
+    }
+
+    /// Smooths `image` into `self.smoothed` as configured; false when the frame is used as it
+    /// is (no smoothing, or automatic smoothing on a quiet frame).
+    fn smooth(&mut self, image: &GrayImage) -> bool {
+        let (w, h) = image.dimensions();
+        resize(&mut self.smoothed, w, h);
+        match &mut self.smoother {
+            Smoother::None => false,
+            Smoother::Auto(f, min_noise) => {
+                noise_sigma(image).is_some_and(|sigma| sigma >= *min_noise)
+                    && f.apply_into(image, &mut self.smoothed).is_ok()
+            }
+            Smoother::Box(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
+            Smoother::Gaussian(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
+        }
+    }
+
+    /// The quad candidates of the thresholded masks, bright border first.
+    fn collect_candidates(&mut self, want_bright: bool, want_dark: bool) -> Vec<(Quad, Polarity)> {
         let mut quads = Vec::new();
         for (wanted, polarity) in [(want_bright, Polarity::Bright), (want_dark, Polarity::Dark)] {
             if !wanted {
@@ -324,24 +357,16 @@ impl Detector {
             );
         }
         self.stats.quads = quads.len();
-        let t2 = Instant::now();
-        self.stats.contour_time = t2 - t1;
+        quads
+    }
+
+    /// The per-frame budget of expensive work: the plausible candidates to refine and decode,
+    /// larger first (deterministic: ties keep the tracing order), within
+    /// `max_refined_per_frame` and, for small ones (pattern fits), `max_pattern_fits_per_frame`;
+    /// the others are counted in `budget_skipped`. Returns (candidate index, small), in index
+    /// order.
+    fn schedule(&mut self, quads: &[(Quad, Polarity)], plausible: &[bool]) -> Vec<(usize, bool)> {
         let config = &self.config;
-        // Cheap rejections first (the border check), on every candidate.
-        let check = |(quad, polarity): &(Quad, Polarity)| {
-            !config.refine_corners || plausible_border(image, quad, *polarity, config)
-        };
-        #[cfg(feature = "rayon")]
-        let plausible: Vec<bool> = if config.parallel {
-            use rayon::prelude::*;
-            quads.par_iter().map(check).collect()
-        } else {
-            quads.iter().map(check).collect()
-        };
-        #[cfg(not(feature = "rayon"))]
-        let plausible: Vec<bool> = quads.iter().map(check).collect();
-        // Then the budget for the expensive steps, larger candidates first (deterministic:
-        // ties keep the tracing order).
         let mut order: Vec<usize> = (0..quads.len()).filter(|&i| plausible[i]).collect();
         order.sort_by(|&a, &b| quads[b].0.mean_side().total_cmp(&quads[a].0.mean_side()));
         let (mut refined_left, mut fits_left) = (
@@ -362,27 +387,7 @@ impl Detector {
             work.push((i, small));
         }
         work.sort_unstable();
-        let decode = |&(i, _): &(usize, bool)| {
-            let (quad, polarity) = &quads[i];
-            refine_and_decode(image, quad, *polarity, config)
-        };
-        #[cfg(feature = "rayon")]
-        let decoded: Vec<Option<Detection>> = if config.parallel {
-            use rayon::prelude::*;
-            work.par_iter().map(decode).collect()
-        } else {
-            work.iter().map(decode).collect()
-        };
-        #[cfg(not(feature = "rayon"))]
-        let decoded: Vec<Option<Detection>> = work.iter().map(decode).collect();
-        for outcome in decoded {
-            self.stats.refined += 1;
-            if let Some(det) = outcome {
-                self.stats.decoded += 1;
-                out.push(det);
-            }
-        }
-        self.stats.decode_time = t2.elapsed();
+        work
     }
 }
 
@@ -450,6 +455,23 @@ fn collect_quads(
             quads.push((q, polarity));
         }
     }
+}
+
+/// `f` over `items`, on all cores when `parallel` (and the `rayon` feature is on); results in
+/// the items' order either way.
+fn map_maybe_parallel<T: Sync, R: Send>(
+    items: &[T],
+    parallel: bool,
+    f: impl Fn(&T) -> R + Sync + Send,
+) -> Vec<R> {
+    #[cfg(feature = "rayon")]
+    if parallel {
+        use rayon::prelude::*;
+        return items.par_iter().map(f).collect();
+    }
+    #[cfg(not(feature = "rayon"))]
+    let _ = parallel;
+    items.iter().map(f).collect()
 }
 
 /// Refines the corners of a candidate that passed the border check, unwarps and decodes it:
