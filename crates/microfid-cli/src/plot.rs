@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 
 /// Registers a TrueType font for plot text: `$MICROFID_FONT`, else a common system font.
 /// Returns false when none is found (plots are then drawn without text).
@@ -54,25 +54,9 @@ pub(crate) fn line_plot(
     if !text {
         eprintln!("microfid: warning: no font found (set MICROFID_FONT): plot drawn without text");
     }
-    let keep =
-        |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite() && (!log || (x > 0.0 && y > 0.0));
-    let all: Vec<(f64, f64)> = series
-        .iter()
-        .flat_map(|(_, s)| s.iter().copied().filter(keep))
-        .collect();
-    if all.is_empty() {
-        bail!("nothing to plot in {}", path.display());
-    }
-    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold(
-        (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
-        |(a, b, c, d), &(x, y)| (a.min(x), b.max(x), c.min(y), d.max(y)),
-    );
-    if log {
-        (x0, x1, y0, y1) = (x0 / 1.5, x1 * 1.5, y0 / 1.5, y1 * 1.5);
-    } else {
-        let (dx, dy) = ((x1 - x0).max(1e-9) * 0.03, (y1 - y0).max(1e-9) * 0.08);
-        (x0, x1, y0, y1) = (x0 - dx, x1 + dx, y0 - dy, y1 + dy);
-    }
+    let keep = |p: &(f64, f64)| plottable(*p, log);
+    let (x0, x1, y0, y1) =
+        bounds(series, log).with_context(|| format!("nothing to plot in {}", path.display()))?;
     // The usual failure (no such folder, no permission) as a plain I/O error, before the
     // plotting library reports it in its own (Debug) words.
     std::fs::File::create(path).with_context(|| format!("cannot write plot {}", path.display()))?;
@@ -140,4 +124,30 @@ pub(crate) fn line_plot(
     }
     root.present().map_err(|e| err(&e))?;
     Ok(())
+}
+
+/// The axis ranges of the plottable points of `series` (finite; positive when `log`), with a
+/// margin; `None` when there is no such point.
+fn bounds(series: &[(&str, Vec<(f64, f64)>)], log: bool) -> Option<(f64, f64, f64, f64)> {
+    let keep = |p: &(f64, f64)| plottable(*p, log);
+    let mut all = series
+        .iter()
+        .flat_map(|(_, s)| s.iter().copied().filter(keep))
+        .peekable();
+    all.peek()?;
+    let (x0, x1, y0, y1) = all.fold(
+        (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
+        |(a, b, c, d), (x, y)| (a.min(x), b.max(x), c.min(y), d.max(y)),
+    );
+    Some(if log {
+        (x0 / 1.5, x1 * 1.5, y0 / 1.5, y1 * 1.5)
+    } else {
+        let (dx, dy) = ((x1 - x0).max(1e-9) * 0.03, (y1 - y0).max(1e-9) * 0.08);
+        (x0 - dx, x1 + dx, y0 - dy, y1 + dy)
+    })
+}
+
+/// Whether a point can be drawn: finite, and positive on log axes.
+fn plottable((x, y): (f64, f64), log: bool) -> bool {
+    x.is_finite() && y.is_finite() && (!log || (x > 0.0 && y > 0.0))
 }
