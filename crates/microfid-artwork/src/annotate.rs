@@ -4,8 +4,8 @@
 use std::fmt::Write as _;
 
 use microfid_codec::{
-    BIT_CELLS, CORNER_A, CORNER_B, CORNER_C, CORNER_D, GRID_SIZE, PARITY_CELL, Polarity, encode,
-    is_border,
+    BIT_CELLS, CORNER_A, CORNER_B, CORNER_C, CORNER_D, GRID_SIZE, Grid, PARITY_CELL, Polarity,
+    encode, is_border,
 };
 
 use crate::ArtworkError;
@@ -33,15 +33,6 @@ fn at(x: f64, y: f64) -> (f64, f64) {
 /// [`ArtworkError::IdOutOfRange`] for an ID above 2047.
 pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError> {
     let grid = encode(id).map_err(|_| ArtworkError::IdOutOfRange { id: id.into() })?;
-    let (bright, dark) = ("#e8c34a", "#2b2b2b");
-    let (s_fill, d_fill) = match polarity {
-        Polarity::Bright => (bright, dark),
-        Polarity::Dark => (dark, "#f4f4f4"),
-    };
-    let text_on = |s: bool| {
-        let fill = if s { s_fill } else { d_fill };
-        if fill == dark { "#ffffff" } else { "#000000" }
-    };
     let (w, h) = (2.0 * ML + 6.0 * S, MT + 6.0 * S + MB);
     let mut o = String::new();
     let _ = writeln!(o, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
@@ -50,6 +41,17 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
         r#"<svg xmlns="http://www.w3.org/2000/svg" version="1.1" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="DejaVu Sans, Arial, sans-serif">"#
     );
     let _ = writeln!(o, r##"  <rect width="{w}" height="{h}" fill="#ffffff"/>"##);
+    title_lines(&mut o, id, w);
+    cells(&mut o, &grid, polarity);
+    cell_indices(&mut o);
+    axes(&mut o);
+    corners_and_legend(&mut o, polarity, w, h);
+    let _ = writeln!(o, "</svg>");
+    Ok(o)
+}
+
+/// The ID as a sum of powers of two, and what the labels mean.
+fn title_lines(o: &mut String, id: u16, w: f64) {
     let ones: Vec<String> = (0..11)
         .filter(|k| id >> k & 1 == 1)
         .map(|k| format!("2^{k}"))
@@ -69,7 +71,19 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
         r#"  <text x="{}" y="54" font-size="13" text-anchor="middle">cells (i, j) in the marker frame, seen face-on; bk = bit k (1 when S), P = parity</text>"#,
         w / 2.0
     );
-    // Cells.
+}
+
+/// Every cell in its colour, the inner ones labelled (corners A–D, bits, parity).
+fn cells(o: &mut String, grid: &Grid, polarity: Polarity) {
+    let (bright, dark) = ("#e8c34a", "#2b2b2b");
+    let (s_fill, d_fill) = match polarity {
+        Polarity::Bright => (bright, dark),
+        Polarity::Dark => (dark, "#f4f4f4"),
+    };
+    let text_on = |s: bool| {
+        let fill = if s { s_fill } else { d_fill };
+        if fill == dark { "#ffffff" } else { "#000000" }
+    };
     for j in 0..GRID_SIZE {
         for i in 0..GRID_SIZE {
             let s = grid.get(i, j);
@@ -114,7 +128,10 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
             }
         }
     }
-    // Cell indices.
+}
+
+/// The column and row indices along the top and left.
+fn cell_indices(o: &mut String) {
     for k in 0..GRID_SIZE {
         let (x, y) = at(k as f64 + 0.5, 0.0);
         let _ = writeln!(
@@ -130,7 +147,10 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
             y + 5.0
         );
     }
-    // Axes from the origin: X green, Y red (as in the paper's Fig. 2), drawn along the edges.
+}
+
+/// Axes from the origin: X green, Y red (as in the paper's Fig. 2), drawn along the edges.
+fn axes(o: &mut String) {
     let (ox, oy) = at(0.0, 0.0);
     let (xe, _) = at(6.9, 0.0);
     let (_, ye) = at(0.0, 6.65);
@@ -166,7 +186,10 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
         o,
         r##"  <circle cx="{ox}" cy="{oy}" r="6" fill="#1f4fd0"/>"##
     );
-    // Corner order.
+}
+
+/// The corners' order and the colour legend.
+fn corners_and_legend(o: &mut String, polarity: Polarity, w: f64, h: f64) {
     let corners = [
         (0.0, 0.0, "0: origin (0,0)"),
         (6.0, 0.0, "1: (6,0)"),
@@ -204,6 +227,4 @@ pub fn annotated_svg(id: u16, polarity: Polarity) -> Result<String, ArtworkError
         w / 2.0,
         h - 20.0
     );
-    let _ = writeln!(o, "</svg>");
-    Ok(o)
 }

@@ -105,7 +105,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             Err(err) => {
                 failed += 1;
                 let error = crate::errors::chain(&err);
-                bar.suspend(|| eprintln!("microfid detect: {error}"));
+                bar.suspend(|| eprintln!("microfid: error: {error}"));
                 let image = path.display().to_string();
                 ImageLine::Error(ImageError { image, error })
             }
