@@ -43,6 +43,8 @@
 //! Several smoothing scales are tried (small first) so that both sharp and blurred boards, and
 //! small and large squares, are found.
 
+use std::collections::HashMap;
+
 use image::GrayImage;
 use microfid_subpix::{TermCriteria, corner_sub_pix};
 use nalgebra::{Point2, Point3, Vector2};
@@ -567,6 +569,32 @@ fn extract_board(
     spec: &ChessboardSpec,
     img: &FloatImage,
 ) -> Result<Vec<Point2<f64>>, String> {
+    let (cols, rows) = (spec.cols, spec.rows);
+    let map: HashMap<(i64, i64), Point2<f64>> =
+        labelled.iter().map(|&(idx, k)| (k, c[idx].p)).collect();
+    let (i0, j0, ni, nj) = best_window(&map, labelled, cols, rows)?;
+    let mut grid: Vec<Option<Point2<f64>>> = (0..nj as i64)
+        .flat_map(|dj| (0..ni as i64).map(move |di| (i0 + di, j0 + dj)))
+        .map(|k| map.get(&k).copied())
+        .collect();
+    fill_gaps(&mut grid, ni, nj)?;
+    let grid: Vec<Point2<f64>> = grid
+        .into_iter()
+        .map(|p| p.unwrap_or_else(Point2::origin))
+        .collect();
+    let options = orderings(&grid, ni, nj, cols, rows);
+    validate_grid(&grid, ni, nj)?;
+    pick_ordering(options, img, cols)
+}
+
+/// The placement `(i0, j0, ni, nj)` of a cols × rows (or rows × cols) window over the labelled
+/// corners with the most corners present, at most 10 % missing; exactly one must be best.
+fn best_window(
+    map: &HashMap<(i64, i64), Point2<f64>>,
+    labelled: &[(usize, (i64, i64))],
+    cols: usize,
+    rows: usize,
+) -> Result<(i64, i64, usize, usize), String> {
     let (imin, imax) = labelled
         .iter()
         .fold((i64::MAX, i64::MIN), |a, (_, (i, _))| {
@@ -577,22 +605,18 @@ fn extract_board(
         .fold((i64::MAX, i64::MIN), |a, (_, (_, j))| {
             (a.0.min(*j), a.1.max(*j))
         });
-    let (cols, rows) = (spec.cols, spec.rows);
     let span = ((imax - imin + 1) as usize, (jmax - jmin + 1) as usize);
-    if labelled.len() < (cols * rows * 9) / 10 {
-        return Err(format!(
+    let wrong_size = || {
+        format!(
             "grid of {} corners spanning {} x {}, expected {cols} x {rows}",
             labelled.len(),
             span.0,
             span.1
-        ));
+        )
+    };
+    if labelled.len() < (cols * rows * 9) / 10 {
+        return Err(wrong_size());
     }
-    let mut map = std::collections::HashMap::new();
-    for &(idx, (i, j)) in labelled {
-        map.insert((i, j), c[idx].p);
-    }
-    // Every placement of a cols x rows (or rows x cols) window over the labelled corners with
-    // at most 10 % of its corners missing; exactly one must be best.
     let mut best: Option<(usize, i64, i64, usize, usize)> = None;
     let mut ties = 0;
     for (ni, nj) in [(cols, rows), (rows, cols)] {
@@ -620,27 +644,24 @@ fn extract_board(
         }
     }
     let Some((_, i0, j0, ni, nj)) = best else {
-        return Err(format!(
-            "grid of {} corners spanning {} x {}, expected {cols} x {rows}",
-            labelled.len(),
-            span.0,
-            span.1
-        ));
+        return Err(wrong_size());
     };
     if ties > 0 {
         return Err("ambiguous grid (more corners than the board has)".into());
     }
-    let mut grid: Vec<Option<Point2<f64>>> = (0..nj as i64)
-        .flat_map(|dj| (0..ni as i64).map(move |di| (i0 + di, j0 + dj)))
-        .map(|k| map.get(&k).copied())
-        .collect();
-    fill_gaps(&mut grid, ni, nj)?;
-    let grid: Vec<Point2<f64>> = grid
-        .into_iter()
-        .map(|p| p.unwrap_or_else(Point2::origin))
-        .collect();
+    Ok((i0, j0, ni, nj))
+}
+
+/// The orderings of an `ni × nj` grid that give `cols` corners per row, counter-clockwise
+/// seen face-on: (transpose, flip rows, flip columns).
+fn orderings(
+    grid: &[Point2<f64>],
+    ni: usize,
+    nj: usize,
+    cols: usize,
+    rows: usize,
+) -> Vec<Vec<Point2<f64>>> {
     let g = |i: usize, j: usize| grid[j * ni + i];
-    // Candidate orderings: (transpose, flip rows, flip cols) giving cols per row.
     let mut options: Vec<Vec<Point2<f64>>> = Vec::new();
     for transpose in [false, true] {
         let (ri, rj) = if transpose { (nj, ni) } else { (ni, nj) };
@@ -665,8 +686,16 @@ fn extract_board(
             }
         }
     }
-    validate_grid(&grid, ni, nj)?;
-    // Colour of the first cell: dark wins; then smallest x + y of the first corner.
+    options
+}
+
+/// OpenCV's choice among the orderings: the first cell dark wins; then the smallest x + y of
+/// the first corner.
+fn pick_ordering(
+    options: Vec<Vec<Point2<f64>>>,
+    img: &FloatImage,
+    cols: usize,
+) -> Result<Vec<Point2<f64>>, String> {
     let first_cell_dark = |pts: &[Point2<f64>]| {
         let centre = |k0: usize| {
             let q = [pts[k0], pts[k0 + 1], pts[k0 + cols], pts[k0 + cols + 1]];
@@ -675,15 +704,10 @@ fn extract_board(
         };
         centre(0) < centre(1)
     };
-    let dark: Vec<&Vec<Point2<f64>>> = options.iter().filter(|o| first_cell_dark(o)).collect();
-    let pool: Vec<&Vec<Point2<f64>>> = if dark.is_empty() {
-        options.iter().collect()
-    } else {
-        dark
-    };
+    let (dark, light): (Vec<_>, Vec<_>) = options.into_iter().partition(|o| first_cell_dark(o));
+    let pool = if dark.is_empty() { light } else { dark };
     pool.into_iter()
         .min_by(|a, b| (a[0].x + a[0].y).total_cmp(&(b[0].x + b[0].y)))
-        .cloned()
         .ok_or_else(|| "no ordering".to_string())
 }
 
