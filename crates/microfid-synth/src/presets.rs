@@ -529,6 +529,22 @@ impl Nanopositioner {
     ///
     /// Invalid parameters (non-positive sizes, IDs above 2047 or repeated).
     pub fn frame(&self, index: usize) -> Result<Scene> {
+        self.check()?;
+        let (mut scene, plane) = self.base_scene()?;
+        let d = self.displacement(index);
+        self.place_objects(&mut scene, &plane, d);
+        scene.optics.blur_sigma = self.blur;
+        scene.optics.illumination = self.illumination;
+        scene.sensor.read_noise = self.noise;
+        scene.sensor.shot_gain = self.shot_gain;
+        scene.sensor.seed = frame_seed(self.seed, index);
+        scene.displacement = Some(d);
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Checks the parameters (positive scales, three different IDs).
+    fn check(&self) -> Result<()> {
         check_positive("um_per_px", self.um_per_px)?;
         check_positive("focal_px", self.focal_px)?;
         check_positive("cell_um", self.cell_um)?;
@@ -541,6 +557,11 @@ impl Nanopositioner {
                 reason: format!("{:?} must be three different IDs", self.ids),
             });
         }
+        Ok(())
+    }
+
+    /// The camera, grey levels, materials and background plane (and its pose) of every frame.
+    fn base_scene(&self) -> Result<(Scene, Pose<frame::World, frame::Camera>)> {
         let (w, h) = (self.width, self.height);
         let model = CameraModel::new(
             Intrinsics::new(
@@ -575,14 +596,19 @@ impl Nanopositioner {
             pose: Some(plane_at),
             texture: None,
         };
-        let d = self.displacement(index);
+        Ok((scene, plane))
+    }
+
+    /// The trench, the moving platform and its arm, and the markers A (moved by `d` µm), B, C.
+    fn place_objects(&self, scene: &mut Scene, plane: &Pose<frame::World, frame::Camera>, d: f64) {
+        let [a, b, c] = self.ids;
         let rect = |x: f64, y: f64, width: f64, height: f64, level: f64, material: Material| {
             Object::Rect(RectObject {
                 width,
                 height,
                 level,
                 material,
-                pose: place_on_plane(&plane, x, y, 0.0, [width / 2.0, height / 2.0]),
+                pose: place_on_plane(plane, x, y, 0.0, [width / 2.0, height / 2.0]),
             })
         };
         let trench = (0.15 * self.levels.dark).max(0.0);
@@ -612,21 +638,13 @@ impl Nanopositioner {
                 side,
                 polarity: Polarity::Bright,
                 quiet_zone: 1.0,
-                pose: place_on_plane(&plane, x, y, 0.0, [side / 2.0, side / 2.0]),
+                pose: place_on_plane(plane, x, y, 0.0, [side / 2.0, side / 2.0]),
             })
         };
         let half = self.reference_distance_um / 2.0;
         scene.objects.push(marker(a, d, -120.0));
         scene.objects.push(marker(b, -half, 130.0));
         scene.objects.push(marker(c, half, 130.0));
-        scene.optics.blur_sigma = self.blur;
-        scene.optics.illumination = self.illumination;
-        scene.sensor.read_noise = self.noise;
-        scene.sensor.shot_gain = self.shot_gain;
-        scene.sensor.seed = frame_seed(self.seed, index);
-        scene.displacement = Some(d);
-        scene.validate()?;
-        Ok(scene)
     }
 }
 
