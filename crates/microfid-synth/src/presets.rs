@@ -710,27 +710,7 @@ impl MultiMarker {
     ///
     /// Invalid parameters, or [`SynthError::Placement`] when the markers do not fit.
     pub fn scene(&self) -> Result<Scene> {
-        let [lo, hi] = self.side_px;
-        check_positive("side_px", lo)?;
-        check_positive("side_px", hi)?;
-        if lo > hi {
-            return Err(SynthError::InvalidParameter {
-                name: "side_px",
-                reason: format!("{lo} > {hi}"),
-            });
-        }
-        let ids: Vec<u16> = match &self.ids {
-            Some(v) if v.len() == self.count => v.clone(),
-            Some(v) => {
-                return Err(SynthError::InvalidParameter {
-                    name: "ids",
-                    reason: format!("{} IDs for {} markers", v.len(), self.count),
-                });
-            }
-            None => (0..self.count)
-                .map(|i| (i % (usize::from(MAX_ID) + 1)) as u16)
-                .collect(),
-        };
+        let ids = self.checked_ids()?;
         let f = 2000.0;
         let mut scene = Scene::new(CameraSpec::pinhole(self.width, self.height, f));
         let plane_at = Placement::Facing {
@@ -750,10 +730,51 @@ impl MultiMarker {
             scene.materials = Materials::silicon_gold_um();
         }
         scene.texture_seed = self.seed;
+        self.place_markers(&mut scene, &plane, &ids)?;
+        scene.optics.blur_sigma = self.blur;
+        scene.sensor.read_noise = self.noise;
+        scene.sensor.seed = self.seed;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// The IDs to place (given, or 0, 1, 2, …), after checking the side range.
+    fn checked_ids(&self) -> Result<Vec<u16>> {
+        let [lo, hi] = self.side_px;
+        check_positive("side_px", lo)?;
+        check_positive("side_px", hi)?;
+        if lo > hi {
+            return Err(SynthError::InvalidParameter {
+                name: "side_px",
+                reason: format!("{lo} > {hi}"),
+            });
+        }
+        Ok(match &self.ids {
+            Some(v) if v.len() == self.count => v.clone(),
+            Some(v) => {
+                return Err(SynthError::InvalidParameter {
+                    name: "ids",
+                    reason: format!("{} IDs for {} markers", v.len(), self.count),
+                });
+            }
+            None => (0..self.count)
+                .map(|i| (i % (usize::from(MAX_ID) + 1)) as u16)
+                .collect(),
+        })
+    }
+
+    /// Places the markers at random non-overlapping positions and angles on the plane.
+    fn place_markers(
+        &self,
+        scene: &mut Scene,
+        plane: &Pose<frame::World, frame::Camera>,
+        ids: &[u16],
+    ) -> Result<()> {
+        let [lo, hi] = self.side_px;
         let mut rng = StdRng::seed_from_u64(self.seed);
         let (w, h) = (f64::from(self.width), f64::from(self.height));
         let mut placed: Vec<(f64, f64, f64)> = Vec::new();
-        for &id in &ids {
+        for &id in ids {
             let mut ok = false;
             for _ in 0..2000 {
                 let side = if hi > lo {
@@ -779,7 +800,7 @@ impl MultiMarker {
                         side,
                         polarity: self.polarity,
                         quiet_zone: 1.0,
-                        pose: place_on_plane(&plane, x, y, angle, [side / 2.0, side / 2.0]),
+                        pose: place_on_plane(plane, x, y, angle, [side / 2.0, side / 2.0]),
                     }));
                     ok = true;
                     break;
@@ -792,11 +813,7 @@ impl MultiMarker {
                 )));
             }
         }
-        scene.optics.blur_sigma = self.blur;
-        scene.sensor.read_noise = self.noise;
-        scene.sensor.seed = self.seed;
-        scene.validate()?;
-        Ok(scene)
+        Ok(())
     }
 }
 
