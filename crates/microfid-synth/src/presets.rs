@@ -907,61 +907,84 @@ impl Clutter {
             Materials::default()
         };
         if matches!(self.kind, ClutterKind::Grid | ClutterKind::Mixed) {
-            let pitch = rng.random_range(25.0..60.0);
-            let line = rng.random_range(3.0..(pitch / 3.0));
-            let angle: f64 = rng.random_range(0.0..90.0);
-            let span = 1.5 * w.hypot(h);
-            let n = (span / pitch) as i64;
-            for k in -n / 2..=n / 2 {
-                let offset = k as f64 * pitch;
-                let (s, c) = angle.to_radians().sin_cos();
-                for (dx, dy, rot) in [
-                    (c * offset, s * offset, angle + 90.0),
-                    (-s * offset, c * offset, angle),
-                ] {
-                    scene.objects.push(Object::Rect(RectObject {
-                        width: span,
-                        height: line,
-                        level: bright,
-                        material: Material::Metal,
-                        pose: place_on_plane(&plane, dx, dy, rot, [span / 2.0, line / 2.0]),
-                    }));
-                }
-            }
+            grid_lines(&mut scene, &plane, &mut rng, (w, h), bright);
         }
         if matches!(self.kind, ClutterKind::Rectangles | ClutterKind::Mixed) {
-            for _ in 0..self.count {
-                let rw = rng.random_range(8.0..120.0);
-                let rh = if rng.random_bool(0.4) {
-                    rw
-                } else {
-                    rng.random_range(8.0..120.0)
-                };
-                let level = rng.random_range(0.0..1.0) * (bright - dark) * 1.2 + 0.9 * dark;
-                scene.objects.push(Object::Rect(RectObject {
-                    width: rw,
-                    height: rh,
-                    level,
-                    material: if rng.random_bool(0.5) {
-                        Material::Metal
-                    } else {
-                        Material::Plain
-                    },
-                    pose: place_on_plane(
-                        &plane,
-                        rng.random_range(-w / 2.0..w / 2.0),
-                        rng.random_range(-h / 2.0..h / 2.0),
-                        rng.random_range(0.0..360.0),
-                        [rw / 2.0, rh / 2.0],
-                    ),
-                }));
-            }
+            self.rectangles(&mut scene, &plane, &mut rng, (w, h), (dark, bright));
         }
         scene.optics.blur_sigma = self.blur;
         scene.sensor.read_noise = self.noise;
         scene.sensor.seed = self.seed;
         scene.validate()?;
         Ok(scene)
+    }
+
+    /// `count` rectangles of random size, level and material at random places.
+    fn rectangles(
+        &self,
+        scene: &mut Scene,
+        plane: &Pose<frame::World, frame::Camera>,
+        rng: &mut StdRng,
+        (w, h): (f64, f64),
+        (dark, bright): (f64, f64),
+    ) {
+        for _ in 0..self.count {
+            let rw = rng.random_range(8.0..120.0);
+            let rh = if rng.random_bool(0.4) {
+                rw
+            } else {
+                rng.random_range(8.0..120.0)
+            };
+            let level = rng.random_range(0.0..1.0) * (bright - dark) * 1.2 + 0.9 * dark;
+            scene.objects.push(Object::Rect(RectObject {
+                width: rw,
+                height: rh,
+                level,
+                material: if rng.random_bool(0.5) {
+                    Material::Metal
+                } else {
+                    Material::Plain
+                },
+                pose: place_on_plane(
+                    plane,
+                    rng.random_range(-w / 2.0..w / 2.0),
+                    rng.random_range(-h / 2.0..h / 2.0),
+                    rng.random_range(0.0..360.0),
+                    [rw / 2.0, rh / 2.0],
+                ),
+            }));
+        }
+    }
+}
+
+/// A grid of bright lines at a random pitch, width and angle over the whole plane.
+fn grid_lines(
+    scene: &mut Scene,
+    plane: &Pose<frame::World, frame::Camera>,
+    rng: &mut StdRng,
+    (w, h): (f64, f64),
+    bright: f64,
+) {
+    let pitch = rng.random_range(25.0..60.0);
+    let line = rng.random_range(3.0..(pitch / 3.0));
+    let angle: f64 = rng.random_range(0.0..90.0);
+    let span = 1.5 * w.hypot(h);
+    let n = (span / pitch) as i64;
+    for k in -n / 2..=n / 2 {
+        let offset = k as f64 * pitch;
+        let (s, c) = angle.to_radians().sin_cos();
+        for (dx, dy, rot) in [
+            (c * offset, s * offset, angle + 90.0),
+            (-s * offset, c * offset, angle),
+        ] {
+            scene.objects.push(Object::Rect(RectObject {
+                width: span,
+                height: line,
+                level: bright,
+                material: Material::Metal,
+                pose: place_on_plane(plane, dx, dy, rot, [span / 2.0, line / 2.0]),
+            }));
+        }
     }
 }
 
