@@ -532,6 +532,92 @@ pub fn calibrate(
     options: &CalibrationOptions,
 ) -> Result<CalibrationResult, CalibError> {
     let total_points = validate(views)?;
+    let (guess, aspect) = checked_options(image_size, options)?;
+    let flags = options.flags;
+    // 1. Homographies.
+    let homographies = view_homographies(views)?;
+    // 2. Initial intrinsics.
+    let (initial_camera, init_method) = match guess {
+        Some(g) => (g, None),
+        None => {
+            let constraints = InitConstraints {
+                principal_point: flags.fix_principal_point.then(|| {
+                    (
+                        f64::from(image_size.0 - 1) * 0.5,
+                        f64::from(image_size.1 - 1) * 0.5,
+                    )
+                }),
+                aspect_ratio: flags.fix_aspect_ratio.then_some(aspect),
+            };
+            let (intr, method) =
+                intrinsics_from_homographies(&homographies, image_size, constraints)?;
+            (CameraModel::new(intr, Distortion::none()), Some(method))
+        }
+    };
+    let theta0 = theta_from_camera(&initial_camera);
+    let map = ParamMap::new(&flags, &theta0, aspect);
+    let m_mat = map.matrix();
+    // 3. Initial poses (undistorted homography poses; with a guess, undistort first).
+    let p = map.params(&theta0);
+    let init_cam = camera_from_theta(&map.theta(&p));
+    let state = State {
+        views: initial_poses(views, &homographies, &init_cam)?,
+        p,
+    };
+    // 4. Levenberg–Marquardt.
+    let (state, iterations, stop_reason) =
+        levenberg_marquardt(&map, &m_mat, views, state, options)?;
+    // Outputs.
+    let normal = normal_equations(&map, &m_mat, views, &state).ok_or_else(|| {
+        CalibError::InitializationFailed {
+            reason: "non-finite optimum".into(),
+        }
+    })?;
+    let theta = map.theta(&state.p);
+    let camera = camera_from_theta(&theta);
+    camera.validate()?;
+    let poses: Vec<Pose<frame::Board, frame::Camera>> = state
+        .views
+        .iter()
+        .map(|v| {
+            let (r, t) = split_view(v);
+            Pose::from_rvec_tvec(&r, &t)
+        })
+        .collect();
+    let (residuals, view_rms) = view_residuals(views, &poses, &camera)?;
+    let dof = (2 * total_points)
+        .saturating_sub(map.len() + 6 * views.len())
+        .max(1);
+    let (std_devs, pose_std_devs) = std_devs(&normal, &m_mat, normal.cost / dof as f64);
+    let warnings = warnings(
+        views,
+        &homographies,
+        image_size,
+        std_devs.fy / theta[1].abs(),
+    );
+    Ok(CalibrationResult {
+        camera,
+        image_size,
+        rms: (normal.cost / total_points as f64).sqrt(),
+        view_rms,
+        poses,
+        std_devs,
+        pose_std_devs,
+        residuals,
+        iterations,
+        stop_reason,
+        init_method,
+        initial_camera,
+        warnings,
+    })
+}
+
+/// Checks the image size and the options; returns the intrinsic guess (with
+/// `use_intrinsic_guess`) and the fixed aspect ratio fx / fy (1 without a guess).
+fn checked_options(
+    image_size: (u32, u32),
+    options: &CalibrationOptions,
+) -> Result<(Option<CameraModel>, f64), CalibError> {
     if image_size.0 == 0 || image_size.1 == 0 {
         return Err(CalibError::InvalidParameter(format!(
             "image size {image_size:?}"
@@ -560,47 +646,33 @@ pub fn calibrate(
         }
         _ => 1.0,
     };
+    Ok((guess, aspect))
+}
 
-    // 1. Homographies.
-    let mut homographies = Vec::with_capacity(views.len());
-    for (vi, v) in views.iter().enumerate() {
-        let plane: Vec<Point2<f64>> = v.object.iter().map(|p| Point2::new(p.x, p.y)).collect();
-        let h = homography_dlt(&plane, &v.image).map_err(|e| CalibError::DegenerateView {
-            view: vi,
-            reason: format!("no homography: {e}"),
-        })?;
-        homographies.push(h);
-    }
+/// Each view's homography from the target plane to the image.
+fn view_homographies(views: &[ViewPoints]) -> Result<Vec<Matrix3<f64>>, CalibError> {
+    views
+        .iter()
+        .enumerate()
+        .map(|(vi, v)| {
+            let plane: Vec<Point2<f64>> = v.object.iter().map(|p| Point2::new(p.x, p.y)).collect();
+            homography_dlt(&plane, &v.image).map_err(|e| CalibError::DegenerateView {
+                view: vi,
+                reason: format!("no homography: {e}"),
+            })
+        })
+        .collect()
+}
 
-    // 2. Initial intrinsics.
-    let (initial_camera, init_method) = match guess {
-        Some(g) => (g, None),
-        None => {
-            let constraints = InitConstraints {
-                principal_point: flags.fix_principal_point.then(|| {
-                    (
-                        f64::from(image_size.0 - 1) * 0.5,
-                        f64::from(image_size.1 - 1) * 0.5,
-                    )
-                }),
-                aspect_ratio: flags.fix_aspect_ratio.then_some(aspect),
-            };
-            let (intr, method) =
-                intrinsics_from_homographies(&homographies, image_size, constraints)?;
-            (CameraModel::new(intr, Distortion::none()), Some(method))
-        }
-    };
-    let theta0 = theta_from_camera(&initial_camera);
-    let map = ParamMap::new(&flags, &theta0, aspect);
-    let m_mat = map.matrix();
-
-    // 3. Initial poses (undistorted homography poses; with a guess, undistort first).
-    let mut state = State {
-        p: map.params(&theta0),
-        views: Vec::with_capacity(views.len()),
-    };
-    let init_cam = camera_from_theta(&map.theta(&state.p));
-    for (vi, (v, h)) in views.iter().zip(&homographies).enumerate() {
+/// Each view's starting pose `[rvec, tvec]` from its homography through `init_cam` (with
+/// distortion, the homography to the undistorted pixels).
+fn initial_poses(
+    views: &[ViewPoints],
+    homographies: &[Matrix3<f64>],
+    init_cam: &CameraModel,
+) -> Result<Vec<View6>, CalibError> {
+    let mut out = Vec::with_capacity(views.len());
+    for (vi, (v, h)) in views.iter().zip(homographies).enumerate() {
         let h = if init_cam.distortion.is_zero() {
             *h
         } else {
@@ -625,35 +697,21 @@ pub fn calibrate(
             }
         })?;
         let (r, t) = (pose.rvec(), pose.tvec());
-        state
-            .views
-            .push(View6::from_column_slice(&[r.x, r.y, r.z, t.x, t.y, t.z]));
+        out.push(View6::from_column_slice(&[r.x, r.y, r.z, t.x, t.y, t.z]));
     }
+    Ok(out)
+}
 
-    // 4. Levenberg–Marquardt.
-    let (state, iterations, stop_reason) =
-        levenberg_marquardt(&map, &m_mat, views, state, options)?;
-
-    // Outputs.
-    let normal = normal_equations(&map, &m_mat, views, &state).ok_or_else(|| {
-        CalibError::InitializationFailed {
-            reason: "non-finite optimum".into(),
-        }
-    })?;
-    let theta = map.theta(&state.p);
-    let camera = camera_from_theta(&theta);
-    camera.validate()?;
-    let poses: Vec<Pose<frame::Board, frame::Camera>> = state
-        .views
-        .iter()
-        .map(|v| {
-            let (r, t) = split_view(v);
-            Pose::from_rvec_tvec(&r, &t)
-        })
-        .collect();
+/// Reprojection residuals (projected − observed, pixels) of every point and each view's RMS.
+#[allow(clippy::type_complexity)] // two parallel per-view lists
+fn view_residuals(
+    views: &[ViewPoints],
+    poses: &[Pose<frame::Board, frame::Camera>],
+    camera: &CameraModel,
+) -> Result<(Vec<Vec<Vector2<f64>>>, Vec<f64>), CalibError> {
     let mut residuals = Vec::with_capacity(views.len());
     let mut view_rms = Vec::with_capacity(views.len());
-    for (v, pose) in views.iter().zip(&poses) {
+    for (v, pose) in views.iter().zip(poses) {
         let res: Vec<Vector2<f64>> = v
             .object
             .iter()
@@ -664,14 +722,20 @@ pub fn calibrate(
         view_rms.push((ss / res.len() as f64).sqrt());
         residuals.push(res);
     }
-    let rms = (normal.cost / total_points as f64).sqrt();
-    let n_params = map.len() + 6 * views.len();
-    let dof = (2 * total_points).saturating_sub(n_params).max(1);
-    let sigma2 = normal.cost / dof as f64;
-    let (cov_a, pose_var) = covariance(&normal);
-    let cov_theta = &m_mat * cov_a * m_mat.transpose();
+    Ok((residuals, view_rms))
+}
+
+/// Standard deviations of the intrinsics and of each view's pose from the normal equations
+/// at the optimum, with the residual variance `sigma2` (cost over degrees of freedom).
+fn std_devs(
+    normal: &Normal,
+    m_mat: &DMatrix<f64>,
+    sigma2: f64,
+) -> (IntrinsicStdDevs, Vec<[f64; 6]>) {
+    let (cov_a, pose_var) = covariance(normal);
+    let cov_theta = m_mat * cov_a * m_mat.transpose();
     let sd = |i: usize| (cov_theta[(i, i)].max(0.0) * sigma2).sqrt();
-    let std_devs = IntrinsicStdDevs {
+    let intrinsics = IntrinsicStdDevs {
         fx: sd(0),
         fy: sd(1),
         cx: sd(2),
@@ -682,32 +746,11 @@ pub fn calibrate(
         p2: sd(7),
         k3: sd(8),
     };
-    let pose_std_devs = pose_var
+    let poses = pose_var
         .iter()
         .map(|d| d.map(|x| (x.max(0.0) * sigma2).sqrt()))
         .collect();
-
-    let warnings = warnings(
-        views,
-        &homographies,
-        image_size,
-        std_devs.fy / theta[1].abs(),
-    );
-    Ok(CalibrationResult {
-        camera,
-        image_size,
-        rms,
-        view_rms,
-        poses,
-        std_devs,
-        pose_std_devs,
-        residuals,
-        iterations,
-        stop_reason,
-        init_method,
-        initial_camera,
-        warnings,
-    })
+    (intrinsics, poses)
 }
 
 fn levenberg_marquardt(
