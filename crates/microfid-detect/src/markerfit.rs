@@ -47,6 +47,22 @@ struct Samples {
     values: Vec<f64>,
 }
 
+impl Samples {
+    /// The pixels of the footprint `psf` in `image` (the marker and a margin); `None` when
+    /// the footprint leaves the image or holds too few pixels for the fit.
+    fn of(image: &GrayImage, psf: &CellPsf) -> Option<Self> {
+        let mut samples = Self {
+            xy: Vec::new(),
+            values: Vec::new(),
+        };
+        for ((x, y), _, v) in psf.region(image)?.pixels(image) {
+            samples.xy.push((f64::from(x), f64::from(y)));
+            samples.values.push(v);
+        }
+        (samples.values.len() >= 4 * PARAMS).then_some(samples)
+    }
+}
+
 /// The blurred cell footprint of the parameters `theta` (four corners, then the blur σ).
 fn psf_of(theta: &SVector<f64, PARAMS>) -> Option<CellPsf> {
     let corners: [Point2<f64>; 4] =
@@ -212,6 +228,29 @@ fn residuals_and_jacobian(
     Some(cost)
 }
 
+/// `JᵀJ` and `Jᵀr` of the fit's Jacobian rows and residuals.
+fn normal_equations(
+    jac: &[[f64; PARAMS]],
+    res: &[f64],
+) -> (SMatrix<f64, PARAMS, PARAMS>, SVector<f64, PARAMS>) {
+    let mut jtj = SMatrix::<f64, PARAMS, PARAMS>::zeros();
+    let mut jtr = SVector::<f64, PARAMS>::zeros();
+    for (row, &r) in jac.iter().zip(res) {
+        for a in 0..PARAMS {
+            jtr[a] += row[a] * r;
+            for b in a..PARAMS {
+                jtj[(a, b)] += row[a] * row[b];
+            }
+        }
+    }
+    for a in 0..PARAMS {
+        for b in 0..a {
+            jtj[(a, b)] = jtj[(b, a)];
+        }
+    }
+    (jtj, jtr)
+}
+
 /// Refines `corners` (candidate order, as for [`crate::cells::sample_cells`]) and the blur
 /// `blur_sigma` for the cell pattern `bright` (image order, `true` = bright), with the ground
 /// outside the marker bright when `outside_bright`. Uses the pixels of the marker and a margin
@@ -227,18 +266,7 @@ pub fn refine_with_pattern(
 ) -> Option<PatternFit> {
     let h = homography_dlt(&CELL_SQUARE, corners).ok()?;
     let psf = CellPsf::new(&h, blur_sigma)?;
-    let region = psf.region(image)?;
-    let mut samples = Samples {
-        xy: Vec::new(),
-        values: Vec::new(),
-    };
-    for ((x, y), _, v) in region.pixels(image) {
-        samples.xy.push((f64::from(x), f64::from(y)));
-        samples.values.push(v);
-    }
-    if samples.values.len() < 4 * PARAMS {
-        return None;
-    }
+    let samples = Samples::of(image, &psf)?;
     let mut theta = SVector::<f64, PARAMS>::zeros();
     for (i, c) in corners.iter().enumerate() {
         theta[2 * i] = c.x;
@@ -265,21 +293,7 @@ pub fn refine_with_pattern(
             &mut res,
             &mut jac,
         )?;
-        let mut jtj = SMatrix::<f64, PARAMS, PARAMS>::zeros();
-        let mut jtr = SVector::<f64, PARAMS>::zeros();
-        for (row, &r) in jac.iter().zip(&res) {
-            for a in 0..PARAMS {
-                jtr[a] += row[a] * r;
-                for b in a..PARAMS {
-                    jtj[(a, b)] += row[a] * row[b];
-                }
-            }
-        }
-        for a in 0..PARAMS {
-            for b in 0..a {
-                jtj[(a, b)] = jtj[(b, a)];
-            }
-        }
+        let (jtj, jtr) = normal_equations(&jac, &res);
         let mut accepted = false;
         while lambda < 1e8 {
             let mut a = jtj;
