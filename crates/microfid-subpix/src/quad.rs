@@ -339,68 +339,94 @@ pub fn refine_quad(
         reason: "must be at least 1".into(),
     })?;
     if params.edge_model {
-        let lines = edges.map(|e| e.line);
-        let (inner, outer) = (0..4).fold((0.0, 0.0), |(a, b), edge| {
-            let (i, o) = profiles.levels(edge);
-            (a + 0.25 * i, b + 0.25 * o)
-        });
-        let (contrast, gradient) = edges.iter().fold((0.0, 0.0), |(c, g), e| {
-            (c + 0.25 * e.contrast, g + 0.25 * e.gradient)
-        });
-        let sigma0 = (contrast / (gradient * (2.0 * std::f64::consts::PI).sqrt()))
-            .clamp(0.3, 0.5 * params.half_range);
-        // Pixels farther than a few blur sigmas from the edge only inform the levels: limit the
-        // ring to them. The levels of a piece of edge must be known from its own pixels when
-        // they vary along the edge, which a wider ring helps: at 65 px, blur 1.2, noise 3,
-        // ±(4 σ + 1 px) gave a corner RMS of 0.0165 / 0.0233 px (flat / bright-field) where
-        // ±(2.5 σ + 1 px) gave 0.0176 / 0.0242 (40 markers each, scratch run of the
-        // `accuracy` example's conditions).
-        let sigmas = if params.level_segment_px.is_finite() {
-            RING_REACH_SIGMAS
-        } else {
-            RING_REACH_SIGMAS_ONE_LEVEL
-        };
-        let reach = sigmas * sigma0 + RING_REACH_PX;
-        let ring = Ring {
-            inner: params.model_inner_range.min(reach),
-            outer: params.half_range.min(reach),
-            corner_exclusion_sq: std::array::from_fn(|i| {
-                let r = corner_exclusion_px(&corners, i, sigma0);
-                r * r
-            }),
-            segment_px: params.level_segment_px,
-        };
-        let m = fit_quad_model(image, &lines, &corners, ring, sigma0, inner, outer).ok_or(
-            SubpixError::TooFewEdgeSamples {
-                edge: 0,
-                found: 0,
-                needed: 48,
-            },
+        corners = refine_with_edge_model(
+            image,
+            quad,
+            &corners,
+            &profiles,
+            &mut edges,
+            polarity,
+            orientation,
+            params,
         )?;
-        let geometry = edge_geometry(&corners, orientation)?;
-        for (edge, fit) in edges.iter_mut().enumerate() {
-            let line = m.lines[edge];
-            fit.line = if line.normal.dot(&geometry[edge].normal) < 0.0 {
-                line.flipped()
-            } else {
-                line
-            };
-            fit.blur_sigma = Some(m.sigma);
-            fit.model_rms = Some(m.edge_rms[edge]);
-            fit.level_segments = Some(m.segments);
-            fit.contrast = match polarity {
-                Polarity::Bright => -m.step,
-                Polarity::Dark => m.step,
-            };
-        }
-        corners = intersect_all(&edges, quad, params)?;
-        check_convex(&corners)?;
     }
     Ok(RefinedQuad {
         corners,
         edges,
         polarity,
     })
+}
+
+/// The joint blurred-quad model fit from the profile fit's lines (`edges`, updated with the
+/// model's lines, blur, residuals and contrast); returns the corners of the model's lines.
+#[allow(clippy::too_many_arguments)] // the profile stage's state, handed on whole
+fn refine_with_edge_model(
+    image: &GrayImage,
+    quad: &[Point2<f64>; 4],
+    corners: &[Point2<f64>; 4],
+    profiles: &EdgeProfiles,
+    edges: &mut [EdgeFit; 4],
+    polarity: Polarity,
+    orientation: f64,
+    params: &QuadRefineParams,
+) -> Result<[Point2<f64>; 4], SubpixError> {
+    let lines = edges.map(|e| e.line);
+    let (inner, outer) = (0..4).fold((0.0, 0.0), |(a, b), edge| {
+        let (i, o) = profiles.levels(edge);
+        (a + 0.25 * i, b + 0.25 * o)
+    });
+    let (contrast, gradient) = edges.iter().fold((0.0, 0.0), |(c, g), e| {
+        (c + 0.25 * e.contrast, g + 0.25 * e.gradient)
+    });
+    let sigma0 = (contrast / (gradient * (2.0 * std::f64::consts::PI).sqrt()))
+        .clamp(0.3, 0.5 * params.half_range);
+    // Pixels farther than a few blur sigmas from the edge only inform the levels: limit the
+    // ring to them. The levels of a piece of edge must be known from its own pixels when
+    // they vary along the edge, which a wider ring helps: at 65 px, blur 1.2, noise 3,
+    // ±(4 σ + 1 px) gave a corner RMS of 0.0165 / 0.0233 px (flat / bright-field) where
+    // ±(2.5 σ + 1 px) gave 0.0176 / 0.0242 (40 markers each, scratch run of the
+    // `accuracy` example's conditions).
+    let sigmas = if params.level_segment_px.is_finite() {
+        RING_REACH_SIGMAS
+    } else {
+        RING_REACH_SIGMAS_ONE_LEVEL
+    };
+    let reach = sigmas * sigma0 + RING_REACH_PX;
+    let ring = Ring {
+        inner: params.model_inner_range.min(reach),
+        outer: params.half_range.min(reach),
+        corner_exclusion_sq: std::array::from_fn(|i| {
+            let r = corner_exclusion_px(corners, i, sigma0);
+            r * r
+        }),
+        segment_px: params.level_segment_px,
+    };
+    let m = fit_quad_model(image, &lines, corners, ring, sigma0, inner, outer).ok_or(
+        SubpixError::TooFewEdgeSamples {
+            edge: 0,
+            found: 0,
+            needed: 48,
+        },
+    )?;
+    let geometry = edge_geometry(corners, orientation)?;
+    for (edge, fit) in edges.iter_mut().enumerate() {
+        let line = m.lines[edge];
+        fit.line = if line.normal.dot(&geometry[edge].normal) < 0.0 {
+            line.flipped()
+        } else {
+            line
+        };
+        fit.blur_sigma = Some(m.sigma);
+        fit.model_rms = Some(m.edge_rms[edge]);
+        fit.level_segments = Some(m.segments);
+        fit.contrast = match polarity {
+            Polarity::Bright => -m.step,
+            Polarity::Dark => m.step,
+        };
+    }
+    let corners = intersect_all(edges, quad, params)?;
+    check_convex(&corners)?;
+    Ok(corners)
 }
 
 /// Corner `i` = intersection of edges `i - 1` and `i`, with the shift limit checked against
