@@ -540,18 +540,8 @@ pub fn calibrate(
     let (initial_camera, init_method) = match guess {
         Some(g) => (g, None),
         None => {
-            let constraints = InitConstraints {
-                principal_point: flags.fix_principal_point.then(|| {
-                    (
-                        f64::from(image_size.0 - 1) * 0.5,
-                        f64::from(image_size.1 - 1) * 0.5,
-                    )
-                }),
-                aspect_ratio: flags.fix_aspect_ratio.then_some(aspect),
-            };
-            let (intr, method) =
-                intrinsics_from_homographies(&homographies, image_size, constraints)?;
-            (CameraModel::new(intr, Distortion::none()), Some(method))
+            let (c, method) = closed_form_camera(&homographies, image_size, &flags, aspect)?;
+            (c, Some(method))
         }
     };
     let theta0 = theta_from_camera(&initial_camera);
@@ -610,6 +600,27 @@ pub fn calibrate(
         initial_camera,
         warnings,
     })
+}
+
+/// Zhang's closed-form camera (no distortion) from the homographies, with the principal
+/// point and aspect ratio held where the flags fix them.
+fn closed_form_camera(
+    homographies: &[Matrix3<f64>],
+    image_size: (u32, u32),
+    flags: &CalibrationFlags,
+    aspect: f64,
+) -> Result<(CameraModel, InitMethod), CalibError> {
+    let constraints = InitConstraints {
+        principal_point: flags.fix_principal_point.then(|| {
+            (
+                f64::from(image_size.0 - 1) * 0.5,
+                f64::from(image_size.1 - 1) * 0.5,
+            )
+        }),
+        aspect_ratio: flags.fix_aspect_ratio.then_some(aspect),
+    };
+    let (intr, method) = intrinsics_from_homographies(homographies, image_size, constraints)?;
+    Ok((CameraModel::new(intr, Distortion::none()), method))
 }
 
 /// Checks the image size and the options; returns the intrinsic guess (with
