@@ -58,36 +58,9 @@ pub fn intrinsics_from_homographies(
     {
         return Err(CalibError::InvalidParameter(format!("aspect ratio {a}")));
     }
-    // Pre-conditioning: u' = (u − w/2) / s, v' = (v − h/2) / s.
     let s = 0.5 * (w + h);
-    let t = Matrix3::new(
-        1.0 / s,
-        0.0,
-        -0.5 * w / s,
-        0.0,
-        1.0 / s,
-        -0.5 * h / s,
-        0.0,
-        0.0,
-        1.0,
-    );
     let t_inv = Matrix3::new(s, 0.0, 0.5 * w, 0.0, s, 0.5 * h, 0.0, 0.0, 1.0);
-    let hs: Vec<Matrix3<f64>> = homographies
-        .iter()
-        .map(|hm| {
-            let m = t * hm;
-            let n = m.norm();
-            if n > 0.0 { m / n } else { m }
-        })
-        .collect();
-    if hs
-        .iter()
-        .any(|m| !m.iter().all(|v| v.is_finite()) || m.norm() == 0.0)
-    {
-        return Err(CalibError::InitializationFailed {
-            reason: "non-finite homography".into(),
-        });
-    }
+    let hs = preconditioned(homographies, w, h)?;
     let fallback_pp = ((w - 1.0) * 0.5, (h - 1.0) * 0.5);
     let to_pixels = |k: Matrix3<f64>| -> Intrinsics {
         let kp = t_inv * k;
@@ -130,6 +103,44 @@ pub fn intrinsics_from_homographies(
             reason: e.to_string(),
         })?;
     Ok((intr, InitMethod::PrincipalPointGiven))
+}
+
+/// The homographies pre-conditioned (`u' = (u − w/2) / s`, `v' = (v − h/2) / s` with
+/// `s = (w + h) / 2`) and scaled to unit norm; an error for a non-finite or zero one.
+fn preconditioned(
+    homographies: &[Matrix3<f64>],
+    w: f64,
+    h: f64,
+) -> Result<Vec<Matrix3<f64>>, CalibError> {
+    let s = 0.5 * (w + h);
+    let t = Matrix3::new(
+        1.0 / s,
+        0.0,
+        -0.5 * w / s,
+        0.0,
+        1.0 / s,
+        -0.5 * h / s,
+        0.0,
+        0.0,
+        1.0,
+    );
+    let hs: Vec<Matrix3<f64>> = homographies
+        .iter()
+        .map(|hm| {
+            let m = t * hm;
+            let n = m.norm();
+            if n > 0.0 { m / n } else { m }
+        })
+        .collect();
+    if hs
+        .iter()
+        .any(|m| !m.iter().all(|v| v.is_finite()) || m.norm() == 0.0)
+    {
+        return Err(CalibError::InitializationFailed {
+            reason: "non-finite homography".into(),
+        });
+    }
+    Ok(hs)
 }
 
 /// Zhang's `v_ij` row for `h_iᵀ B h_j` with `b = [B11, B12, B22, B13, B23, B33]`.
