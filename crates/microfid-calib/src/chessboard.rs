@@ -369,6 +369,26 @@ fn saddle_peaks(img: &FloatImage, sigma: f64) -> Vec<(Point2<f64>, f64)> {
     out
 }
 
+/// The fractional sample indices on a closed ring of samples where `sign` (`vals > mid`)
+/// changes, linearly interpolated.
+fn transitions(vals: &[f64], sign: &[bool], mid: f64) -> Vec<f64> {
+    let n = vals.len();
+    let mut trans = Vec::new();
+    for k in 0..n {
+        let k1 = (k + 1) % n;
+        if sign[k] != sign[k1] {
+            let (a, b) = (vals[k] - mid, vals[k1] - mid);
+            let t = if (a - b).abs() > 1e-12 {
+                a / (a - b)
+            } else {
+                0.5
+            };
+            trans.push(k as f64 + t);
+        }
+    }
+    trans
+}
+
 /// The circle test of the module docs: `(edge directions, contrast)` or `None`.
 fn circle_test(
     img: &FloatImage,
@@ -392,20 +412,7 @@ fn circle_test(
     sorted.sort_by(f64::total_cmp);
     let mid = 0.5 * (sorted[N / 4] + sorted[3 * N / 4]);
     let sign: Vec<bool> = vals.iter().map(|&v| v > mid).collect();
-    // Transitions (fractional sample index where the sign changes).
-    let mut trans = Vec::new();
-    for k in 0..N {
-        let k1 = (k + 1) % N;
-        if sign[k] != sign[k1] {
-            let (a, b) = (vals[k] - mid, vals[k1] - mid);
-            let t = if (a - b).abs() > 1e-12 {
-                a / (a - b)
-            } else {
-                0.5
-            };
-            trans.push(k as f64 + t);
-        }
-    }
+    let trans = transitions(&vals, &sign, mid);
     if trans.len() != 4 {
         return None;
     }
