@@ -193,49 +193,13 @@ pub fn classify(cells: &CellMeans) -> CellReading {
 pub fn equalize(cells: &CellMeans, first: &CellReading, polarity: Polarity) -> CellReading {
     let ground = polarity.is_bright(false);
     let mut labels = first.bright;
-    let label_at = |labels: &ImageCells<bool>, r: i32, c: i32| -> bool {
-        if (0..GRID_SIZE as i32).contains(&r) && (0..GRID_SIZE as i32).contains(&c) {
-            labels[r as usize][c as usize]
-        } else {
-            ground
-        }
-    };
-    let neighbours = |labels: &ImageCells<bool>, r: usize, c: usize| -> (f64, f64) {
-        let (r, c) = (r as i32, c as i32);
-        let n4 = [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
-            .iter()
-            .filter(|&&(y, x)| label_at(labels, y, x))
-            .count();
-        let n8 = [
-            (r - 1, c - 1),
-            (r - 1, c + 1),
-            (r + 1, c - 1),
-            (r + 1, c + 1),
-        ]
-        .iter()
-        .filter(|&&(y, x)| label_at(labels, y, x))
-        .count();
-        (n4 as f64, n8 as f64)
-    };
+    let neighbours =
+        |labels: &ImageCells<bool>, r: usize, c: usize| bright_neighbours(labels, ground, r, c);
     let mut fit = None;
     for _ in 0..4 {
-        let mut ata = nalgebra::Matrix4::<f64>::zeros();
-        let mut atb = nalgebra::Vector4::<f64>::zeros();
-        for r in 0..GRID_SIZE {
-            for c in 0..GRID_SIZE {
-                let (n4, n8) = neighbours(&labels, r, c);
-                let x = nalgebra::Vector4::new(1.0, f64::from(u8::from(labels[r][c])), n4, n8);
-                ata += x * x.transpose();
-                atb += x * cells.means[r][c];
-            }
-        }
-        let Some(coef) = ata.lu().solve(&atb) else {
+        let Some(coef) = neighbour_model(cells, &labels, ground) else {
             return *first;
         };
-        // Physical sanity: the cell's own colour outweighs all its neighbours together.
-        if !(coef[1] > 0.0 && coef[1] > 4.0 * coef[2].abs() + 4.0 * coef[3].abs() - coef[1]) {
-            return *first;
-        }
         fit = Some(coef);
         let mut next = labels;
         for (r, next_row) in next.iter_mut().enumerate() {
@@ -274,6 +238,55 @@ pub fn equalize(cells: &CellMeans, first: &CellReading, polarity: Polarity) -> C
         contrast: first.contrast,
         confidence: confidence.clamp(0.0, 1.0),
     }
+}
+
+/// The bright 4-neighbours and diagonal neighbours of cell `(r, c)` under `labels`, cells
+/// outside the marker counted as `ground`.
+fn bright_neighbours(labels: &ImageCells<bool>, ground: bool, r: usize, c: usize) -> (f64, f64) {
+    let label_at = |r: i32, c: i32| -> bool {
+        if (0..GRID_SIZE as i32).contains(&r) && (0..GRID_SIZE as i32).contains(&c) {
+            labels[r as usize][c as usize]
+        } else {
+            ground
+        }
+    };
+    let (r, c) = (r as i32, c as i32);
+    let n4 = [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
+        .iter()
+        .filter(|&&(y, x)| label_at(y, x))
+        .count();
+    let n8 = [
+        (r - 1, c - 1),
+        (r - 1, c + 1),
+        (r + 1, c - 1),
+        (r + 1, c + 1),
+    ]
+    .iter()
+    .filter(|&&(y, x)| label_at(y, x))
+    .count();
+    (n4 as f64, n8 as f64)
+}
+
+/// The least-squares fit of [`equalize`]'s model `(a, b, c, d)` to the cell means under
+/// `labels`; `None` when it is degenerate or unphysical (the cell's own colour must outweigh
+/// all its neighbours together).
+fn neighbour_model(
+    cells: &CellMeans,
+    labels: &ImageCells<bool>,
+    ground: bool,
+) -> Option<nalgebra::Vector4<f64>> {
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atb = nalgebra::Vector4::<f64>::zeros();
+    for r in 0..GRID_SIZE {
+        for c in 0..GRID_SIZE {
+            let (n4, n8) = bright_neighbours(labels, ground, r, c);
+            let x = nalgebra::Vector4::new(1.0, f64::from(u8::from(labels[r][c])), n4, n8);
+            ata += x * x.transpose();
+            atb += x * cells.means[r][c];
+        }
+    }
+    let coef = ata.lu().solve(&atb)?;
+    (coef[1] > 0.0 && coef[1] > 4.0 * coef[2].abs() + 4.0 * coef[3].abs() - coef[1]).then_some(coef)
 }
 
 /// Unknowns of [`fit_cells`]: the ground level and the 36 cells.
