@@ -429,6 +429,45 @@ fn refine_with_edge_model(
     Ok(corners)
 }
 
+/// A total-least-squares line through weighted `points`, refit up to five times without the
+/// points farther than `outlier_k` robust sigmas (at least [`OUTLIER_FLOOR_PX`]); the line and
+/// the inlier mask, or the number of inliers when fewer than `min_samples` remain.
+fn robust_line(
+    points: &[Point2<f64>],
+    weights: &[f64],
+    params: &QuadRefineParams,
+) -> Result<(Line, Vec<bool>), usize> {
+    let mut mask = vec![true; points.len()];
+    let mut line = fit_line_tls(points, weights, &mask).ok_or(points.len())?;
+    let mut abs_res = Vec::with_capacity(points.len());
+    for _ in 0..5 {
+        abs_res.clear();
+        abs_res.extend(
+            points
+                .iter()
+                .zip(&mask)
+                .filter(|(_, m)| **m)
+                .map(|(p, _)| line.signed_distance(p).abs()),
+        );
+        let sigma = 1.4826 * median(&mut abs_res);
+        let thr = (params.outlier_k * sigma).max(OUTLIER_FLOOR_PX);
+        let new_mask: Vec<bool> = points
+            .iter()
+            .map(|p| line.signed_distance(p).abs() <= thr)
+            .collect();
+        let inliers = new_mask.iter().filter(|m| **m).count();
+        if inliers < params.min_samples {
+            return Err(inliers);
+        }
+        if new_mask == mask {
+            break;
+        }
+        mask = new_mask;
+        line = fit_line_tls(points, weights, &mask).ok_or(inliers)?;
+    }
+    Ok((line, mask))
+}
+
 /// Corner `i` = intersection of edges `i - 1` and `i`, with the shift limit checked against
 /// the input `quad`.
 fn intersect_all(
@@ -651,34 +690,7 @@ impl EdgeProfiles {
         if points.len() < params.min_samples {
             return Err(too_few(points.len()));
         }
-        let mut mask = vec![true; points.len()];
-        let mut line = fit_line_tls(&points, &weights, &mask).ok_or(too_few(points.len()))?;
-        let mut abs_res = Vec::with_capacity(points.len());
-        for _ in 0..5 {
-            abs_res.clear();
-            abs_res.extend(
-                points
-                    .iter()
-                    .zip(&mask)
-                    .filter(|(_, m)| **m)
-                    .map(|(p, _)| line.signed_distance(p).abs()),
-            );
-            let sigma = 1.4826 * median(&mut abs_res);
-            let thr = (params.outlier_k * sigma).max(OUTLIER_FLOOR_PX);
-            let new_mask: Vec<bool> = points
-                .iter()
-                .map(|p| line.signed_distance(p).abs() <= thr)
-                .collect();
-            let inliers = new_mask.iter().filter(|m| **m).count();
-            if inliers < params.min_samples {
-                return Err(too_few(inliers));
-            }
-            if new_mask == mask {
-                break;
-            }
-            mask = new_mask;
-            line = fit_line_tls(&points, &weights, &mask).ok_or(too_few(inliers))?;
-        }
+        let (mut line, mask) = robust_line(&points, &weights, params).map_err(too_few)?;
         if line.normal.dot(&g.normal) < 0.0 {
             line = line.flipped();
         }
