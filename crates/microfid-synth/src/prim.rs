@@ -4,7 +4,7 @@
 
 use microfid_camera::CameraModel;
 use microfid_camera::{Pose, frame};
-use microfid_codec::{Grid, SIDE_CELLS, encode};
+use microfid_codec::{GRID_SIZE, Grid, SIDE_CELLS, encode};
 use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::error::Result;
@@ -259,33 +259,7 @@ impl Prim {
                 quiet,
                 metal,
                 ground,
-            } => {
-                let s = 6.0 * cell;
-                let q = *quiet;
-                if q > 0.0 {
-                    push(Rect::new(-q, -q, s + q, 0.0), *ground, Material::Ground);
-                    push(Rect::new(-q, s, s + q, s + q), *ground, Material::Ground);
-                    push(Rect::new(-q, 0.0, 0.0, s), *ground, Material::Ground);
-                    push(Rect::new(s, 0.0, s + q, s), *ground, Material::Ground);
-                }
-                let (i0, i1) = cell_range(bbox.u0, bbox.u1, *cell, 0, 5);
-                let (j0, j1) = cell_range(bbox.v0, bbox.v1, *cell, 0, 5);
-                for j in j0..=j1 {
-                    for i in i0..=i1 {
-                        let r = Rect::new(
-                            i as f64 * cell,
-                            j as f64 * cell,
-                            (i + 1) as f64 * cell,
-                            (j + 1) as f64 * cell,
-                        );
-                        if grid.get(i as usize, j as usize) {
-                            push(r, *metal, Material::Metal);
-                        } else {
-                            push(r, *ground, Material::Ground);
-                        }
-                    }
-                }
-            }
+            } => marker_pieces(bbox, grid, *cell, *quiet, (*metal, *ground), &mut push),
             Kind::Chess {
                 cols,
                 rows,
@@ -293,49 +267,105 @@ impl Prim {
                 margin,
                 dark,
                 bright,
-            } => {
-                let s = *square;
-                let (x0, x1) = (-s, *cols as f64 * s);
-                let (y0, y1) = (-s, *rows as f64 * s);
-                let m = margin * s;
-                if m > 0.0 {
-                    push(
-                        Rect::new(x0 - m, y0 - m, x1 + m, y0),
-                        *bright,
-                        Material::Metal,
-                    );
-                    push(
-                        Rect::new(x0 - m, y1, x1 + m, y1 + m),
-                        *bright,
-                        Material::Metal,
-                    );
-                    push(Rect::new(x0 - m, y0, x0, y1), *bright, Material::Metal);
-                    push(Rect::new(x1, y0, x1 + m, y1), *bright, Material::Metal);
-                }
-                let (a0, a1) = cell_range(bbox.u0, bbox.u1, s, -1, cols - 1);
-                let (b0, b1) = cell_range(bbox.v0, bbox.v1, s, -1, rows - 1);
-                for b in b0..=b1 {
-                    for a in a0..=a1 {
-                        let r = Rect::new(
-                            a as f64 * s,
-                            b as f64 * s,
-                            (a + 1) as f64 * s,
-                            (b + 1) as f64 * s,
-                        );
-                        if (a + b).rem_euclid(2) == 0 {
-                            push(r, *dark, Material::Ground);
-                        } else {
-                            push(r, *bright, Material::Metal);
-                        }
-                    }
-                }
-            }
+            } => chess_pieces(
+                bbox,
+                (*cols, *rows),
+                *square,
+                *margin,
+                (*dark, *bright),
+                &mut push,
+            ),
             Kind::Rect { level, material } => {
                 if let Some(s) = self.support {
                     push(s, *level, *material);
                 }
             }
             Kind::Background { level } => push(*bbox, *level, Material::Ground),
+        }
+    }
+}
+
+/// The last cell index along a side (5).
+const LAST_CELL: i64 = GRID_SIZE as i64 - 1;
+
+/// A marker's pieces over `bbox`: the quiet zone (`quiet`, plane units) and every cell.
+fn marker_pieces(
+    bbox: &Rect,
+    grid: &Grid,
+    cell: f64,
+    quiet: f64,
+    (metal, ground): (f64, f64),
+    push: &mut impl FnMut(Rect, f64, Material),
+) {
+    let s = SIDE_CELLS * cell;
+    let q = quiet;
+    if q > 0.0 {
+        push(Rect::new(-q, -q, s + q, 0.0), ground, Material::Ground);
+        push(Rect::new(-q, s, s + q, s + q), ground, Material::Ground);
+        push(Rect::new(-q, 0.0, 0.0, s), ground, Material::Ground);
+        push(Rect::new(s, 0.0, s + q, s), ground, Material::Ground);
+    }
+    let (i0, i1) = cell_range(bbox.u0, bbox.u1, cell, 0, LAST_CELL);
+    let (j0, j1) = cell_range(bbox.v0, bbox.v1, cell, 0, LAST_CELL);
+    for j in j0..=j1 {
+        for i in i0..=i1 {
+            let r = Rect::new(
+                i as f64 * cell,
+                j as f64 * cell,
+                (i + 1) as f64 * cell,
+                (j + 1) as f64 * cell,
+            );
+            if grid.get(i as usize, j as usize) {
+                push(r, metal, Material::Metal);
+            } else {
+                push(r, ground, Material::Ground);
+            }
+        }
+    }
+}
+
+/// A chessboard's pieces over `bbox`: the margin (`margin` squares) and every square.
+fn chess_pieces(
+    bbox: &Rect,
+    (cols, rows): (i64, i64),
+    square: f64,
+    margin: f64,
+    (dark, bright): (f64, f64),
+    push: &mut impl FnMut(Rect, f64, Material),
+) {
+    let s = square;
+    let (x0, x1) = (-s, cols as f64 * s);
+    let (y0, y1) = (-s, rows as f64 * s);
+    let m = margin * s;
+    if m > 0.0 {
+        push(
+            Rect::new(x0 - m, y0 - m, x1 + m, y0),
+            bright,
+            Material::Metal,
+        );
+        push(
+            Rect::new(x0 - m, y1, x1 + m, y1 + m),
+            bright,
+            Material::Metal,
+        );
+        push(Rect::new(x0 - m, y0, x0, y1), bright, Material::Metal);
+        push(Rect::new(x1, y0, x1 + m, y1), bright, Material::Metal);
+    }
+    let (a0, a1) = cell_range(bbox.u0, bbox.u1, s, -1, cols - 1);
+    let (b0, b1) = cell_range(bbox.v0, bbox.v1, s, -1, rows - 1);
+    for b in b0..=b1 {
+        for a in a0..=a1 {
+            let r = Rect::new(
+                a as f64 * s,
+                b as f64 * s,
+                (a + 1) as f64 * s,
+                (b + 1) as f64 * s,
+            );
+            if (a + b).rem_euclid(2) == 0 {
+                push(r, dark, Material::Ground);
+            } else {
+                push(r, bright, Material::Metal);
+            }
         }
     }
 }
