@@ -117,6 +117,9 @@ pub fn approx_poly_dp_f64(
 
 /// The core of OpenCV's `approxPolyDP_`, on indices: returns the indices of the kept points
 /// in output order. `xy(i)` gives the coordinates of point `i` (`i < n`).
+///
+/// Hot loop (every traced contour of every frame): kept in one function, in the shape of
+/// OpenCV's, so the two can be compared line by line.
 fn dp_indices(
     n: usize,
     xy: impl Fn(usize) -> (f64, f64),

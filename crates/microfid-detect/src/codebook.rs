@@ -125,11 +125,13 @@ impl CodewordMatch {
     }
 }
 
-/// Scores all 8192 valid patterns of a candidate whose border has `polarity`, and returns the best with its gap and excess (see the module docs). `None` when the
-/// system is degenerate or no pattern has the border's polarity.
+/// Scores all 8192 valid patterns of a candidate whose border has `polarity`, and returns the
+/// best with its gap and excess (see the module docs). `None` when the system is degenerate or
+/// no pattern has the border's polarity.
 ///
 /// Cost: the 16 × 16 interior block and the linear terms are folded into 8-bit tables, so each
 /// pattern costs about twenty additions and table lookups (timing: not measured on its own).
+/// Hot loop (8192 patterns per small candidate): the tables and the scan stay in one function.
 #[must_use]
 pub fn match_codeword(system: &CellSystem, polarity: Polarity) -> Option<CodewordMatch> {
     let n = system.pixels as f64;

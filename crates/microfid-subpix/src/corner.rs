@@ -209,6 +209,8 @@ impl CornerSubPix {
         Ok(())
     }
 
+    /// One corner's cornerSubPix iterations with the window buffer `buf`. Hot loop (every
+    /// corner, every iteration): kept in one function, in the shape of OpenCV's.
     fn refine_point_with(
         &self,
         image: &GrayImage,

@@ -454,7 +454,8 @@ impl Model {
 ///
 /// The ring is the convex region `{all dᵢ ≤ outer}` minus the convex region
 /// `{all dᵢ < −inner}`; on every row each is an interval of x, found from the four half-planes,
-/// so only ring pixels are visited.
+/// so only ring pixels are visited. Hot loop (every ring pixel of every refined candidate):
+/// kept in one function.
 fn collect_ring(
     image: &GrayImage,
     lines: &[Line; 4],
@@ -637,7 +638,8 @@ impl Evaluation {
 
 /// Cost and normal equations over the ring, in one pass. Each pixel's geometry row is sparse
 /// (only the edges within [`Z_CUTOFF`] σ of it have non-zero derivatives) and its level row
-/// touches its own level pair only; pixels near no edge inform only one level.
+/// touches its own level pair only; pixels near no edge inform only one level. Hot loop (every
+/// ring pixel in every Levenberg–Marquardt iteration): kept in one function.
 fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
     let Model { lines, inv_sigma } = Model::new(th);
     // pdf(z) = g / √(2π); dI/dd_i = −(A − B)/σ · pdf(z_i) · Π_{j≠i} q_j.
