@@ -305,23 +305,14 @@ fn marker_pieces(
         push(Rect::new(-q, 0.0, 0.0, s), ground, Material::Ground);
         push(Rect::new(s, 0.0, s + q, s), ground, Material::Ground);
     }
-    let (i0, i1) = cell_range(bbox.u0, bbox.u1, cell, 0, LAST_CELL);
-    let (j0, j1) = cell_range(bbox.v0, bbox.v1, cell, 0, LAST_CELL);
-    for j in j0..=j1 {
-        for i in i0..=i1 {
-            let r = Rect::new(
-                i as f64 * cell,
-                j as f64 * cell,
-                (i + 1) as f64 * cell,
-                (j + 1) as f64 * cell,
-            );
-            if grid.get(i as usize, j as usize) {
-                push(r, metal, Material::Metal);
-            } else {
-                push(r, ground, Material::Ground);
-            }
+    let range = (0, LAST_CELL);
+    for_cells(bbox, cell, range, range, |i, j, r| {
+        if grid.get(i as usize, j as usize) {
+            push(r, metal, Material::Metal);
+        } else {
+            push(r, ground, Material::Ground);
         }
-    }
+    });
 }
 
 /// A chessboard's pieces over `bbox`: the margin (`margin` squares) and every square.
@@ -351,21 +342,35 @@ fn chess_pieces(
         push(Rect::new(x0 - m, y0, x0, y1), bright, Material::Metal);
         push(Rect::new(x1, y0, x1 + m, y1), bright, Material::Metal);
     }
-    let (a0, a1) = cell_range(bbox.u0, bbox.u1, s, -1, cols - 1);
-    let (b0, b1) = cell_range(bbox.v0, bbox.v1, s, -1, rows - 1);
-    for b in b0..=b1 {
-        for a in a0..=a1 {
+    for_cells(bbox, s, (-1, cols - 1), (-1, rows - 1), |a, b, r| {
+        if (a + b).rem_euclid(2) == 0 {
+            push(r, dark, Material::Ground);
+        } else {
+            push(r, bright, Material::Metal);
+        }
+    });
+}
+
+/// Calls `f(i, j, cell)` for the cells `[i·size, (i+1)·size] × [j·size, (j+1)·size]` with `i`
+/// in `cols` and `j` in `rows` (inclusive ranges) that overlap `bbox`, row by row.
+fn for_cells(
+    bbox: &Rect,
+    size: f64,
+    cols: (i64, i64),
+    rows: (i64, i64),
+    mut f: impl FnMut(i64, i64, Rect),
+) {
+    let (i0, i1) = cell_range(bbox.u0, bbox.u1, size, cols.0, cols.1);
+    let (j0, j1) = cell_range(bbox.v0, bbox.v1, size, rows.0, rows.1);
+    for j in j0..=j1 {
+        for i in i0..=i1 {
             let r = Rect::new(
-                a as f64 * s,
-                b as f64 * s,
-                (a + 1) as f64 * s,
-                (b + 1) as f64 * s,
+                i as f64 * size,
+                j as f64 * size,
+                (i + 1) as f64 * size,
+                (j + 1) as f64 * size,
             );
-            if (a + b).rem_euclid(2) == 0 {
-                push(r, dark, Material::Ground);
-            } else {
-                push(r, bright, Material::Metal);
-            }
+            f(i, j, r);
         }
     }
 }
