@@ -90,8 +90,7 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
         g.bench_with_input(BenchmarkId::new("box3", name), img, |b, img| {
             b.iter(|| box3.apply_into(img, &mut out).expect("same size"));
         });
-        // The running-sum engine every other window size takes (the 3 × 3 box's path before
-        // session 6).
+        // The running-sum engine every window size but 3 × 3 takes.
         let mut box5 = BoxFilter::new(5, 5)
             .expect("valid size")
             .with_parallel(false);

@@ -5,8 +5,8 @@
 //! exactly the same pixels (offline; never needed by a build or test).
 //!
 //! ```text
-//! cargo run --release -p microfid-calib --example synthetic_eval -- /tmp/calib-synth [VIEWS] [NOISE] [SEED] [flat|bright-field]
-//! /work/cvenv/bin/python tools/opencv_ref/calib.py --synth /tmp/calib-synth
+//! cargo run --release -p microfid-calib --example synthetic_eval -- out/calib-synth [VIEWS] [NOISE] [SEED] [flat|bright-field]
+//! .venv-opencv/bin/python tools/opencv_ref/calib.py --synth out/calib-synth
 //! ```
 //!
 //! `NOISE` is the renderer's read noise σ in grey levels (default 2), `VIEWS` the number of
@@ -27,7 +27,7 @@ use nalgebra::Point2;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
-    let dir = PathBuf::from(args.get(1).map_or("/tmp/calib-synth", String::as_str));
+    let dir = PathBuf::from(args.get(1).map_or("out/calib-synth", String::as_str));
     let count: usize = args.get(2).map_or(Ok(18), |s| s.parse())?;
     let noise: f64 = args.get(3).map_or(Ok(2.0), |s| s.parse())?;
     let seed: u64 = args.get(4).map_or(Ok(7), |s| s.parse())?;

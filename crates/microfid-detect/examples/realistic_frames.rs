@@ -4,9 +4,9 @@
 //! ```sh
 //! # Render the frames and truth.json (100 markers per row unless --markers N; the
 //! # committed reference has 50):
-//! cargo run --release -p microfid-detect --example realistic_frames -- /tmp/realistic
+//! cargo run --release -p microfid-detect --example realistic_frames -- out/realistic
 //! # OpenCV's corners on them (offline, never in CI; see testdata/opencv/realistic/README.md):
-//! /tmp/cvenv/bin/python tools/opencv_ref/realistic_corners.py /tmp/realistic \
+//! .venv-opencv/bin/python tools/opencv_ref/realistic_corners.py out/realistic \
 //!     testdata/opencv/realistic/opencv.json
 //! # The table: re-renders the frames, checks each against the checksum OpenCV saw, runs the
 //! # default Detector and compares the corners of both with the truth.
@@ -14,7 +14,7 @@
 //!     --compare testdata/opencv/realistic/opencv.json
 //! # The same, reading the PNGs of the first command instead of rendering (faster):
 //! cargo run --release -p microfid-detect --example realistic_frames -- \
-//!     --compare testdata/opencv/realistic/opencv.json --frames /tmp/realistic
+//!     --compare testdata/opencv/realistic/opencv.json --frames out/realistic
 //! ```
 //!
 //! Rows: the `realistic` section of the `accuracy` example (bright-field microscope, blur σ
