@@ -114,9 +114,10 @@ pub struct DetectorConfig {
     /// 0 disables the check.
     pub min_ground_contrast: f64,
     /// Smallest cell-reading confidence ([`Detection::confidence`](crate::Detection), in
-    /// [0, 1]) of a reported marker. Reads this marginal are where wrong IDs come from: in the
-    /// crowded frames of `docs/accuracy.md` the one wrong ID had 0.007, while no correct one of
-    /// 9704 was below 0.02.
+    /// [0, 1]) of a reported marker. Reads this marginal are where wrong IDs come from: when
+    /// this default was chosen, on the crowded frames of the `accuracy` example
+    /// (`--only crowded`), the one wrong ID had 0.007, while no correct one of 9704 was below
+    /// 0.02 (not re-measured since).
     pub min_confidence: f64,
     /// Use rayon inside a frame (smoothing and threshold bands, and the candidates' refinement
     /// and decoding). Turn off when frames are already processed in parallel, or to measure
