@@ -11,7 +11,6 @@ use std::collections::HashMap;
 
 use image::GrayImage;
 use microfid_artwork::Layout;
-use microfid_camera::CameraModel;
 use microfid_detect::{Detector, DetectorConfig};
 use serde::Serialize;
 
@@ -58,10 +57,7 @@ impl BoardTarget {
     pub fn unit(&self) -> String {
         match self {
             Self::Chessboard { unit, .. } => unit.clone(),
-            Self::Markers { layout, .. } => serde_json::to_value(layout.unit)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_owned))
-                .unwrap_or_default(),
+            Self::Markers { layout, .. } => layout.unit.symbol().to_owned(),
         }
     }
 
@@ -187,6 +183,14 @@ impl ViewSet {
         &self.views
     }
 
+    /// How many views gave the board's correspondences.
+    pub fn used_count(&self) -> usize {
+        self.views
+            .iter()
+            .filter(|(_, o)| matches!(o, ViewOutcome::Used(_)))
+            .count()
+    }
+
     /// The board's correspondences of the used views, in order.
     pub fn used_points(&self) -> Vec<ViewPoints> {
         self.views
@@ -239,11 +243,6 @@ impl ViewSet {
 }
 
 impl ViewSetCalibration {
-    /// The camera calibrated.
-    pub fn camera(&self) -> &CameraModel {
-        &self.result.camera
-    }
-
     /// What `microfid calibrate --json` prints.
     pub fn record(&self) -> CalibrationRecord<'_> {
         let k = self.result.initial_camera.camera_matrix();

@@ -152,7 +152,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if set.image_size().is_none() {
         bail!("no image could be read");
     }
-    let usable = set.used_points().len();
+    let usable = set.used_count();
     let cal = set.calibrate(&options).with_context(|| {
         format!(
             "calibration failed ({usable} of {} views usable)",
