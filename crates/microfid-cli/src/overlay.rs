@@ -5,7 +5,9 @@
 
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
+use microfid::pose::PlanarPose;
 use microfid::record::MarkerPoser;
+use microfid_camera::frame::Marker;
 use microfid_detect::Detection;
 use nalgebra::{Point2, Point3};
 
@@ -132,11 +134,10 @@ pub fn draw_detection(img: &mut RgbImage, det: &Detection) {
     );
 }
 
-/// Draws a marker's pose as 3-D axes from its origin, half a side long: X green, Y red, Z blue
-/// (out of the face, towards the camera), as in the paper's Fig. 2. Nothing is drawn for a
-/// marker without a pose.
-pub fn draw_axes(img: &mut RgbImage, poser: &MarkerPoser, d: &Detection) {
-    let Ok(p) = poser.solve(d) else { return };
+/// Draws a marker's pose `p` (solved by `poser`) as 3-D axes from its origin, half a side
+/// long: X green, Y red, Z blue (out of the face, towards the camera), as in the paper's
+/// Fig. 2.
+pub fn draw_axes(img: &mut RgbImage, poser: &MarkerPoser, d: &Detection, p: &PlanarPose<Marker>) {
     let s = poser.side() * 0.5;
     let pose = &p.best.pose;
     let project = |x: f64, y: f64, z: f64| {

@@ -296,7 +296,8 @@ impl MarkerPoser {
     }
 
     /// Adds every marker's pose to `record` (whose markers are `found`, in order) and, with a
-    /// `reference` ID that was found, each other marker's pose relative to it.
+    /// `reference` ID that was found, each other marker's pose relative to it; returns the
+    /// poses (one per marker of `found`, for drawing them without solving again).
     ///
     /// A marker without a pose is an error for the whole image, never a silent `null`.
     pub fn annotate(
@@ -304,7 +305,7 @@ impl MarkerPoser {
         record: &mut ImageRecord,
         found: &[Detection],
         reference: Option<u16>,
-    ) -> Result<(), PoseRecordError> {
+    ) -> Result<Vec<PlanarPose<Marker>>, PoseRecordError> {
         let got = (record.width, record.height);
         if let Some(expected) = self.image_size.filter(|s| *s != got) {
             return Err(PoseRecordError::ImageSize { expected, got });
@@ -333,7 +334,7 @@ impl MarkerPoser {
                 });
             }
         }
-        Ok(())
+        Ok(poses)
     }
 
     fn pose_record(&self, d: &Detection, p: &PlanarPose<Marker>) -> PoseRecord {

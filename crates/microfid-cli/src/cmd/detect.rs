@@ -10,8 +10,10 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use image::GrayImage;
+use microfid::pose::PlanarPose;
 use microfid::record::{ImageError, ImageLine, ImageRecord, MarkerPoser, round_to};
 use microfid_calib::Calibration;
+use microfid_camera::frame::Marker;
 use microfid_detect::{Detection, Detector, DetectorConfig, PolarityMode, Smoothing};
 use microfid_threshold::FrameLoader;
 
@@ -203,12 +205,18 @@ fn process(
         &found,
         0.0,
     );
-    if let Some(poser) = frame.poser {
-        poser.annotate(&mut record, &found, frame.reference)?;
-    }
+    let poses = match frame.poser {
+        Some(poser) => poser.annotate(&mut record, &found, frame.reference)?,
+        None => Vec::new(),
+    };
     record.elapsed_ms = round_to(start.elapsed().as_secs_f64() * 1e3, 3);
     if let Some(out) = frame.overlay {
-        write_overlay(&gray, &found, frame.poser, out)?;
+        write_overlay(
+            &gray,
+            &found,
+            frame.poser.map(|p| (p, poses.as_slice())),
+            out,
+        )?;
         record.overlay = Some(out.display().to_string());
     }
     // The per-frame budget of expensive work was spent: say how much was left undone.
@@ -248,14 +256,14 @@ fn overlay_paths(args: &Args, images: &[PathBuf]) -> Vec<Option<PathBuf>> {
 fn write_overlay(
     gray: &GrayImage,
     found: &[Detection],
-    poser: Option<&MarkerPoser>,
+    poses: Option<(&MarkerPoser, &[PlanarPose<Marker>])>,
     out: &Path,
 ) -> anyhow::Result<()> {
     let mut rgb = image::DynamicImage::ImageLuma8(gray.clone()).to_rgb8();
-    for d in found {
+    for (k, d) in found.iter().enumerate() {
         draw_detection(&mut rgb, d);
-        if let Some(poser) = poser {
-            draw_axes(&mut rgb, poser, d);
+        if let Some((poser, p)) = poses.and_then(|(poser, ps)| Some((poser, ps.get(k)?))) {
+            draw_axes(&mut rgb, poser, d, p);
         }
     }
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
