@@ -280,25 +280,37 @@ impl Fanout {
         }
     }
 
-    /// Sends one message to the network peers; `message(udp_dropped)` writes it, with the
-    /// number of datagrams dropped so far for the UDP copy when datagrams may be dropped.
+    /// Whether UDP datagrams may be dropped, so each should carry [`Fanout::udp_dropped`].
+    pub fn drops_udp(&self) -> bool {
+        self.udp_drop && self.udp.is_some()
+    }
+
+    /// UDP datagrams dropped so far.
+    pub fn udp_dropped(&self) -> u64 {
+        self.udp_dropped
+    }
+
+    /// Sends one message to the network peers: `line` to the TCP peers, and to the UDP peers
+    /// `udp_line` when given (the message with its drop count, see [`Fanout::drops_udp`]),
+    /// else `line`.
     ///
     /// Returns the TCP writer's statistics once, when every TCP peer has failed (the others
     /// keep their messages).
-    pub fn send_network(&mut self, message: impl Fn(Option<u64>) -> String) -> Option<WriterStats> {
+    pub fn send_network(&mut self, line: &str, udp_line: Option<String>) -> Option<WriterStats> {
         let mut failed = None;
         if let Some(t) = &mut self.tcp
-            && !t.send_blocking(message(None))
+            && !t.send_blocking(line.to_owned())
         {
             failed = self.tcp.take().map(LineWriter::finish);
         }
         if let Some(u) = &mut self.udp {
+            let datagram = udp_line.unwrap_or_else(|| line.to_owned());
             if self.udp_drop {
-                if !u.send(message(Some(self.udp_dropped))) {
+                if !u.send(datagram) {
                     self.udp_dropped += 1;
                 }
             } else {
-                u.send_blocking(message(None));
+                u.send_blocking(datagram);
             }
         }
         failed

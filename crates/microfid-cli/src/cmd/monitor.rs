@@ -279,16 +279,22 @@ impl Session {
         } else {
             human_line(&record, time, latency_ms)
         };
-        let line = MonitorLine::Frame {
+        let mut line = MonitorLine::Frame {
             record,
             latency_ms,
             udp_dropped: None,
         };
         let json = serde_json::to_string(&line)?;
-        let failed_tcp = self.out.send_network(|dropped| match dropped {
-            None => json.clone(),
-            Some(n) => with_udp_dropped(&line, n),
-        });
+        // With --udp-drop every datagram says how many were dropped before it.
+        let udp_json = if self.out.drops_udp() {
+            if let MonitorLine::Frame { udp_dropped, .. } = &mut line {
+                *udp_dropped = Some(self.out.udp_dropped());
+            }
+            Some(serde_json::to_string(&line)?)
+        } else {
+            None
+        };
+        let failed_tcp = self.out.send_network(&json, udp_json);
         if let Some(stats) = failed_tcp {
             // Every TCP peer failed: say so, and keep tracking for the other outputs.
             self.failed = true;
@@ -325,15 +331,6 @@ impl Session {
         self.stdout_closed |= !ok;
         ok
     }
-}
-
-/// A frame's message with the count of datagrams dropped before it.
-fn with_udp_dropped(line: &MonitorLine, n: u64) -> String {
-    let mut line = line.clone();
-    if let MonitorLine::Frame { udp_dropped, .. } = &mut line {
-        *udp_dropped = Some(n);
-    }
-    serde_json::to_string(&line).unwrap_or_default()
 }
 
 /// The human line of a frame's record.
