@@ -305,6 +305,22 @@ impl Default for Levels {
 }
 
 impl Levels {
+    /// Checks that both levels are grey levels (0 to 255) and the dark one is below the
+    /// bright one.
+    pub fn check(&self) -> Result<()> {
+        let grey = 0.0..=255.0;
+        if grey.contains(&self.dark) && grey.contains(&self.bright) && self.dark < self.bright {
+            return Ok(());
+        }
+        Err(SynthError::InvalidParameter {
+            name: "levels",
+            reason: format!(
+                "{},{}: grey levels are 0 to 255, the dark level below the bright one",
+                self.dark, self.bright
+            ),
+        })
+    }
+
     /// Low contrast: 40 grey levels between dark and bright (100 and 140).
     pub fn low_contrast() -> Self {
         Self {

@@ -200,17 +200,7 @@ impl SceneSequence {
                 ),
             });
         }
-        let l = scene.levels;
-        let grey = 0.0..=255.0;
-        if !(grey.contains(&l.dark) && grey.contains(&l.bright) && l.dark < l.bright) {
-            return Err(SynthError::InvalidParameter {
-                name: "levels",
-                reason: format!(
-                    "{},{}: grey levels are 0 to 255, dark below bright",
-                    l.dark, l.bright
-                ),
-            });
-        }
+        scene.levels.check()?;
         Ok(scene)
     }
 }

@@ -176,14 +176,9 @@ fn parse_levels(s: &str) -> anyhow::Result<Levels> {
         .trim()
         .parse()
         .with_context(|| format!("bad bright level in `{s}`"))?;
-    let grey = 0.0..=255.0;
-    if !(grey.contains(&dark) && grey.contains(&bright)) {
-        bail!("--levels {s}: grey levels are 0 to 255");
-    }
-    if dark >= bright {
-        bail!("--levels {s}: the dark level must be below the bright one");
-    }
-    Ok(Levels { dark, bright })
+    let levels = Levels { dark, bright };
+    levels.check().with_context(|| format!("--levels {s}"))?;
+    Ok(levels)
 }
 
 fn parse_board(s: &str) -> anyhow::Result<(u32, u32)> {
