@@ -10,7 +10,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::bail;
+use anyhow::Context;
 use microfid_track::jitter::{MOVING_SIGMA_PX, MOVING_SIGMA_RATIO};
 use microfid_track::{Scale, StabilityRecord};
 use nalgebra::Point2;
@@ -49,9 +49,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.reference,
         args.reference_distance,
     ) {
-        (Some(s), _, _) if !(s.is_finite() && s > 0.0) => {
-            bail!("--scale-um-per-px must be positive")
-        }
         (Some(s), _, _) => Scale::Known(s),
         (None, Some((b, c)), Some(d)) => Scale::Reference {
             b,
@@ -60,6 +57,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         },
         _ => Scale::Unknown,
     };
+    // A bad known scale fails before any frame is tracked (the library's check).
+    if let Scale::Known(_) = scale {
+        scale.um_per_px(&[]).context("--scale-um-per-px")?;
+    }
     let inputs = args.frames.inputs()?;
     let outcomes = args.frames.track(&inputs)?;
     size_warnings(&outcomes);
