@@ -48,14 +48,13 @@ mod layout;
 pub mod output;
 pub mod raster;
 pub mod svg;
-mod unit;
 
 use std::path::PathBuf;
 
 pub use layout::{LAYOUT_FORMAT, LAYOUT_VERSION, Layout, LayoutMarker, MarkerStyle, parse_id_list};
 pub use microfid_codec::Polarity;
+pub use microfid_units::Unit;
 pub use output::{ArtworkFormat, ArtworkRecord, write_artwork};
-pub use unit::Unit;
 
 /// Errors of the artwork crate.
 #[derive(Debug, thiserror::Error)]

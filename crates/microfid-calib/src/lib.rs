@@ -13,6 +13,7 @@
 //! - [`Calibration`] — the calibration file (`calibrate --output`, read by `detect --calib`),
 //!   with OpenCV YAML export.
 
+pub mod board;
 pub mod chessboard;
 mod error;
 pub mod file;
@@ -21,6 +22,7 @@ pub mod solver;
 pub mod views;
 pub mod zhang;
 
+pub use board::{BoardSpec, BoardSpecError};
 pub use chessboard::{ChessboardConfig, ChessboardSpec, find_chessboard};
 pub use error::CalibError;
 pub use file::{Calibration, ViewReport};

@@ -15,9 +15,10 @@
 //!    so one iteration costs `O(N + V·6³ + 9³)` for `N` points and `V` views. Damping is
 //!    Marquardt's (`diag(JᵀJ)·(1 + λ)`), as in OpenCV's `CvLevMarq`.
 //!
-//! We use our own LM rather than the `levenberg-marquardt` crate: the Schur complement needs
-//! access to the block structure, and OpenCV-compatible stopping and covariance need the final
-//! `JᵀJ`, neither of which a generic dense solver exposes.
+//! We use our own LM rather than the `levenberg-marquardt` crate (or `microfid-lm`, the dense
+//! fixed-size loop of the small fits): the Schur complement needs access to the block
+//! structure, and OpenCV-compatible stopping and covariance need the final `JᵀJ`, neither of
+//! which a generic dense solver exposes.
 //!
 //! # Outputs
 //!
@@ -764,6 +765,11 @@ fn std_devs(
     (intrinsics, poses)
 }
 
+/// Levenberg–Marquardt over all free parameters from `state` (see the module docs); returns
+/// the final state, the iterations and why it stopped. It keeps its own loop rather than
+/// `microfid_lm::minimize` because its normal equations are sparse, one 6 × 6 block per view
+/// coupled only to the intrinsics and eliminated by the Schur complement ([`solve_step`]),
+/// which a dense fixed-size system would neither hold nor exploit.
 fn levenberg_marquardt(
     map: &ParamMap,
     m_mat: &DMatrix<f64>,
@@ -1019,11 +1025,10 @@ mod tests {
         );
     }
 
-    /// Microscope-like data: long focal length, boards nearly parallel to the image plane.
-    /// Noise-free corners still determine the camera, but the warnings must say that the data
-    /// barely constrain focal length versus distance; few views and poor coverage too.
-    #[test]
-    fn warns_about_weak_data() {
+    /// Four views of a 9 × 6 board through a microscope-like camera (f = 8000 px), tilted by at
+    /// most 0.03 rad at a distance of 1000 board units (the depth varies by < 0.1 % over the
+    /// board), with ±0.05 px deterministic pseudo-noise.
+    fn near_parallel_views() -> Vec<ViewPoints> {
         let cam = CameraModel::new(
             Intrinsics::new(8000.0, 8000.0, 320.0, 240.0),
             Distortion::none(),
@@ -1047,7 +1052,7 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.1
         };
-        let views: Vec<ViewPoints> = poses
+        poses
             .iter()
             .map(|(r, t)| {
                 let pose = Pose::<frame::Board, frame::Camera>::from_rvec_tvec(
@@ -1065,7 +1070,15 @@ mod tests {
                     image,
                 }
             })
-            .collect();
+            .collect()
+    }
+
+    /// Microscope-like data: long focal length, boards nearly parallel to the image plane.
+    /// Noise-free corners still determine the camera, but the warnings must say that the data
+    /// barely constrain focal length versus distance; few views and poor coverage too.
+    #[test]
+    fn warns_about_weak_data() {
+        let views = near_parallel_views();
         let opts = CalibrationOptions {
             flags: CalibrationFlags {
                 fix_principal_point: true,

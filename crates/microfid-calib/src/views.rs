@@ -275,6 +275,65 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     })
 }
 
+impl std::fmt::Display for ViewSetCalibration {
+    /// The human summary (`microfid calibrate` without `--json`): views used, RMS, iterations
+    /// and why the solver stopped, each parameter with its standard deviation, then one line
+    /// per view (its RMS, or why it was not used). Every line ends in a newline.
+    fn fmt(&self, out: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (calib, result) = (&self.calibration, &self.result);
+        let (k, s, d) = (calib.camera_matrix, &calib.std_devs, &calib.dist_coeffs);
+        let used = calib.views.iter().filter(|v| v.used).count();
+        writeln!(
+            out,
+            "calibrated from {used} of {} views, image {} x {}: rms {:.4} px ({} iterations, {:?})",
+            calib.views.len(),
+            calib.image_size[0],
+            calib.image_size[1],
+            calib.rms,
+            result.iterations,
+            result.stop_reason
+        )?;
+        let (fx, fy, cx, cy) = (k[0][0], k[1][1], k[0][2], k[1][2]);
+        writeln!(
+            out,
+            "  fx = {fx:.4} ± {:.4}   fy = {fy:.4} ± {:.4} px",
+            s.fx, s.fy
+        )?;
+        writeln!(
+            out,
+            "  cx = {cx:.4} ± {:.4}   cy = {cy:.4} ± {:.4} px",
+            s.cx, s.cy
+        )?;
+        let dist = |i: usize| d.get(i).copied().unwrap_or(0.0);
+        writeln!(
+            out,
+            "  k1 = {:.6} ± {:.6}   k2 = {:.6} ± {:.6}   k3 = {:.6} ± {:.6}",
+            dist(0),
+            s.k1,
+            dist(1),
+            s.k2,
+            dist(4),
+            s.k3
+        )?;
+        writeln!(
+            out,
+            "  p1 = {:.6} ± {:.6}   p2 = {:.6} ± {:.6}",
+            dist(2),
+            s.p1,
+            dist(3),
+            s.p2
+        )?;
+        for v in &calib.views {
+            match (v.used, v.rms, &v.reason) {
+                (true, Some(rms), _) => writeln!(out, "  {}: rms {rms:.4} px", v.image)?,
+                (_, _, Some(reason)) => writeln!(out, "  {}: not used: {reason}", v.image)?,
+                _ => writeln!(out, "  {}: not used", v.image)?,
+            }
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -26,6 +26,7 @@
 //! ```
 
 mod error;
+mod homogeneous;
 mod jacobian;
 mod model;
 mod pose;
@@ -36,6 +37,7 @@ pub mod rodrigues;
 pub use nalgebra;
 
 pub use error::CameraError;
+pub use homogeneous::{MIN_RELATIVE_W, dehomogenize};
 pub use jacobian::ProjectionJacobian;
 pub use model::{CameraModel, Distortion, Intrinsics, UndistortCriteria};
 pub use pose::{Pose, frame};

@@ -5,18 +5,7 @@
 /// message, which `{:#}` would print twice: "x: No such file (os error 2): No such file
 /// (os error 2)").
 pub fn chain(err: &anyhow::Error) -> String {
-    let mut out = String::new();
-    for cause in err.chain() {
-        let text = cause.to_string();
-        if text.is_empty() || out.contains(&text) {
-            continue;
-        }
-        if !out.is_empty() {
-            out.push_str(": ");
-        }
-        out.push_str(&text);
-    }
-    out
+    microfid_io::error_text(err.as_ref())
 }
 
 #[cfg(test)]

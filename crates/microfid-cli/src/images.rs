@@ -71,3 +71,10 @@ pub fn expand_paths(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
         .map(PathBuf::from)
         .collect())
 }
+
+/// Warns on stderr when plots will be drawn without text (no TrueType font found).
+pub fn warn_without_font() {
+    if !microfid_viz::font_available() {
+        eprintln!("microfid: warning: no font found (set MICROFID_FONT): plot drawn without text");
+    }
+}

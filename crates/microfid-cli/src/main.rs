@@ -11,15 +11,11 @@ macro_rules! outln {
     };
 }
 
-mod calib_report;
 mod cmd;
 mod errors;
 mod images;
-mod overlay;
 mod parse;
-mod plot;
 mod stdout;
-mod units;
 
 use std::process::ExitCode;
 

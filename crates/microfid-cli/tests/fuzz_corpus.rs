@@ -6,9 +6,6 @@
 
 #[path = "../../../fuzz/src/bodies.rs"]
 mod bodies;
-#[allow(dead_code)]
-#[path = "../src/units.rs"]
-mod units;
 
 use std::path::PathBuf;
 
@@ -63,6 +60,8 @@ fn codec_corpus() {
 #[test]
 fn units_corpus() {
     replay("units", |d| {
-        bodies::units(d, |s| s.parse::<units::Length>().ok().map(|l| l.value));
+        bodies::units(d, |s| {
+            s.parse::<microfid_units::Length>().ok().map(|l| l.value)
+        });
     });
 }

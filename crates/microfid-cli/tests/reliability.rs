@@ -969,7 +969,7 @@ fn plot_errors_are_plain_words() {
     assert_eq!(r.code, Some(2), "{}", r.stderr);
     assert!(
         r.stderr
-            .contains("cannot write plot /nonexistent/dir/p.png"),
+            .contains("--plot: cannot write /nonexistent/dir/p.png"),
         "{}",
         r.stderr
     );

@@ -6,6 +6,9 @@
 //! cargo run --release -p microfid-detect --example accuracy -- --only nominal,tilt # some sections
 //! cargo run --release -p microfid-detect --example accuracy -- --markers 200
 //! cargo run --release -p microfid-detect --example accuracy -- --crowded-seed 17000
+//! cargo run --release -p microfid-detect --example accuracy -- --only realistic --sizes 65,100
+//! cargo run --release -p microfid-detect --example accuracy -- --seed-offset 1000 # hold-out
+//! cargo run --release -p microfid-detect --example accuracy -- --pattern-fit      # gridfit on
 //! ```
 //!
 //! Prints the markdown tables of `docs/accuracy.md`. Every condition draws random IDs,
@@ -25,6 +28,18 @@ use rayon::prelude::*;
 
 mod common;
 use common::Condition;
+
+/// The detector configuration of every condition (`--pattern-fit` turns on
+/// `DetectorConfig::pattern_fit`), set once in `main`.
+static CONFIG: std::sync::OnceLock<DetectorConfig> = std::sync::OnceLock::new();
+
+/// The configured detector of one worker thread.
+fn new_detector() -> Detector {
+    Detector::new(CONFIG.get().cloned().unwrap_or_default()).expect("the config is valid")
+}
+
+/// Added to the seed of every single-marker condition (`--seed-offset N`), for hold-out runs.
+static SEED_OFFSET: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
 
 /// What one condition measured.
 #[derive(Debug, Default)]
@@ -113,22 +128,20 @@ fn score(found: &[Detection], truths: &[&MarkerTruth], stats: &mut Stats) {
 }
 
 fn run_condition(c: Condition, n: usize, seed: u64) -> Stats {
+    let seed = seed + SEED_OFFSET.get().copied().unwrap_or(0);
     (0..n)
         .into_par_iter()
-        .map_init(
-            || Detector::new(DetectorConfig::default()).expect("default config is valid"),
-            |detector, k| {
-                let spec = c.marker(seed, k);
-                let mut stats = Stats::default();
-                let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
-                    return stats;
-                };
-                let found = detector.detect(&rendered.image.to_gray8());
-                let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
-                score(&found, &truths, &mut stats);
-                stats
-            },
-        )
+        .map_init(new_detector, |detector, k| {
+            let spec = c.marker(seed, k);
+            let mut stats = Stats::default();
+            let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
+                return stats;
+            };
+            let found = detector.detect(&rendered.image.to_gray8());
+            let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
+            score(&found, &truths, &mut stats);
+            stats
+        })
         .reduce(Stats::default, Stats::merge)
 }
 
@@ -164,6 +177,25 @@ fn main() {
         .position(|a| a == "--only")
         .and_then(|i| args.get(i + 1))
         .map(|v| v.split(',').map(str::to_string).collect());
+    // `--sizes a,b`: only these marker sides (pixels) in the realistic section's size tables.
+    let sizes: Option<Vec<f64>> = args
+        .iter()
+        .position(|a| a == "--sizes")
+        .and_then(|i| args.get(i + 1))
+        .map(|v| v.split(',').filter_map(|s| s.parse().ok()).collect());
+    let want_size = |side: f64| sizes.as_ref().is_none_or(|s| s.contains(&side));
+    let offset = args
+        .iter()
+        .position(|a| a == "--seed-offset")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    let _ = SEED_OFFSET.set(offset);
+    let config = DetectorConfig {
+        pattern_fit: args.iter().any(|a| a == "--pattern-fit"),
+        ..DetectorConfig::default()
+    };
+    let _ = CONFIG.set(config);
     let want = |section: &str| only.as_ref().is_none_or(|o| o.iter().any(|s| s == section));
     let polarity_name = |p: CodecPolarity| {
         if p == CodecPolarity::Bright {
@@ -178,6 +210,9 @@ fn main() {
             "Realistic: bright-field microscope, blur σ 1.2 (±15 % across the frame), noise σ 3, tilt 0–60°",
         );
         for side in [12.0, 14.0, 20.0, 32.0, 48.0, 65.0, 100.0, 200.0, 400.0] {
+            if !want_size(side) {
+                continue;
+            }
             for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
                 let c = Condition {
                     side_px: side,
@@ -190,6 +225,9 @@ fn main() {
         }
         header("Realistic, face-on (tilt 0°), blur σ 1.2, noise σ 3");
         for side in [12.0, 14.0, 20.0, 32.0, 48.0, 65.0, 100.0, 200.0, 400.0] {
+            if !want_size(side) {
+                continue;
+            }
             let c = Condition {
                 side_px: side,
                 tilt_max: 0.0,
@@ -198,7 +236,10 @@ fn main() {
             println!("{}", run_condition(c, n, 12).row(&format!("{side} px")));
         }
         header("Realistic, 65 px, by tilt");
-        for tilt in [0.0, 30.0, 45.0, 60.0] {
+        for tilt in [0.0, 30.0, 45.0, 60.0]
+            .into_iter()
+            .filter(|_| want_size(65.0))
+        {
             let c = Condition {
                 tilt_max: tilt + 0.01,
                 ..Condition::realistic()
@@ -309,53 +350,50 @@ fn main() {
         let frames = if quick { 40 } else { 840 };
         let id_stats = (0..frames)
             .into_par_iter()
-            .map_init(
-                || Detector::new(DetectorConfig::default()).expect("default config is valid"),
-                |detector, k| {
-                    let mut rng = StdRng::seed_from_u64(crowded_seed + k as u64);
-                    let spec = MultiMarker {
-                        count: 12,
-                        ids: Some((0..12).map(|_| rng.random_range(0..=2047)).collect()),
-                        side_px: [16.0, 60.0],
-                        width: 800,
-                        height: 600,
-                        tilt_deg: rng.random_range(0.0..60.0),
-                        polarity: if k % 2 == 0 {
-                            CodecPolarity::Bright
-                        } else {
-                            CodecPolarity::Dark
-                        },
-                        blur: rng.random_range(0.5..1.5),
-                        noise: rng.random_range(0.0..8.0),
-                        textured: true,
-                        seed: rng.random(),
-                    };
-                    let mut stats = Stats::default();
-                    let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
-                        return stats;
-                    };
-                    let found = detector.detect(&rendered.image.to_gray8());
-                    let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
-                    let before = stats.wrong_id;
-                    score(&found, &truths, &mut stats);
-                    if stats.wrong_id > before {
-                        eprintln!(
-                            "  ^ crowded frame k = {k} (seed {})",
-                            crowded_seed + k as u64
-                        );
-                    }
-                    // Detections near no marker at all are wrong IDs too.
-                    stats.wrong_id += found
-                        .iter()
-                        .filter(|d| {
-                            truths
-                                .iter()
-                                .all(|t| (t.center_point() - d.center).norm() > 0.5 * d.side_px())
-                        })
-                        .count();
-                    stats
-                },
-            )
+            .map_init(new_detector, |detector, k| {
+                let mut rng = StdRng::seed_from_u64(crowded_seed + k as u64);
+                let spec = MultiMarker {
+                    count: 12,
+                    ids: Some((0..12).map(|_| rng.random_range(0..=2047)).collect()),
+                    side_px: [16.0, 60.0],
+                    width: 800,
+                    height: 600,
+                    tilt_deg: rng.random_range(0.0..60.0),
+                    polarity: if k % 2 == 0 {
+                        CodecPolarity::Bright
+                    } else {
+                        CodecPolarity::Dark
+                    },
+                    blur: rng.random_range(0.5..1.5),
+                    noise: rng.random_range(0.0..8.0),
+                    textured: true,
+                    seed: rng.random(),
+                };
+                let mut stats = Stats::default();
+                let Ok(rendered) = spec.scene().and_then(|s| s.render()) else {
+                    return stats;
+                };
+                let found = detector.detect(&rendered.image.to_gray8());
+                let truths: Vec<&MarkerTruth> = rendered.truth.markers.iter().collect();
+                let before = stats.wrong_id;
+                score(&found, &truths, &mut stats);
+                if stats.wrong_id > before {
+                    eprintln!(
+                        "  ^ crowded frame k = {k} (seed {})",
+                        crowded_seed + k as u64
+                    );
+                }
+                // Detections near no marker at all are wrong IDs too.
+                stats.wrong_id += found
+                    .iter()
+                    .filter(|d| {
+                        truths
+                            .iter()
+                            .all(|t| (t.center_point() - d.center).norm() > 0.5 * d.side_px())
+                    })
+                    .count();
+                stats
+            })
             .reduce(Stats::default, Stats::merge);
         header(
             "Crowded frames: 12 markers of 16–60 px, tilt 0–60°, blur 0.5–1.5, noise 0–8, textured, 800 × 600",
@@ -369,7 +407,7 @@ fn main() {
         let fp: usize = (0..clutter_frames)
             .into_par_iter()
             .map_init(
-                || Detector::new(DetectorConfig::default()).expect("default config is valid"),
+                new_detector,
                 |detector, k| {
                     let kind = [
                         ClutterKind::Rectangles,

@@ -7,6 +7,7 @@
 
 use image::GrayImage;
 use microfid_codec::{CELL_COUNT, GRID_SIZE, ImageCells, Polarity};
+use microfid_pose::dehomogenize;
 use microfid_subpix::{bilinear, normal_cdf, normal_pdf_and_cdf};
 use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
@@ -67,11 +68,8 @@ pub fn sample_cells(
                 let v = row as f64 + start + step * sy as f64;
                 for sx in 0..n {
                     let u = col as f64 + start + step * sx as f64;
-                    let p = h * Vector3::new(u, v, 1.0);
-                    if p.z.abs() < 1e-12 {
-                        return None;
-                    }
-                    sum += bilinear(image, p.x / p.z, p.y / p.z);
+                    let p = dehomogenize(&(h * Vector3::new(u, v, 1.0)))?;
+                    sum += bilinear(image, p.x, p.y);
                 }
             }
             *mean = sum / (n * n) as f64;
@@ -107,11 +105,8 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
         let v = 6.0 * (j as f64 + 0.5) / m as f64;
         for i in 0..m {
             let u = 6.0 * (i as f64 + 0.5) / m as f64;
-            let p = h * Vector3::new(u, v, 1.0);
-            if p.z.abs() < 1e-12 {
-                return None;
-            }
-            let value = bilinear(image, p.x / p.z, p.y / p.z);
+            let p = dehomogenize(&(h * Vector3::new(u, v, 1.0)))?;
+            let value = bilinear(image, p.x, p.y);
             for (g, &n) in GRID_SIZES.iter().enumerate() {
                 let cell = cell_of[g][j] * n + cell_of[g][i];
                 let s = &mut sums[g][cell];
@@ -360,11 +355,8 @@ impl CellRegion {
         (self.y0..=self.y1)
             .flat_map(move |y| (self.x0..=self.x1).map(move |x| (x, y)))
             .filter_map(move |(x, y)| {
-                let w = self.hinv * Vector3::new(f64::from(x), f64::from(y), 1.0);
-                if w.z.abs() <= 1e-12 {
-                    return None;
-                }
-                let (u, v) = (w.x / w.z, w.y / w.z);
+                let w = dehomogenize(&(self.hinv * Vector3::new(f64::from(x), f64::from(y), 1.0)))?;
+                let (u, v) = (w.x, w.y);
                 (u >= self.lo && u <= self.hi && v >= self.lo && v <= self.hi).then(|| {
                     let value = f64::from(raw[y as usize * stride + x as usize]);
                     ((x, y), (u, v), value)
@@ -403,15 +395,13 @@ impl CellPsf {
     /// Cell coordinates of image point `(x, y)`.
     #[must_use]
     pub fn to_cells(&self, x: f64, y: f64) -> Option<(f64, f64)> {
-        let w = self.hinv * Vector3::new(x, y, 1.0);
-        (w.z.abs() > 1e-12).then(|| (w.x / w.z, w.y / w.z))
+        dehomogenize(&(self.hinv * Vector3::new(x, y, 1.0))).map(|w| (w.x, w.y))
     }
 
     /// Image point of cell coordinates `(u, v)`.
     #[must_use]
     pub fn to_image(&self, u: f64, v: f64) -> Option<(f64, f64)> {
-        let p = self.h * Vector3::new(u, v, 1.0);
-        (p.z.abs() > 1e-12).then(|| (p.x / p.z, p.y / p.z))
+        dehomogenize(&(self.h * Vector3::new(u, v, 1.0))).map(|p| (p.x, p.y))
     }
 
     /// The marker plus a ground margin (far enough for the border's blur to fade, between half
@@ -671,11 +661,8 @@ pub fn ground_contrast(
                     2 => (along, 6.0 + off),
                     _ => (-off, along),
                 };
-                let p = h * Vector3::new(u, v, 1.0);
-                if p.z.abs() < 1e-12 {
-                    return None;
-                }
-                ground += bilinear(image, p.x / p.z, p.y / p.z);
+                let p = dehomogenize(&(h * Vector3::new(u, v, 1.0)))?;
+                ground += bilinear(image, p.x, p.y);
             }
         }
         ground /= (3 * N) as f64;

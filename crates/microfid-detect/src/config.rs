@@ -104,6 +104,12 @@ pub struct DetectorConfig {
     pub max_center_offset: f64,
     /// Refine corners to subpixel accuracy by fitting the four outer edges.
     pub refine_corners: bool,
+    /// After decoding a marker with cells of at least 5 px (and up to about 110 px), refit its
+    /// corners to every edge of its decoded cell pattern ([`crate::gridfit`]); needs
+    /// `refine_corners`. Off by default: under the bright-field condition of
+    /// `docs/accuracy.md` it lowers the corner RMS of 48–100 px markers by 20–40 %, but costs
+    /// about 30 ms of CPU per marker (more than the rest of the detection).
+    pub pattern_fit: bool,
     /// Smallest contrast, in grey levels, between the S and D cell means of a marker.
     pub min_cell_contrast: f64,
     /// Border cells allowed to have the wrong colour (0 = strict, as the spec's default).
@@ -149,6 +155,7 @@ impl Default for DetectorConfig {
             max_area_mismatch: 0.2,
             max_center_offset: 0.15,
             refine_corners: true,
+            pattern_fit: false,
             min_cell_contrast: 10.0,
             border_tolerance: 0,
             min_ground_contrast: 0.3,

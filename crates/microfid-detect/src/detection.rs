@@ -65,11 +65,7 @@ impl Detection {
     ///
     /// Returns `None` when the point maps to infinity (behind the homography's horizon).
     pub fn cell_to_image(&self, u: f64, v: f64) -> Option<Point2<f64>> {
-        let p = self.homography * nalgebra::Vector3::new(u, v, 1.0);
-        if p.z.abs() < f64::EPSILON {
-            return None;
-        }
-        Some(Point2::new(p.x / p.z, p.y / p.z))
+        microfid_pose::dehomogenize(&(self.homography * nalgebra::Vector3::new(u, v, 1.0)))
     }
 
     /// The mean side length of the marker on the image, in pixels.

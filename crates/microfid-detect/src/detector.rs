@@ -18,6 +18,7 @@ use crate::cells::{
     grid_fit_errors, ground_contrast, sample_cells, samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
+use crate::gridfit::refine_by_pattern;
 use crate::markerfit::refine_with_pattern;
 use crate::quad::{Quad, quad_candidate};
 use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
@@ -488,7 +489,12 @@ fn refine_and_decode(
     if !accept_reading(image, quad, &read, polarity, config) {
         return None;
     }
-    let ordered = read.decoded.order_corners(read.corners);
+    let corners = if config.pattern_fit && !read.by_codeword && quad.cell_px() >= SMALL_CELL_PX {
+        pattern_corners(image, &read, blur, polarity).unwrap_or(read.corners)
+    } else {
+        read.corners
+    };
+    let ordered = read.decoded.order_corners(corners);
     // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
     let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
     let center = apply_homography(&hm, &Point2::new(3.0, 3.0)).ok()?;
@@ -501,6 +507,33 @@ fn refine_and_decode(
         polarity,
         homography: hm,
     })
+}
+
+/// The corners of a decoded candidate refit to every edge of its pattern
+/// ([`refine_by_pattern`]; the border cells take the border's colour, whatever a tolerant
+/// reading said), or `None` to keep the edge model's.
+fn pattern_corners(
+    image: &GrayImage,
+    read: &CandidateRead,
+    blur: Option<f64>,
+    polarity: Polarity,
+) -> Option<[Point2<f64>; 4]> {
+    let mut bright = read.reading.bright;
+    for (r, row) in bright.iter_mut().enumerate() {
+        for (c, cell) in row.iter_mut().enumerate() {
+            if is_border(r, c) {
+                *cell = polarity.is_bright(true);
+            }
+        }
+    }
+    refine_by_pattern(
+        image,
+        &read.corners,
+        blur?,
+        &bright,
+        polarity.is_bright(false),
+    )
+    .map(|f| f.corners)
 }
 
 /// The candidate's subpixel corners and the edge model's mean blur σ (pixels, when it fitted

@@ -15,6 +15,7 @@ mod config;
 mod detection;
 mod detector;
 mod error;
+pub mod gridfit;
 pub mod markerfit;
 pub mod quad;
 

@@ -14,6 +14,7 @@
 
 use image::GrayImage;
 use microfid_codec::ImageCells;
+use microfid_lm::{Damping, LmOptions, NormalEquations, Problem, StepSize, minimize};
 use microfid_pose::homography_dlt;
 use nalgebra::{Point2, SMatrix, SVector};
 
@@ -251,6 +252,89 @@ fn normal_equations(
     (jtj, jtr)
 }
 
+/// The fit's Levenberg–Marquardt: Marquardt damping `JᵀJᵢᵢ + λ·max(JᵀJᵢᵢ, 1e-12)`, λ from
+/// 1e-3 within [1e-9, 1e8), at most [`MAX_ITERATIONS`] steps, a step that leaves the cost
+/// unchanged accepted; it ends when no corner moves by more than [`STEP_TOLERANCE_PX`] (no
+/// relative-decrease test).
+const PATTERN_LM: LmOptions = LmOptions {
+    damping: Damping::Marquardt { floor: 1e-12 },
+    lambda_initial: 1e-3,
+    lambda_min: 1e-9,
+    lambda_max: 1e8,
+    max_iterations: MAX_ITERATIONS,
+    relative_decrease: None,
+    accept_equal: true,
+    ..LmOptions::DEFAULT
+};
+
+/// The geometry degenerated or the shares stopped varying at the current parameters: the fit
+/// fails.
+struct Degenerate;
+
+/// The fit of [`refine_with_pattern`] at `theta` (corners, then blur), with its buffers and
+/// the candidate of the last trial.
+struct PatternProblem<'a> {
+    samples: &'a Samples,
+    bright: &'a ImageCells<bool>,
+    outside_bright: bool,
+    theta: SVector<f64, PARAMS>,
+    candidate: SVector<f64, PARAMS>,
+    shares: Vec<f64>,
+    res: Vec<f64>,
+    jac: Vec<[f64; PARAMS]>,
+}
+
+impl Problem<PARAMS> for PatternProblem<'_> {
+    type Error = Degenerate;
+
+    fn normal_equations(&mut self) -> Result<NormalEquations<PARAMS>, Degenerate> {
+        let cost = residuals_and_jacobian(
+            self.samples,
+            &self.theta,
+            self.bright,
+            self.outside_bright,
+            &mut self.shares,
+            &mut self.res,
+            &mut self.jac,
+        )
+        .ok_or(Degenerate)?;
+        let (jtj, jtr) = normal_equations(&self.jac, &self.res);
+        Ok(NormalEquations::new(jtj, jtr, cost))
+    }
+
+    fn step_size(&self, step: &SVector<f64, PARAMS>) -> StepSize {
+        let moved = (0..8).map(|i| step[i].abs()).fold(0.0, f64::max);
+        if moved < STEP_TOLERANCE_PX {
+            StepSize::Small
+        } else {
+            StepSize::Significant
+        }
+    }
+
+    /// Infinite for an implausible blur (outside 0.2–4 px) or a degenerate geometry.
+    fn cost_after(&mut self, step: &SVector<f64, PARAMS>) -> f64 {
+        self.candidate = self.theta + step;
+        if !(self.candidate[8] > 0.2 && self.candidate[8] < 4.0) {
+            return f64::INFINITY;
+        }
+        bright_shares(
+            self.samples,
+            &self.candidate,
+            self.bright,
+            self.outside_bright,
+            &mut self.shares,
+        )
+        .and_then(|()| residuals(&self.samples.values, &self.shares, &mut self.res))
+        .unwrap_or(f64::INFINITY)
+    }
+
+    fn accept(&mut self, _step: &SVector<f64, PARAMS>, _evaluated: bool) -> Result<(), Degenerate> {
+        // Every step is evaluated (none is negligible): the candidate is this step's.
+        self.theta = self.candidate;
+        Ok(())
+    }
+}
+
 /// Refines `corners` (candidate order, as for [`crate::cells::sample_cells`]) and the blur
 /// `blur_sigma` for the cell pattern `bright` (image order, `true` = bright), with the ground
 /// outside the marker bright when `outside_bright`. Uses the pixels of the marker and a margin
@@ -273,63 +357,19 @@ pub fn refine_with_pattern(
         theta[2 * i + 1] = c.y;
     }
     theta[8] = blur_sigma;
-    let (mut shares, mut res, mut res_step) = (Vec::new(), Vec::new(), Vec::new());
-    let cost_at = |theta: &SVector<f64, PARAMS>, shares: &mut Vec<f64>, res: &mut Vec<f64>| {
-        bright_shares(&samples, theta, bright, outside_bright, shares)?;
-        residuals(&samples.values, shares, res)
-    };
-    let mut lambda = 1e-3;
     let m = samples.values.len();
-    let mut jac = vec![[0.0; PARAMS]; m];
-    // The cost at `theta`, set at the start of every iteration (the loop runs at least once).
-    let mut cost = f64::INFINITY;
-    for _ in 0..MAX_ITERATIONS {
-        cost = residuals_and_jacobian(
-            &samples,
-            &theta,
-            bright,
-            outside_bright,
-            &mut shares,
-            &mut res,
-            &mut jac,
-        )?;
-        let (jtj, jtr) = normal_equations(&jac, &res);
-        let mut accepted = false;
-        while lambda < 1e8 {
-            let mut a = jtj;
-            for d in 0..PARAMS {
-                a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
-            }
-            let Some(delta) = a.cholesky().map(|c| -c.solve(&jtr)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let cand = theta + delta;
-            if !(cand[8] > 0.2 && cand[8] < 4.0) {
-                lambda *= 10.0;
-                continue;
-            }
-            match cost_at(&cand, &mut shares, &mut res_step) {
-                Some(c) if c <= cost => {
-                    let moved = (0..8).map(|i| delta[i].abs()).fold(0.0, f64::max);
-                    theta = cand;
-                    cost = c;
-                    std::mem::swap(&mut res, &mut res_step);
-                    lambda = (lambda * 0.1).max(1e-9);
-                    accepted = true;
-                    if moved < STEP_TOLERANCE_PX {
-                        return Some(finish(&theta, cost, m));
-                    }
-                    break;
-                }
-                _ => lambda *= 10.0,
-            }
-        }
-        if !accepted {
-            break;
-        }
-    }
-    Some(finish(&theta, cost, m))
+    let mut problem = PatternProblem {
+        samples: &samples,
+        bright,
+        outside_bright,
+        theta,
+        candidate: theta,
+        shares: Vec::new(),
+        res: Vec::new(),
+        jac: vec![[0.0; PARAMS]; m],
+    };
+    let report = minimize(&mut problem, &PATTERN_LM).ok()?;
+    Some(finish(&problem.theta, report.cost, m))
 }
 
 fn finish(theta: &SVector<f64, PARAMS>, cost: f64, m: usize) -> PatternFit {

@@ -33,6 +33,16 @@ pub enum IoError {
         /// Which limit, and by how much.
         message: String,
     },
+    /// A live frame is not of the size its calibration was made for.
+    #[error("the frame is {width} × {height} but the calibration is for {} × {}", expected.0, expected.1)]
+    WrongSize {
+        /// The frame's width, pixels.
+        width: u32,
+        /// The frame's height, pixels.
+        height: u32,
+        /// The size required (the calibration's).
+        expected: (u32, u32),
+    },
     /// A piped byte stream is neither binary PGM (`P5`) nor PNG, or is truncated.
     #[error("bad frame stream at byte {offset}: {message}")]
     Stream {

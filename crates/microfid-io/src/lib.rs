@@ -8,6 +8,9 @@
 //!   ([`FrameStreamReader`]).
 //! - [`offline`]: a recorded sequence of files tracked on all cores ([`track_files`]), with
 //!   the same results as a single-threaded run.
+//! - [`live`] and [`monitor`]: live frames as they arrive ([`FrameSource`]), tracked by a
+//!   [`LiveMonitor`] whose messages are fanned out to the console and network peers
+//!   ([`Fanout`]).
 //! - [`output`]: records streamed to stdout, files, UDP and TCP peers through a writer thread
 //!   ([`LineWriter`], [`Sink`]).
 //!
@@ -16,6 +19,7 @@
 
 mod error;
 pub mod live;
+pub mod monitor;
 pub mod offline;
 pub mod output;
 pub mod sequence;
@@ -23,6 +27,7 @@ pub mod stream;
 
 pub use error::{IoError, Result};
 pub use live::{Arrival, Fanout, FanoutConfig, FrameSource, SourceEvent};
+pub use monitor::{ConsoleFormat, Delivery, LiveMonitor, MonitorSummary, error_text};
 pub use offline::{FrameOutcome, OfflineOptions, track_files};
 pub use output::{LineWriter, Sink};
 pub use sequence::{FrameInput, TimeBase, Timestamps, WatchDir};

@@ -4,7 +4,12 @@
 //! homography returned here is normalised so that `H[(2, 2)] = 1` (as OpenCV's
 //! `findHomography`), which is possible whenever the source origin does not map to infinity.
 
+use std::convert::Infallible;
+
+use microfid_lm::{Damping, LmOptions, NormalEquations, Problem, minimize};
 use nalgebra::{DMatrix, Matrix3, Point2, SMatrix, SVector, Vector3};
+
+use microfid_camera::dehomogenize;
 
 use crate::error::PoseError;
 
@@ -231,16 +236,12 @@ pub fn homography_dlt(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<Matrix
     normalize(t_dst_inv * h_norm * t_src)
 }
 
-/// Maps a point through a homography. Errors when the point maps to infinity (`|w|` below
-/// 1e-14 relative to the other homogeneous coordinates) or on non-finite values.
+/// Maps a point through a homography. Errors when the point maps to infinity or on
+/// non-finite values ([`dehomogenize`]).
 pub fn apply_homography(h: &Matrix3<f64>, p: &Point2<f64>) -> Result<Point2<f64>, PoseError> {
-    let q = h * Vector3::new(p.x, p.y, 1.0);
-    if !(q.z.abs() > 1e-14 * q.x.abs().max(q.y.abs()) && q.iter().all(|v| v.is_finite())) {
-        return Err(PoseError::Degenerate {
-            reason: "point maps to infinity",
-        });
-    }
-    Ok(Point2::new(q.x / q.z, q.y / q.z))
+    dehomogenize(&(h * Vector3::new(p.x, p.y, 1.0))).ok_or(PoseError::Degenerate {
+        reason: "point maps to infinity",
+    })
 }
 
 /// The inverse homography, normalised so that `H⁻¹[(2, 2)] = 1`.
@@ -254,30 +255,44 @@ pub fn invert_homography(h: &Matrix3<f64>) -> Result<Matrix3<f64>, PoseError> {
     normalize(inv)
 }
 
-/// Refines a homography by Gauss–Newton/Levenberg–Marquardt on the geometric error
-/// `Σ |dst_i − H(src_i)|²` (in `dst` units), as `cv::findHomography` does after its DLT.
-/// Returns the refined matrix with `H[(2, 2)] = 1`. `max_iterations` of 10 matches OpenCV.
-pub fn refine_homography(
-    h: &Matrix3<f64>,
-    src: &[Point2<f64>],
-    dst: &[Point2<f64>],
-    max_iterations: usize,
-) -> Result<Matrix3<f64>, PoseError> {
-    validate(src, dst)?;
-    let mut h = normalize(*h)?;
-    let cost_of = |h: &Matrix3<f64>| -> f64 {
-        src.iter()
-            .zip(dst)
-            .map(|(s, d)| apply_homography(h, s).map_or(f64::INFINITY, |p| (p - d).norm_squared()))
-            .sum()
-    };
-    let mut cost = cost_of(&h);
-    let mut lambda = 1e-3;
-    for _ in 0..max_iterations {
+/// `refine_homography`'s Levenberg–Marquardt: Marquardt damping `diag(JᵀJ)·(1 + λ)`, λ from
+/// 1e-3 within [1e-12, 1e12), stop on a relative decrease of at most 1e-16 (the iteration
+/// count is the caller's).
+const REFINE_LM: LmOptions = LmOptions {
+    damping: Damping::Marquardt { floor: 0.0 },
+    lambda_initial: 1e-3,
+    lambda_min: 1e-12,
+    lambda_max: 1e12,
+    relative_decrease: Some(1e-16),
+    ..LmOptions::DEFAULT
+};
+
+/// `Σ |dst_i − H(src_i)|²`; infinite if a point maps to infinity.
+fn geometric_cost(h: &Matrix3<f64>, src: &[Point2<f64>], dst: &[Point2<f64>]) -> f64 {
+    src.iter()
+        .zip(dst)
+        .map(|(s, d)| apply_homography(h, s).map_or(f64::INFINITY, |p| (p - d).norm_squared()))
+        .sum()
+}
+
+/// The geometric-error fit of [`refine_homography`]: the 8 entries of `H` but `H[(2, 2)] = 1`
+/// (row-major), with the cost at `h` and the candidate of the last trial.
+struct HomographyFit<'a> {
+    src: &'a [Point2<f64>],
+    dst: &'a [Point2<f64>],
+    h: Matrix3<f64>,
+    cost: f64,
+    candidate: (Matrix3<f64>, f64),
+}
+
+impl Problem<8> for HomographyFit<'_> {
+    type Error = Infallible;
+
+    fn normal_equations(&mut self) -> Result<NormalEquations<8>, Infallible> {
         let mut jtj = SMatrix::<f64, 8, 8>::zeros();
         let mut jtr = SVector::<f64, 8>::zeros();
-        for (s, d) in src.iter().zip(dst) {
-            let q = h * Vector3::new(s.x, s.y, 1.0);
+        for (s, d) in self.src.iter().zip(self.dst) {
+            let q = self.h * Vector3::new(s.x, s.y, 1.0);
             let iw = 1.0 / q.z;
             let (u, v) = (q.x * iw, q.y * iw);
             let ju = SVector::<f64, 8>::from_column_slice(&[
@@ -303,34 +318,48 @@ pub fn refine_homography(
             jtj += ju * ju.transpose() + jv * jv.transpose();
             jtr += ju * (u - d.x) + jv * (v - d.y);
         }
-        let mut improved = false;
-        while lambda < 1e12 {
-            let mut damped = jtj;
-            for i in 0..8 {
-                damped[(i, i)] *= 1.0 + lambda;
-            }
-            let Some(step) = damped.cholesky().map(|c| c.solve(&-jtr)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let mut cand = h;
-            for i in 0..8 {
-                cand[(i / 3, i % 3)] += step[i];
-            }
-            let c = cost_of(&cand);
-            if c < cost {
-                let done = cost - c <= 1e-16 * cost;
-                h = cand;
-                cost = c;
-                lambda = (lambda / 10.0).max(1e-12);
-                improved = !done;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
+        Ok(NormalEquations::new(jtj, jtr, self.cost))
     }
-    Ok(h)
+
+    fn cost_after(&mut self, step: &SVector<f64, 8>) -> f64 {
+        let mut h = self.h;
+        for (i, d) in step.iter().enumerate() {
+            h[(i / 3, i % 3)] += d;
+        }
+        self.candidate = (h, geometric_cost(&h, self.src, self.dst));
+        self.candidate.1
+    }
+
+    fn accept(&mut self, _step: &SVector<f64, 8>, _evaluated: bool) -> Result<(), Infallible> {
+        // Every step is evaluated (no `step_size`): the candidate is this step's.
+        (self.h, self.cost) = self.candidate;
+        Ok(())
+    }
+}
+
+/// Refines a homography by Gauss–Newton/Levenberg–Marquardt on the geometric error
+/// `Σ |dst_i − H(src_i)|²` (in `dst` units), as `cv::findHomography` does after its DLT.
+/// Returns the refined matrix with `H[(2, 2)] = 1`. `max_iterations` of 10 matches OpenCV.
+pub fn refine_homography(
+    h: &Matrix3<f64>,
+    src: &[Point2<f64>],
+    dst: &[Point2<f64>],
+    max_iterations: usize,
+) -> Result<Matrix3<f64>, PoseError> {
+    validate(src, dst)?;
+    let h = normalize(*h)?;
+    let cost = geometric_cost(&h, src, dst);
+    let mut fit = HomographyFit {
+        src,
+        dst,
+        h,
+        cost,
+        candidate: (h, cost),
+    };
+    let options = LmOptions {
+        max_iterations,
+        ..REFINE_LM
+    };
+    let Ok(_) = minimize(&mut fit, &options);
+    Ok(fit.h)
 }

@@ -55,6 +55,9 @@ pub use covariance::{
 };
 pub use error::PoseError;
 pub use homography::{apply_homography, homography_dlt, invert_homography, refine_homography};
+/// The one homogeneous divide (from `microfid-camera`), for the crates that map points through
+/// homographies.
+pub use microfid_camera::dehomogenize;
 pub use pnp::{
     PlanarPose, PnpConfig, PoseSolution, RefinedPose, refine_pose, reprojection_rms,
     solve_planar_pnp, solve_planar_pnp_with, solve_square_marker, square_marker_points,

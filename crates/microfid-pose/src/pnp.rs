@@ -3,6 +3,7 @@
 
 use microfid_camera::frame::{Camera, Marker};
 use microfid_camera::{CameraModel, Pose, rvec_to_matrix};
+use microfid_lm::{Damping, LmOptions, NormalEquations, Problem, StepSize, minimize};
 use nalgebra::{Matrix3, Matrix6, Point2, Point3, Rotation3, Vector3, Vector6};
 
 use crate::error::PoseError;
@@ -380,6 +381,70 @@ fn cost_of<F>(
     sum
 }
 
+/// `refine_pose`'s Levenberg–Marquardt: Marquardt damping `JᵀJᵢᵢ + λ·max(JᵀJᵢᵢ, 1e-12)`, λ
+/// from 1e-6 within [1e-12, 1e10), and a rejected step whose cost is within 1e-13 of the
+/// current one ends the fit (flat to rounding: a stationary point). The iteration budget, the
+/// relative-decrease test and the cost floor come from [`PnpConfig`] and the point count.
+const REFINE_LM: LmOptions = LmOptions {
+    damping: Damping::Marquardt { floor: 1e-12 },
+    lambda_initial: 1e-6,
+    lambda_min: 1e-12,
+    lambda_max: 1e10,
+    flat_tolerance: Some(1e-13),
+    ..LmOptions::DEFAULT
+};
+
+/// The fit of [`refine_pose`]: the pose perturbed on the left in camera coordinates
+/// ([`normal_equations`]), with the normal equations at `pose` (formed as soon as a step is
+/// accepted, so that their errors are the fit's) and the candidate of the last trial.
+struct PoseFit<'a, F> {
+    camera: &'a CameraModel,
+    object: &'a [Point3<f64>],
+    image: &'a [Point2<f64>],
+    pose: Pose<F, Camera>,
+    normal: NormalEquations<6>,
+    candidate: Pose<F, Camera>,
+}
+
+impl<F> PoseFit<'_, F> {
+    fn linearise(&mut self) -> Result<(), PoseError> {
+        let (jtj, jtr, cost) =
+            normal_equations(self.camera, &self.pose, self.object, Some(self.image))?;
+        self.normal = NormalEquations::new(jtj, jtr, cost);
+        Ok(())
+    }
+}
+
+impl<F> Problem<6> for PoseFit<'_, F> {
+    type Error = PoseError;
+
+    fn normal_equations(&mut self) -> Result<NormalEquations<6>, PoseError> {
+        Ok(self.normal)
+    }
+
+    /// A step this small changes nothing representable: converged once it is taken.
+    fn step_size(&self, step: &Vector6<f64>) -> StepSize {
+        if step.fixed_rows::<3>(0).norm() < 1e-14
+            && step.fixed_rows::<3>(3).norm() < 1e-14 * self.pose.translation().norm()
+        {
+            StepSize::Small
+        } else {
+            StepSize::Significant
+        }
+    }
+
+    fn cost_after(&mut self, step: &Vector6<f64>) -> f64 {
+        self.candidate = perturb(&self.pose, step);
+        cost_of(self.camera, &self.candidate, self.object, self.image)
+    }
+
+    fn accept(&mut self, _step: &Vector6<f64>, _evaluated: bool) -> Result<(), PoseError> {
+        // Every step is evaluated (no negligible steps): the candidate is this step's.
+        self.pose = self.candidate;
+        self.linearise()
+    }
+}
+
 /// Levenberg–Marquardt refinement of any pose (planar or not) on the pixel reprojection error
 /// `Σ |project(camera, pose · X_i) − x_i|²`, distortion included. Needs ≥ 3 points; starting
 /// points must all be in front of the camera.
@@ -397,51 +462,28 @@ pub fn refine_pose<F>(
             got: object.len(),
         });
     }
-    let mut pose = *initial;
-    let (mut jtj, mut jtr, mut cost) = normal_equations(camera, &pose, object, Some(image))?;
-    let mut lambda = 1e-6;
-    let mut iterations = 0;
     let n = object.len() as f64;
-    while iterations < config.max_iterations && cost.sqrt() / n.sqrt() > 1e-14 {
-        let mut accepted = false;
-        while lambda < 1e10 {
-            let mut damped = jtj;
-            for i in 0..6 {
-                damped[(i, i)] += lambda * jtj[(i, i)].max(1e-12);
-            }
-            let Some(chol) = damped.cholesky() else {
-                lambda *= 10.0;
-                continue;
-            };
-            let step = chol.solve(&-jtr);
-            let cand = perturb(&pose, &step);
-            let c = cost_of(camera, &cand, object, image);
-            if c < cost {
-                let relative = (cost - c) / cost;
-                // A step this small changes nothing representable: converged.
-                let tiny = step.fixed_rows::<3>(0).norm() < 1e-14
-                    && step.fixed_rows::<3>(3).norm() < 1e-14 * pose.translation().norm();
-                pose = cand;
-                lambda = (lambda * 0.1).max(1e-12);
-                iterations += 1;
-                accepted = relative > config.relative_tolerance && !tiny;
-                (jtj, jtr, cost) = normal_equations(camera, &pose, object, Some(image))?;
-                break;
-            }
-            if c.is_finite() && c - cost <= 1e-13 * cost {
-                // The cost is flat to rounding along the step: a stationary point.
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !accepted {
-            break;
-        }
-    }
+    let mut fit = PoseFit {
+        camera,
+        object,
+        image,
+        pose: *initial,
+        normal: NormalEquations::new(Matrix6::zeros(), Vector6::zeros(), 0.0),
+        candidate: *initial,
+    };
+    fit.linearise()?;
+    let options = LmOptions {
+        max_iterations: config.max_iterations,
+        relative_decrease: Some(config.relative_tolerance),
+        // An RMS error of 1e-14 px: nothing left to refine.
+        min_cost: 1e-28 * n,
+        ..REFINE_LM
+    };
+    let report = minimize(&mut fit, &options)?;
     Ok(RefinedPose {
-        pose,
-        rms_error_px: (cost / n).sqrt(),
-        iterations,
+        pose: fit.pose,
+        rms_error_px: (fit.normal.cost / n).sqrt(),
+        iterations: report.iterations,
     })
 }
 

@@ -42,6 +42,7 @@
 //! ([`Ring::corner_exclusion_sq`]).
 
 use image::GrayImage;
+use microfid_lm::{self as lm, Damping, LmOptions, NormalEquations, StepSize};
 use nalgebra::{Point2, SMatrix, SVector, Vector2};
 
 use crate::line::Line;
@@ -305,68 +306,150 @@ struct Problem<'a> {
     sigma_max: f64,
 }
 
+/// The edge model's Levenberg–Marquardt on the geometry (the levels eliminated,
+/// [`Solver::reduce`]): Marquardt damping by the geometry block's own diagonal,
+/// `+ λ·max(Gᵢᵢ, 1e-12)`, λ from 1e-3, at least 1e-9, trials while λ ≤ 1e10, at most
+/// [`MAX_EVALUATIONS`] − 1 trials after the starting point's evaluation, a step that leaves
+/// the cost unchanged accepted; it ends when a step moves no line by more than
+/// [`STEP_TOLERANCE_PX`] (on the full ring; no relative-decrease test).
+const EDGE_LM: LmOptions = LmOptions {
+    damping: Damping::Marquardt { floor: 1e-12 },
+    lambda_initial: 1e-3,
+    lambda_min: 1e-9,
+    // The next f64 above 1e10: trials go on while λ ≤ 1e10.
+    lambda_max: 1e10_f64.next_up(),
+    max_iterations: usize::MAX,
+    max_trials: MAX_EVALUATIONS - 1,
+    relative_decrease: None,
+    accept_equal: true,
+    ..LmOptions::DEFAULT
+};
+
 impl Problem<'_> {
+    /// Whether `sigma` is a sane blur for this ring.
+    fn sigma_ok(&self, sigma: f64) -> bool {
+        sigma > 0.05 && sigma < self.sigma_max
+    }
+
+    /// How far the geometry step `delta` moves the lines at most (pixels, at the ends of the
+    /// longest edge).
+    fn moved(&self, delta: &Vector) -> f64 {
+        (0..4)
+            .map(|i| delta[2 * i + 1].abs() + delta[2 * i].abs() * self.half_length)
+            .fold(0.0, f64::max)
+    }
+
     /// Levenberg–Marquardt from `theta` and `levels`, on `coarse` first if given. Returns the
     /// geometry, the levels and the residual sum of squares over all pixels at the last
     /// evaluated point; `None` if the blur leaves its range.
     fn fit(
         &self,
         coarse: Option<&Pixels>,
-        mut theta: Vector,
-        mut levels: Levels,
+        theta: Vector,
+        levels: Levels,
     ) -> Option<(Vector, Levels, f64)> {
         let blocks = levels.coef.len();
-        let mut active = coarse.unwrap_or(self.px);
-        let mut here = Evaluation::new(blocks);
-        let mut there = Evaluation::new(blocks);
-        let mut solver = Solver::new(blocks);
-        evaluate(active, &theta, &levels, &mut here);
-        let mut lambda = 1e-3;
-        for _ in 1..MAX_EVALUATIONS {
-            let Some(delta) = solver.step(&here, lambda) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let cand = theta + delta;
-            if !(cand[SIGMA] > 0.05 && cand[SIGMA] < self.sigma_max) {
-                lambda *= 10.0;
-                continue;
-            }
-            let cand_levels = solver.levels(&levels, &delta);
-            let moved = (0..4)
-                .map(|i| delta[2 * i + 1].abs() + delta[2 * i].abs() * self.half_length)
-                .fold(0.0, f64::max);
-            let full = std::ptr::eq(active, self.px);
-            if full && moved < STEP_TOLERANCE_PX {
-                // Converged: a step this small is taken without evaluating it, which saves
-                // one full evaluation per fit. Near the minimum the Gauss–Newton model is
-                // exact to far below the tolerance, and a damped step this small cannot move
-                // a line by more.
-                theta = cand;
-                levels = cand_levels;
-                break;
-            }
-            evaluate(active, &cand, &cand_levels, &mut there);
-            if there.cost > here.cost {
-                lambda *= 10.0;
-                if lambda > 1e10 {
-                    break;
-                }
-                continue;
-            }
-            theta = cand;
-            levels = cand_levels;
-            std::mem::swap(&mut here, &mut there);
-            lambda = (lambda * 0.1).max(1e-9);
-            if !full && moved < COARSE_TOLERANCE_PX {
-                active = self.px;
-                evaluate(active, &theta, &levels, &mut here);
-            }
-        }
+        let mut descent = Descent {
+            problem: self,
+            active: coarse.unwrap_or(self.px),
+            theta,
+            candidate: (theta, levels.clone()),
+            levels,
+            here: Evaluation::new(blocks),
+            there: Evaluation::new(blocks),
+            solver: Solver::new(blocks),
+        };
+        evaluate(descent.active, &theta, &descent.levels, &mut descent.here);
+        // A level block that is singular even with its ridge ends the fit where it is.
+        let _stopped = lm::minimize(&mut descent, &EDGE_LM);
+        let Descent {
+            active,
+            theta,
+            levels,
+            mut here,
+            ..
+        } = descent;
         if !std::ptr::eq(active, self.px) {
             evaluate(self.px, &theta, &levels, &mut here);
         }
-        (theta[SIGMA] > 0.05 && theta[SIGMA] < self.sigma_max).then_some((theta, levels, here.cost))
+        self.sigma_ok(theta[SIGMA])
+            .then_some((theta, levels, here.cost))
+    }
+}
+
+/// A level block of the normal equations is not positive definite, even with its ridge.
+struct SingularLevels;
+
+/// One fit of [`Problem::fit`] in progress: the geometry and levels, their evaluation `here`
+/// on the `active` pixels (the half ring, then the full one), the candidate of the last trial
+/// and its evaluation `there`.
+struct Descent<'p, 'a> {
+    problem: &'p Problem<'a>,
+    active: &'a Pixels,
+    theta: Vector,
+    levels: Levels,
+    candidate: (Vector, Levels),
+    here: Evaluation,
+    there: Evaluation,
+    solver: Solver,
+}
+
+impl Descent<'_, '_> {
+    fn on_full_ring(&self) -> bool {
+        std::ptr::eq(self.active, self.problem.px)
+    }
+}
+
+impl lm::Problem<G> for Descent<'_, '_> {
+    type Error = SingularLevels;
+
+    fn normal_equations(&mut self) -> Result<NormalEquations<G>, SingularLevels> {
+        self.solver.reduce(&self.here).ok_or(SingularLevels)
+    }
+
+    /// Negligible on the full ring when no line moves by [`STEP_TOLERANCE_PX`]: a step this
+    /// small is taken without evaluating it, which saves one full evaluation per fit. Near the
+    /// minimum the Gauss–Newton model is exact to far below the tolerance, and a damped step
+    /// this small cannot move a line by more.
+    fn step_size(&self, step: &Vector) -> StepSize {
+        let sane = self.problem.sigma_ok(self.theta[SIGMA] + step[SIGMA]);
+        if sane && self.on_full_ring() && self.problem.moved(step) < STEP_TOLERANCE_PX {
+            StepSize::Negligible
+        } else {
+            StepSize::Significant
+        }
+    }
+
+    /// Infinite, without evaluating, for a blur out of range.
+    fn cost_after(&mut self, step: &Vector) -> f64 {
+        let (theta, levels) = &mut self.candidate;
+        *theta = self.theta + step;
+        if !self.problem.sigma_ok(theta[SIGMA]) {
+            return f64::INFINITY;
+        }
+        self.solver.levels_into(&self.levels, step, levels);
+        evaluate(self.active, theta, levels, &mut self.there);
+        self.there.cost
+    }
+
+    /// Takes the step; from the half ring, switches to the full ring once a step moves no
+    /// line by [`COARSE_TOLERANCE_PX`].
+    fn accept(&mut self, step: &Vector, evaluated: bool) -> Result<(), SingularLevels> {
+        if !evaluated {
+            self.candidate.0 = self.theta + step;
+            self.solver
+                .levels_into(&self.levels, step, &mut self.candidate.1);
+        }
+        self.theta = self.candidate.0;
+        std::mem::swap(&mut self.levels, &mut self.candidate.1);
+        if evaluated {
+            std::mem::swap(&mut self.here, &mut self.there);
+            if !self.on_full_ring() && self.problem.moved(step) < COARSE_TOLERANCE_PX {
+                self.active = self.problem.px;
+                evaluate(self.active, &self.theta, &self.levels, &mut self.here);
+            }
+        }
+        Ok(())
     }
 }
 
@@ -729,8 +812,9 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
     }
 }
 
-/// Solves the damped normal equations by eliminating each level block, and keeps what the
-/// level update needs (`D⁻¹ Cᵀ` and `D⁻¹ r` per block).
+/// Eliminates each level block from the normal equations (the geometry's system is then
+/// damped and solved by microfid-lm), and keeps what the level update needs (`D⁻¹ Cᵀ` and
+/// `D⁻¹ r` per block).
 struct Solver {
     x: Vec<Coupling>,
     y: Vec<SVector<f64, NL>>,
@@ -744,9 +828,13 @@ impl Solver {
         }
     }
 
-    /// The geometry step of the system damped by `lambda` (Marquardt's scaling, geometry
-    /// only), or `None` if it is not positive definite.
-    fn step(&mut self, e: &Evaluation, lambda: f64) -> Option<Vector> {
+    /// The geometry's normal equations with every level block eliminated (Schur complement:
+    /// `S = G − Σ Cᵀ D⁻¹ C`, right-hand side `r_g − Σ Cᵀ D⁻¹ r`), with the diagonal of the
+    /// geometry block `G` as damping scale: λ damps as if added to `G` before the elimination
+    /// (Marquardt's scaling of the geometry only; the level blocks keep their fixed ridge).
+    /// Keeps `D⁻¹ Cᵀ` and `D⁻¹ r` for [`Solver::levels_into`]. `None` if a level block is not
+    /// positive definite.
+    fn reduce(&mut self, e: &Evaluation) -> Option<NormalEquations<G>> {
         let mut s = Mat::from_fn(|r, c| {
             if r <= c {
                 e.g[r * G + c]
@@ -754,9 +842,7 @@ impl Solver {
                 e.g[c * G + r]
             }
         });
-        for i in 0..G {
-            s[(i, i)] += lambda * s[(i, i)].max(1e-12);
-        }
+        let scale = s.diagonal();
         let mut rhs = Vector::from(e.rg);
         for ((sums, x), y) in e.blocks.iter().zip(&mut self.x).zip(&mut self.y) {
             let mut dm = sums.level_block();
@@ -771,19 +857,23 @@ impl Solver {
             s -= ct.transpose() * *x;
             rhs -= ct.transpose() * *y;
         }
-        s.cholesky().map(|c| c.solve(&rhs))
+        // `evaluate` accumulates the residuals as data minus model: its right-hand side is
+        // `−Jᵀr` of microfid-lm's convention.
+        Some(NormalEquations::new(s, -rhs, e.cost).with_damping_scale(scale))
     }
 
-    /// The levels after the geometry step `delta` from [`Solver::step`].
-    fn levels(&self, levels: &Levels, delta: &Vector) -> Levels {
-        let mut out = levels.clone();
+    /// `levels` after the geometry step `delta` of the last [`Solver::reduce`]d system, into
+    /// `out` (its buffer reused).
+    fn levels_into(&self, levels: &Levels, delta: &Vector, out: &mut Levels) {
+        out.coef.clear();
+        out.coef.extend_from_slice(&levels.coef);
+        out.shared = levels.shared;
         for ((coef, x), y) in out.coef.iter_mut().zip(&self.x).zip(&self.y) {
             let dl = y - x * delta;
             for (c, d) in coef.iter_mut().zip(dl.iter()) {
                 *c += d;
             }
         }
-        out
     }
 }
 
@@ -878,8 +968,12 @@ mod tests {
         let mut e = Evaluation::new(2);
         evaluate(&px, &th, &levels, &mut e);
         let mut solver = Solver::new(2);
-        let dg = solver.step(&e, 0.0).expect("positive definite");
-        let dl = solver.levels(&levels, &dg);
+        let dg = solver
+            .reduce(&e)
+            .and_then(|n| n.damped_step(0.0, EDGE_LM.damping))
+            .expect("positive definite");
+        let mut dl = levels.clone();
+        solver.levels_into(&levels, &dg, &mut dl);
         const N: usize = G + 2 * NL;
         let mut a = SMatrix::<f64, N, N>::zeros();
         let mut r = SVector::<f64, N>::zeros();

@@ -53,6 +53,7 @@ mod scene;
 mod texture;
 mod truth;
 
+pub mod output;
 pub mod presets;
 pub mod sequence;
 

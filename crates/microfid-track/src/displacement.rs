@@ -235,6 +235,83 @@ pub struct DisplacementLine {
     pub events: Vec<TrackEvent>,
 }
 
+/// `-` for a missing value, else the value with `decimals` decimals (the human table).
+fn cell(v: Option<f64>, decimals: usize) -> String {
+    v.map_or_else(|| "-".to_owned(), |v| format!("{v:.decimals$}"))
+}
+
+/// A CSV field, quoted when it holds a comma, a quote or a line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
+
+impl DisplacementLine {
+    /// The header of the human table whose rows [`DisplacementLine::table_row`] gives.
+    pub fn table_header(unit: &str) -> String {
+        let displ = format!("displ_{unit}");
+        format!(
+            "{:>6}  {:>10}  {displ:>14}  {:>10}  {:<12} frame",
+            "index", "time_s", "um/px", "markers"
+        )
+    }
+
+    /// The line as a row of the human table: index, time, displacement, scale, IDs seen,
+    /// frame, and notes (missing markers, error, warning, track events after the first frame).
+    pub fn table_row(&self) -> String {
+        let t = self.time.map_or_else(String::new, |t| format!("{t:.3}"));
+        let ids: Vec<String> = self.markers_seen.iter().map(u16::to_string).collect();
+        let mut note = String::new();
+        if !self.missing.is_empty() {
+            note = format!(" (missing {:?})", self.missing);
+        }
+        if let Some(e) = &self.error {
+            note.push_str(&format!(" (error: {e})"));
+        }
+        if let Some(w) = &self.warning {
+            note.push_str(&format!(" (warning: {w})"));
+        }
+        for e in &self.events {
+            // Every marker is "acquired" in the first frame: not worth a note.
+            if !matches!(e.kind, crate::EventKind::Acquired) || self.index > 0 {
+                note.push_str(&format!(" ({} {})", e.id, e.kind));
+            }
+        }
+        format!(
+            "{:>6}  {t:>10}  {:>14}  {:>10}  {:<12} {}{note}",
+            self.index,
+            cell(self.displacement, 4),
+            cell(self.scale_um_per_px, 5),
+            ids.join(","),
+            self.frame
+        )
+    }
+
+    /// The CSV header of [`DisplacementLine::csv_row`]:
+    /// `index,frame,time_s,displacement_UNIT,scale_um_per_px,missing`.
+    pub fn csv_header(unit: &str) -> String {
+        format!("index,frame,time_s,displacement_{unit},scale_um_per_px,missing")
+    }
+
+    /// The line as a CSV row (empty fields for missing values; missing IDs space-separated).
+    pub fn csv_row(&self) -> String {
+        let opt = |v: Option<f64>| v.map_or_else(String::new, |v| v.to_string());
+        let missing: Vec<String> = self.missing.iter().map(u16::to_string).collect();
+        format!(
+            "{},{},{},{},{},{}",
+            self.index,
+            csv_field(&self.frame),
+            opt(self.time),
+            opt(self.displacement),
+            opt(self.scale_um_per_px),
+            missing.join(" ")
+        )
+    }
+}
+
 /// The displacement sensor: feed it each frame's detections in order.
 #[derive(Debug, Clone)]
 pub struct DisplacementSensor {

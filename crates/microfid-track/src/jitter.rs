@@ -447,6 +447,55 @@ impl StabilityRecord {
     }
 }
 
+impl std::fmt::Display for StabilityRecord {
+    /// The human report (`microfid stability` without `--json`): per marker σ, σ against the
+    /// number of averaged markers, the Allan deviation of the average; nm beside px with a
+    /// scale. One line each, every line ending in a newline.
+    fn fmt(&self, out: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let f = |px: f64| match self.scale_um_per_px {
+            Some(s) => format!("{px:.4} px = {:.1} nm", s * px * 1e3),
+            None => format!("{px:.4} px"),
+        };
+        let tau_unit = self.tau_unit;
+        writeln!(out, "{} frames, τ0 = {} {tau_unit}", self.frames, self.tau0)?;
+        if let Some(s) = self.scale_um_per_px {
+            writeln!(out, "scale {s:.5} µm/px")?;
+        }
+        writeln!(
+            out,
+            "per marker (σ = per-axis RMS standard deviation of the centre):"
+        )?;
+        for m in &self.markers {
+            writeln!(
+                out,
+                "  id {:>4}: σ {} (σx {:.4}, σy {:.4} px), {} frames",
+                m.id,
+                f(m.sigma_px),
+                m.sigma_x_px,
+                m.sigma_y_px,
+                m.samples
+            )?;
+        }
+        writeln!(out, "position averaged over k markers:")?;
+        for c in &self.by_count {
+            writeln!(
+                out,
+                "  k = {}: σ {} ({} subsets, {:.4}–{:.4} px)",
+                c.count,
+                f(c.sigma_px),
+                c.subsets,
+                c.sigma_min_px,
+                c.sigma_max_px
+            )?;
+        }
+        writeln!(out, "Allan deviation of the all-marker average:")?;
+        for a in &self.allan {
+            writeln!(out, "  τ = {:>10.4} {tau_unit}: {}", a.tau, f(a.px))?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

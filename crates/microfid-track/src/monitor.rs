@@ -61,8 +61,7 @@ impl PlaneMap {
         match self {
             Self::Affine(a) => Some(a.apply(p)),
             Self::Homography(h) => {
-                let q = h * nalgebra::Vector3::new(p.x, p.y, 1.0);
-                (q.z.abs() > f64::EPSILON).then(|| Point2::new(q.x / q.z, q.y / q.z))
+                microfid_camera::dehomogenize(&(h * nalgebra::Vector3::new(p.x, p.y, 1.0)))
             }
         }
     }
@@ -275,6 +274,31 @@ pub fn monitor_record(
         markers,
         markers_seen: detections.iter().map(|d| d.id).collect(),
         events,
+    }
+}
+
+impl MonitorRecord {
+    /// The record as one human line: index, time (s), latency (ms), the reference, and per
+    /// marker its position (in `unit`, else cells) and rotation, then the track events.
+    pub fn human_line(&self, time: f64, latency_ms: f64) -> String {
+        let mut text = format!(
+            "{:>5} t={time:.3}s {latency_ms:.1}ms ref {}:",
+            self.index, self.reference
+        );
+        if !self.reference_seen {
+            text.push_str(" not seen");
+        }
+        for m in &self.markers {
+            let p = m.in_plane.position.unwrap_or(m.in_plane.position_cells);
+            text.push_str(&format!(
+                " [{} ({:.3}, {:.3}) {} {:.2}°]",
+                m.in_plane.id, p[0], p[1], self.unit, m.in_plane.rotation_deg
+            ));
+        }
+        for e in &self.events {
+            text.push_str(&format!(" {{{} {}}}", e.id, e.kind));
+        }
+        text
     }
 }
 

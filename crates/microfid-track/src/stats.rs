@@ -38,6 +38,19 @@ pub struct Summary {
 }
 
 impl Summary {
+    /// The summary as one human line: `summary: N frames, min …, max …, range …, std … UNIT`.
+    pub fn describe(&self, unit: &str) -> String {
+        let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
+        format!(
+            "summary: {} frames, min {}, max {}, range {}, std {} {unit}",
+            self.frames,
+            f(self.min),
+            f(self.max),
+            f(self.range),
+            f(self.std),
+        )
+    }
+
     /// Summarises `values` (non-finite values are ignored).
     pub fn of(values: &[f64]) -> Self {
         let v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();

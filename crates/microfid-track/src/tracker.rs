@@ -132,6 +132,19 @@ pub enum EventKind {
     },
 }
 
+impl std::fmt::Display for EventKind {
+    /// The event in words, as the human-readable outputs print it.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Acquired => f.write_str("acquired"),
+            Self::Dropped => f.write_str("dropped"),
+            Self::Reacquired { missed_frames } => {
+                write!(f, "reacquired after {missed_frames} frame(s)")
+            }
+        }
+    }
+}
+
 /// A track event: marker `id` in frame `frame`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[non_exhaustive]

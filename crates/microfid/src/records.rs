@@ -97,6 +97,48 @@ impl ImageRecord {
             budget_skipped: None,
         }
     }
+
+    /// The human report of the image (`microfid detect` without `--json`): a line for the
+    /// image, one for a spent budget, one per marker (centre, rotation, confidence, and with
+    /// poses `tvec` in `tvec_unit`, the marker size's unit). No final newline.
+    pub fn human(&self, tvec_unit: Option<&str>) -> String {
+        let n = self.markers.len();
+        let mut out = format!(
+            "{}: {} × {}, {n} marker{} ({:.2} ms)",
+            self.image,
+            self.width,
+            self.height,
+            if n == 1 { "" } else { "s" },
+            self.elapsed_ms
+        );
+        if let Some(n) = self.budget_skipped {
+            out.push_str(&format!(
+                "\n  detection budget spent: {n} candidate(s) not examined"
+            ));
+        }
+        let unit = tvec_unit.unwrap_or("");
+        for m in &self.markers {
+            out.push_str(&format!(
+                "\n  id {:>4}  centre ({:>9.3}, {:>9.3})  rotation {}  confidence {:.2}",
+                m.id, m.center[0], m.center[1], m.rotation, m.confidence,
+            ));
+            if let Some(p) = &m.pose {
+                let t = p.best.tvec;
+                out.push_str(&format!(
+                    "  tvec ({:.4}, {:.4}, {:.4}) {unit}  reproj {:.3} px",
+                    t[0], t[1], t[2], p.best.reprojection_error_px
+                ));
+            }
+            if let Some(rel) = &m.relative_to_reference {
+                let t = rel.tvec;
+                out.push_str(&format!(
+                    "  relative to {} ({:.4}, {:.4}, {:.4}) {unit}",
+                    rel.reference, t[0], t[1], t[2]
+                ));
+            }
+        }
+        out
+    }
 }
 
 /// One marker: the contract's per-marker object.

@@ -20,72 +20,12 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use image::GrayImage;
-use microfid_artwork::Layout;
 use microfid_calib::{
-    BoardTarget, Calibration, CalibrationFlags, CalibrationOptions, CalibrationResult,
-    ChessboardConfig, ChessboardSpec, ViewOutcome, ViewSet,
+    BoardSpec, Calibration, CalibrationFlags, CalibrationOptions, ViewOutcome, ViewSet,
 };
 use microfid_threshold::FrameLoader;
 
 use crate::images::{expand_paths, load_gray, progress_bar};
-use crate::units::Length;
-
-/// The calibration target given with `--board`.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Board {
-    /// `chessboard:COLSxROWS:SQUARE` — inner corners and square side (with unit).
-    Chessboard {
-        /// Inner corners per row.
-        cols: usize,
-        /// Inner corners per column.
-        rows: usize,
-        /// Square side as given.
-        square: Length,
-    },
-    /// `markers:LAYOUT.json` — a marker sheet written by `microfid marker`.
-    Markers(PathBuf),
-}
-
-impl std::str::FromStr for Board {
-    type Err = anyhow::Error;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        if let Some(rest) = s.strip_prefix("chessboard:") {
-            let (size, square) = rest
-                .split_once(':')
-                .context("expected chessboard:COLSxROWS:SQUARE, e.g. chessboard:9x6:25mm")?;
-            let (c, r) = size
-                .split_once(['x', 'X'])
-                .context("board size must be COLSxROWS inner corners, e.g. 9x6")?;
-            let cols: usize = c
-                .trim()
-                .parse()
-                .with_context(|| format!("bad column count `{c}`"))?;
-            let rows: usize = r
-                .trim()
-                .parse()
-                .with_context(|| format!("bad row count `{r}`"))?;
-            if cols < 2 || rows < 2 || cols.saturating_mul(rows) > 100_000 {
-                bail!(
-                    "a chessboard has at least 2 x 2 and at most 100000 inner corners, got \
-                     {cols} x {rows}"
-                );
-            }
-            Ok(Self::Chessboard {
-                cols,
-                rows,
-                square: square.parse()?,
-            })
-        } else if let Some(path) = s.strip_prefix("markers:") {
-            if path.is_empty() {
-                bail!("expected markers:LAYOUT.json");
-            }
-            Ok(Self::Markers(PathBuf::from(path)))
-        } else {
-            bail!("unknown board `{s}` (use chessboard:COLSxROWS:SQUARE or markers:LAYOUT.json)")
-        }
-    }
-}
 
 /// Options of `microfid calibrate`.
 #[derive(Debug, clap::Args)]
@@ -93,7 +33,7 @@ pub struct Args {
     /// Calibration target: `chessboard:COLSxROWS:SQUARE` (inner corners, square side with
     /// unit, e.g. `chessboard:9x6:25mm`) or `markers:LAYOUT.json`.
     #[arg(long, value_name = "BOARD")]
-    pub board: Board,
+    pub board: BoardSpec,
     /// Views of the board (PNG, JPEG, TIFF, PGM), all of the same size; shell globs are
     /// expanded if the shell did not.
     #[arg(required = true)]
@@ -146,7 +86,7 @@ pub struct Args {
 /// Runs `microfid calibrate`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let options = options(args)?;
-    let mut set = ViewSet::new(target(&args.board, args.subpix_window)?);
+    let mut set = ViewSet::new(args.board.target(args.subpix_window)?);
     let images = expand_paths(&args.images)?;
     let (kept, read_error) = collect_views(&mut set, &images, args.report.is_some())?;
     if set.image_size().is_none() {
@@ -169,12 +109,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("cannot write {}", yaml.display()))?;
     }
     if let Some(dir) = &args.report {
-        crate::calib_report::write_report(dir, &set, &cal, &kept)?;
+        microfid_viz::write_report(dir, &set, &cal, &kept).context("--report")?;
     }
     if args.json {
         outln!("{}", serde_json::to_string(&cal.record())?);
     } else {
-        print_summary(&cal.calibration, &cal.result)?;
+        outln!("{}", cal.to_string().trim_end());
     }
     for w in &cal.result.warnings {
         eprintln!("microfid: warning: {w}");
@@ -211,23 +151,6 @@ fn options(args: &Args) -> anyhow::Result<CalibrationOptions> {
         initial,
         max_iterations: args.max_iterations,
         ..Default::default()
-    })
-}
-
-/// The board of `--board`, ready to be searched.
-fn target(board: &Board, subpix_window: Option<u32>) -> anyhow::Result<BoardTarget> {
-    Ok(match board {
-        Board::Chessboard { cols, rows, square } => BoardTarget::Chessboard {
-            spec: ChessboardSpec::new(*cols, *rows, square.value)?,
-            config: ChessboardConfig {
-                subpix_half_window: subpix_window,
-                ..Default::default()
-            },
-            unit: square.symbol_or("square").to_string(),
-        },
-        Board::Markers(path) => BoardTarget::markers(
-            Layout::load(path).with_context(|| format!("cannot read layout {}", path.display()))?,
-        )?,
     })
 }
 
@@ -272,94 +195,4 @@ fn collect_views(
     }
     bar.finish_and_clear();
     Ok((kept, read_error))
-}
-
-fn print_summary(calib: &Calibration, result: &CalibrationResult) -> anyhow::Result<()> {
-    let k = calib.camera_matrix;
-    let s = &calib.std_devs;
-    let d = &calib.dist_coeffs;
-    let used = calib.views.iter().filter(|v| v.used).count();
-    outln!(
-        "calibrated from {used} of {} views, image {} x {}: rms {:.4} px ({} iterations, {:?})",
-        calib.views.len(),
-        calib.image_size[0],
-        calib.image_size[1],
-        calib.rms,
-        result.iterations,
-        result.stop_reason
-    );
-    outln!(
-        "  fx = {:.4} ± {:.4}   fy = {:.4} ± {:.4} px",
-        k[0][0],
-        s.fx,
-        k[1][1],
-        s.fy
-    );
-    outln!(
-        "  cx = {:.4} ± {:.4}   cy = {:.4} ± {:.4} px",
-        k[0][2],
-        s.cx,
-        k[1][2],
-        s.cy
-    );
-    outln!(
-        "  k1 = {:.6} ± {:.6}   k2 = {:.6} ± {:.6}   k3 = {:.6} ± {:.6}",
-        d[0],
-        s.k1,
-        d[1],
-        s.k2,
-        d.get(4).copied().unwrap_or(0.0),
-        s.k3
-    );
-    outln!(
-        "  p1 = {:.6} ± {:.6}   p2 = {:.6} ± {:.6}",
-        d[2],
-        s.p1,
-        d[3],
-        s.p2
-    );
-    for v in &calib.views {
-        match (v.used, v.rms, &v.reason) {
-            (true, Some(rms), _) => {
-                outln!("  {}: rms {rms:.4} px", v.image)
-            }
-            (_, _, Some(reason)) => {
-                outln!("  {}: not used: {reason}", v.image)
-            }
-            _ => {
-                outln!("  {}: not used", v.image)
-            }
-        }
-    }
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parses_boards() {
-        match "chessboard:9x6:25mm".parse::<Board>().unwrap() {
-            Board::Chessboard { cols, rows, square } => {
-                assert_eq!((cols, rows), (9, 6));
-                assert_eq!(square.value, 25.0);
-                assert_eq!(square.symbol_or("?"), "mm");
-            }
-            other => panic!("{other:?}"),
-        }
-        assert_eq!(
-            "markers:sheet/LAYOUT.json".parse::<Board>().unwrap(),
-            Board::Markers("sheet/LAYOUT.json".into())
-        );
-        for bad in [
-            "chessboard:9x6",
-            "chessboard:1x6:1mm",
-            "chessboard:9by6:1mm",
-            "markers:",
-            "grid:3x3:1",
-        ] {
-            assert!(bad.parse::<Board>().is_err(), "{bad}");
-        }
-    }
 }

@@ -9,17 +9,14 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use image::GrayImage;
-use microfid::pose::PlanarPose;
 use microfid::record::{ImageError, ImageLine, ImageRecord, MarkerPoser, round_to};
 use microfid_calib::Calibration;
-use microfid_camera::frame::Marker;
-use microfid_detect::{Detection, Detector, DetectorConfig, PolarityMode, Smoothing};
+use microfid_detect::{Detector, DetectorConfig, PolarityMode, Smoothing};
 use microfid_threshold::FrameLoader;
 
 use crate::images::{expand_paths, load_gray, progress_bar};
-use crate::overlay::{draw_axes, draw_detection};
-use crate::units::Length;
+use microfid_units::Length;
+use microfid_viz::overlay::{PoseAxes, overlay};
 
 /// Options of `microfid detect`.
 #[derive(Debug, clap::Args)]
@@ -116,7 +113,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             match (&line, args.json) {
                 (_, true) => outln!("{}", serde_json::to_string(&line)?),
                 // Errors went to stderr above; stdout gets only results.
-                (ImageLine::Image(r), false) => print_human(r, tvec_unit)?,
+                (ImageLine::Image(r), false) => outln!("{}", r.human(tvec_unit)),
                 (ImageLine::Error(_), false) => {}
             }
             Ok(())
@@ -211,12 +208,12 @@ fn process(
     };
     record.elapsed_ms = round_to(start.elapsed().as_secs_f64() * 1e3, 3);
     if let Some(out) = frame.overlay {
-        write_overlay(
-            &gray,
-            &found,
-            frame.poser.map(|p| (p, poses.as_slice())),
-            out,
-        )?;
+        let axes = frame.poser.map(|p| PoseAxes {
+            camera: p.camera(),
+            side: p.side(),
+            poses: &poses,
+        });
+        microfid_viz::save_rgb(&overlay(&gray, &found, axes), out).context("--overlay")?;
         record.overlay = Some(out.display().to_string());
     }
     // The per-frame budget of expensive work was spent: say how much was left undone.
@@ -251,66 +248,6 @@ fn overlay_paths(args: &Args, images: &[PathBuf]) -> Vec<Option<PathBuf>> {
             Some(dir.join(name))
         })
         .collect()
-}
-
-fn write_overlay(
-    gray: &GrayImage,
-    found: &[Detection],
-    poses: Option<(&MarkerPoser, &[PlanarPose<Marker>])>,
-    out: &Path,
-) -> anyhow::Result<()> {
-    let mut rgb = image::DynamicImage::ImageLuma8(gray.clone()).to_rgb8();
-    for (k, d) in found.iter().enumerate() {
-        draw_detection(&mut rgb, d);
-        if let Some((poser, p)) = poses.and_then(|(poser, ps)| Some((poser, ps.get(k)?))) {
-            draw_axes(&mut rgb, poser, d, p);
-        }
-    }
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)
-            .with_context(|| format!("cannot create {}", parent.display()))?;
-    }
-    rgb.save(out)
-        .with_context(|| format!("cannot write overlay {}", out.display()))
-}
-
-/// The human report of one image; `tvec_unit` is the marker size's unit (`tvec`'s).
-fn print_human(r: &ImageRecord, tvec_unit: Option<&str>) -> anyhow::Result<()> {
-    let n = r.markers.len();
-    outln!(
-        "{}: {} × {}, {n} marker{} ({:.2} ms)",
-        r.image,
-        r.width,
-        r.height,
-        if n == 1 { "" } else { "s" },
-        r.elapsed_ms
-    );
-    if let Some(n) = r.budget_skipped {
-        outln!("  detection budget spent: {n} candidate(s) not examined");
-    }
-    let unit = tvec_unit.unwrap_or("");
-    for m in &r.markers {
-        let mut s = format!(
-            "  id {:>4}  centre ({:>9.3}, {:>9.3})  rotation {}  confidence {:.2}",
-            m.id, m.center[0], m.center[1], m.rotation, m.confidence,
-        );
-        if let Some(p) = &m.pose {
-            let t = p.best.tvec;
-            s.push_str(&format!(
-                "  tvec ({:.4}, {:.4}, {:.4}) {unit}  reproj {:.3} px",
-                t[0], t[1], t[2], p.best.reprojection_error_px
-            ));
-        }
-        if let Some(rel) = &m.relative_to_reference {
-            let t = rel.tvec;
-            s.push_str(&format!(
-                "  relative to {} ({:.4}, {:.4}, {:.4}) {unit}",
-                rel.reference, t[0], t[1], t[2]
-            ));
-        }
-        outln!("{s}");
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -17,8 +17,7 @@ use microfid_track::{
     PlaneModel, Summary, TrackerConfig,
 };
 
-use crate::plot::line_plot;
-use crate::units::{Length, LengthUnit};
+use microfid_units::{Length, Unit};
 
 /// Options of `microfid displacement`.
 #[derive(Debug, clap::Args)]
@@ -176,10 +175,7 @@ pub(crate) fn size_warnings(outcomes: &[FrameOutcome]) -> Vec<Option<String>> {
 
 /// Runs `microfid displacement`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let unit = args
-        .reference_distance
-        .unit
-        .unwrap_or(LengthUnit::Micrometre);
+    let unit = args.reference_distance.unit.unwrap_or(Unit::Micrometre);
     let (b, c) = args.reference;
     let mut config =
         DisplacementConfig::new(b, c, args.moving, args.reference_distance.in_unit(unit));
@@ -189,7 +185,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut sensor = DisplacementSensor::new(config)?;
     let output_unit = OutputUnit {
         symbol: unit.symbol().to_owned(),
-        micrometres: unit.metres() / LengthUnit::Micrometre.metres(),
+        micrometres: unit.metres() / Unit::Micrometre.metres(),
     };
     let inputs = args.frames.inputs()?;
     let outcomes = args.frames.track(&inputs)?;
@@ -234,7 +230,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         write_csv(p, &lines, &output_unit.symbol)?;
     }
     if let Some(p) = &args.plot {
-        plot_displacement(p, &lines, &output_unit.symbol)?;
+        crate::images::warn_without_font();
+        microfid_viz::displacement_plot(p, &lines, &output_unit.symbol).context("--plot")?;
     }
     Ok(if failed {
         ExitCode::from(1)
@@ -259,122 +256,21 @@ fn print_lines(
         out.flush()?;
         return Ok(());
     }
-    let displ = format!("displ_{unit}");
-    writeln!(
-        out,
-        "{:>6}  {:>10}  {displ:>14}  {:>10}  {:<12} frame",
-        "index", "time_s", "um/px", "markers"
-    )?;
+    writeln!(out, "{}", DisplacementLine::table_header(unit))?;
     for l in lines {
-        writeln!(out, "{}", human_row(l))?;
+        writeln!(out, "{}", l.table_row())?;
     }
-    let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
-    writeln!(
-        out,
-        "summary: {} frames, min {}, max {}, range {}, std {} {unit}",
-        summary.frames,
-        f(summary.min),
-        f(summary.max),
-        f(summary.range),
-        f(summary.std),
-    )?;
+    writeln!(out, "{}", summary.describe(unit))?;
     out.flush()?;
     Ok(())
 }
 
-/// One frame of the human table.
-fn human_row(l: &DisplacementLine) -> String {
-    let d = l
-        .displacement
-        .map_or_else(|| "-".to_owned(), |d| format!("{d:.4}"));
-    let s = l
-        .scale_um_per_px
-        .map_or_else(|| "-".to_owned(), |s| format!("{s:.5}"));
-    let t = l.time.map_or_else(String::new, |t| format!("{t:.3}"));
-    let ids: Vec<String> = l.markers_seen.iter().map(u16::to_string).collect();
-    let mut note = String::new();
-    if !l.missing.is_empty() {
-        note = format!(" (missing {:?})", l.missing);
-    }
-    if let Some(e) = &l.error {
-        note.push_str(&format!(" (error: {e})"));
-    }
-    if let Some(w) = &l.warning {
-        note.push_str(&format!(" (warning: {w})"));
-    }
-    for e in &l.events {
-        // Every marker is "acquired" in the first frame: not worth a note.
-        if !matches!(e.kind, microfid_track::EventKind::Acquired) || l.index > 0 {
-            note.push_str(&format!(" ({} {})", e.id, event_name(&e.kind)));
-        }
-    }
-    format!(
-        "{:>6}  {t:>10}  {d:>14}  {s:>10}  {:<12} {}{note}",
-        l.index,
-        ids.join(","),
-        l.frame
-    )
-}
-
 /// Writes the lines as CSV (index, frame, time, displacement, scale, missing).
 fn write_csv(path: &Path, lines: &[DisplacementLine], unit: &str) -> anyhow::Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut f = std::io::BufWriter::new(file);
-    writeln!(
-        f,
-        "index,frame,time_s,displacement_{unit},scale_um_per_px,missing"
-    )?;
-    let opt = |v: Option<f64>| v.map_or_else(String::new, |v| v.to_string());
+    let mut text = DisplacementLine::csv_header(unit) + "\n";
     for l in lines {
-        let missing: Vec<String> = l.missing.iter().map(u16::to_string).collect();
-        writeln!(
-            f,
-            "{},{},{},{},{},{}",
-            l.index,
-            csv_field(&l.frame),
-            opt(l.time),
-            opt(l.displacement),
-            opt(l.scale_um_per_px),
-            missing.join(" ")
-        )?;
+        text.push_str(&l.csv_row());
+        text.push('\n');
     }
-    f.flush()
-        .with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// The displacement against time (or frame index without times), like the paper's Fig. 8.
-fn plot_displacement(path: &Path, lines: &[DisplacementLine], unit: &str) -> anyhow::Result<()> {
-    let timed = lines.iter().any(|l| l.time.is_some());
-    let series: Vec<(f64, f64)> = lines
-        .iter()
-        .filter_map(|l| Some((l.time.unwrap_or(l.index as f64), l.displacement?)))
-        .collect();
-    line_plot(
-        path,
-        "Displacement of A relative to B",
-        if timed { "time (s)" } else { "frame" },
-        &format!("displacement ({unit})"),
-        &[("A", series)],
-        false,
-    )
-}
-
-/// A track event in words, for the human-readable output.
-pub(crate) fn event_name(kind: &microfid_track::EventKind) -> String {
-    match kind {
-        microfid_track::EventKind::Acquired => "acquired".to_owned(),
-        microfid_track::EventKind::Dropped => "dropped".to_owned(),
-        microfid_track::EventKind::Reacquired { missed_frames } => {
-            format!("reacquired after {missed_frames} frame(s)")
-        }
-    }
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_owned()
-    }
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }

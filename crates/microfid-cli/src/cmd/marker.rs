@@ -7,10 +7,10 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use microfid_artwork::gds::GdsOptions;
 use microfid_artwork::{
-    ArtworkFormat, ArtworkRecord, Layout, MarkerStyle, Polarity, Unit, parse_id_list, write_artwork,
+    ArtworkFormat, ArtworkRecord, Layout, MarkerStyle, Polarity, parse_id_list, write_artwork,
 };
 
-use crate::units::Length;
+use microfid_units::Length;
 
 /// Options of `microfid marker`.
 #[derive(Debug, clap::Args)]
@@ -76,18 +76,16 @@ pub struct Args {
 
 /// Builds the layout the options describe.
 fn build_layout(args: &Args) -> anyhow::Result<Layout> {
-    let cell_unit = args
+    let unit = args
         .cell
         .unit
         .with_context(|| format!("--cell {} needs a unit, e.g. `5um`", args.cell))?;
-    let unit = Unit::from_symbol(cell_unit.symbol())
-        .with_context(|| format!("unit `{}` is not supported", cell_unit.symbol()))?;
-    let cell_m = args.cell.value * cell_unit.metres();
+    let cell_m = args.cell.value * unit.metres();
     if !(1e-9..=1.0).contains(&cell_m) {
         bail!(
             "--cell {:e}{}: the cell size must be 1 nm to 1 m",
             args.cell.value,
-            cell_unit.symbol()
+            unit.symbol()
         );
     }
     let style = MarkerStyle {
@@ -96,7 +94,7 @@ fn build_layout(args: &Args) -> anyhow::Result<Layout> {
         quiet_zone_cells: args.quiet_zone,
         polarity: args.polarity,
     };
-    let pitch = args.pitch.map(|p| p.in_unit(cell_unit));
+    let pitch = args.pitch.map(|p| p.in_unit(unit));
     let layout = match (&args.ids, args.id) {
         (Some(list), _) => {
             let ids = parse_id_list(list)?;

@@ -21,21 +21,19 @@
 use std::io::BufReader;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context, bail};
-use image::GrayImage;
 use microfid_detect::Detector;
-use microfid_io::sequence::check_times;
 use microfid_io::{
-    Arrival, Fanout, FanoutConfig, FrameSource, Sink, SourceEvent, TimeBase, WatchDir,
+    ConsoleFormat, Delivery, Fanout, FanoutConfig, FrameSource, LiveMonitor, MonitorSummary, Sink,
+    SourceEvent, WatchDir, error_text,
 };
-use microfid_track::monitor::monitor_record;
-use microfid_track::{InPlaneModel, MonitorLine, MonitorOptions, MonitorRecord, Tracker};
+use microfid_track::{InPlaneModel, MonitorOptions, Tracker};
 
-use super::displacement::{FrameArgs, event_name};
+use super::displacement::FrameArgs;
 use crate::images::expand_frames;
-use crate::units::Length;
+use microfid_units::Length;
 
 /// Options of `microfid monitor`.
 #[derive(Debug, clap::Args)]
@@ -223,138 +221,6 @@ fn monitor_options(args: &Args) -> anyhow::Result<(MonitorOptions, Option<(u32, 
     Ok((options, calib_size))
 }
 
-/// The state of a live run.
-struct Session {
-    tracker: Tracker<Detector>,
-    options: MonitorOptions,
-    calib_size: Option<(u32, u32)>,
-    time_base: TimeBase,
-    json: bool,
-    out: Fanout,
-    first: Option<Instant>,
-    last_time: Option<f64>,
-    index: usize,
-    reference_seen: usize,
-    failed: bool,
-    stdout_closed: bool,
-}
-
-impl Session {
-    /// Handles one frame; false when stdout has closed (the run ends).
-    fn frame(&mut self, arrival: Arrival) -> anyhow::Result<bool> {
-        let first = *self.first.get_or_insert(arrival.arrived);
-        let (index, name) = (self.index, arrival.name);
-        let time = self
-            .time_base
-            .live_time(index, &name, arrival.arrived, first);
-        self.index += 1;
-        let image = match self.check(&name, time, arrival.image) {
-            Ok(image) => image,
-            Err(e) => {
-                self.failed = true;
-                let error = crate::errors::chain(&e);
-                eprintln!("microfid: error: {name}: {error}");
-                let line = MonitorLine::Error {
-                    frame: name,
-                    index,
-                    error,
-                };
-                return Ok(!self.json || self.console(serde_json::to_string(&line)?));
-            }
-        };
-        self.last_time = Some(time);
-        let tracked = self.tracker.process(&image);
-        let record = monitor_record(
-            index,
-            name,
-            Some(time),
-            &tracked.detections,
-            &self.options,
-            tracked.events,
-        );
-        let latency_ms = arrival.arrived.elapsed().as_secs_f64() * 1e3;
-        self.reference_seen += usize::from(record.reference_seen);
-        let text = if self.json {
-            String::new()
-        } else {
-            human_line(&record, time, latency_ms)
-        };
-        let mut line = MonitorLine::Frame {
-            record,
-            latency_ms,
-            udp_dropped: None,
-        };
-        let json = serde_json::to_string(&line)?;
-        // With --udp-drop every datagram says how many were dropped before it.
-        let udp_json = if self.out.drops_udp() {
-            if let MonitorLine::Frame { udp_dropped, .. } = &mut line {
-                *udp_dropped = Some(self.out.udp_dropped());
-            }
-            Some(serde_json::to_string(&line)?)
-        } else {
-            None
-        };
-        let failed_tcp = self.out.send_network(&json, udp_json);
-        if let Some(stats) = failed_tcp {
-            // Every TCP peer failed: say so, and keep tracking for the other outputs.
-            self.failed = true;
-            report_network("TCP", &stats);
-        }
-        Ok(self.console(if self.json { json } else { text }))
-    }
-
-    /// The frame as decoded, of the calibration's size, at a time after the previous one's.
-    fn check(
-        &self,
-        name: &str,
-        time: f64,
-        image: microfid_io::Result<GrayImage>,
-    ) -> anyhow::Result<GrayImage> {
-        let image = image?;
-        if let Some((w, h)) = self.calib_size
-            && image.dimensions() != (w, h)
-        {
-            bail!(
-                "the frame is {} × {} but the calibration is for {w} × {h}",
-                image.width(),
-                image.height()
-            );
-        }
-        if self.time_base.sidecar.is_some() {
-            check_times([("the previous frame", self.last_time), (name, Some(time))])?;
-        }
-        Ok(image)
-    }
-
-    fn console(&mut self, line: String) -> bool {
-        let ok = self.out.send_console(line);
-        self.stdout_closed |= !ok;
-        ok
-    }
-}
-
-/// The human line of a frame's record.
-fn human_line(record: &MonitorRecord, time: f64, latency_ms: f64) -> String {
-    let mut text = format!(
-        "{:>5} t={time:.3}s {latency_ms:.1}ms ref {}:",
-        record.index, record.reference
-    );
-    if !record.reference_seen {
-        text.push_str(" not seen");
-    }
-    for m in &record.markers {
-        let p = m.in_plane.position.unwrap_or(m.in_plane.position_cells);
-        text.push_str(&format!(
-            " [{} ({:.3}, {:.3}) {} {:.2}°]",
-            m.in_plane.id, p[0], p[1], record.unit, m.in_plane.rotation_deg
-        ));
-    }
-    for e in &record.events {
-        text.push_str(&format!(" {{{} {}}}", e.id, event_name(&e.kind)));
-    }
-    text
-}
-
 /// Runs `microfid monitor`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let (options, calib_size) = monitor_options(args)?;
@@ -364,25 +230,25 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Detector::new(args.frames.detector_config()).context("detector configuration")?;
     let tracker = Tracker::new(detector, args.frames.tracker_config())?;
     let frames = source(args)?.spawn();
-    let mut s = Session {
-        tracker,
-        options,
-        calib_size,
-        time_base,
-        json: args.json,
-        out,
-        first: None,
-        last_time: None,
-        index: 0,
-        reference_seen: 0,
-        failed: false,
-        stdout_closed: false,
+    let console = if args.json {
+        ConsoleFormat::Json
+    } else {
+        ConsoleFormat::Human
     };
+    let mut live = LiveMonitor::new(tracker, options, calib_size, time_base, console, out);
     let mut fatal = None;
     while let Ok(event) = frames.recv() {
         match event {
             SourceEvent::Frame(a) => {
-                if !s.frame(a)? {
+                match live.frame(a)? {
+                    Delivery::Sent => {}
+                    // Every TCP peer failed: say so, and keep tracking for the other outputs.
+                    Delivery::TcpFailed(stats) => report_network("TCP", &stats),
+                    Delivery::Rejected { name, error } => {
+                        eprintln!("microfid: error: {name}: {}", error_text(&error));
+                    }
+                }
+                if live.console_closed() {
                     break;
                 }
             }
@@ -396,7 +262,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
     }
     drop(frames);
-    finish(args, s, fatal)
+    finish(args, live.finish(), fatal)
 }
 
 /// The error that ended the source, with what the user gave.
@@ -409,9 +275,12 @@ fn fatal_context(args: &Args, e: microfid_io::IoError) -> anyhow::Error {
 }
 
 /// Flushes the outputs and reports how the run ended.
-fn finish(args: &Args, s: Session, fatal: Option<anyhow::Error>) -> anyhow::Result<ExitCode> {
-    let (index, mut failed) = (s.index, s.failed);
-    let stats = s.out.finish();
+fn finish(
+    args: &Args,
+    s: MonitorSummary,
+    fatal: Option<anyhow::Error>,
+) -> anyhow::Result<ExitCode> {
+    let (index, mut failed, stats) = (s.frames, s.failed, s.outputs);
     if let Some(t) = stats.tcp.filter(|t| t.errors > 0) {
         failed = true;
         report_network("TCP", &t);
@@ -432,7 +301,7 @@ fn finish(args: &Args, s: Session, fatal: Option<anyhow::Error>) -> anyhow::Resu
     if let Some(e) = stats
         .console
         .first_error
-        .or_else(|| s.stdout_closed.then(|| "closed".to_owned()))
+        .or_else(|| s.console_closed.then(|| "closed".to_owned()))
     {
         bail!("cannot write to stdout: {e} (after {index} frame(s))");
     }

@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -16,8 +16,7 @@ use microfid_track::{Scale, StabilityRecord};
 use nalgebra::Point2;
 
 use super::displacement::{FrameArgs, size_warnings};
-use crate::plot::line_plot;
-use crate::units::{Length, LengthUnit};
+use microfid_units::{Length, Unit};
 
 /// Options of `microfid stability`.
 #[derive(Debug, clap::Args)]
@@ -53,7 +52,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         (None, Some((b, c)), Some(d)) => Scale::Reference {
             b,
             c,
-            distance_um: d.in_unit(LengthUnit::Micrometre),
+            distance_um: d.in_unit(Unit::Micrometre),
         },
         _ => Scale::Unknown,
     };
@@ -89,10 +88,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if args.json {
         outln!("{}", serde_json::to_string(&record)?);
     } else {
-        print_human(&record)?;
+        let mut out = crate::stdout::buffered();
+        write!(out, "{record}")?;
+        out.flush()?;
     }
     if let Some(p) = &args.plot {
-        plot(p, &record)?;
+        crate::images::warn_without_font();
+        microfid_viz::stability_plots(p, &record).context("--plot")?;
     }
     Ok(if failed {
         ExitCode::from(1)
@@ -115,99 +117,4 @@ fn warn_moving(record: &StabilityRecord) {
         MOVING_SIGMA_PX,
         MOVING_SIGMA_RATIO
     );
-}
-
-/// The human report, from the same record as the JSON.
-fn print_human(r: &StabilityRecord) -> anyhow::Result<()> {
-    let mut out = crate::stdout::buffered();
-    let f = |px: f64| match r.scale_um_per_px {
-        Some(s) => format!("{px:.4} px = {:.1} nm", s * px * 1e3),
-        None => format!("{px:.4} px"),
-    };
-    let tau_unit = r.tau_unit;
-    writeln!(out, "{} frames, τ0 = {} {tau_unit}", r.frames, r.tau0)?;
-    if let Some(s) = r.scale_um_per_px {
-        writeln!(out, "scale {s:.5} µm/px")?;
-    }
-    writeln!(
-        out,
-        "per marker (σ = per-axis RMS standard deviation of the centre):"
-    )?;
-    for m in &r.markers {
-        writeln!(
-            out,
-            "  id {:>4}: σ {} (σx {:.4}, σy {:.4} px), {} frames",
-            m.id,
-            f(m.sigma_px),
-            m.sigma_x_px,
-            m.sigma_y_px,
-            m.samples
-        )?;
-    }
-    writeln!(out, "position averaged over k markers:")?;
-    for c in &r.by_count {
-        writeln!(
-            out,
-            "  k = {}: σ {} ({} subsets, {:.4}–{:.4} px)",
-            c.count,
-            f(c.sigma_px),
-            c.subsets,
-            c.sigma_min_px,
-            c.sigma_max_px
-        )?;
-    }
-    writeln!(out, "Allan deviation of the all-marker average:")?;
-    for a in &r.allan {
-        writeln!(out, "  τ = {:>10.4} {tau_unit}: {}", a.tau, f(a.px))?;
-    }
-    out.flush()?;
-    Ok(())
-}
-
-/// σ against the number of averaged markers (`FILE.png`) and the Allan deviations of the
-/// average and of the first five markers (`FILE-allan.png`), in µm with a scale.
-fn plot(path: &Path, r: &StabilityRecord) -> anyhow::Result<()> {
-    let (k, unit) = match r.scale_um_per_px {
-        Some(s) => (s, "µm"),
-        None => (1.0, "px"),
-    };
-    let counts: Vec<(f64, f64)> = r
-        .by_count
-        .iter()
-        .map(|c| (c.count as f64, c.sigma_px * k))
-        .collect();
-    line_plot(
-        path,
-        "Jitter against the number of averaged markers",
-        "markers averaged",
-        &format!("σ ({unit})"),
-        &[("σ", counts)],
-        false,
-    )?;
-    let mut series: Vec<(String, Vec<(f64, f64)>)> = vec![(
-        "average of all".to_owned(),
-        r.allan.iter().map(|a| (a.tau, a.px * k)).collect(),
-    )];
-    for m in r.markers.iter().take(5) {
-        let pts = m.allan_x.iter().zip(&m.allan_y).map(|(x, y)| {
-            let rms = ((x.px.powi(2) + y.px.powi(2)) / 2.0).sqrt();
-            (x.tau, k * rms)
-        });
-        series.push((format!("marker {}", m.id), pts.collect()));
-    }
-    let named: Vec<(&str, Vec<(f64, f64)>)> = series
-        .iter()
-        .map(|(n, s)| (n.as_str(), s.clone()))
-        .collect();
-    let stem = path
-        .file_stem()
-        .map_or_else(|| "stability".into(), |s| s.to_string_lossy().into_owned());
-    line_plot(
-        &path.with_file_name(format!("{stem}-allan.png")),
-        "Overlapping Allan deviation",
-        &format!("τ ({})", r.tau_unit),
-        &format!("σ_A ({unit})"),
-        &named,
-        true,
-    )
 }

@@ -2,21 +2,21 @@
 //! (JSON), from a scene description file or a preset. See `docs/synth.md`.
 
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use microfid_artwork::parse_id_list;
 use microfid_codec::Polarity;
+use microfid_synth::output::{self, FrameFormat, FrameWriter, valid_prefix};
 use microfid_synth::presets::{
     ChessboardViews, Clutter, MultiMarker, Nanopositioner, SingleMarker, Waveform,
 };
 use microfid_synth::sequence::MAX_FRAMES;
-use microfid_synth::{GroundTruth, Levels, Scene, SceneSequence};
+use microfid_synth::{Levels, Scene, SceneSequence};
 
 use crate::images::progress_bar;
-use crate::units::{Length, LengthUnit};
+use microfid_units::{Length, Unit};
 
 /// The ready-made scenes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -191,10 +191,6 @@ fn parse_board(s: &str) -> anyhow::Result<(u32, u32)> {
     ))
 }
 
-fn stem(args: &Args, index: usize) -> String {
-    format!("{}{index:04}", args.prefix)
-}
-
 /// Checks the options that every preset shares.
 fn check_args(args: &Args) -> anyhow::Result<()> {
     if args.frames == 0 || args.frames > MAX_FRAMES {
@@ -204,7 +200,7 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
         );
     }
     let p = &args.prefix;
-    if p.is_empty() || p.contains(['/', '\\']) || p.contains("..") || p.contains('\0') {
+    if !valid_prefix(p) {
         bail!("--prefix `{p}`: a file-name prefix without path separators or `..`");
     }
     Ok(())
@@ -246,7 +242,7 @@ fn sequence(args: &Args) -> anyhow::Result<SceneSequence> {
 }
 
 fn nanopositioner(args: &Args, levels: Option<Levels>) -> anyhow::Result<Nanopositioner> {
-    let um = |l: &Length| l.in_unit(LengthUnit::Micrometre);
+    let um = |l: &Length| l.in_unit(Unit::Micrometre);
     let mut nano = Nanopositioner {
         waveform: args.waveform.into(),
         amplitude_um: um(&args.amplitude),
@@ -323,29 +319,6 @@ fn chessboard(args: &Args) -> anyhow::Result<ChessboardViews> {
     })
 }
 
-/// Encodes a frame as PNG in memory and writes it with one checked write, so that a full
-/// disk is an error (an image crate `save` loses the error of its final buffered write).
-fn write_png(
-    scene_frame: &microfid_synth::Rendered,
-    path: &Path,
-    sixteen: bool,
-) -> anyhow::Result<()> {
-    let mut bytes = std::io::Cursor::new(Vec::new());
-    let result = if sixteen {
-        scene_frame
-            .image
-            .to_gray16()
-            .write_to(&mut bytes, image::ImageFormat::Png)
-    } else {
-        scene_frame
-            .image
-            .to_gray8()
-            .write_to(&mut bytes, image::ImageFormat::Png)
-    };
-    result.with_context(|| format!("cannot encode {}", path.display()))?;
-    fs::write(path, bytes.into_inner()).with_context(|| format!("cannot write {}", path.display()))
-}
-
 /// Runs `microfid synth`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let seq = sequence(args)?;
@@ -361,75 +334,45 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 
 /// `-o FILE.png`: one frame, its truth beside it (`FILE.json`).
 fn write_single(args: &Args, scene: &Scene, out: &Path) -> anyhow::Result<()> {
-    let frame = scene.render()?;
-    write_png(&frame, out, args.sixteen_bit)?;
-    let mut truth: GroundTruth = frame.truth;
-    truth.image = out.file_name().map(|n| n.to_string_lossy().into_owned());
-    let truth_path = out.with_extension("json");
-    write_text(&truth_path, &serde_json::to_string_pretty(&truth)?)?;
-    if args.write_scene {
-        write_text(
-            &out.with_extension("scene.json"),
-            &serde_json::to_string_pretty(scene)?,
-        )?;
-    }
+    let truth = output::write_single(scene, out, &format(args))?;
     if args.json {
         outln!("{}", serde_json::to_string(&truth)?);
     }
-    eprintln!("wrote {} and {}", out.display(), truth_path.display());
+    eprintln!(
+        "wrote {} and {}",
+        out.display(),
+        out.with_extension("json").display()
+    );
     Ok(())
 }
 
 /// The frames into `--output-dir` with `truth.jsonl` (a progress bar on a terminal).
 fn write_sequence(args: &Args, seq: &SceneSequence) -> anyhow::Result<()> {
-    let dir = &args.output_dir;
-    fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let truth_path = dir.join("truth.jsonl");
-    let mut truth_file = std::io::BufWriter::new(
-        fs::File::create(&truth_path)
-            .with_context(|| format!("cannot create {}", truth_path.display()))?,
-    );
+    let mut w = FrameWriter::create(&args.output_dir, &args.prefix, format(args))?;
     let bar = progress_bar(seq.len() as u64, "rendering");
     for i in 0..seq.len() {
-        let (scene, stem) = (seq.scene(i)?, stem(args, i));
-        let frame = scene
-            .render()
-            .with_context(|| format!("rendering {stem}"))?;
-        let name = format!("{stem}.png");
-        write_png(&frame, &dir.join(&name), args.sixteen_bit)?;
-        let mut truth = frame.truth;
-        truth.image = Some(name);
-        let line = serde_json::to_string(&truth)?;
-        writeln!(truth_file, "{line}")
-            .with_context(|| format!("cannot write {}", truth_path.display()))?;
-        if args.write_scene {
-            let p = dir.join(format!("{stem}.scene.json"));
-            write_text(&p, &serde_json::to_string_pretty(&scene)?)?;
-        }
+        let line = w.write(&seq.scene(i)?, i)?;
         if args.json {
-            bar.suspend(|| -> anyhow::Result<()> {
-                outln!("{line}");
-                Ok(())
-            })?;
+            bar.suspend(|| crate::stdout::line(format_args!("{line}")))?;
         }
         bar.inc(1);
     }
-    truth_file
-        .flush()
-        .with_context(|| format!("cannot write {}", truth_path.display()))?;
+    let truth_path = w.finish()?;
     bar.finish_and_clear();
     eprintln!(
         "wrote {} frame(s) and {} to {}",
         seq.len(),
         truth_path.display(),
-        dir.display()
+        args.output_dir.display()
     );
     Ok(())
 }
 
-/// Writes `text` and a final newline to `path`.
-fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
-    fs::write(path, format!("{text}\n")).with_context(|| format!("cannot write {}", path.display()))
+fn format(args: &Args) -> FrameFormat {
+    FrameFormat {
+        sixteen_bit: args.sixteen_bit,
+        write_scene: args.write_scene,
+    }
 }
 
 /// Writes the camera of `scene` as a calibration file (`--calib-out`).

@@ -1,9 +1,9 @@
-//! The pictures of `microfid calibrate --report DIR`: residual arrows on every used view, a
-//! coverage map of all corners, and `report.json` with the arrow scale.
+//! The pictures of a calibration (`microfid calibrate --report DIR`): residual arrows on every
+//! used view, a coverage map of all corners, and `report.json` with the arrow scale.
 
 use std::path::Path;
 
-use anyhow::Context;
+use crate::{Result, io_error, save_rgb};
 use image::{GrayImage, Rgb, RgbImage};
 use imageproc::drawing::{draw_hollow_circle_mut, draw_hollow_rect_mut, draw_line_segment_mut};
 use imageproc::rect::Rect;
@@ -41,15 +41,16 @@ struct ReportView {
     rms: Option<f64>,
 }
 
-/// Residual arrows per used view (on the image, from `images`, indexed like the views given)
-/// and a coverage map of all corners, into `dir`.
+/// Residual arrows per used view (`residuals_STEM.png`, drawn on the view's image from
+/// `images`, indexed like the views given; a view without an image gets no picture), a
+/// coverage map of all corners (`coverage.png`) and `report.json`, into `dir` (created).
 pub fn write_report(
     dir: &Path,
     set: &ViewSet,
     cal: &ViewSetCalibration,
     images: &[Option<GrayImage>],
-) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(io_error(dir))?;
     let result = &cal.result;
     let (views, names) = (set.used_points(), set.views());
     let (w, h) = result.image_size;
@@ -73,7 +74,7 @@ pub fn write_report(
         let picture = picture_name(&names[i].0, i);
         if let Some(Some(gray)) = images.get(i) {
             let rgb = residual_picture(gray, &views[k], &result.residuals[k], scale);
-            save(&rgb, &dir.join(&picture))?;
+            save_rgb(&rgb, &dir.join(&picture))?;
         }
         index.views.push(ReportView {
             image: names[i].0.clone(),
@@ -81,10 +82,9 @@ pub fn write_report(
             rms: result.view_rms.get(k).copied(),
         });
     }
-    save(&coverage_picture(w, h, &views), &dir.join("coverage.png"))?;
+    save_rgb(&coverage_picture(w, h, &views), &dir.join("coverage.png"))?;
     let path = dir.join("report.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&index)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))
+    std::fs::write(&path, serde_json::to_string_pretty(&index)? + "\n").map_err(io_error(&path))
 }
 
 /// `residuals_STEM.png` for the view named `name` (the `i`-th given).
@@ -93,11 +93,6 @@ fn picture_name(name: &str, i: usize) -> String {
         .file_stem()
         .map_or_else(|| format!("view{i}"), |s| s.to_string_lossy().into_owned());
     format!("residuals_{stem}.png")
-}
-
-fn save(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
-    img.save(path)
-        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// The view, dimmed, with each corner circled and its residual drawn `scale` times longer.

@@ -3,13 +3,43 @@
 //! Colours follow the paper's Fig. 2: X green, Y red, Z blue. Digits are drawn with a small
 //! built-in bitmap font so that no font file is needed.
 
+use image::GrayImage;
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
-use microfid::pose::PlanarPose;
-use microfid::record::MarkerPoser;
+use microfid_camera::CameraModel;
 use microfid_camera::frame::Marker;
 use microfid_detect::Detection;
+use microfid_pose::PlanarPose;
 use nalgebra::{Point2, Point3};
+
+/// What [`overlay`] needs to draw 3-D axes: the camera, the marker side (in the unit of the
+/// poses' translations) and one pose per detection, in the detections' order.
+#[derive(Debug, Clone, Copy)]
+pub struct PoseAxes<'a> {
+    /// The calibrated camera the poses were solved with.
+    pub camera: &'a CameraModel,
+    /// The markers' outer side, in the unit of the poses' translations.
+    pub side: f64,
+    /// One pose per detection.
+    pub poses: &'a [PlanarPose<Marker>],
+}
+
+/// The frame in colour with every detection drawn ([`draw_detection`]) and, given poses, each
+/// marker's 3-D axes ([`draw_axes`]).
+pub fn overlay(gray: &GrayImage, found: &[Detection], axes: Option<PoseAxes<'_>>) -> RgbImage {
+    // Straight from the grey pixels (a `DynamicImage` would first copy the whole frame).
+    let mut rgb = RgbImage::from_fn(gray.width(), gray.height(), |x, y| {
+        let g = gray.get_pixel(x, y)[0];
+        Rgb([g, g, g])
+    });
+    for (k, d) in found.iter().enumerate() {
+        draw_detection(&mut rgb, d);
+        if let Some((a, p)) = axes.and_then(|a| Some((a, a.poses.get(k)?))) {
+            draw_axes(&mut rgb, a.camera, a.side, d, p);
+        }
+    }
+    rgb
+}
 
 /// Outline colour.
 const OUTLINE: Rgb<u8> = Rgb([255, 200, 0]);
@@ -134,15 +164,20 @@ pub fn draw_detection(img: &mut RgbImage, det: &Detection) {
     );
 }
 
-/// Draws a marker's pose `p` (solved by `poser`) as 3-D axes from its origin, half a side
-/// long: X green, Y red, Z blue (out of the face, towards the camera), as in the paper's
-/// Fig. 2.
-pub fn draw_axes(img: &mut RgbImage, poser: &MarkerPoser, d: &Detection, p: &PlanarPose<Marker>) {
-    let s = poser.side() * 0.5;
+/// Draws a marker's pose `p` (solved with `camera` for a marker of outer side `side`) as 3-D
+/// axes from its origin, half a side long: X green, Y red, Z blue (out of the face, towards
+/// the camera), as in the paper's Fig. 2.
+pub fn draw_axes(
+    img: &mut RgbImage,
+    camera: &CameraModel,
+    side: f64,
+    d: &Detection,
+    p: &PlanarPose<Marker>,
+) {
+    let s = side * 0.5;
     let pose = &p.best.pose;
     let project = |x: f64, y: f64, z: f64| {
-        poser
-            .camera()
+        camera
             .project(&pose.transform_point(&Point3::new(x, y, z)))
             .ok()
     };
@@ -174,5 +209,46 @@ mod tests {
         // Partly outside: no panic.
         draw_digits(&mut img, "8888", 15, 7, 2, LABEL);
         assert_eq!(digits_width("18", 1), 7);
+    }
+}
+
+#[cfg(test)]
+mod overlay_tests {
+    use super::*;
+    use microfid_detect::{Detector, DetectorConfig};
+    use microfid_synth::presets::{Microscope, SingleMarker};
+
+    #[test]
+    fn a_detection_is_outlined_where_it_was_found() {
+        let frame = SingleMarker {
+            id: 77,
+            side_px: 80.0,
+            microscope: Microscope::flat(),
+            ..SingleMarker::default()
+        }
+        .scene()
+        .expect("a valid scene")
+        .render()
+        .expect("renders");
+        let gray = frame.image.to_gray8();
+        let found = Detector::new(DetectorConfig::default())
+            .expect("default configuration")
+            .detect(&gray);
+        assert_eq!(found.len(), 1);
+        let rgb = overlay(&gray, &found, None);
+        assert_eq!(rgb.dimensions(), gray.dimensions());
+        // Halfway along the first edge the outline is drawn; the frame stays grey elsewhere.
+        let mid = nalgebra::center(&found[0].corners[1], &found[0].corners[2]);
+        let near = |p: &Rgb<u8>| p == &OUTLINE;
+        let hit = (-1..=1).any(|dy| {
+            (-1..=1).any(|dx| {
+                let (x, y) = (mid.x.round() as i64 + dx, mid.y.round() as i64 + dy);
+                near(rgb.get_pixel(x as u32, y as u32))
+            })
+        });
+        assert!(hit, "no outline at {mid}");
+        let far = rgb.get_pixel(2, 2);
+        assert_eq!(far[0], far[1]);
+        assert_eq!(far[1], far[2]);
     }
 }
