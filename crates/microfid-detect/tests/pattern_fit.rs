@@ -73,7 +73,7 @@ fn a_ten_percent_gradient_across_a_tilted_100_px_marker_moves_no_corner_by_0_02_
 }
 
 #[test]
-fn noise_free_markers_tilted_60_degrees_come_out_on_the_truth() {
+fn noise_free_markers_tilted_60_degrees_come_out_on_the_truth_with_and_without_the_pattern_fit() {
     for (k, rotation) in [(0u16, 10.0), (1, 52.0)] {
         let spec = SingleMarker {
             id: 321 + 700 * k,
@@ -92,10 +92,16 @@ fn noise_free_markers_tilted_60_degrees_come_out_on_the_truth() {
         let t = truth.corner_points();
         let with_fit = rms_shift(&fit.corners, &t);
         let without = rms_shift(&edges.corners, &t);
-        // Measured: 0.004–0.006 px with the pattern fit, 0.03–0.05 px with the edge model.
+        // Measured: 0.002–0.004 px with the pattern fit, 0.003–0.007 px with the edge model
+        // (its corners as exact wedges, its ring within half the foreshortened border; with
+        // products of CDFs and one inner reach for all edges it was 0.03–0.05 px).
         assert!(
             with_fit < 0.012,
             "rotation {rotation}°: {with_fit:.4} px (edge model {without:.4} px)"
+        );
+        assert!(
+            without < 0.012,
+            "rotation {rotation}°: edge model {without:.4} px"
         );
     }
 }

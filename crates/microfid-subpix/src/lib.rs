@@ -18,6 +18,7 @@ mod corner;
 mod error;
 mod interp;
 mod line;
+mod normal;
 mod quad;
 mod quadmodel;
 
@@ -30,8 +31,8 @@ pub use corner::{
 pub use error::SubpixError;
 pub use interp::{bilinear, rect_sub_pix};
 pub use line::{Line, fit_line_tls};
+pub use normal::{MAX_RHO, Wedge, bivariate_cdf, normal_cdf, normal_pdf_and_cdf};
 pub use quad::{
     EdgeFit, LEVEL_SEGMENT_PX, MIN_CELL_FOR_LEVEL_SEGMENTS_PX, Polarity, QuadRefineParams,
     RefinedQuad, refine_quad,
 };
-pub use quadmodel::{normal_cdf, normal_pdf_and_cdf};

@@ -36,28 +36,6 @@ const RING_REACH_SIGMAS_ONE_LEVEL: f64 = 2.5;
 /// … plus this many pixels to either side of the boundary (and never beyond
 /// `model_inner_range` / `half_range`).
 const RING_REACH_PX: f64 = 1.0;
-/// Radius, in blur sigmas, of the disc left out of the edge model around a corner whose angle
-/// is far from 90° …
-const CORNER_EXCLUSION_SIGMAS: f64 = 2.0;
-/// … reached at this |cos| of the corner angle (about 78° or 102°); the radius shrinks in
-/// proportion below it, to zero at a right angle, where the model is exact.
-const CORNER_EXCLUSION_FULL_COS: f64 = 0.2;
-
-/// Radius (px) of the disc around corner `i` that the edge model leaves out. The product of
-/// blurred half-planes is the exact blurred image of a right-angled corner only; on the
-/// acute and obtuse corners of strongly tilted markers it is biased within a couple of blur
-/// sigmas of the tip (at 60° tilt and f = 1000 px the corner RMS was 0.064 px with the tips,
-/// 0.035 px without; `pose_rendered` example).
-fn corner_exclusion_px(corners: &[Point2<f64>; 4], i: usize, sigma: f64) -> f64 {
-    let a = corners[(i + 3) % 4] - corners[i];
-    let b = corners[(i + 1) % 4] - corners[i];
-    let cos = (a.dot(&b) / (a.norm() * b.norm())).abs();
-    if !cos.is_finite() {
-        return 0.0;
-    }
-    CORNER_EXCLUSION_SIGMAS * sigma * (cos / CORNER_EXCLUSION_FULL_COS).min(1.0)
-}
-
 /// Default length of the edge model's level segments (pixels), see
 /// [`QuadRefineParams::level_segment_px`].
 pub const LEVEL_SEGMENT_PX: f64 = 8.0;
@@ -116,6 +94,14 @@ pub struct QuadRefineParams {
     /// reaches; the ring reaches `half_range` outwards. Keep it well inside the border
     /// (about half a cell) so the blur of interior cells' edges stays out of the fit.
     pub model_inner_range: f64,
+    /// With [`QuadRefineParams::edge_model`]: the ring reaches at most this fraction (0–0.5]
+    /// of the quad's width across each edge inside it (the distance from the edge's line to
+    /// the nearer of the two far corners), and never less than 1 px. A tilted marker's
+    /// border is narrower across the foreshortened edges than a cell of the mean side
+    /// (half as wide at 60°), so [`QuadRefineParams::model_inner_range`] alone lets interior
+    /// cells into those edges' pixels; `0.5 / 6` keeps the ring within half the border cell
+    /// of a 6-cell marker on every edge.
+    pub model_inner_fraction: f64,
     /// With [`QuadRefineParams::edge_model`]: length (pixels) of the pieces of each edge that
     /// may have inner and outer grey levels of their own. Real illumination (gradients,
     /// vignetting) and textured silicon and gold make the levels drift along every edge; one
@@ -156,6 +142,7 @@ impl QuadRefineParams {
             polarity: None,
             edge_model: true,
             model_inner_range: (0.5 * cell_px).max(1.0),
+            model_inner_fraction: 0.5 / microfid_codec::SIDE_CELLS,
             level_segment_px: if cell_px < MIN_CELL_FOR_LEVEL_SEGMENTS_PX {
                 f64::INFINITY
             } else {
@@ -216,6 +203,9 @@ impl QuadRefineParams {
         }
         if !pos(self.model_inner_range) || self.model_inner_range > self.half_range {
             return bad("model_inner_range", "must be > 0 and at most half_range");
+        }
+        if !(self.model_inner_fraction > 0.0 && self.model_inner_fraction <= 0.5) {
+            return bad("model_inner_fraction", "must be > 0 and at most 0.5");
         }
         if self.level_segment_px.is_nan() || self.level_segment_px < 2.0 {
             return bad("level_segment_px", "must be at least 2 px (or infinite)");
@@ -392,13 +382,18 @@ fn refine_with_edge_model(
         RING_REACH_SIGMAS_ONE_LEVEL
     };
     let reach = sigmas * sigma0 + RING_REACH_PX;
+    let inner_cap = params.model_inner_range.min(reach);
     let ring = Ring {
-        inner: params.model_inner_range.min(reach),
-        outer: params.half_range.min(reach),
-        corner_exclusion_sq: std::array::from_fn(|i| {
-            let r = corner_exclusion_px(corners, i, sigma0);
-            r * r
+        inner: std::array::from_fn(|i| {
+            let width = [2, 3]
+                .map(|k| lines[i].signed_distance(&corners[(i + k) % 4]).abs())
+                .into_iter()
+                .fold(f64::INFINITY, f64::min);
+            (params.model_inner_fraction * width)
+                .max(1.0)
+                .min(inner_cap)
         }),
+        outer: params.half_range.min(reach),
         segment_px: params.level_segment_px,
     };
     let m = fit_quad_model(image, &lines, corners, ring, sigma0, inner, outer).ok_or(

@@ -4,7 +4,10 @@
 //! `I(p) = B(p) + (A(p) − B(p)) · Π₀³ Φ(−dᵢ(p) / σ)`, where `dᵢ(p) = nᵢ(φᵢ) · (p − p₀) − cᵢ` is the
 //! signed distance from edge line `i` (positive outwards; `p₀` is the centroid of the fitted
 //! pixels), `Φ` the standard normal CDF and `σ` the effective blur (optics plus pixel
-//! integration). `A(p)` and `B(p)` are the inner and outer grey levels.
+//! integration). `A(p)` and `B(p)` are the inner and outer grey levels. Near a corner whose
+//! angle is not a right one (a tilted marker's), where only its two edges `i`, `i + 1` are
+//! within reach, the product of their two factors is replaced by the exact blurred wedge, the
+//! bivariate normal CDF `Φ₂(−dᵢ/σ, −dᵢ₊₁/σ; nᵢ·nᵢ₊₁)` ([`crate::normal`]).
 //!
 //! # Levels that vary along the edges
 //!
@@ -31,21 +34,19 @@
 //! time linear in the number of segments. Levenberg–Marquardt damps the geometry only.
 //!
 //! Why one joint fit rather than one fit per edge: a per-edge model must skip a margin at each
-//! corner, where the neighbouring edge's blur enters its band. The product of the four
-//! half-plane CDFs is the exact blurred image of a right-angled corner under a Gaussian PSF
-//! (and a close one for the corner angles of tilted markers), so the joint model can use the
-//! edges over their full length. The corners are the ends of the fitted segments, where a
-//! line fitted to 3/4 of an edge is least certain: using the whole edge lowers the corner
-//! error by about a third at the same noise. Under Gaussian noise this is the maximum-likelihood
-//! quad. On corners far from a right angle (strong perspective) the product is biased near the
-//! tip, so the caller can leave a small disc around each corner out of the ring
-//! ([`Ring::corner_exclusion_sq`]).
+//! corner, where the neighbouring edge's blur enters its band. The model is the exact blurred
+//! image of the quad's corners under a Gaussian PSF at any angle, so the joint model can use
+//! the edges over their full length, tips included. The corners are the ends of the fitted
+//! segments, where a line fitted to 3/4 of an edge is least certain: using the whole edge
+//! lowers the corner error by about a third at the same noise. Under Gaussian noise this is the
+//! maximum-likelihood quad.
 
 use image::GrayImage;
 use microfid_lm::{self as lm, Damping, LmOptions, NormalEquations, StepSize};
 use nalgebra::{Point2, SMatrix, SVector, Vector2};
 
 use crate::line::Line;
+use crate::normal::{Wedge, bivariate_cdf, gauss_and_cdf};
 
 /// Number of geometry parameters: `(φ, c)` per edge, then `σ`.
 const G: usize = 9;
@@ -102,16 +103,14 @@ pub(crate) struct QuadModelFit {
     pub segments: usize,
 }
 
-/// Where to fit: the ring of pixels whose signed distance from the quad (the largest of the
-/// four edge distances) lies in `[-inner, outer]`, pixels, and how finely the levels may vary.
+/// Where to fit: the ring of pixels within `outer` pixels outside every edge line and not
+/// farther than `inner[i]` inside every edge `i` (pixels), and how finely the levels may vary.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Ring {
-    /// How far inside the quad the ring reaches.
-    pub inner: f64,
+    /// How far inside the quad the ring reaches, per edge.
+    pub inner: [f64; 4],
     /// How far outside the quad the ring reaches.
     pub outer: f64,
-    /// Squared radius (px²) of the disc around each corner left out of the fit.
-    pub corner_exclusion_sq: [f64; 4],
     /// Length of the level segments along each edge (pixels; an edge has
     /// `max(1, round(length / segment_px))` of them). Infinite: one level pair for the whole
     /// ring, no model selection.
@@ -201,46 +200,6 @@ impl Levels {
     }
 }
 
-/// The standard normal CDF `Φ(z)` (absolute error < 1.5e-7, exactly `Φ(−z) = 1 − Φ(z)`): the
-/// blurred image of a straight step edge under a Gaussian PSF, at `z` blur sigmas from it.
-#[must_use]
-#[inline]
-pub fn normal_cdf(z: f64) -> f64 {
-    gauss_and_cdf(z).1
-}
-
-/// The standard normal density `φ(z)` and CDF `Φ(z)` (as [`normal_cdf`]) from one
-/// exponential: what a fit needs for a step edge's blurred value and its derivative
-/// (`dΦ(z)/dz = φ(z)`).
-#[must_use]
-#[inline]
-pub fn normal_pdf_and_cdf(z: f64) -> (f64, f64) {
-    /// `1/√(2π)`.
-    const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
-    let (g, cdf) = gauss_and_cdf(z);
-    (INV_SQRT_TAU * g, cdf)
-}
-
-/// `exp(-z²/2)` and the standard normal CDF `Φ(z)` from one exponential: Abramowitz–Stegun
-/// 7.1.26 for erf (absolute error < 1.5e-7, odd-symmetric, so it does not shift a fitted edge)
-/// needs `exp(-x²)` with `x = |z|/√2`, which is the Gaussian's own factor.
-#[inline(always)]
-fn gauss_and_cdf(z: f64) -> (f64, f64) {
-    let g = (-0.5 * z * z).exp();
-    let x = z.abs() * std::f64::consts::FRAC_1_SQRT_2;
-    let t = 1.0 / (1.0 + 0.327_591_1 * x);
-    let poly = t
-        * (0.254_829_592
-            + t * (-0.284_496_736
-                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
-    let erf = 1.0 - poly * g;
-    let cdf = if z >= 0.0 {
-        0.5 * (1.0 + erf)
-    } else {
-        0.5 * (1.0 - erf)
-    };
-    (g, cdf)
-}
 /// Fits the quad model starting from `lines` (normals outwards, consecutive edges, corner `i`
 /// between lines `i − 1` and `i`), blur `sigma0` and levels `inner0` / `outer0`: first with
 /// one level pair for the whole ring, then (unless [`Ring::segment_px`] is infinite or the
@@ -271,7 +230,7 @@ pub(crate) fn fit_quad_model(
         half_length: (0..4)
             .map(|i| 0.5 * (corners[(i + 1) % 4] - corners[i]).norm())
             .fold(0.0, f64::max),
-        sigma_max: ring.inner.max(ring.outer),
+        sigma_max: ring.inner.iter().fold(ring.outer, |m, &r| m.max(r)),
     };
     let global = Levels::new(1, inner0, outer0, true);
     // Large rings start on every other pixel (a checkerboard, so every edge keeps its
@@ -500,17 +459,53 @@ struct Model {
     /// `(cos φᵢ, sin φᵢ, cᵢ)` per edge.
     lines: [(f64, f64, f64); 4],
     inv_sigma: f64,
+    /// Per corner between edges `i` and `i + 1`: the wedge of their normals' correlation
+    /// when it is far enough from zero to matter ([`MIN_CORNER_RHO`]), and `∂ρ/∂φᵢ`
+    /// (`= −∂ρ/∂φᵢ₊₁`) when `ρ` was not clamped.
+    wedges: [Option<(Wedge, f64)>; 4],
 }
+
+/// Below this `|ρ|` (corners within about 1° of a right angle) a corner keeps the product of
+/// its two edges' CDFs: the bivariate CDF differs from it by at most `|ρ|/2π` of the step, at
+/// the tip only, and costs about five times as much per pixel.
+const MIN_CORNER_RHO: f64 = 0.02;
 
 impl Model {
     fn new(theta: &Vector) -> Self {
+        let lines: [(f64, f64, f64); 4] = std::array::from_fn(|i| {
+            let (s, c) = theta[2 * i].sin_cos();
+            (c, s, theta[2 * i + 1])
+        });
+        let wedges = std::array::from_fn(|i| {
+            let ((ci, si, _), (cj, sj, _)) = (lines[i], lines[(i + 1) % 4]);
+            let rho = ci * cj + si * sj;
+            (rho.abs() >= MIN_CORNER_RHO).then(|| {
+                let wedge = Wedge::new(rho);
+                // ρ = cos(φᵢ − φⱼ): ∂ρ/∂φᵢ = −sin(φᵢ − φⱼ); zero where ρ was clamped.
+                let drho = if wedge.rho == rho {
+                    -(si * cj - ci * sj)
+                } else {
+                    0.0
+                };
+                (wedge, drho)
+            })
+        });
         Self {
-            lines: std::array::from_fn(|i| {
-                let (s, c) = theta[2 * i].sin_cos();
-                (c, s, theta[2 * i + 1])
-            }),
+            lines,
             inv_sigma: 1.0 / theta[SIGMA],
+            wedges,
         }
+    }
+
+    /// The tilted corner whose two edges are the only ones within [`Z_CUTOFF`] σ of a pixel,
+    /// as `(i, wedge, ∂ρ/∂φᵢ)` (edges `i` and `i + 1`), or `None` where the product of the
+    /// CDFs is the model (right-angled corners, pixels near one edge or near three).
+    fn tilted_corner(&self, active: &[bool; 4], n_active: usize) -> Option<(usize, &Wedge, f64)> {
+        if n_active != 2 {
+            return None;
+        }
+        let i = (0..4).find(|&i| active[i] && active[(i + 1) % 4])?;
+        self.wedges[i].as_ref().map(|(w, d)| (i, w, *d))
     }
 
     /// The blurred coverage `u` of the quad at `(x, y)` (relative to `p₀`) and the four edge
@@ -519,14 +514,23 @@ impl Model {
     fn coverage(&self, x: f64, y: f64) -> (f64, [f64; 4]) {
         let mut u = 1.0;
         let mut d = [0.0; 4];
-        for (di, &(c, s, off)) in d.iter_mut().zip(&self.lines) {
+        let mut z = [0.0; 4];
+        let mut active = [false; 4];
+        for (i, (di, &(c, s, off))) in d.iter_mut().zip(&self.lines).enumerate() {
             *di = c * x + s * y - off;
-            let z = *di * self.inv_sigma;
-            if z > Z_CUTOFF {
+            z[i] = *di * self.inv_sigma;
+            if z[i] > Z_CUTOFF {
                 u = 0.0;
-            } else if z >= -Z_CUTOFF {
-                u *= 1.0 - gauss_and_cdf(z).1;
+            } else if z[i] >= -Z_CUTOFF {
+                u *= 1.0 - gauss_and_cdf(z[i]).1;
+                active[i] = true;
             }
+        }
+        let n_active = active.iter().filter(|&&a| a).count();
+        if u > 0.0
+            && let Some((i, wedge, _)) = self.tilted_corner(&active, n_active)
+        {
+            u = bivariate_cdf(-z[i], -z[(i + 1) % 4], wedge).0;
         }
         (u, d)
     }
@@ -536,7 +540,7 @@ impl Model {
 /// segments, and the number of segments.
 ///
 /// The ring is the convex region `{all dᵢ ≤ outer}` minus the convex region
-/// `{all dᵢ < −inner}`; on every row each is an interval of x, found from the four half-planes,
+/// `{all dᵢ < −innerᵢ}`; on every row each is an interval of x, found from the four half-planes,
 /// so only ring pixels are visited. Hot loop (every ring pixel of every refined candidate):
 /// kept in one function.
 fn collect_ring(
@@ -586,7 +590,7 @@ fn collect_ring(
     let (ya, yb) = (ya as u32, yb as u32);
     for y in ya..=yb {
         let yf = f64::from(y);
-        let Some((oa, ob)) = row_interval(lines, yf, ring.outer) else {
+        let Some((oa, ob)) = row_interval(lines, yf, &[ring.outer; 4]) else {
             continue;
         };
         let xa = oa.ceil().max(0.0);
@@ -595,19 +599,12 @@ fn collect_ring(
             continue;
         }
         // Pixels strictly inside the inner polygon are skipped (open interval).
-        let hole = row_interval(lines, yf, -ring.inner);
+        let hole = row_interval(lines, yf, &ring.inner.map(|r| -r));
         for x in xa as u32..=xb as u32 {
             let xf = f64::from(x);
             if let Some((ia, ib)) = hole
                 && xf > ia
                 && xf < ib
-            {
-                continue;
-            }
-            if corners
-                .iter()
-                .zip(&ring.corner_exclusion_sq)
-                .any(|(c, &r2)| (c.x - xf).powi(2) + (c.y - yf).powi(2) < r2)
             {
                 continue;
             }
@@ -636,10 +633,10 @@ fn collect_ring(
     (p0, px, segments)
 }
 
-/// The x interval of row `y` where every line's signed distance is at most `t`, or `None`.
-fn row_interval(lines: &[Line; 4], y: f64, t: f64) -> Option<(f64, f64)> {
+/// The x interval of row `y` where every line's signed distance is at most its `t`, or `None`.
+fn row_interval(lines: &[Line; 4], y: f64, t: &[f64; 4]) -> Option<(f64, f64)> {
     let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-    for l in lines {
+    for (l, t) in lines.iter().zip(t) {
         // n.x · x + n.y · y − offset ≤ t
         let rhs = t + l.offset - l.normal.y * y;
         if l.normal.x > 1e-12 {
@@ -724,9 +721,12 @@ impl Evaluation {
 /// touches its own level pair only; pixels near no edge inform only one level. Hot loop (every
 /// ring pixel in every Levenberg–Marquardt iteration): kept in one function.
 fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
-    let Model { lines, inv_sigma } = Model::new(th);
-    // pdf(z) = g / √(2π); dI/dd_i = −(A − B)/σ · pdf(z_i) · Π_{j≠i} q_j.
-    let k0 = inv_sigma / (2.0 * std::f64::consts::PI).sqrt();
+    let model = Model::new(th);
+    let Model {
+        lines, inv_sigma, ..
+    } = model;
+    // dq/dz = −φ(z) = −g / √(2π) for q = 1 − Φ(z).
+    let inv_sqrt_tau = 1.0 / (2.0 * std::f64::consts::PI).sqrt();
     out.cost = 0.0;
     out.g = [0.0; G * G];
     out.rg = [0.0; G];
@@ -769,7 +769,26 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
             blk.add(&[1.0, t, 0.0, 0.0], res);
             continue;
         }
-        let u = q[0] * q[1] * q[2] * q[3];
+        // The coverage u, ∂u/∂zᵢ, and ∂u/∂φᵢ through a tilted corner's correlation.
+        let mut du_dz = [0.0_f64; 4];
+        let mut du_dphi = [0.0_f64; 4];
+        let u = if let Some((i, wedge, drho_dphi)) = model.tilted_corner(&active, n_active) {
+            let j = (i + 1) % 4;
+            let (u, dh, dk, drho) = bivariate_cdf(-z[i], -z[j], wedge);
+            du_dz[i] = -dh;
+            du_dz[j] = -dk;
+            du_dphi[i] = drho * drho_dphi;
+            du_dphi[j] = -drho * drho_dphi;
+            u
+        } else {
+            for i in 0..4 {
+                if active[i] {
+                    let others = q[(i + 1) % 4] * q[(i + 2) % 4] * q[(i + 3) % 4];
+                    du_dz[i] = -g[i] * inv_sqrt_tau * others;
+                }
+            }
+            q[0] * q[1] * q[2] * q[3]
+        };
         let w = 1.0 - u;
         let res = v - (b + (a - b) * u);
         out.cost += res * res;
@@ -780,16 +799,15 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
         let mut val = [0.0_f64; G];
         let mut n = 0;
         let mut dsigma = 0.0;
-        let step = (a - b) * k0;
         for i in 0..4 {
             if !active[i] {
                 continue;
             }
-            let others = q[(i + 1) % 4] * q[(i + 2) % 4] * q[(i + 3) % 4];
-            let di = -step * g[i] * others;
+            // ∂I/∂dᵢ (per pixel of distance from edge i).
+            let di = (a - b) * du_dz[i] * inv_sigma;
             let (c, s, _) = lines[i];
             idx[n] = 2 * i;
-            val[n] = di * (c * y - s * x);
+            val[n] = di * (c * y - s * x) + (a - b) * du_dphi[i];
             idx[n + 1] = 2 * i + 1;
             val[n + 1] = -di;
             n += 2;
@@ -881,24 +899,19 @@ impl Solver {
 mod tests {
     use super::*;
 
-    #[test]
-    fn cdf_is_accurate_and_symmetric() {
-        let cdf = |z: f64| gauss_and_cdf(z).1;
-        assert!((cdf(0.0) - 0.5).abs() < 1e-9);
-        assert!((cdf(1.0) - 0.841_344_746).abs() < 2e-7);
-        assert!((cdf(-2.0) - 0.022_750_132).abs() < 2e-7);
-        for z in [0.3, 1.7, 3.2] {
-            assert!((cdf(z) + cdf(-z) - 1.0).abs() < 1e-12);
-        }
-        assert!((gauss_and_cdf(1.5).0 - (-1.125_f64).exp()).abs() < 1e-15);
+    /// Two level segments of pixels, for the derivative tests: a right-angled quad.
+    fn test_pixels() -> (Pixels, Vector, Levels) {
+        test_quad(20, [0.0; 4], 6.0, 1.3)
     }
 
-    /// Two level segments of pixels, for the derivative tests.
-    fn test_pixels() -> (Pixels, Vector, Levels) {
+    /// A `n × n` patch of pixels with two level segments, edge normals at `0.1 + i·π/2 +
+    /// skew[i]`, offsets `offset + 0.3 i` from the patch centre, blur `sigma`.
+    fn test_quad(n: u32, skew: [f64; 4], offset: f64, sigma: f64) -> (Pixels, Vector, Levels) {
         let mut px = Pixels::default();
-        for k in 0..400 {
-            let x = f64::from(k % 20) - 9.5;
-            let y = f64::from(k / 20) - 9.5;
+        let half = 0.5 * f64::from(n - 1);
+        for k in 0..n * n {
+            let x = f64::from(k % n) - half;
+            let y = f64::from(k / n) - half;
             px.x.push(x);
             px.y.push(y);
             px.v.push(100.0 + 3.0 * x - 2.0 * y + f64::from(k % 7));
@@ -907,11 +920,11 @@ mod tests {
         }
         let mut th = Vector::zeros();
         for i in 0..4 {
-            let phi = 0.1 + std::f64::consts::FRAC_PI_2 * i as f64;
+            let phi = 0.1 + std::f64::consts::FRAC_PI_2 * i as f64 + skew[i];
             th[2 * i] = phi;
-            th[2 * i + 1] = 6.0 + 0.3 * i as f64;
+            th[2 * i + 1] = offset + 0.3 * i as f64;
         }
-        th[SIGMA] = 1.3;
+        th[SIGMA] = sigma;
         let levels = Levels {
             coef: vec![[180.0, 4.0, 40.0, -3.0], [170.0, -2.0, 50.0, 1.0]],
             shared: false,
@@ -920,10 +933,18 @@ mod tests {
     }
 
     /// The analytic Jacobian agrees with central differences of the cost's gradient
-    /// (`Jᵀr = −½ ∂cost/∂θ`), for the geometry and for every level.
+    /// (`Jᵀr = −½ ∂cost/∂θ`), for the geometry and for every level: on a right-angled quad
+    /// (products of CDFs) and on a skewed one whose corners use the bivariate CDF.
     #[test]
     fn gradient_matches_finite_differences() {
-        let (px, th, levels) = test_pixels();
+        check_gradient(test_pixels());
+        let skewed = test_quad(40, [0.0, 0.35, -0.2, 0.5], 14.0, 1.1);
+        let model = Model::new(&skewed.1);
+        assert!(model.wedges.iter().all(Option::is_some));
+        check_gradient(skewed);
+    }
+
+    fn check_gradient((px, th, levels): (Pixels, Vector, Levels)) {
         let mut e = Evaluation::new(2);
         evaluate(&px, &th, &levels, &mut e);
         let mut scratch = Evaluation::new(2);
@@ -957,6 +978,45 @@ mod tests {
                     "segment {seg} level {side}: {got} vs {num}"
                 );
             }
+        }
+    }
+
+    /// Where two edges meet at a skewed corner, the model's coverage is the bivariate CDF of
+    /// the wedge: checked against a brute-force average of the sharp wedge's indicator over a
+    /// Gaussian blur.
+    #[test]
+    fn tilted_corner_coverage_matches_brute_force_blur() {
+        let (_, th, _) = test_quad(40, [0.0, 0.5, 0.0, 0.0], 14.0, 1.2);
+        let model = Model::new(&th);
+        // Points near the corner between edges 0 and 1.
+        let (c0, s0, o0) = model.lines[0];
+        let (c1, s1, o1) = model.lines[1];
+        let det = c0 * s1 - s0 * c1;
+        let tip = ((o0 * s1 - s0 * o1) / det, (c0 * o1 - o0 * c1) / det);
+        let inside = |x: f64, y: f64| model.lines.iter().all(|&(c, s, o)| c * x + s * y - o < 0.0);
+        let sigma = th[SIGMA];
+        for (dx, dy) in [(-0.8, -0.6), (0.4, -1.1), (-1.5, 0.3), (0.0, 0.0)] {
+            let (x, y) = (tip.0 + dx, tip.1 + dy);
+            // Gauss–Hermite-free brute force: a fine grid over ±6σ weighted by the Gaussian.
+            let (mut acc, mut norm) = (0.0, 0.0);
+            let steps = 240;
+            for a in 0..steps {
+                for b in 0..steps {
+                    let ex = (f64::from(a) + 0.5) / f64::from(steps) * 12.0 - 6.0;
+                    let ey = (f64::from(b) + 0.5) / f64::from(steps) * 12.0 - 6.0;
+                    let wgt = (-0.5 * (ex * ex + ey * ey)).exp();
+                    norm += wgt;
+                    if inside(x + sigma * ex, y + sigma * ey) {
+                        acc += wgt;
+                    }
+                }
+            }
+            let (u, _) = model.coverage(x, y);
+            assert!(
+                (u - acc / norm).abs() < 2e-3,
+                "({dx}, {dy}): {u} vs {}",
+                acc / norm
+            );
         }
     }
 

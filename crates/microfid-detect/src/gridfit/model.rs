@@ -1,7 +1,7 @@
 //! The blurred pattern's bright share of one pixel and its derivatives (module docs of
 //! [`super`]).
 
-use microfid_subpix::normal_pdf_and_cdf;
+use microfid_subpix::{Wedge, bivariate_cdf, normal_pdf_and_cdf};
 
 use super::{GVec, NG, Pattern, SIGMA, Z_CUTOFF};
 
@@ -29,37 +29,6 @@ pub(super) struct Lines {
     /// Per pair of lines (`u` index, `v` index): the correlation of their wedge and its
     /// quadrature nodes ([`Wedge`]).
     wedges: Vec<Wedge>,
-}
-
-/// The quadrature of one wedge's correlation term in [`bivariate_cdf`]: `ρ`, and per
-/// Gauss–Legendre node `sin t` and `1 / (2 cos² t)`, and the weights times `asin ρ / 4π`.
-#[derive(Debug, Clone, Copy, Default)]
-pub(super) struct Wedge {
-    pub(super) rho: f64,
-    sin: [f64; 2 * GL_NODES.len()],
-    half_sec2: [f64; 2 * GL_NODES.len()],
-    weight: [f64; 2 * GL_NODES.len()],
-}
-
-impl Wedge {
-    /// The wedge of correlation `rho` (clamped to ±[`MAX_RHO`]).
-    pub(super) fn new(rho: f64) -> Self {
-        let rho = rho.clamp(-MAX_RHO, MAX_RHO);
-        let half = 0.5 * rho.asin();
-        let mut w = Self {
-            rho,
-            ..Self::default()
-        };
-        for (i, (&x, &g)) in GL_NODES.iter().zip(&GL_WEIGHTS).enumerate() {
-            for (j, t) in [half * (1.0 + x), half * (1.0 - x)].into_iter().enumerate() {
-                let (sn, cs) = t.sin_cos();
-                w.sin[2 * i + j] = sn;
-                w.half_sec2[2 * i + j] = 0.5 / (cs * cs);
-                w.weight[2 * i + j] = g * half / std::f64::consts::TAU;
-            }
-        }
-        w
-    }
 }
 
 impl Lines {
@@ -261,46 +230,4 @@ fn family_gradient(
         g[7] -= k * dl[1];
     }
     debug_assert_eq!(g.len(), NG);
-}
-
-/// Largest `|ρ|` of [`bivariate_cdf`] (edges meeting at 18° or less are clamped to it).
-const MAX_RHO: f64 = 0.95;
-
-/// Gauss–Legendre nodes (positive half) and weights of order 6 on [−1, 1]: for the
-/// correlations of tilted markers' edges (|ρ| ≲ 0.7) the value is within 1e-6 of the exact
-/// one, far below the noise (on a contrast of 140 grey levels).
-const GL_NODES: [f64; 3] = [
-    0.238_619_186_083_196_9,
-    0.661_209_386_466_264_5,
-    0.932_469_514_203_152,
-];
-const GL_WEIGHTS: [f64; 3] = [
-    0.467_913_934_572_691,
-    0.360_761_573_048_138_6,
-    0.171_324_492_379_170_4,
-];
-
-/// The standard bivariate normal CDF `Φ₂(h, k; ρ) = P(X < h, Y < k)` of the correlation of
-/// `wedge` and its partial derivatives with respect to `h`, `k` and `ρ`. The value is
-/// `Φ(h)Φ(k) + (1/2π) ∫₀^{asin ρ} exp(−(h² + k² − 2hk sin t) / (2 cos² t)) dt`
-/// (Drezner–Wesolowsky), by Gauss–Legendre quadrature; the derivatives are the closed forms
-/// `∂/∂h = φ(h) Φ((k − ρh)/√(1 − ρ²))` and `∂/∂ρ = φ₂(h, k; ρ)`.
-pub(super) fn bivariate_cdf(h: f64, k: f64, wedge: &Wedge) -> (f64, f64, f64, f64) {
-    let rho = wedge.rho;
-    let (ph, ch) = normal_pdf_and_cdf(h);
-    let (pk, ck) = normal_pdf_and_cdf(k);
-    let mut value = ch * ck;
-    if rho.abs() < 1e-9 {
-        return (value, ph * ck, pk * ch, ph * pk);
-    }
-    let (hh, hk) = (h * h + k * k, h * k);
-    for i in 0..wedge.sin.len() {
-        value += wedge.weight[i] * (-(hh - 2.0 * hk * wedge.sin[i]) * wedge.half_sec2[i]).exp();
-    }
-    let r = (1.0 - rho * rho).sqrt();
-    let dh = ph * microfid_subpix::normal_cdf((k - rho * h) / r);
-    let dk = pk * microfid_subpix::normal_cdf((h - rho * k) / r);
-    let drho =
-        (-(h * h - 2.0 * rho * h * k + k * k) / (2.0 * r * r)).exp() / (std::f64::consts::TAU * r);
-    (value.clamp(0.0, 1.0), dh, dk, drho)
 }
