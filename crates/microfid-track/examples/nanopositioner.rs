@@ -9,8 +9,12 @@
 //! cargo run --release -p microfid-track --example nanopositioner -- sweep [FRAMES]
 //! cargo run --release -p microfid-track --example nanopositioner -- count [FRAMES] [MARKERS]
 //! ```
+//!
+//! `--pattern-fit` anywhere on the line detects with `DetectorConfig::pattern_fit` (corners
+//! refit to every edge of the decoded pattern; about 30 ms of CPU per marker).
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use image::GrayImage;
@@ -29,6 +33,17 @@ fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: T) -> T {
     args.get(i).and_then(|s| s.parse().ok()).unwrap_or(default)
 }
 
+/// Whether `--pattern-fit` was given.
+static PATTERN_FIT: AtomicBool = AtomicBool::new(false);
+
+/// The detector's configuration: the default, with the pattern fit if asked for.
+fn detector_config() -> DetectorConfig {
+    DetectorConfig {
+        pattern_fit: PATTERN_FIT.load(Ordering::Relaxed),
+        ..DetectorConfig::default()
+    }
+}
+
 /// Renders the frames of a preset in parallel.
 fn render(p: &Nanopositioner, frames: usize) -> Result<Vec<GrayImage>, Error> {
     (0..frames)
@@ -39,7 +54,7 @@ fn render(p: &Nanopositioner, frames: usize) -> Result<Vec<GrayImage>, Error> {
 
 /// Tracks frames in order with one windowed tracker.
 fn track(images: &[GrayImage]) -> Result<Vec<Vec<Detection>>, Error> {
-    let detector = Detector::new(DetectorConfig::default())?;
+    let detector = Detector::new(detector_config())?;
     let mut tracker = Tracker::new(detector, TrackerConfig::default())?;
     let start = Instant::now();
     let mut full = 0;
@@ -237,7 +252,10 @@ fn count(args: &[String]) -> Result<(), Error> {
 }
 
 fn main() -> Result<(), Error> {
-    let args: Vec<String> = std::env::args().collect();
+    let mut args: Vec<String> = std::env::args().collect();
+    let before = args.len();
+    args.retain(|a| a != "--pattern-fit");
+    PATTERN_FIT.store(args.len() != before, Ordering::Relaxed);
     match args.get(1).map(String::as_str) {
         Some("jitter") => jitter_once(arg(&args, 2, 40), arg(&args, 3, 3.0), arg(&args, 4, 1.0)),
         Some("sweep") => {
