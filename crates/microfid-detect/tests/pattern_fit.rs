@@ -92,7 +92,8 @@ fn noise_free_markers_tilted_60_degrees_come_out_on_the_truth_with_and_without_t
         let t = truth.corner_points();
         let with_fit = rms_shift(&fit.corners, &t);
         let without = rms_shift(&edges.corners, &t);
-        // Measured: 0.002–0.004 px with the pattern fit, 0.003–0.007 px with the edge model
+        eprintln!("rotation {rotation}°: pattern fit {with_fit:.4} px, edge model {without:.4} px");
+        // Measured (`-- --nocapture` prints them): 0.002–0.004 px with the pattern fit, 0.003–0.007 px with the edge model
         // (its corners as exact wedges, its ring within half the foreshortened border; with
         // products of CDFs and one inner reach for all edges it was 0.03–0.05 px).
         assert!(

@@ -22,11 +22,12 @@ pub fn normal_cdf(z: f64) -> f64 {
 #[must_use]
 #[inline]
 pub fn normal_pdf_and_cdf(z: f64) -> (f64, f64) {
-    /// `1/√(2π)`.
-    const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
     let (g, cdf) = gauss_and_cdf(z);
     (INV_SQRT_TAU * g, cdf)
 }
+
+/// `1/√(2π)`: turns [`gauss_and_cdf`]'s `exp(−z²/2)` into the density `φ(z)`.
+pub(crate) const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
 
 /// `exp(-z²/2)` and the standard normal CDF `Φ(z)` from one exponential: Abramowitz–Stegun
 /// 7.1.26 for erf (absolute error < 1.5e-7, odd-symmetric, so it does not shift a fitted edge)

@@ -46,7 +46,7 @@ use microfid_lm::{self as lm, Damping, LmOptions, NormalEquations, StepSize};
 use nalgebra::{Point2, SMatrix, SVector, Vector2};
 
 use crate::line::Line;
-use crate::normal::{Wedge, bivariate_cdf, gauss_and_cdf};
+use crate::normal::{INV_SQRT_TAU, Wedge, bivariate_cdf, gauss_and_cdf};
 
 /// Number of geometry parameters: `(φ, c)` per edge, then `σ`.
 const G: usize = 9;
@@ -725,8 +725,6 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
     let Model {
         lines, inv_sigma, ..
     } = model;
-    // dq/dz = −φ(z) = −g / √(2π) for q = 1 − Φ(z).
-    let inv_sqrt_tau = 1.0 / (2.0 * std::f64::consts::PI).sqrt();
     out.cost = 0.0;
     out.g = [0.0; G * G];
     out.rg = [0.0; G];
@@ -784,7 +782,8 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
             for i in 0..4 {
                 if active[i] {
                     let others = q[(i + 1) % 4] * q[(i + 2) % 4] * q[(i + 3) % 4];
-                    du_dz[i] = -g[i] * inv_sqrt_tau * others;
+                    // dq/dz = −φ(z) = −g / √(2π) for q = 1 − Φ(z).
+                    du_dz[i] = -g[i] * INV_SQRT_TAU * others;
                 }
             }
             q[0] * q[1] * q[2] * q[3]
@@ -941,6 +940,28 @@ mod tests {
         let skewed = test_quad(40, [0.0, 0.35, -0.2, 0.5], 14.0, 1.1);
         let model = Model::new(&skewed.1);
         assert!(model.wedges.iter().all(Option::is_some));
+        // Some pixels of the patch take the wedge path (their coverage is not the product).
+        let px = &skewed.0;
+        let wedge_pixels = (0..px.v.len())
+            .filter(|&k| {
+                let (u, d) = model.coverage(px.x[k], px.y[k]);
+                let product: f64 = d
+                    .iter()
+                    .map(|&di| {
+                        let z = di * model.inv_sigma;
+                        if z > Z_CUTOFF {
+                            0.0
+                        } else if z < -Z_CUTOFF {
+                            1.0
+                        } else {
+                            1.0 - gauss_and_cdf(z).1
+                        }
+                    })
+                    .product();
+                (u - product).abs() > 1e-4
+            })
+            .count();
+        assert!(wedge_pixels > 20, "{wedge_pixels} pixels on the wedge path");
         check_gradient(skewed);
     }
 
