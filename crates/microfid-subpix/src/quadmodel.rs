@@ -130,7 +130,21 @@ struct Pixels {
     t: Vec<f64>,
 }
 
+/// Most ring pixels reserved up front (the arrays still grow beyond it if needed).
+const RESERVE_MAX_PIXELS: f64 = 65_536.0;
+
 impl Pixels {
+    /// Empty arrays with room for `n` pixels.
+    fn with_capacity(n: usize) -> Self {
+        Self {
+            x: Vec::with_capacity(n),
+            y: Vec::with_capacity(n),
+            v: Vec::with_capacity(n),
+            seg: Vec::with_capacity(n),
+            t: Vec::with_capacity(n),
+        }
+    }
+
     /// Every other pixel in a checkerboard pattern (`x + y` even), same centroid origin.
     fn checkerboard(&self) -> Self {
         let mut out = Self::default();
@@ -550,10 +564,14 @@ fn collect_ring(
     ring: Ring,
 ) -> (Point2<f64>, Pixels, usize) {
     let (w, h) = image.dimensions();
-    let mut px = Pixels::default();
     // Per edge: the number of segments, their length and the index of the first.
     let lengths = [0, 1, 2, 3].map(|i| (corners[(i + 1) % 4] - corners[i]).norm());
     let perimeter: f64 = lengths.iter().sum();
+    // The ring's area (its band along the perimeter, plus the outer corners), so the pixel
+    // arrays grow once; capped, as the quad comes from the image.
+    let reach = ring.outer + 0.25 * ring.inner.iter().sum::<f64>();
+    let area = perimeter * reach + 4.0 * ring.outer * ring.outer;
+    let mut px = Pixels::with_capacity((1.1 * area).clamp(0.0, RESERVE_MAX_PIXELS) as usize);
     let segment_px = ring.segment_px.max(perimeter / MAX_SEGMENTS as f64);
     let counts = lengths.map(|len| {
         if segment_px.is_finite() && segment_px > 0.0 {
@@ -613,7 +631,9 @@ fn collect_ring(
                 let dist = lines.each_ref().map(|l| l.signed_distance(&p));
                 let e = (0..4).fold(0, |best, i| if dist[i] > dist[best] { i } else { best });
                 let along = dirs[e].dot(&(p - corners[e]));
-                let k = ((along / seg_len[e]).floor().max(0.0) as usize).min(counts[e] - 1);
+                // Truncation is the floor here (the value is clamped to ≥ 0 first), without
+                // the libm call `f64::floor` is on baseline x86-64.
+                let k = ((along / seg_len[e]).max(0.0) as usize).min(counts[e] - 1);
                 let t = (along - (k as f64 + 0.5) * seg_len[e]) / (0.5 * seg_len[e]);
                 ((firsts[e] + k) as u32, t)
             } else {
@@ -739,6 +759,7 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
         let mut z = [0.0_f64; 4];
         let mut active = [false; 4];
         let mut n_active = 0;
+        let mut last_active = 0;
         let mut outside = false;
         for (i, &(c, s, off)) in lines.iter().enumerate() {
             let zi = (c * x + s * y - off) * inv_sigma;
@@ -751,6 +772,7 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
                 z[i] = zi;
                 active[i] = true;
                 n_active += 1;
+                last_active = i;
             }
         }
         if outside {
@@ -765,6 +787,36 @@ fn evaluate(px: &Pixels, th: &Vector, levels: &Levels, out: &mut Evaluation) {
             let res = v - a;
             out.cost += res * res;
             blk.add(&[1.0, t, 0.0, 0.0], res);
+            continue;
+        }
+        if n_active == 1 {
+            // Near one edge only (most of the ring): u = 1 − Φ(zᵢ), a geometry row of three
+            // entries (φᵢ, cᵢ, σ), accumulated without the general scatter below.
+            let i = last_active;
+            let u = q[i];
+            let w = 1.0 - u;
+            let res = v - (b + (a - b) * u);
+            out.cost += res * res;
+            let lrow = [u, u * t, w, w * t];
+            blk.add(&lrow, res);
+            let di = -(a - b) * g[i] * INV_SQRT_TAU * inv_sigma;
+            let (c, s, _) = lines[i];
+            let row = [di * (c * y - s * x), -di, -di * z[i]];
+            let (pi, ci) = (2 * i, 2 * i + 1);
+            out.rg[pi] += row[0] * res;
+            out.rg[ci] += row[1] * res;
+            out.rg[SIGMA] += row[2] * res;
+            out.g[pi * G + pi] += row[0] * row[0];
+            out.g[pi * G + ci] += row[0] * row[1];
+            out.g[pi * G + SIGMA] += row[0] * row[2];
+            out.g[ci * G + ci] += row[1] * row[1];
+            out.g[ci * G + SIGMA] += row[1] * row[2];
+            out.g[SIGMA * G + SIGMA] += row[2] * row[2];
+            for (r, &vr) in [pi, ci, SIGMA].into_iter().zip(&row) {
+                for (c, l) in blk.c[r].iter_mut().zip(&lrow) {
+                    *c += vr * l;
+                }
+            }
             continue;
         }
         // The coverage u, ∂u/∂zᵢ, and ∂u/∂φᵢ through a tilted corner's correlation.
