@@ -18,6 +18,8 @@ out=${OUT:-$root/out/bench-ab}
 wt=${BASE_WORKTREE:-$root/out/bench-ab-base}
 base_target=${BASE_TARGET:-$root/out/bench-ab-base-target}
 mkdir -p "$out"
+# Rounds of an earlier run must not enter this run's medians.
+rm -f "$out"/base_*.txt "$out"/new_*.txt
 
 bench_binary() { # $1: checkout, $2: target dir
     (cd "$1" && CARGO_TARGET_DIR="$2" cargo bench -p microfid-benches --bench detect --no-run \
@@ -76,4 +78,9 @@ for kind in ("full", "stage"):
         mb, mn = statistics.median(b), statistics.median(n)
         print(f"{k:40s} base {' '.join(f'{v:7.3f}' for v in b)} (median {mb:7.3f}) | "
               f"new {' '.join(f'{v:7.3f}' for v in n)} (median {mn:7.3f}) | ratio {mn / mb:.3f}")
+    # Groups only the new side has (no ratio).
+    for k in (new[0] if new else {}):
+        if k not in base[0]:
+            n = [x[k] for x in new if k in x]
+            print(f"{k:40s} new only {' '.join(f'{v:7.3f}' for v in n)} (median {statistics.median(n):7.3f})")
 PY

@@ -30,7 +30,9 @@ use microfid_benches::{
 };
 use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};
 use microfid_detect::{Detector, DetectorConfig};
-use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
+use microfid_threshold::{
+    AdaptiveParams, AdaptiveThreshold, BinnedPolarityMasks, BoxFilter, GaussianBlur, noise_sigma,
+};
 
 fn frames() -> Vec<(String, GrayImage)> {
     DETECT_FRAMES
@@ -59,8 +61,28 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
     }
     g.finish();
 
-    // Both polarities from one pass, as the detector makes them (pairs with OpenCV's
-    // "both masks" columns in docs/opencv-speed.md).
+    // Both polarities as the detector makes them by default (`ThresholdMean::Binned`: the
+    // mean on the 2 × 2-binned frame, full-resolution masks).
+    let mut g = c.benchmark_group("detect/stage/masks_binned");
+    for (name, img) in &frames {
+        let mut masks = BinnedPolarityMasks::new(config.threshold_block_size)
+            .expect("valid block")
+            .with_parallel(false);
+        let mut bright = GrayImage::new(img.width(), img.height());
+        let mut dark = GrayImage::new(img.width(), img.height());
+        let offset = config.threshold_offset;
+        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
+            b.iter(|| {
+                masks
+                    .apply(img, offset, Some(&mut bright), Some(&mut dark))
+                    .expect("same size");
+            });
+        });
+    }
+    g.finish();
+
+    // Both polarities from one pass with the exact mean (`ThresholdMean::Exact`; pairs with
+    // OpenCV's "both masks" columns in docs/opencv-speed.md).
     let mut g = c.benchmark_group("detect/stage/masks");
     for (name, img) in &frames {
         let mut thr =

@@ -3,7 +3,9 @@
 use std::time::Instant;
 
 use image::GrayImage;
-use microfid_detect::{Detection, Detector, DetectorConfig, Polarity, PolarityMode, Smoothing};
+use microfid_detect::{
+    Detection, Detector, DetectorConfig, Polarity, PolarityMode, Smoothing, ThresholdMean,
+};
 use nalgebra::Point2;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
@@ -16,10 +18,11 @@ use crate::{MicrofidError, to_py_err};
 
 /// The detector's parameter names, as `Detector(**config)` takes them (the fields of
 /// `DetectorConfig`).
-pub const CONFIG_KEYS: [&str; 16] = [
+pub const CONFIG_KEYS: [&str; 17] = [
     "polarity",
     "smoothing",
     "threshold_block_size",
+    "threshold_mean",
     "threshold_offset",
     "polygon_epsilon_rate",
     "min_side_px",
@@ -48,6 +51,24 @@ fn parse_polarity(s: &str) -> PyResult<PolarityMode> {
             "polarity",
             format!("`{other}` is not auto, bright or dark"),
         )),
+    }
+}
+
+fn parse_threshold_mean(s: &str) -> PyResult<ThresholdMean> {
+    match s.to_ascii_lowercase().as_str() {
+        "binned" => Ok(ThresholdMean::Binned),
+        "exact" => Ok(ThresholdMean::Exact),
+        other => Err(bad(
+            "threshold_mean",
+            format!("`{other}` is not binned or exact"),
+        )),
+    }
+}
+
+fn threshold_mean_name(m: ThresholdMean) -> &'static str {
+    match m {
+        ThresholdMean::Binned => "binned",
+        ThresholdMean::Exact => "exact",
     }
 }
 
@@ -122,6 +143,7 @@ pub fn config_from_kwargs(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Detect
                 "polarity" => c.polarity = parse_polarity(&get!(String))?,
                 "smoothing" => c.smoothing = parse_smoothing(&get!(String))?,
                 "threshold_block_size" => c.threshold_block_size = get!(u32),
+                "threshold_mean" => c.threshold_mean = parse_threshold_mean(&get!(String))?,
                 "threshold_offset" => c.threshold_offset = get!(f64),
                 "polygon_epsilon_rate" => c.polygon_epsilon_rate = get!(f64),
                 "min_side_px" => c.min_side_px = get!(f64),
@@ -154,6 +176,7 @@ pub fn config_to_dict<'py>(py: Python<'py>, c: &DetectorConfig) -> PyResult<Boun
     d.set_item("polarity", polarity_mode_name(c.polarity))?;
     d.set_item("smoothing", smoothing_name(c.smoothing))?;
     d.set_item("threshold_block_size", c.threshold_block_size)?;
+    d.set_item("threshold_mean", threshold_mean_name(c.threshold_mean))?;
     d.set_item("threshold_offset", c.threshold_offset)?;
     d.set_item("polygon_epsilon_rate", c.polygon_epsilon_rate)?;
     d.set_item("min_side_px", c.min_side_px)?;

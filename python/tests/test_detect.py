@@ -175,6 +175,10 @@ def test_config_kwargs_round_trip_and_change_results() -> None:
     assert microfid.Detector().detect(img)
     assert microfid.Detector(polarity="bright").detect(img) == []
     assert microfid.Detector(polarity="dark").detect(img)
+    # The exact (OpenCV bit-exact) local mean finds the same marker.
+    exact = microfid.Detector(threshold_mean="exact")
+    assert exact.config["threshold_mean"] == "exact" and c["threshold_mean"] == "binned"
+    assert [m.id for m in exact.detect(img)] == [m.id for m in microfid.Detector().detect(img)]
 
 
 def test_bad_input_raises() -> None:
@@ -198,6 +202,8 @@ def test_bad_input_raises() -> None:
         microfid.Detector(polarity="sideways")
     with pytest.raises(microfid.MicrofidError, match="smoothing"):
         microfid.Detector(smoothing="box:4")
+    with pytest.raises(microfid.MicrofidError, match="threshold_mean"):
+        microfid.Detector(threshold_mean="median")
     with pytest.raises(microfid.MicrofidError, match="threshold_offset"):
         microfid.Detector(threshold_offset="seven")
     with pytest.raises(TypeError, match="unexpected keyword"):

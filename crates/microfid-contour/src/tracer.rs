@@ -169,12 +169,50 @@ impl ContourTracer {
         mode: RetrievalMode,
         method: ApproxMethod,
     ) -> Result<&[Contour], ContourError> {
-        self.prepare(binary)?;
+        let (w, src) = (binary.width() as usize, binary.as_raw());
+        self.trace_rows(binary.width(), binary.height(), mode, method, |y, row| {
+            row.copy_from_slice(&src[y * w..(y + 1) * w]);
+        })
+    }
+
+    /// As [`ContourTracer::trace`], for a `width × height` binary image that `fill(y, row)`
+    /// writes row by row (`row` has `width` values, nonzero = foreground; rows in order
+    /// `0..height`), straight into the tracer's buffer.
+    ///
+    /// For a binary image that is computed rather than stored (a threshold's output): it is
+    /// never written out as an image and read back, which saves two passes over the frame.
+    ///
+    /// ```
+    /// use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode};
+    ///
+    /// // A 4 × 3 square of foreground in a 10 × 8 image, given as a rule per row.
+    /// let mut tracer = ContourTracer::new();
+    /// let contours = tracer.trace_rows(10, 8, RetrievalMode::External, ApproxMethod::Simple, |y, row| {
+    ///     for (x, v) in row.iter_mut().enumerate() {
+    ///         *v = u8::from((2..6).contains(&x) && (3..6).contains(&y));
+    ///     }
+    /// })?;
+    /// assert_eq!(contours.len(), 1);
+    /// assert_eq!(contours[0].points.len(), 4); // the square's corners
+    /// # Ok::<(), microfid_contour::ContourError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`ContourError::ImageTooLarge`] if the padded image does not fit `i32` coordinates.
+    pub fn trace_rows<F: FnMut(usize, &mut [u8])>(
+        &mut self,
+        width: u32,
+        height: u32,
+        mode: RetrievalMode,
+        method: ApproxMethod,
+        fill: F,
+    ) -> Result<&[Contour], ContourError> {
+        self.prepare(width, height, fill)?;
         self.nodes.clear();
         self.arena.clear();
         self.ctable = [NIL; 128];
         self.nodes.push(Node::new(true, 0));
-        if binary.width() > 0 && binary.height() > 0 {
+        if width > 0 && height > 0 {
             self.scan(mode, method);
         }
         self.collect();
@@ -194,9 +232,14 @@ impl ContourTracer {
         crate::opencv_hierarchy(self.contours())
     }
 
-    /// Copies `binary` into the padded label buffer (foreground → 1, background → 0).
-    fn prepare(&mut self, binary: &GrayImage) -> Result<(), ContourError> {
-        let (w, h) = binary.dimensions();
+    /// Sizes the padded label buffer for `w × h` and fills its interior row by row with
+    /// `fill`, then maps every row to foreground → 1, background → 0 while it is in cache.
+    fn prepare<F: FnMut(usize, &mut [u8])>(
+        &mut self,
+        w: u32,
+        h: u32,
+        mut fill: F,
+    ) -> Result<(), ContourError> {
         let too_large = ContourError::ImageTooLarge {
             width: w,
             height: h,
@@ -220,18 +263,19 @@ impl ContourTracer {
             self.labels.clear();
             self.labels.resize(total, 0);
         }
-        let src = binary.as_raw();
         self.labels[..stride].fill(0);
         self.labels[(rows - 1) * stride..].fill(0);
         if w > 0 {
-            for (dst_row, src_row) in self.labels[stride..(rows - 1) * stride]
+            for (y, dst_row) in self.labels[stride..(rows - 1) * stride]
                 .chunks_exact_mut(stride)
-                .zip(src.chunks_exact(w))
+                .enumerate()
             {
                 dst_row[0] = 0;
                 dst_row[stride - 1] = 0;
-                for (d, &v) in dst_row[1..=w].iter_mut().zip(src_row) {
-                    *d = u8::from(v != 0);
+                let interior = &mut dst_row[1..=w];
+                fill(y, interior);
+                for v in interior {
+                    *v = u8::from(*v != 0);
                 }
             }
         }

@@ -9,6 +9,7 @@
 //! cargo run --release -p microfid-detect --example accuracy -- --only realistic --sizes 65,100
 //! cargo run --release -p microfid-detect --example accuracy -- --seed-offset 1000 # hold-out
 //! cargo run --release -p microfid-detect --example accuracy -- --pattern-fit      # gridfit on
+//! cargo run --release -p microfid-detect --example accuracy -- --exact-mean       # ThresholdMean::Exact
 //! ```
 //!
 //! Prints the markdown tables of `docs/accuracy.md`. Every condition draws random IDs,
@@ -19,7 +20,7 @@
 //! frame; the sections after it are flat, ideal images.
 
 use microfid_codec::Polarity as CodecPolarity;
-use microfid_detect::{Detection, Detector, DetectorConfig};
+use microfid_detect::{Detection, Detector, DetectorConfig, ThresholdMean};
 use microfid_synth::MarkerTruth;
 use microfid_synth::presets::{Clutter, ClutterKind, MultiMarker};
 use rand::rngs::StdRng;
@@ -193,6 +194,11 @@ fn main() {
     let _ = SEED_OFFSET.set(offset);
     let config = DetectorConfig {
         pattern_fit: args.iter().any(|a| a == "--pattern-fit"),
+        threshold_mean: if args.iter().any(|a| a == "--exact-mean") {
+            ThresholdMean::Exact
+        } else {
+            ThresholdMean::Binned
+        },
         ..DetectorConfig::default()
     };
     let _ = CONFIG.set(config);

@@ -17,6 +17,23 @@ pub enum PolarityMode {
     Dark,
 }
 
+/// How the adaptive threshold's local mean is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ThresholdMean {
+    /// On the 2 × 2-binned frame ([`microfid_threshold::BinnedPolarityMasks`]): a window of
+    /// 30 px for the default block of 31, interpolated bilinearly to each pixel; the masks
+    /// stay at full resolution. A quarter of the mean's cost; the masks differ from the exact ones
+    /// only at pixels within a few grey levels of their threshold. Blocks under
+    /// [`BinnedPolarityMasks::MIN_BLOCK_SIZE`](microfid_threshold::BinnedPolarityMasks::MIN_BLOCK_SIZE)
+    /// use the exact mean.
+    #[default]
+    Binned,
+    /// The exact box mean of every pixel's block (`cv::adaptiveThreshold` with
+    /// `ADAPTIVE_THRESH_MEAN_C`, bit for bit).
+    Exact,
+}
+
 /// Smoothing applied before the adaptive threshold (the paper's `cvSmooth`).
 ///
 /// Smoothing only shapes the binary image; corners are always refined on the unsmoothed
@@ -83,6 +100,8 @@ pub struct DetectorConfig {
     /// depend on it. It should exceed a marker's cell on the image for the border ring to come
     /// out whole.
     pub threshold_block_size: u32,
+    /// How the threshold's local mean over that block is computed.
+    pub threshold_mean: ThresholdMean,
     /// How far (grey levels) a pixel must stand out from its local mean to count as marker
     /// colour. Larger values reject more noise and texture; smaller ones find fainter markers.
     pub threshold_offset: f64,
@@ -147,6 +166,7 @@ impl Default for DetectorConfig {
             polarity: PolarityMode::Auto,
             smoothing: Smoothing::default(),
             threshold_block_size: 31,
+            threshold_mean: ThresholdMean::Binned,
             threshold_offset: 7.0,
             polygon_epsilon_rate: 0.05,
             min_side_px: 12.0,

@@ -6,10 +6,15 @@ use image::GrayImage;
 use microfid_codec::{
     DecodeOptions, Decoded, GRID_SIZE, ImageCells, SIDE_CELLS, decode, is_border,
 };
-use microfid_contour::{ApproxMethod, ContourTracer, RetrievalMode, approx_poly_dp_into};
+use microfid_contour::{
+    ApproxMethod, Contour, ContourError, ContourTracer, RetrievalMode, approx_poly_dp_into,
+};
 use microfid_pose::{apply_homography, homography_dlt};
 use microfid_subpix::{QuadRefineParams, refine_quad};
-use microfid_threshold::{AdaptiveParams, AdaptiveThreshold, BoxFilter, GaussianBlur, noise_sigma};
+use microfid_threshold::{
+    AdaptiveParams, AdaptiveThreshold, BinnedPolarityMasks, BoxFilter, GaussianBlur, MaskSide,
+    noise_sigma,
+};
 use nalgebra::{Matrix3, Point2};
 use serde::{Deserialize, Serialize};
 
@@ -21,7 +26,9 @@ use crate::codebook::{CodewordMatch, match_codeword};
 use crate::gridfit::refine_by_pattern;
 use crate::markerfit::refine_with_pattern;
 use crate::quad::{Quad, quad_candidate};
-use crate::{DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing};
+use crate::{
+    DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing, ThresholdMean,
+};
 
 /// A rectangle of pixels `[x, x + width) × [y, y + height)`: where region-limited detection
 /// looks, and the tracker's search boxes.
@@ -113,9 +120,12 @@ pub struct FrameStats {
     /// Whether the frame was smoothed before the threshold (always with a fixed smoothing,
     /// by the frame's noise with [`Smoothing::Auto`]).
     pub smoothed: bool,
-    /// Wall time of smoothing, the local mean and the masks.
+    /// Wall time of smoothing and the local mean (with [`ThresholdMean::Exact`], also of the
+    /// masks).
     pub threshold_time: Duration,
-    /// Wall time of contour tracing, polygon simplification and the quad checks.
+    /// Wall time of contour tracing, polygon simplification and the quad checks (with
+    /// [`ThresholdMean::Binned`], also of the masks, which are made row by row straight into
+    /// the tracers' buffers).
     pub contour_time: Duration,
     /// Wall time of corner refinement and decoding (all candidates, on the rayon pool when
     /// `parallel`).
@@ -125,6 +135,30 @@ pub struct FrameStats {
     /// [`DetectorConfig::max_pattern_fits_per_frame`]); 0 on ordinary frames. When it is not
     /// 0, markers among the skipped candidates were not looked at.
     pub budget_skipped: usize,
+}
+
+/// The masks' local mean ([`ThresholdMean`]).
+enum Threshold {
+    Exact(AdaptiveThreshold),
+    Binned(BinnedPolarityMasks),
+}
+
+impl Threshold {
+    fn new(config: &DetectorConfig) -> Result<Self, microfid_threshold::ThresholdError> {
+        let block = config.threshold_block_size;
+        Ok(
+            if config.threshold_mean == ThresholdMean::Binned
+                && block >= BinnedPolarityMasks::MIN_BLOCK_SIZE
+            {
+                Self::Binned(BinnedPolarityMasks::new(block)?.with_parallel(config.parallel))
+            } else {
+                Self::Exact(
+                    AdaptiveThreshold::new(AdaptiveParams::mean(block, 0.0))?
+                        .with_parallel(config.parallel),
+                )
+            },
+        )
+    }
 }
 
 enum Smoother {
@@ -141,8 +175,9 @@ enum Smoother {
 pub struct Detector {
     config: DetectorConfig,
     smoother: Smoother,
-    threshold: AdaptiveThreshold,
-    tracer: ContourTracer,
+    threshold: Threshold,
+    /// One tracer per polarity (bright, dark), so both masks can be traced at once.
+    tracers: [ContourTracer; 2],
     smoothed: GrayImage,
     bright_mask: GrayImage,
     dark_mask: GrayImage,
@@ -188,15 +223,12 @@ impl Detector {
                     .with_parallel(config.parallel),
             ),
         };
-        let threshold =
-            AdaptiveThreshold::new(AdaptiveParams::mean(config.threshold_block_size, 0.0))
-                .map_err(|e| stage(&e))?
-                .with_parallel(config.parallel);
+        let threshold = Threshold::new(&config).map_err(|e| stage(&e))?;
         Ok(Self {
             config,
             smoother,
             threshold,
-            tracer: ContourTracer::new(),
+            tracers: [ContourTracer::new(), ContourTracer::new()],
             smoothed: GrayImage::new(0, 0),
             bright_mask: GrayImage::new(0, 0),
             dark_mask: GrayImage::new(0, 0),
@@ -277,27 +309,64 @@ impl Detector {
         let src = if smoothed_ok { &self.smoothed } else { image };
         let want_bright = self.config.polarity != PolarityMode::Dark;
         let want_dark = self.config.polarity != PolarityMode::Bright;
-        if want_bright {
-            resize(&mut self.bright_mask, w, h);
-        }
-        if want_dark {
-            resize(&mut self.dark_mask, w, h);
-        }
-        if self
-            .threshold
-            .polarity_masks_into(
-                src,
-                self.config.threshold_offset,
-                want_bright.then_some(&mut self.bright_mask),
-                want_dark.then_some(&mut self.dark_mask),
-            )
-            .is_err()
-        {
-            return;
-        }
-        let t1 = Instant::now();
+        let offset = self.config.threshold_offset;
+        let (config, tracers) = (&self.config, &mut self.tracers);
+        let wanted = [want_bright, want_dark];
+        let t1;
+        let traced = match &mut self.threshold {
+            Threshold::Binned(masks) => {
+                let Ok(mean) = masks.prepare(src, offset) else {
+                    return;
+                };
+                t1 = Instant::now();
+                // The masks are made row by row straight into the tracers' buffers.
+                trace_both(tracers, wanted, (w, h), config, |side, tracer, scratch| {
+                    tracer.trace_rows(
+                        w,
+                        h,
+                        RetrievalMode::External,
+                        ApproxMethod::None,
+                        |y, row| {
+                            mean.mask_row(y, side, scratch, row);
+                        },
+                    )
+                })
+            }
+            Threshold::Exact(t) => {
+                for (&want, mask) in wanted
+                    .iter()
+                    .zip([&mut self.bright_mask, &mut self.dark_mask])
+                {
+                    if want {
+                        resize(mask, w, h);
+                    }
+                }
+                let (bright, dark) = (&mut self.bright_mask, &mut self.dark_mask);
+                if t.polarity_masks_into(
+                    src,
+                    offset,
+                    want_bright.then_some(&mut *bright),
+                    want_dark.then_some(&mut *dark),
+                )
+                .is_err()
+                {
+                    return;
+                }
+                t1 = Instant::now();
+                let masks = [&*bright, &*dark];
+                trace_both(tracers, wanted, (w, h), config, |side, tracer, _| {
+                    let mask = masks[usize::from(side == MaskSide::Dark)];
+                    tracer.trace(mask, RetrievalMode::External, ApproxMethod::None)
+                })
+            }
+        };
         self.stats.threshold_time = t1 - t0;
-        let quads = self.collect_candidates(want_bright, want_dark);
+        let mut quads = Vec::new();
+        for (contours, q) in traced {
+            self.stats.contours += contours;
+            quads.extend(q);
+        }
+        self.stats.quads = quads.len();
         let t2 = Instant::now();
         self.stats.contour_time = t2 - t1;
         let config = &self.config;
@@ -335,30 +404,6 @@ impl Detector {
             Smoother::Box(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
             Smoother::Gaussian(f) => f.apply_into(image, &mut self.smoothed).is_ok(),
         }
-    }
-
-    /// The quad candidates of the thresholded masks, bright border first.
-    fn collect_candidates(&mut self, want_bright: bool, want_dark: bool) -> Vec<(Quad, Polarity)> {
-        let mut quads = Vec::new();
-        for (wanted, polarity) in [(want_bright, Polarity::Bright), (want_dark, Polarity::Dark)] {
-            if !wanted {
-                continue;
-            }
-            let mask = match polarity {
-                Polarity::Bright => &self.bright_mask,
-                Polarity::Dark => &self.dark_mask,
-            };
-            collect_quads(
-                &mut self.tracer,
-                mask,
-                &self.config,
-                &mut self.stats,
-                polarity,
-                &mut quads,
-            );
-        }
-        self.stats.quads = quads.len();
-        quads
     }
 
     /// The per-frame budget of expensive work: the plausible candidates to refine and decode,
@@ -414,24 +459,56 @@ fn copy_region(image: &GrayImage, r: Region, dst: &mut GrayImage) {
 /// Contours of fewer points (about a 30 px square) get a second, coarser polygon fit.
 const SMALL_CONTOUR_POINTS: usize = 120;
 
-/// Traces the outer contours of `mask`, simplifies them and keeps the quad candidates.
-fn collect_quads(
-    tracer: &mut ContourTracer,
-    mask: &GrayImage,
+/// The contours and quad candidates of both polarities, bright first, each mask traced by its
+/// own tracer with `trace(side, tracer, scratch)` (both at once on the rayon pool when
+/// `config.parallel`): per polarity, the number of contours traced and the candidates.
+fn trace_both<F>(
+    tracers: &mut [ContourTracer; 2],
+    wanted: [bool; 2],
+    size: (u32, u32),
     config: &DetectorConfig,
-    stats: &mut FrameStats,
+    trace: F,
+) -> [(usize, Vec<(Quad, Polarity)>); 2]
+where
+    F: for<'a> Fn(
+            MaskSide,
+            &'a mut ContourTracer,
+            &mut Vec<u16>,
+        ) -> Result<&'a [Contour], ContourError>
+        + Sync,
+{
+    let [bright, dark] = tracers;
+    let one = |side: MaskSide, tracer: &mut ContourTracer, want: bool| {
+        let polarity = match side {
+            MaskSide::Bright => Polarity::Bright,
+            MaskSide::Dark => Polarity::Dark,
+        };
+        let mut scratch = Vec::new();
+        match (want, trace(side, tracer, &mut scratch)) {
+            (true, Ok(contours)) => (contours.len(), quads_of(contours, size, config, polarity)),
+            _ => (0, Vec::new()),
+        }
+    };
+    let (b, d) = join_maybe_parallel(
+        config.parallel && wanted == [true, true],
+        || one(MaskSide::Bright, bright, wanted[0]),
+        || one(MaskSide::Dark, dark, wanted[1]),
+    );
+    [b, d]
+}
+
+/// Simplifies the outer contours of one `size` mask and keeps the quad candidates.
+fn quads_of(
+    contours: &[Contour],
+    size: (u32, u32),
+    config: &DetectorConfig,
     polarity: Polarity,
-    quads: &mut Vec<(Quad, Polarity)>,
-) {
-    let size = mask.dimensions();
+) -> Vec<(Quad, Polarity)> {
+    let mut quads = Vec::new();
     let min_points = (4.0 * config.min_side_px * 0.7) as usize;
     let max_points = (config.max_perimeter_rate * 2.0 * f64::from(size.0 + size.1) * 1.5) as usize;
-    let Ok(contours) = tracer.trace(mask, RetrievalMode::External, ApproxMethod::None) else {
-        return;
-    };
     let mut poly = Vec::new();
     for contour in contours {
-        stats.contours += 1;
         let n = contour.points.len();
         if n < min_points || n > max_points {
             continue;
@@ -456,6 +533,22 @@ fn collect_quads(
             quads.push((q, polarity));
         }
     }
+    quads
+}
+
+/// `a()` and `b()`, at once on the rayon pool when `parallel` (and the `rayon` feature is on).
+fn join_maybe_parallel<A: Send, B: Send>(
+    parallel: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    #[cfg(feature = "rayon")]
+    if parallel {
+        return rayon::join(a, b);
+    }
+    #[cfg(not(feature = "rayon"))]
+    let _ = parallel;
+    (a(), b())
 }
 
 /// `f` over `items`, on all cores when `parallel` (and the `rayon` feature is on); results in

@@ -21,6 +21,6 @@ pub mod quad;
 
 pub use detector::{Detector, FrameStats, Region};
 
-pub use config::{DetectorConfig, PolarityMode, Smoothing};
+pub use config::{DetectorConfig, PolarityMode, Smoothing, ThresholdMean};
 pub use detection::{Detection, Polarity};
 pub use error::DetectError;

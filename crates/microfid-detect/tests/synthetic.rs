@@ -256,3 +256,49 @@ fn automatic_smoothing_skips_quiet_frames() {
         );
     }
 }
+
+#[test]
+fn the_binned_and_the_exact_threshold_mean_find_the_same_markers() {
+    use microfid_detect::ThresholdMean;
+    use microfid_synth::presets::MultiMarker;
+    for (seed, side_px) in [(3_u64, [14.0, 30.0]), (4, [30.0, 90.0])] {
+        let image = MultiMarker {
+            count: 10,
+            side_px,
+            width: 640,
+            height: 480,
+            tilt_deg: 40.0,
+            noise: 3.0,
+            seed,
+            ..MultiMarker::default()
+        }
+        .scene()
+        .unwrap()
+        .render()
+        .unwrap()
+        .image
+        .to_gray8();
+        let detect = |threshold_mean, parallel| {
+            let config = DetectorConfig {
+                threshold_mean,
+                parallel,
+                ..DetectorConfig::default()
+            };
+            Detector::new(config).unwrap().detect(&image)
+        };
+        let exact = detect(ThresholdMean::Exact, false);
+        assert!(exact.len() >= 8, "seed {seed}: {} found", exact.len());
+        for parallel in [false, true] {
+            let binned = detect(ThresholdMean::Binned, parallel);
+            let ids = |d: &[microfid_detect::Detection]| d.iter().map(|m| m.id).collect::<Vec<_>>();
+            assert_eq!(ids(&binned), ids(&exact), "seed {seed}");
+            // The candidates' traced corners differ where the masks do; the refined corners
+            // are the same fit's optimum, reached from another start.
+            for (b, e) in binned.iter().zip(&exact) {
+                for (p, q) in b.corners.iter().zip(&e.corners) {
+                    assert!((p - q).norm() < 0.01, "seed {seed} id {}: {p} vs {q}", b.id);
+                }
+            }
+        }
+    }
+}

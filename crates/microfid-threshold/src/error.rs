@@ -15,6 +15,10 @@ pub enum ThresholdError {
     /// The adaptive-threshold block size is smaller than 3.
     #[error("block size {0} must be at least 3")]
     BlockSizeTooSmall(u32),
+    /// The block size of a [`BinnedPolarityMasks`](crate::BinnedPolarityMasks) is under its
+    /// [`MIN_BLOCK_SIZE`](crate::BinnedPolarityMasks::MIN_BLOCK_SIZE).
+    #[error("block size {0} must be at least 7 for a mean on the binned frame")]
+    BlockSizeTooSmallForBinning(u32),
     /// A block or kernel size exceeds [`crate::MAX_KERNEL_SIZE`].
     #[error("size {size} exceeds the maximum of {max}")]
     KernelTooLarge {

@@ -12,6 +12,9 @@
 //! * [`BoxFilter`] / [`box_filter`]: normalised box filter, bit-exact with `cv::boxFilter`.
 //! * [`GaussianBlur`] / [`gaussian_blur`]: Gaussian blur, bit-exact with OpenCV's fixed-point
 //!   8-bit `cv::GaussianBlur` (kernel rules of `getGaussianKernel`: [`gaussian_kernel`]).
+//! * [`BinnedPolarityMasks`]: both masks of a symmetric adaptive threshold whose local mean
+//!   is computed on the frame's 2 × 2 blocks over a window as wide as the block: the
+//!   detector's default, about a quarter of the mean's cost, full-resolution masks.
 //! * [`noise_sigma`]: a robust estimate of the frame's additive noise σ (whether smoothing
 //!   before the threshold pays).
 //! * [`AdaptiveThreshold`] / [`adaptive_threshold`]: `cv::adaptiveThreshold` with
@@ -46,6 +49,7 @@
 //! ```
 
 mod adaptive;
+mod binned;
 mod boxfilter;
 mod error;
 pub mod frame;
@@ -59,6 +63,7 @@ pub use adaptive::{
     AdaptiveMethod, AdaptiveParams, AdaptiveThreshold, ThresholdType, adaptive_threshold,
     adaptive_threshold_into,
 };
+pub use binned::{BinnedMean, BinnedPolarityMasks, MaskSide};
 pub use boxfilter::{BoxFilter, box_filter, box_filter_into};
 pub use error::ThresholdError;
 pub use frame::{FrameError, FrameLoader, decode_frame, decode_image, load_frame};
