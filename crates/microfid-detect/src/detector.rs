@@ -301,7 +301,9 @@ impl Detector {
         out
     }
 
-    fn run(&mut self, image: &GrayImage, out: &mut Vec<Detection>) {
+    /// Smoothing, threshold and contours: the frame's quad candidates, bright first (`None`
+    /// if the threshold rejects the frame); records the counts and the stages' times.
+    fn candidates(&mut self, image: &GrayImage) -> Option<Vec<(Quad, Polarity)>> {
         let t0 = Instant::now();
         let (w, h) = image.dimensions();
         let smoothed_ok = self.smooth(image);
@@ -315,9 +317,7 @@ impl Detector {
         let t1;
         let traced = match &mut self.threshold {
             Threshold::Binned(masks) => {
-                let Ok(mean) = masks.prepare(src, offset) else {
-                    return;
-                };
+                let mean = masks.prepare(src, offset).ok()?;
                 t1 = Instant::now();
                 // The masks are made row by row straight into the tracers' buffers.
                 trace_both(tracers, wanted, (w, h), config, |side, tracer, scratch| {
@@ -342,16 +342,13 @@ impl Detector {
                     }
                 }
                 let (bright, dark) = (&mut self.bright_mask, &mut self.dark_mask);
-                if t.polarity_masks_into(
+                t.polarity_masks_into(
                     src,
                     offset,
                     want_bright.then_some(&mut *bright),
                     want_dark.then_some(&mut *dark),
                 )
-                .is_err()
-                {
-                    return;
-                }
+                .ok()?;
                 t1 = Instant::now();
                 let masks = [&*bright, &*dark];
                 trace_both(tracers, wanted, (w, h), config, |side, tracer, _| {
@@ -367,8 +364,15 @@ impl Detector {
             quads.extend(q);
         }
         self.stats.quads = quads.len();
+        self.stats.contour_time = t1.elapsed();
+        Some(quads)
+    }
+
+    fn run(&mut self, image: &GrayImage, out: &mut Vec<Detection>) {
+        let Some(quads) = self.candidates(image) else {
+            return;
+        };
         let t2 = Instant::now();
-        self.stats.contour_time = t2 - t1;
         let config = &self.config;
         // Cheap rejections first (the border check), on every candidate.
         let plausible = map_maybe_parallel(&quads, config.parallel, |(quad, polarity)| {
