@@ -9,8 +9,9 @@
 //! Runs the default detector single-threaded (`parallel = false`; with `--no-smoothing`,
 //! `Smoothing::None` instead of the automatic smoothing) on every frame of `benches/detect.rs`
 //! (the same pixels, the small-marker frame last) and prints, per frame, the median over the runs of the
-//! [`FrameStats`] stage times — threshold (smoothing, local mean, both masks), contours
-//! (tracing, simplification, quad checks of both masks), decode (the border check, corner
+//! [`FrameStats`] stage times — threshold (smoothing and the local mean), contours (both
+//! masks, made row by row into the tracers with the default binned mean, their tracing,
+//! simplification and quad checks), decode (the border check, corner
 //! refinement and decoding of every candidate) — the candidate counts, whether the frame
 //! was smoothed, and its estimated noise σ (`microfid_threshold::noise_sigma`, grey levels). These are wall
 //! times of one run each, so a busy machine inflates them; the criterion bench's CPU-time
