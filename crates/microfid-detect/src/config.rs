@@ -24,9 +24,10 @@ pub enum ThresholdMean {
     /// On the 2 × 2-binned frame ([`microfid_threshold::BinnedPolarityMasks`]): a window of
     /// 30 px for the default block of 31, interpolated bilinearly to each pixel; the masks
     /// stay at full resolution. A quarter of the mean's cost; the masks differ from the exact ones
-    /// only at pixels within a few grey levels of their threshold. Blocks under
+    /// only at pixels within a few grey levels of their threshold. Blocks outside
     /// [`BinnedPolarityMasks::MIN_BLOCK_SIZE`](microfid_threshold::BinnedPolarityMasks::MIN_BLOCK_SIZE)
-    /// use the exact mean.
+    /// to [`BinnedPolarityMasks::MAX_BLOCK_SIZE`](microfid_threshold::BinnedPolarityMasks::MAX_BLOCK_SIZE)
+    /// (7–255 px) use the exact mean.
     #[default]
     Binned,
     /// The exact box mean of every pixel's block (`cv::adaptiveThreshold` with

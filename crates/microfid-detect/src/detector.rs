@@ -148,7 +148,8 @@ impl Threshold {
         let block = config.threshold_block_size;
         Ok(
             if config.threshold_mean == ThresholdMean::Binned
-                && block >= BinnedPolarityMasks::MIN_BLOCK_SIZE
+                && (BinnedPolarityMasks::MIN_BLOCK_SIZE..=BinnedPolarityMasks::MAX_BLOCK_SIZE)
+                    .contains(&block)
             {
                 Self::Binned(BinnedPolarityMasks::new(block)?.with_parallel(config.parallel))
             } else {

@@ -260,9 +260,9 @@ fn automatic_smoothing_skips_quiet_frames() {
 #[test]
 fn the_binned_and_the_exact_threshold_mean_find_the_same_markers() {
     use microfid_detect::ThresholdMean;
-    use microfid_synth::presets::MultiMarker;
+    use microfid_synth::presets::{Microscope, MultiMarker};
     for (seed, side_px) in [(3_u64, [14.0, 30.0]), (4, [30.0, 90.0])] {
-        let image = MultiMarker {
+        let mut scene = MultiMarker {
             count: 10,
             side_px,
             width: 640,
@@ -273,11 +273,11 @@ fn the_binned_and_the_exact_threshold_mean_find_the_same_markers() {
             ..MultiMarker::default()
         }
         .scene()
-        .unwrap()
-        .render()
-        .unwrap()
-        .image
-        .to_gray8();
+        .unwrap();
+        // Bright-field illumination (gradient, vignetting, defocus gradient) over the
+        // preset's silicon and gold textures; the plane shows about 1 px per µm.
+        Microscope::bright_field().apply(&mut scene, 1.0, true);
+        let image = scene.render().unwrap().image.to_gray8();
         let detect = |threshold_mean, parallel| {
             let config = DetectorConfig {
                 threshold_mean,
@@ -300,5 +300,17 @@ fn the_binned_and_the_exact_threshold_mean_find_the_same_markers() {
                 }
             }
         }
+    }
+}
+
+#[test]
+fn blocks_outside_the_binned_range_fall_back_to_the_exact_mean() {
+    // The binned mean takes blocks of 7–255 px; other valid blocks still make a detector.
+    for block in [3, 5, 257, 301] {
+        let config = DetectorConfig {
+            threshold_block_size: block,
+            ..DetectorConfig::default()
+        };
+        assert!(Detector::new(config).is_ok(), "block {block}");
     }
 }
