@@ -44,6 +44,24 @@ fn frames() -> Vec<(String, GrayImage)> {
         .collect()
 }
 
+/// One bench group timing `masks(frame, bright, dark)`, both masks of each frame.
+fn bench_masks(
+    c: &mut Criterion<ThreadCpuTime>,
+    group: &str,
+    frames: &[(String, GrayImage)],
+    mut masks: impl FnMut(&GrayImage, &mut GrayImage, &mut GrayImage),
+) {
+    let mut g = c.benchmark_group(group);
+    for (name, img) in frames {
+        let mut bright = GrayImage::new(img.width(), img.height());
+        let mut dark = GrayImage::new(img.width(), img.height());
+        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
+            b.iter(|| masks(img, &mut bright, &mut dark));
+        });
+    }
+    g.finish();
+}
+
 fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
     let frames = frames();
     let config = DetectorConfig::default();
@@ -63,43 +81,25 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
 
     // Both polarities as the detector makes them by default (`ThresholdMean::Binned`: the
     // mean on the 2 × 2-binned frame, full-resolution masks).
-    let mut g = c.benchmark_group("detect/stage/masks_binned");
-    for (name, img) in &frames {
-        let mut masks = BinnedPolarityMasks::new(config.threshold_block_size)
-            .expect("valid block")
-            .with_parallel(false);
-        let mut bright = GrayImage::new(img.width(), img.height());
-        let mut dark = GrayImage::new(img.width(), img.height());
-        let offset = config.threshold_offset;
-        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
-            b.iter(|| {
-                masks
-                    .apply(img, offset, Some(&mut bright), Some(&mut dark))
-                    .expect("same size");
-            });
-        });
-    }
-    g.finish();
-
+    let offset = config.threshold_offset;
+    let mut binned = BinnedPolarityMasks::new(config.threshold_block_size)
+        .expect("valid block")
+        .with_parallel(false);
+    bench_masks(c, "detect/stage/masks_binned", &frames, |img, b, d| {
+        binned
+            .apply(img, offset, Some(b), Some(d))
+            .expect("same size");
+    });
     // Both polarities from one pass with the exact mean (`ThresholdMean::Exact`; pairs with
     // OpenCV's "both masks" columns in docs/opencv-speed.md).
-    let mut g = c.benchmark_group("detect/stage/masks");
-    for (name, img) in &frames {
-        let mut thr =
-            AdaptiveThreshold::new(AdaptiveParams::mean(config.threshold_block_size, 0.0))
-                .expect("valid parameters")
-                .with_parallel(false);
-        let mut bright = GrayImage::new(img.width(), img.height());
-        let mut dark = GrayImage::new(img.width(), img.height());
-        let offset = config.threshold_offset;
-        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
-            b.iter(|| {
-                thr.polarity_masks_into(img, offset, Some(&mut bright), Some(&mut dark))
-                    .expect("same size");
-            });
-        });
-    }
-    g.finish();
+    let mut exact = AdaptiveThreshold::new(AdaptiveParams::mean(config.threshold_block_size, 0.0))
+        .expect("valid parameters")
+        .with_parallel(false);
+    bench_masks(c, "detect/stage/masks", &frames, |img, b, d| {
+        exact
+            .polarity_masks_into(img, offset, Some(b), Some(d))
+            .expect("same size");
+    });
 
     // The smoothing `Smoothing::Auto` applies to noisy frames (3 × 3 box) and, for scale, a
     // Gaussian σ 1, on the same frames (their content does not change the cost).

@@ -360,6 +360,18 @@ impl BinnedPolarityMasks {
         src: &'a GrayImage,
         offset: f64,
     ) -> Result<BinnedMean<'a>, ThresholdError> {
+        let offset = self.compute_mean(src, offset)?;
+        Ok(BinnedMean {
+            src,
+            mean: &self.mean,
+            dims: self.dims,
+            offset,
+        })
+    }
+
+    /// Sums `src` over 2 × 2 blocks and takes their windowed mean into `self.mean`; returns
+    /// the masks' integer offset `⌊offset⌋` (clamped to ±512).
+    fn compute_mean(&mut self, src: &GrayImage, offset: f64) -> Result<i16, ThresholdError> {
         if !offset.is_finite() {
             return Err(ThresholdError::NonFiniteC(offset));
         }
@@ -374,12 +386,7 @@ impl BinnedPolarityMasks {
             &mut self.padded,
             &mut self.prefix,
         );
-        Ok(BinnedMean {
-            src,
-            mean: &self.mean,
-            dims: self.dims,
-            offset: offset.floor().clamp(-512.0, 512.0) as i16,
-        })
+        Ok(offset.floor().clamp(-512.0, 512.0) as i16)
     }
 
     /// Writes the masks of `src` (see the type's docs); either may be `None`.
@@ -397,43 +404,43 @@ impl BinnedPolarityMasks {
         for out in [&bright, &dark].into_iter().flatten() {
             check_same_size(src.dimensions(), out.dimensions())?;
         }
+        let offset = self.compute_mean(src, offset)?;
         let (w, h) = src.dimensions();
-        let mut spare = std::mem::take(&mut self.spare);
-        let mut rows = std::mem::take(&mut self.rows);
-        let parallel = self.parallel;
-        let mean = self.prepare(src, offset)?;
-        if spare.dimensions() != (w, h) {
-            spare = GrayImage::new(w, h);
+        if (bright.is_none() || dark.is_none()) && self.spare.dimensions() != (w, h) {
+            self.spare = GrayImage::new(w, h);
         }
         let (b, d): (&mut [u8], &mut [u8]) = match (bright, dark) {
             (Some(b), Some(d)) => (b, d),
-            (Some(b), None) => (b, &mut spare),
-            (None, Some(d)) => (&mut spare, d),
-            (None, None) => (&mut [], &mut []),
+            (Some(b), None) => (b, &mut self.spare),
+            (None, Some(d)) => (&mut self.spare, d),
+            (None, None) => return Ok(()),
         };
-        let (w, bw) = (w as usize, mean.dims.0);
-        resize_scratch(&mut rows, band_count_with(h as usize, BAND_ROWS) * bw);
-        if !b.is_empty() {
-            for_each_band_pair(
-                (b, d),
-                w,
-                BAND_ROWS,
-                &mut rows,
-                bw,
-                parallel,
-                |y0, bb, db, v| {
-                    for (dy, (b_row, d_row)) in bb
-                        .chunks_exact_mut(w)
-                        .zip(db.chunks_exact_mut(w))
-                        .enumerate()
-                    {
-                        mean.pair_row(y0 + dy, v, b_row, d_row);
-                    }
-                },
-            );
-        }
-        self.spare = spare;
-        self.rows = rows;
+        // Borrows only the mean's fields, so the band scratch below stays free.
+        let mean = BinnedMean {
+            src,
+            mean: &self.mean,
+            dims: self.dims,
+            offset,
+        };
+        let (w, bw) = (w as usize, self.dims.0);
+        resize_scratch(&mut self.rows, band_count_with(h as usize, BAND_ROWS) * bw);
+        for_each_band_pair(
+            (b, d),
+            w,
+            BAND_ROWS,
+            &mut self.rows,
+            bw,
+            self.parallel,
+            |y0, bb, db, v| {
+                for (dy, (b_row, d_row)) in bb
+                    .chunks_exact_mut(w)
+                    .zip(db.chunks_exact_mut(w))
+                    .enumerate()
+                {
+                    mean.pair_row(y0 + dy, v, b_row, d_row);
+                }
+            },
+        );
         Ok(())
     }
 }
