@@ -21,10 +21,11 @@ pub enum PolarityMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ThresholdMean {
-    /// On the 2 × 2-binned frame ([`microfid_threshold::BinnedPolarityMasks`]): a window of
-    /// 30 px for the default block of 31, interpolated bilinearly to each pixel; the masks
-    /// stay at full resolution. A quarter of the mean's cost; the masks differ from the exact ones
-    /// only at pixels within a few grey levels of their threshold. Blocks outside
+    /// On the frame's 2 × 2 blocks ([`microfid_threshold::BinnedPolarityMasks`]): a window as
+    /// wide as the block (for 31 px: 15 blocks and a quarter-weighted block past each end),
+    /// interpolated bilinearly to each pixel; the masks stay at full resolution. About 0.6×
+    /// the time of the exact masks; they differ from the exact ones only at pixels within a
+    /// grey level or two of their threshold. Blocks outside
     /// [`BinnedPolarityMasks::MIN_BLOCK_SIZE`](microfid_threshold::BinnedPolarityMasks::MIN_BLOCK_SIZE)
     /// to [`BinnedPolarityMasks::MAX_BLOCK_SIZE`](microfid_threshold::BinnedPolarityMasks::MAX_BLOCK_SIZE)
     /// (7–255 px) use the exact mean.

@@ -5,7 +5,7 @@
 //! over 2 × 2 blocks, takes a windowed mean of that quarter-size image whose weights make it
 //! the same window as the full-resolution block, and compares every full-resolution pixel
 //! with that mean interpolated to the pixel. The masks stay at full resolution (small markers
-//! keep their outlines); the mean costs about a quarter of the exact one.
+//! keep their outlines); both masks take about 0.6× the time of the exact ones.
 
 use image::GrayImage;
 
@@ -78,8 +78,10 @@ fn sum_row_pairs(top: &[u8], bottom: &[u8], out: &mut [u16]) {
 /// weight 4 on the `2r + 1` blocks around the centre and `e = B − 2(2r + 1)` (1 or 3) on the
 /// two blocks beyond, `2r + 1` the largest odd number of blocks within `B / 2`. The weights
 /// sum to `2B`, so the window covers exactly `B` full-resolution pixels (a block is two):
-/// 15 blocks and two quarter blocks for `B = 31`. A plain box of whole blocks (30 or 34 px
-/// for 31) changes the detection of 12 px markers by several percent.
+/// 15 blocks and two quarter blocks for `B = 31`. A plain box of whole blocks changes the
+/// detection of small markers: in scratch runs of the `accuracy` example
+/// (`--only realistic --sizes 12 --markers 200`) boxes of 30 and 34 px found 27.5 % and
+/// 41.5 % of the tilted bright 12 px markers, this window 33 % and the exact mean 32.5 %.
 #[derive(Debug, Clone, Copy)]
 struct Window {
     r: usize,
@@ -241,8 +243,8 @@ fn interpolated_row(
 ///
 /// The result differs from [`AdaptiveThreshold::polarity_masks_into`](crate::AdaptiveThreshold)
 /// with the same block only where a pixel lies within a grey level or two of its threshold
-/// (the windows differ by a pixel's width at their edges); the mean costs about a quarter as
-/// much, the masks about half (both masks of a 1600 × 1200 frame; `docs/performance.md`).
+/// (the windows differ by a pixel's width at their edges); both masks of a 1600 × 1200 frame
+/// take about 0.6× the time of the exact ones (`docs/performance.md`).
 ///
 /// ```
 /// use image::{GrayImage, Luma};

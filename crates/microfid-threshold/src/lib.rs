@@ -14,7 +14,7 @@
 //!   8-bit `cv::GaussianBlur` (kernel rules of `getGaussianKernel`: [`gaussian_kernel`]).
 //! * [`BinnedPolarityMasks`]: both masks of a symmetric adaptive threshold whose local mean
 //!   is computed on the frame's 2 × 2 blocks over a window as wide as the block: the
-//!   detector's default, about a quarter of the mean's cost, full-resolution masks.
+//!   detector's default, about 0.6× the time of the exact masks, full-resolution masks.
 //! * [`noise_sigma`]: a robust estimate of the frame's additive noise σ (whether smoothing
 //!   before the threshold pays).
 //! * [`AdaptiveThreshold`] / [`adaptive_threshold`]: `cv::adaptiveThreshold` with
