@@ -28,7 +28,7 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
 mod common;
-use common::Condition;
+use common::{Condition, TouchingKind};
 
 /// The detector configuration of every condition (`--pattern-fit` turns on
 /// `DetectorConfig::pattern_fit`), set once in `main`.
@@ -171,8 +171,8 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(7_000);
-    // `--only a,b`: run only these sections (realistic, nominal, size, blur, noise, tilt,
-    // hardest, crowded, clutter); default all.
+    // `--only a,b`: run only these sections (realistic, touching, nominal, size, blur, noise,
+    // tilt, hardest, crowded, clutter); default all.
     let only: Option<Vec<String>> = args
         .iter()
         .position(|a| a == "--only")
@@ -251,6 +251,27 @@ fn main() {
                 ..Condition::realistic()
             };
             println!("{}", run_condition(c, n, 13).row(&format!("{tilt}°")));
+        }
+    }
+
+    if want("touching") {
+        header(
+            "Touching a structure: bright-field microscope, blur σ 1.2, noise σ 3, tilt 0–45°, a trace or pad of the border's colour flush against one edge",
+        );
+        for (kind, name) in [(TouchingKind::Trace, "trace"), (TouchingKind::Pad, "pad")] {
+            for side in [32.0, 65.0] {
+                for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+                    let c = Condition {
+                        side_px: side,
+                        polarity: p,
+                        tilt_max: 45.0,
+                        touching: Some(kind),
+                        ..Condition::realistic()
+                    };
+                    let label = format!("{name}, {side} px, {} border", polarity_name(p));
+                    println!("{}", run_condition(c, n, 14).row(&label));
+                }
+            }
         }
     }
 

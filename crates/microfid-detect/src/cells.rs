@@ -626,14 +626,10 @@ impl CellSystem {
     }
 }
 
-/// How clearly the ground just outside a candidate differs from its border, edge by edge.
-///
-/// For each of the four edges, averages a band outside the outer square (from 0.15 to 0.5 cell
-/// off the edge, over the middle 4 cells of its length) and compares it with the mean of the
-/// border cells along that edge. Returns the smallest step over the four edges in the direction
-/// `polarity` predicts (border brighter than the ground for [`Polarity::Bright`]), divided by the
-/// reading's contrast: about 1 for a real marker on its ground, ≤ 0 where an "edge" has the
-/// border's colour on both sides. `None` when a sample maps to infinity.
+/// How clearly the ground just outside a candidate differs from its border: the smallest of
+/// the four steps of [`ground_contrast_per_edge`]. About 1 for a real marker on its ground,
+/// ≤ 0 where an "edge" has the border's colour on both sides. `None` when a sample maps to
+/// infinity.
 pub fn ground_contrast(
     image: &GrayImage,
     h: &Matrix3<f64>,
@@ -641,6 +637,25 @@ pub fn ground_contrast(
     reading: &CellReading,
     polarity: Polarity,
 ) -> Option<f64> {
+    ground_contrast_per_edge(image, h, cells, reading, polarity)
+        .map(|steps| steps.into_iter().fold(f64::INFINITY, f64::min))
+}
+
+/// How clearly the ground just outside a candidate differs from its border, edge by edge.
+///
+/// For each of the four edges (edge `k` from corner `k` to corner `k + 1` of the candidate
+/// frame: `v = 0`, `u = 6`, `v = 6`, `u = 0`), averages a band outside the outer square (from
+/// 0.15 to 0.5 cell off the edge, over the middle 4 cells of its length) and compares it with
+/// the mean of the border cells along that edge: the step in the direction `polarity`
+/// predicts (border brighter than the ground for [`Polarity::Bright`]), divided by the
+/// reading's contrast. `None` when a sample maps to infinity.
+pub fn ground_contrast_per_edge(
+    image: &GrayImage,
+    h: &Matrix3<f64>,
+    cells: &CellMeans,
+    reading: &CellReading,
+    polarity: Polarity,
+) -> Option<[f64; 4]> {
     const N: usize = 12;
     let sign = if polarity == Polarity::Bright {
         1.0
@@ -648,8 +663,8 @@ pub fn ground_contrast(
         -1.0
     };
     let contrast = reading.contrast.max(1e-9);
-    let mut worst = f64::INFINITY;
-    for edge in 0..4 {
+    let mut steps = [0.0; 4];
+    for (edge, step) in steps.iter_mut().enumerate() {
         let mut ground = 0.0;
         let mut border = 0.0;
         for k in 0..N {
@@ -675,9 +690,9 @@ pub fn ground_contrast(
             };
         }
         border /= 4.0;
-        worst = worst.min(sign * (border - ground) / contrast);
+        *step = sign * (border - ground) / contrast;
     }
-    Some(worst)
+    Some(steps)
 }
 
 /// How many bilinear samples per cell axis suit a cell of `cell_px` pixels: about one per pixel

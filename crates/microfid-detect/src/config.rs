@@ -123,6 +123,12 @@ pub struct DetectorConfig {
     /// Largest distance between the contour's centroid and the quadrilateral's diagonal
     /// intersection, relative to the mean side length (the paper's "centre check").
     pub max_center_offset: f64,
+    /// Also look for markers whose outline is not a quadrilateral because a structure of the
+    /// border's colour touches one side (a gold trace or pad against a gold marker, a trench
+    /// along a dark one): three sides in a row of the outline are closed into a candidate
+    /// ([`crate::outline`]), whose hidden side is left out of the ground check. Such
+    /// detections say so in [`Detection::open_side`](crate::Detection).
+    pub touching_candidates: bool,
     /// Refine corners to subpixel accuracy by fitting the four outer edges.
     pub refine_corners: bool,
     /// After decoding a marker with cells of at least 5 px (and up to about 110 px), refit its
@@ -176,6 +182,7 @@ impl Default for DetectorConfig {
             min_border_distance_px: 2.0,
             max_area_mismatch: 0.2,
             max_center_offset: 0.15,
+            touching_candidates: true,
             refine_corners: true,
             pattern_fit: false,
             min_cell_contrast: 10.0,

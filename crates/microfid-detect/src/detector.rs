@@ -20,11 +20,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::cells::{
     CELL_SQUARE, CellMeans, CellReading, CellSystem, GRID_SIZES, classify, equalize,
-    grid_fit_errors, ground_contrast, sample_cells, samples_for_cell,
+    grid_fit_errors, ground_contrast_per_edge, sample_cells, samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
 use crate::gridfit::refine_by_pattern;
 use crate::markerfit::refine_with_pattern;
+use crate::outline::touching_quads;
 use crate::quad::{Quad, quad_candidate};
 use crate::{
     DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing, ThresholdMean,
@@ -531,11 +532,14 @@ fn quads_of(
         {
             continue;
         }
-        if poly.len() != 4 {
-            continue;
-        }
-        if let Some(q) = quad_candidate(&contour.points, &poly, size, config) {
-            quads.push((q, polarity));
+        match quad_candidate(&contour.points, &poly, size, config) {
+            Some(q) => quads.push((q, polarity)),
+            None if config.touching_candidates && poly.len() >= 4 => quads.extend(
+                touching_quads(&contour.points, size, config, &mut poly)
+                    .into_iter()
+                    .map(|q| (q, polarity)),
+            ),
+            None => {}
         }
     }
     quads
@@ -648,6 +652,7 @@ fn refine_candidate(
     let cell_px = quad.cell_px();
     let mut params = QuadRefineParams::for_cell_size(cell_px);
     params.polarity = Some(polarity);
+    params.open_side = quad.open_side.map(usize::from);
     match refine_quad(image, &quad.corners, &params) {
         Ok(r) => {
             // The edge model's mean blur, when it fitted all four edges (no allocation: this
@@ -660,8 +665,11 @@ fn refine_candidate(
         }
         // Small cells: the edge model (one level inside the border) can fail on them; the
         // codeword reader refits the corners with the whole pattern, so it starts from the
-        // traced corners and a typical blur.
-        Err(_) if cell_px < SMALL_CELL_PX => Some((quad.corners, Some(UNREFINED_BLUR_PX))),
+        // traced corners and a typical blur (not with a touching structure, whose pixels that
+        // fit would take for the marker's).
+        Err(_) if cell_px < SMALL_CELL_PX && quad.open_side.is_none() => {
+            Some((quad.corners, Some(UNREFINED_BLUR_PX)))
+        }
         Err(_) => None,
     }
 }
@@ -735,6 +743,10 @@ fn read_candidate(
             by_codeword: false,
         });
     }
+    // The codeword reader fits the marker's ground too, which a touching structure is not.
+    if quad.open_side.is_some() {
+        return None;
+    }
     let sigma = small_blur?;
     let read = read_by_codeword(
         image,
@@ -774,10 +786,16 @@ fn accept_reading(
         return false;
     }
     if config.min_ground_contrast > 0.0 {
-        let Some(step) = ground_contrast(image, &read.h, &read.cells, &read.reading, polarity)
+        let Some(steps) =
+            ground_contrast_per_edge(image, &read.h, &read.cells, &read.reading, polarity)
         else {
             return false;
         };
+        // A touching structure has the border's colour: its side has no ground step.
+        let step = (0..4)
+            .filter(|&k| quad.open_side != Some(k))
+            .map(|k| steps[usize::from(k)])
+            .fold(f64::INFINITY, f64::min);
         // A codeword reading's contrast is the unblurred one, the sampled step a blurred one.
         let share = if read.by_codeword {
             CODEWORD_GROUND_CONTRAST_SHARE

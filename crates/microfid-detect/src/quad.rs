@@ -25,6 +25,11 @@ pub struct Quad {
     pub corners: [Point2<f64>; 4],
     /// Perimeter of the quadrilateral, in pixels.
     pub perimeter: f64,
+    /// The side `k` (from `corners[k]` to `corners[k + 1]`) that was not on the traced
+    /// outline, for a candidate closed from three sides of an outline that a touching
+    /// structure made non-quadrilateral ([`crate::outline::touching_quads`]); `None` for a
+    /// traced quadrilateral.
+    pub open_side: Option<u8>,
 }
 
 impl Quad {
@@ -156,7 +161,11 @@ pub fn quad_candidate(
 
     // Centre check: the contour's centroid lies at the quad's centre. For a projective view the
     // centroid and the diagonal intersection differ slightly, hence a tolerance.
-    let quad = Quad { corners, perimeter };
+    let quad = Quad {
+        corners,
+        perimeter,
+        open_side: None,
+    };
     let centre = quad.diagonal_center()?;
     let centroid = polygon_centroid(contour)?;
     if (centroid - centre).norm() > config.max_center_offset * quad.mean_side() {

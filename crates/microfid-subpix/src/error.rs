@@ -92,4 +92,13 @@ pub enum SubpixError {
         /// The limit, in pixels.
         limit: f64,
     },
+    /// The open side ([`crate::QuadRefineParams::open_side`]) is covered from outside over
+    /// so much of its length that its line cannot be fitted.
+    #[error("edge {edge} is covered from outside: only {visible_px:.1} px of it are visible")]
+    HiddenEdge {
+        /// Index of the edge.
+        edge: usize,
+        /// Length of the edge left uncovered, in pixels.
+        visible_px: f64,
+    },
 }

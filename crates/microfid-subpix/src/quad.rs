@@ -111,6 +111,14 @@ pub struct QuadRefineParams {
     /// (so flat images keep the more precise single pair). `f64::INFINITY`: one level pair
     /// for the whole ring, always.
     pub level_segment_px: f64,
+    /// An edge (`k`: from `quad[k]` to `quad[k + 1]`) that something of the quad's own
+    /// colour may cover from outside: a gold trace or pad touching a gold marker. Where the
+    /// outside of that edge looks like its inside, the edge is left out of the fit (profiles
+    /// and model ring, with a margin of 3 px for the blur of the structure's own edges), and
+    /// the fraction left out is reported in [`EdgeFit::hidden`]; when less than a fifth of the
+    /// edge is left, the refinement fails with [`SubpixError::HiddenEdge`]. `None`: every edge
+    /// is an edge along its whole length.
+    pub open_side: Option<usize>,
 }
 
 impl QuadRefineParams {
@@ -148,6 +156,7 @@ impl QuadRefineParams {
             } else {
                 LEVEL_SEGMENT_PX
             },
+            open_side: None,
         }
     }
 
@@ -213,6 +222,9 @@ impl QuadRefineParams {
         if !pos(self.max_corner_shift) {
             return bad("max_corner_shift", "must be finite and > 0");
         }
+        if self.open_side.is_some_and(|k| k > 3) {
+            return bad("open_side", "must be an edge index, 0 to 3");
+        }
         Ok(())
     }
 }
@@ -222,6 +234,9 @@ impl QuadRefineParams {
 pub struct EdgeFit {
     /// The fitted edge line; its normal points out of the quad.
     pub line: Line,
+    /// Fraction (0–1) of the edge's length left out of the fit because something of the
+    /// quad's colour covers it from outside ([`QuadRefineParams::open_side`]); 0 elsewhere.
+    pub hidden: f64,
     /// RMS perpendicular distance of the inlier samples from the line, in pixels.
     pub rms_residual: f64,
     /// Number of inlier samples used in the fit.
@@ -307,6 +322,10 @@ pub fn refine_quad(
         }
     }
     let orientation = check_convex(quad)?;
+    let covered = match params.open_side {
+        Some(k) => covered_span(image, &edge_geometry(quad, orientation)?, k, params)?,
+        None => None,
+    };
     let mut corners = *quad;
     let mut polarity = params.polarity;
     let mut last = None;
@@ -314,11 +333,40 @@ pub fn refine_quad(
     for _ in 0..params.iterations {
         let geometry = edge_geometry(&corners, orientation)?;
         for (edge, g) in geometry.iter().enumerate() {
-            profiles.sample(image, edge, g, params)?;
+            let skip = covered.filter(|c| c.edge == edge);
+            profiles.sample(image, edge, g, params, skip)?;
         }
         let pol = *polarity.get_or_insert_with(|| profiles.polarity());
-        let fit = |edge: usize| profiles.fit(edge, &geometry[edge], pol, params);
-        let fits = [fit(0)?, fit(1)?, fit(2)?, fit(3)?];
+        let fit = |edge: usize| match (profiles.fit(edge, &geometry[edge], pol, params), covered) {
+            // The open side's few visible profiles only start the model: its line through
+            // the current corners does as well.
+            (Err(_), Some(c)) if c.edge == edge => Ok(EdgeFit {
+                line: line_through(&geometry[edge]),
+                hidden: 0.0,
+                rms_residual: 0.0,
+                samples: 0,
+                rejected: 0,
+                contrast: 0.0,
+                gradient: 0.0,
+                blur_sigma: None,
+                model_rms: None,
+                level_segments: None,
+            }),
+            (fit, _) => fit,
+        };
+        let mut fits = [fit(0)?, fit(1)?, fit(2)?, fit(3)?];
+        if let Some(c) = covered {
+            // The others' mean contrast and gradient for the blur's first guess.
+            let others = fits.iter().enumerate().filter(|(i, _)| *i != c.edge);
+            let (sc, sg) = others.fold((0.0, 0.0), |(a, b), (_, f)| {
+                (a + f.contrast, b + f.gradient)
+            });
+            let fit = &mut fits[c.edge];
+            if fit.samples == 0 {
+                (fit.contrast, fit.gradient) = (sc / 3.0, sg / 3.0);
+            }
+            fit.hidden = c.hidden;
+        }
         let next = intersect_all(&fits, quad, params)?;
         check_convex(&next)?;
         corners = next;
@@ -338,6 +386,7 @@ pub fn refine_quad(
             polarity,
             orientation,
             params,
+            covered,
         )?;
     }
     Ok(RefinedQuad {
@@ -359,11 +408,15 @@ fn refine_with_edge_model(
     polarity: Polarity,
     orientation: f64,
     params: &QuadRefineParams,
+    covered: Option<Covered>,
 ) -> Result<[Point2<f64>; 4], SubpixError> {
     let lines = edges.map(|e| e.line);
-    let (inner, outer) = (0..4).fold((0.0, 0.0), |(a, b), edge| {
+    // The starting levels from the profiles of the edges that have them.
+    let with_levels: Vec<usize> = (0..4).filter(|&e| profiles.count(e) > 0).collect();
+    let share = 1.0 / with_levels.len().max(1) as f64;
+    let (inner, outer) = with_levels.iter().fold((0.0, 0.0), |(a, b), &edge| {
         let (i, o) = profiles.levels(edge);
-        (a + 0.25 * i, b + 0.25 * o)
+        (a + share * i, b + share * o)
     });
     let (contrast, gradient) = edges.iter().fold((0.0, 0.0), |(c, g), e| {
         (c + 0.25 * e.contrast, g + 0.25 * e.gradient)
@@ -395,6 +448,7 @@ fn refine_with_edge_model(
         }),
         outer: params.half_range.min(reach),
         segment_px: params.level_segment_px,
+        blocked: covered.map(|c| (c.edge, c.from, c.to)),
     };
     let m = fit_quad_model(image, &lines, corners, ring, sigma0, inner, outer).ok_or(
         SubpixError::TooFewEdgeSamples {
@@ -535,6 +589,115 @@ struct EdgeGeometry {
     length: f64,
 }
 
+/// The part of the open side that something of the quad's colour covers from outside:
+/// positions `from..=to` (pixels from the edge's start corner, with a margin), and the
+/// fraction of the edge they take.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Covered {
+    edge: usize,
+    from: f64,
+    to: f64,
+    hidden: f64,
+}
+
+/// Where the outside of edge `k` looks like the quad's inside: at every pixel along it, the
+/// step between the image half a profile inside and half a profile outside the edge is
+/// compared with the median step of the other three edges, and positions below half of it
+/// count as covered. `None` when nothing is covered; [`SubpixError::HiddenEdge`] when less
+/// than [`MIN_VISIBLE_SHARE`] of the edge (and of `4 · half_range`) is left.
+fn covered_span(
+    image: &GrayImage,
+    geometry: &[EdgeGeometry; 4],
+    k: usize,
+    params: &QuadRefineParams,
+) -> Result<Option<Covered>, SubpixError> {
+    let (w, h) = image.dimensions();
+    let inside_image = |p: Point2<f64>| {
+        p.x >= 0.0 && p.y >= 0.0 && p.x <= f64::from(w) - 1.0 && p.y <= f64::from(h) - 1.0
+    };
+    let d = params.half_range;
+    let step_at = |g: &EdgeGeometry, along: f64| {
+        let base = g.start + g.dir * along;
+        let (a, b) = (base - g.normal * d, base + g.normal * d);
+        (inside_image(a) && inside_image(b))
+            .then(|| bilinear(image, a.x, a.y) - bilinear(image, b.x, b.y))
+    };
+    // The reference step: the other edges' middle halves.
+    let mut reference = Vec::new();
+    for g in geometry
+        .iter()
+        .enumerate()
+        .filter(|&(e, _)| e != k)
+        .map(|(_, g)| g)
+    {
+        let n = (0.5 * g.length).ceil().max(1.0) as usize;
+        reference
+            .extend((0..n).filter_map(|i| {
+                step_at(g, 0.25 * g.length + 0.5 * g.length * i as f64 / n as f64)
+            }));
+    }
+    if reference.is_empty() {
+        return Ok(None);
+    }
+    let r = median(&mut reference);
+    let g = &geometry[k];
+    // The ends of an edge are blurred by the neighbouring edges: only the stretch between
+    // them is looked at, and a covered position there is taken with [`COVER_MARGIN_PX`] each way.
+    let end = d + 1.0;
+    let (mut from, mut to) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut along = end;
+    while along <= g.length - end {
+        if step_at(g, along).is_none_or(|s| s * r.signum() < 0.5 * r.abs()) {
+            from = from.min(along);
+            to = to.max(along);
+        }
+        along += 1.0;
+    }
+    if from > to {
+        return Ok(None);
+    }
+    // Covered where the scan starts or ends: covered up to the corner.
+    let from = if from <= end + 1.0 {
+        f64::NEG_INFINITY
+    } else {
+        from - COVER_MARGIN_PX
+    };
+    let to = if to >= g.length - end - 1.0 {
+        f64::INFINITY
+    } else {
+        to + COVER_MARGIN_PX
+    };
+    let hidden_px = to.min(g.length) - from.max(0.0);
+    let visible_px = g.length - hidden_px;
+    if visible_px < MIN_VISIBLE_SHARE * g.length.max(4.0 * d) {
+        return Err(SubpixError::HiddenEdge {
+            edge: k,
+            visible_px,
+        });
+    }
+    Ok(Some(Covered {
+        edge: k,
+        from,
+        to,
+        hidden: hidden_px / g.length,
+    }))
+}
+
+/// Margin (pixels) left out on each side of a covered stretch: the blur of the covering
+/// structure's own edges.
+const COVER_MARGIN_PX: f64 = 3.0;
+
+/// Smallest share of the open side that must be left uncovered for it to be fitted.
+const MIN_VISIBLE_SHARE: f64 = 0.2;
+
+/// The line along an edge's geometry, its normal pointing out of the quad.
+fn line_through(g: &EdgeGeometry) -> Line {
+    Line {
+        normal: g.normal,
+        offset: g.normal.dot(&g.start.coords),
+    }
+}
+
 fn edge_geometry(q: &[Point2<f64>; 4], orientation: f64) -> Result<[EdgeGeometry; 4], SubpixError> {
     let mut out = [EdgeGeometry {
         start: q[0],
@@ -584,6 +747,7 @@ impl EdgeProfiles {
         edge: usize,
         g: &EdgeGeometry,
         params: &QuadRefineParams,
+        skip: Option<Covered>,
     ) -> Result<(), SubpixError> {
         let k = (2.0 * params.half_range / params.step).round().max(2.0) as usize;
         self.len = k + 1;
@@ -613,7 +777,11 @@ impl EdgeProfiles {
             }
         }
         for i in 0..count {
-            let base = g.start + g.dir * (first + i as f64 * params.spacing);
+            let along = first + i as f64 * params.spacing;
+            if skip.is_some_and(|c| (c.from..=c.to).contains(&along)) {
+                continue;
+            }
+            let base = g.start + g.dir * along;
             bases.push(base);
             for j in 0..self.len {
                 let p = base + g.normal * (j as f64 * self.step - params.half_range);
@@ -621,6 +789,11 @@ impl EdgeProfiles {
             }
         }
         Ok(())
+    }
+
+    /// Number of profiles of an edge.
+    fn count(&self, edge: usize) -> usize {
+        self.bases[edge].len()
     }
 
     /// Mean inner and outer profile-end values of an edge (grey levels).
@@ -703,6 +876,7 @@ impl EdgeProfiles {
         let nf = n as f64;
         Ok(EdgeFit {
             line,
+            hidden: 0.0,
             rms_residual: (ss / nf).sqrt(),
             samples: n,
             rejected: total - n,

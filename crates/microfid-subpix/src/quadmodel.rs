@@ -115,6 +115,10 @@ pub(crate) struct Ring {
     /// `max(1, round(length / segment_px))` of them). Infinite: one level pair for the whole
     /// ring, no model selection.
     pub segment_px: f64,
+    /// `(edge, from, to)`: the pixels nearest to that edge whose position along it (pixels
+    /// from its start corner) is within `from..=to` are left out (something of the quad's
+    /// colour covers the edge there).
+    pub blocked: Option<(usize, f64, f64)>,
 }
 
 /// The ring's pixels relative to their centroid, with their values and level segments
@@ -625,6 +629,14 @@ fn collect_ring(
                 && xf < ib
             {
                 continue;
+            }
+            if let Some((edge, from, to)) = ring.blocked {
+                let p = Point2::new(xf, yf);
+                let dist = lines.each_ref().map(|l| l.signed_distance(&p));
+                let e = (0..4).fold(0, |best, i| if dist[i] > dist[best] { i } else { best });
+                if e == edge && (from..=to).contains(&dirs[e].dot(&(p - corners[e]))) {
+                    continue;
+                }
             }
             let (seg, t) = if segments > 1 {
                 let p = Point2::new(xf, yf);

@@ -221,6 +221,66 @@ pub struct SingleMarker {
     pub textured: bool,
     /// The microscope's illumination, textures and defocus gradient.
     pub microscope: Microscope,
+    /// A structure in the border's colour flush against one of the marker's edges (a gold
+    /// trace or pad touching a gold marker, a trench along a dark one), or `None`.
+    pub touching: Option<Touching>,
+}
+
+/// A rectangle in the marker's border colour and material, in the marker's plane, flush
+/// against one of its outer edges: on the image it merges with the border, so the marker's
+/// outline is no longer a quadrilateral. Sizes are in marker sides.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Touching {
+    /// The edge it touches, in the spec's corner order: edge `k` runs from corner `k` to
+    /// corner `k + 1` (0: `y = 0` of the marker frame, 1: `x = side`, 2: `y = side`,
+    /// 3: `x = 0`).
+    pub edge: u8,
+    /// Its extent along the edge (a trace: 0.1–0.6; a pad wider than the marker: over 1).
+    pub width: f64,
+    /// How far it reaches out from the edge.
+    pub length: f64,
+    /// Offset of its middle along the edge from the edge's middle, in the edge's direction.
+    pub offset: f64,
+}
+
+impl Touching {
+    /// Checks the edge (0–3) and that the sizes are positive and the offset finite.
+    ///
+    /// # Errors
+    ///
+    /// [`SynthError::InvalidParameter`] naming the bad field.
+    pub fn validate(&self) -> Result<()> {
+        if self.edge > 3 {
+            return Err(SynthError::InvalidParameter {
+                name: "touching.edge",
+                reason: format!("{} is not an edge (0 to 3)", self.edge),
+            });
+        }
+        check_positive("touching.width", self.width)?;
+        check_positive("touching.length", self.length)?;
+        if !self.offset.is_finite() {
+            return Err(SynthError::InvalidParameter {
+                name: "touching.offset",
+                reason: format!("{} is not finite", self.offset),
+            });
+        }
+        Ok(())
+    }
+
+    /// The rectangle of a marker of side `side`, in the plane frame centred on the marker
+    /// (marker frame minus `side / 2`): its centre and its (width, height) along X and Y.
+    fn rect(&self, side: f64) -> ([f64; 2], [f64; 2]) {
+        let h = side / 2.0;
+        let (along, out) = (self.offset * side, h + self.length * side / 2.0);
+        let (w, l) = (self.width * side, self.length * side);
+        match self.edge {
+            0 => ([along, -out], [w, l]),
+            1 => ([out, along], [l, w]),
+            2 => ([-along, out], [w, l]),
+            _ => ([-out, -along], [l, w]),
+        }
+    }
 }
 
 impl Default for SingleMarker {
@@ -238,6 +298,7 @@ impl Default for SingleMarker {
             levels: Levels::default(),
             textured: false,
             microscope: Microscope::bright_field(),
+            touching: None,
         }
     }
 }
@@ -269,6 +330,9 @@ impl SingleMarker {
             });
         }
         self.microscope.validate()?;
+        if let Some(t) = &self.touching {
+            t.validate()?;
+        }
         let f = 1000.0;
         let side = 48.0;
         let z = f * side / self.side_px;
@@ -287,17 +351,32 @@ impl SingleMarker {
         self.microscope
             .apply(&mut scene, self.side_px / side, self.textured);
         let center = [self.offset_px[0] * z / f, self.offset_px[1] * z / f, z];
+        let pose = Placement::Facing {
+            center,
+            rotation_deg: self.rotation_deg,
+            tilt_deg: self.tilt_deg,
+            tilt_axis_deg: 0.0,
+        };
+        if let Some(t) = &self.touching {
+            // Painted first, the marker over it: they meet exactly on the edge.
+            let plane = pose.to_pose::<frame::Board>([0.0, 0.0])?;
+            let (c, [w, h]) = t.rect(side);
+            let (metal, _) = self.levels.metal_ground(self.polarity);
+            scene.objects.push(Object::Rect(RectObject {
+                width: w,
+                height: h,
+                level: metal,
+                material: Material::Metal,
+                pose: place_on_plane(&plane, c[0], c[1], 0.0, [w / 2.0, h / 2.0]),
+            }));
+        }
         scene.objects.push(Object::Marker(MarkerObject {
             id: self.id,
             side,
             polarity: self.polarity,
-            quiet_zone: 1.0,
-            pose: Placement::Facing {
-                center,
-                rotation_deg: self.rotation_deg,
-                tilt_deg: self.tilt_deg,
-                tilt_axis_deg: 0.0,
-            },
+            // A touching structure replaces the ground around the marker.
+            quiet_zone: if self.touching.is_some() { 0.0 } else { 1.0 },
+            pose,
         }));
         scene.optics.blur_sigma = self.blur;
         scene.sensor.read_noise = self.noise;

@@ -3,7 +3,7 @@
 
 use microfid_codec::Polarity as CodecPolarity;
 use microfid_synth::Levels;
-use microfid_synth::presets::{Microscope, SingleMarker};
+use microfid_synth::presets::{Microscope, SingleMarker, Touching};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -29,6 +29,19 @@ pub struct Condition {
     /// placed anywhere in its frame (so vignetting and gradients vary across it as they do
     /// off-centre) and the gradient's direction is drawn at random.
     pub microscope: Microscope,
+    /// A structure of the border's colour flush against one edge: `None`, or what it is.
+    pub touching: Option<TouchingKind>,
+}
+
+/// What touches the marker in a [`Condition`] (sizes in marker sides, drawn per marker).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(dead_code)] // `decode_bound` shares this module and uses no touching condition
+pub enum TouchingKind {
+    /// A trace 0.15–0.6 sides wide and 0.3–0.9 long, anywhere along the edge.
+    Trace,
+    /// A pad 1.2–2 sides wide, 0.3–0.9 deep, centred on the edge within ±0.1: it covers the
+    /// whole edge.
+    Pad,
 }
 
 impl Condition {
@@ -56,6 +69,7 @@ impl Condition {
             polarity: CodecPolarity::Bright,
             side_on_image: false,
             microscope: Microscope::flat(),
+            touching: None,
         }
     }
 
@@ -93,6 +107,7 @@ impl Condition {
             },
             textured: false,
             microscope: self.microscope,
+            touching: None,
         };
         if self.microscope != Microscope::flat() {
             let (w, h) = spec.frame_size();
@@ -100,6 +115,21 @@ impl Condition {
             let (rx, ry) = (reach(w), reach(h));
             spec.offset_px = [rng.random_range(-rx..rx), rng.random_range(-ry..ry)];
             spec.microscope.gradient_deg = rng.random_range(0.0..360.0);
+        }
+        if let Some(kind) = self.touching {
+            let (width, slack) = match kind {
+                TouchingKind::Trace => {
+                    let w = rng.random_range(0.15..0.6);
+                    (w, 0.5 - w / 2.0)
+                }
+                TouchingKind::Pad => (rng.random_range(1.2..2.0), 0.1),
+            };
+            spec.touching = Some(Touching {
+                edge: rng.random_range(0..4),
+                width,
+                length: rng.random_range(0.3..0.9),
+                offset: rng.random_range(-slack..=slack),
+            });
         }
         spec
     }

@@ -1,0 +1,100 @@
+//! Markers with a trace of the border's colour flush against one edge (a gold trace touching a
+//! gold marker, a trench along a dark one): their outline is not a quadrilateral, and they
+//! must still be found, with the right ID and corners, through the bright-field microscope.
+#![allow(clippy::unwrap_used)] // Tests may unwrap.
+
+use microfid_codec::Polarity;
+use microfid_detect::{Detector, DetectorConfig};
+use microfid_synth::presets::{SingleMarker, Touching};
+use rand::{Rng, SeedableRng, rngs::StdRng};
+
+/// Marker `k`: 40–90 px, tilt 0–30°, blur 1, noise 3, both printings, a trace 0.15–0.5 sides
+/// wide on a random edge.
+fn spec(rng: &mut StdRng, k: usize) -> SingleMarker {
+    let width = rng.random_range(0.15..0.5);
+    let slack = 0.5 - width / 2.0;
+    SingleMarker {
+        id: rng.random_range(0..=2047),
+        side_px: rng.random_range(40.0..90.0),
+        rotation_deg: rng.random_range(0.0..360.0),
+        tilt_deg: rng.random_range(0.0..30.0),
+        offset_px: [rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5)],
+        blur: 1.0,
+        noise: 3.0,
+        seed: k as u64,
+        polarity: if k.is_multiple_of(2) {
+            Polarity::Bright
+        } else {
+            Polarity::Dark
+        },
+        touching: Some(Touching {
+            edge: rng.random_range(0..4),
+            width,
+            length: rng.random_range(0.3..0.9),
+            offset: rng.random_range(-slack..=slack),
+        }),
+        ..SingleMarker::default()
+    }
+}
+
+/// Per marker: `Some(largest corner error, px)` when its ID was found, and any other ID.
+fn run(config: DetectorConfig) -> (Vec<Option<f64>>, Vec<String>) {
+    let mut rng = StdRng::seed_from_u64(21);
+    let mut detector = Detector::new(config).unwrap();
+    let (mut errors, mut wrong) = (Vec::new(), Vec::new());
+    for k in 0..24 {
+        let spec = spec(&mut rng, k);
+        let rendered = spec.scene().unwrap().render().unwrap();
+        let truth = &rendered.truth.markers[0];
+        let found = detector.detect(&rendered.image.to_gray8());
+        for d in found.iter().filter(|d| d.id != spec.id) {
+            wrong.push(format!("marker #{k} (ID {}) read as ID {}", spec.id, d.id));
+        }
+        errors.push(found.iter().find(|d| d.id == spec.id).map(|d| {
+            let t = truth.corner_points();
+            (0..4)
+                .map(|i| (d.corners[i] - t[i]).norm())
+                .fold(0.0, f64::max)
+        }));
+    }
+    (errors, wrong)
+}
+
+#[test]
+fn markers_touching_a_trace_are_found_with_their_corners() {
+    let (errors, wrong) = run(DetectorConfig::default());
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    let found: Vec<f64> = errors.iter().flatten().copied().collect();
+    // 23 of 24 when this test was written (worst corners 0.017–0.108 px, median 0.039).
+    assert!(found.len() >= 20, "found {} of 24: {errors:?}", found.len());
+    let mut sorted = found.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    eprintln!(
+        "found {} of 24, worst-corner errors {sorted:.3?}",
+        found.len()
+    );
+    assert!(
+        median < 0.1,
+        "median worst-corner error {median:.3} px: {sorted:?}"
+    );
+    assert!(
+        sorted.iter().all(|&e| e < 0.3),
+        "a corner off by more than 0.3 px: {sorted:?}"
+    );
+}
+
+#[test]
+fn without_touching_candidates_the_same_markers_are_missed() {
+    let (errors, wrong) = run(DetectorConfig {
+        touching_candidates: false,
+        ..DetectorConfig::default()
+    });
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    let found = errors.iter().flatten().count();
+    eprintln!("without touching candidates: found {found} of 24");
+    assert!(
+        found <= 2,
+        "found {found} of 24 without touching candidates (0 when written)"
+    );
+}
