@@ -198,6 +198,26 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
     g.finish();
 }
 
+/// The same frames and the squares field with [`DetectorConfig::touching_candidates`] off: what
+/// the candidates of markers touching a structure cost, measured in the same run.
+fn bench_detect_without_touching(c: &mut Criterion<ThreadCpuTime>) {
+    let mut frames = frames();
+    frames.push(("1600x1200/squares".into(), square_field_frame(1600, 1200, 7)));
+    let mut g = c.benchmark_group("detect/no-touching/1-thread");
+    for (name, img) in &frames {
+        let mut detector = Detector::new(DetectorConfig {
+            parallel: false,
+            touching_candidates: false,
+            ..DetectorConfig::default()
+        })
+        .expect("the config is valid");
+        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
+            b.iter(|| detector.detect(img).len());
+        });
+    }
+    g.finish();
+}
+
 fn bench_detect_parallel(c: &mut Criterion) {
     let mut g = c.benchmark_group("detect/full/rayon");
     for (name, img) in &frames() {
@@ -213,7 +233,7 @@ fn bench_detect_parallel(c: &mut Criterion) {
 criterion_group! {
     name = single_thread;
     config = Criterion::default().with_measurement(ThreadCpuTime::default()).sample_size(20);
-    targets = bench_detect
+    targets = bench_detect, bench_detect_without_touching
 }
 criterion_group! {
     name = parallel;
