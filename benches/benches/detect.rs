@@ -202,7 +202,10 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
 /// the candidates of markers touching a structure cost, measured in the same run.
 fn bench_detect_without_touching(c: &mut Criterion<ThreadCpuTime>) {
     let mut frames = frames();
-    frames.push(("1600x1200/squares".into(), square_field_frame(1600, 1200, 7)));
+    frames.push((
+        "1600x1200/squares".into(),
+        square_field_frame(1600, 1200, 7),
+    ));
     let mut g = c.benchmark_group("detect/no-touching/1-thread");
     for (name, img) in &frames {
         let mut detector = Detector::new(DetectorConfig {

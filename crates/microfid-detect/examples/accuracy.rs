@@ -92,6 +92,10 @@ impl Stats {
     }
 }
 
+/// A found marker with a corner farther than this (pixels) from the truth is reported on
+/// stderr.
+const OFF_CORNER_PX: f64 = 0.5;
+
 /// Matches detections to the truth (same ID, nearest centre within half a side).
 fn score(found: &[Detection], truths: &[&MarkerTruth], stats: &mut Stats) {
     for t in truths {
@@ -109,6 +113,22 @@ fn score(found: &[Detection], truths: &[&MarkerTruth], stats: &mut Stats) {
             let tp = t.corner_points();
             for (c, t) in d.corners.iter().zip(&tp) {
                 stats.corner_sq.push((c - t).norm_squared());
+            }
+            let worst = d
+                .corners
+                .iter()
+                .zip(&tp)
+                .map(|(c, t)| (c - t).norm())
+                .fold(0.0, f64::max);
+            if worst > OFF_CORNER_PX {
+                // On stderr, like the wrong IDs: a corner this far off is a wrong candidate.
+                eprintln!(
+                    "corner off by {worst:.2} px on the ID-{} marker at ({:.1}, {:.1}), side {:.1} px",
+                    t.id,
+                    tc.x,
+                    tc.y,
+                    d.side_px()
+                );
             }
             stats.center_sq.push((d.center - tc).norm_squared());
         }

@@ -10,7 +10,7 @@ use microfid_contour::{
     ApproxMethod, Contour, ContourError, ContourTracer, RetrievalMode, approx_poly_dp_into,
 };
 use microfid_pose::{apply_homography, homography_dlt};
-use microfid_subpix::{QuadRefineParams, refine_quad};
+use microfid_subpix::{QuadRefineParams, SubpixError, refine_quad, refine_quad_with_fixed_side};
 use microfid_threshold::{
     AdaptiveParams, AdaptiveThreshold, BinnedPolarityMasks, BoxFilter, GaussianBlur, MaskSide,
     noise_sigma,
@@ -25,6 +25,7 @@ use crate::cells::{
 use crate::codebook::{CodewordMatch, match_codeword};
 use crate::gridfit::refine_by_pattern;
 use crate::markerfit::refine_with_pattern;
+use crate::openside::place_open_side;
 use crate::outline::touching_quads;
 use crate::quad::{Quad, quad_candidate};
 use crate::{
@@ -586,10 +587,24 @@ fn refine_and_decode(
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> Option<Detection> {
-    let (corners, blur) = refine_candidate(image, quad, polarity, config)?;
-    let read = read_candidate(image, quad, corners, blur, polarity, config)?;
+    let (mut corners, blur, hidden) = refine_candidate(image, quad, polarity, config)?;
+    // Too little of the open side is seen to fix it: the inner edge of the border places it
+    // (first from the cells as they read through the outline's corners, then from the decoded
+    // pattern), and the other three edges are refit against it. Not placed: not reported.
+    let hidden_side = quad
+        .open_side
+        .map(usize::from)
+        .filter(|_| hidden >= PLACE_BY_INNER_EDGE_HIDDEN);
+    if let Some(k) = hidden_side {
+        corners = place_hidden_side(image, quad, &corners, k, None, polarity)?;
+    }
+    let mut read = read_candidate(image, quad, corners, blur, polarity, config)?;
     if !accept_reading(image, quad, &read, polarity, config) {
         return None;
+    }
+    if let Some(k) = hidden_side {
+        let bright = read.reading.bright;
+        read.corners = place_hidden_side(image, quad, &read.corners, k, Some(&bright), polarity)?;
     }
     let corners = if config.pattern_fit && !read.by_codeword && quad.cell_px() >= SMALL_CELL_PX {
         pattern_corners(image, &read, blur, polarity).unwrap_or(read.corners)
@@ -638,22 +653,66 @@ fn pattern_corners(
     .map(|f| f.corners)
 }
 
-/// The candidate's subpixel corners and the edge model's mean blur σ (pixels, when it fitted
-/// all four edges); `None` when the refinement fails on a candidate that is not small.
+/// The corners with the candidate's hidden side `k` placed by the inner edge of its border
+/// ([`place_open_side`]) and the other three edges refit against it
+/// ([`refine_quad_with_fixed_side`]); which cells are of the border's colour comes from
+/// `bright`, or, before decoding, from the cells as they read through `corners`.
+fn place_hidden_side(
+    image: &GrayImage,
+    quad: &Quad,
+    corners: &[Point2<f64>; 4],
+    k: usize,
+    bright: Option<&ImageCells<bool>>,
+    polarity: Polarity,
+) -> Option<[Point2<f64>; 4]> {
+    let read;
+    let bright = match bright {
+        Some(b) => b,
+        None => {
+            let h = homography_dlt(&CELL_SQUARE, corners).ok()?;
+            read = classify(&sample_cells(image, &h, samples_for_cell(quad.cell_px()))?).bright;
+            &read
+        }
+    };
+    let placed = place_open_side(image, corners, k, bright, polarity)?;
+    refine_quad_with_fixed_side(image, &placed, k, &refine_params(quad, polarity))
+        .ok()
+        .map(|r| r.corners)
+}
+
+/// The edge refinement's parameters for a candidate: sized by its cells, its polarity, its
+/// open side.
+fn refine_params(quad: &Quad, polarity: Polarity) -> QuadRefineParams {
+    let mut params = QuadRefineParams::for_cell_size(quad.cell_px());
+    params.polarity = Some(polarity);
+    params.open_side = quad.open_side.map(usize::from);
+    params
+}
+
+/// The candidate's subpixel corners, the edge model's mean blur σ (pixels, when it fitted all
+/// four edges) and the share of its open side ([`Quad::open_side`]) that a touching structure
+/// covers (0 without one, 1 when the side was kept where the outline put it); `None` when the
+/// refinement fails on a candidate that is not small.
 fn refine_candidate(
     image: &GrayImage,
     quad: &Quad,
     polarity: Polarity,
     config: &DetectorConfig,
-) -> Option<([Point2<f64>; 4], Option<f64>)> {
+) -> Option<([Point2<f64>; 4], Option<f64>, f64)> {
     if !config.refine_corners {
-        return Some((quad.corners, None));
+        return Some((quad.corners, None, 0.0));
     }
     let cell_px = quad.cell_px();
-    let mut params = QuadRefineParams::for_cell_size(cell_px);
-    params.polarity = Some(polarity);
-    params.open_side = quad.open_side.map(usize::from);
-    match refine_quad(image, &quad.corners, &params) {
+    let params = refine_params(quad, polarity);
+    let refined = match (refine_quad(image, &quad.corners, &params), quad.open_side) {
+        // The open side is covered all along: fit the other three against where the outline
+        // put it; the inner edge of the border places it after decoding.
+        (Err(SubpixError::HiddenEdge { edge, .. }), Some(_)) => {
+            refine_quad_with_fixed_side(image, &quad.corners, edge, &params)
+        }
+        (r, _) => r,
+    };
+    match refined {
         Ok(r) => {
             // The edge model's mean blur, when it fitted all four edges (no allocation: this
             // runs for every refined candidate).
@@ -661,14 +720,15 @@ fn refine_candidate(
                 .edges
                 .iter()
                 .try_fold(0.0, |sum, e| e.blur_sigma.map(|s| sum + s / 4.0));
-            Some((r.corners, blur))
+            let hidden = r.edges.iter().map(|e| e.hidden).fold(0.0, f64::max);
+            Some((r.corners, blur, hidden))
         }
         // Small cells: the edge model (one level inside the border) can fail on them; the
         // codeword reader refits the corners with the whole pattern, so it starts from the
         // traced corners and a typical blur (not with a touching structure, whose pixels that
         // fit would take for the marker's).
         Err(_) if cell_px < SMALL_CELL_PX && quad.open_side.is_none() => {
-            Some((quad.corners, Some(UNREFINED_BLUR_PX)))
+            Some((quad.corners, Some(UNREFINED_BLUR_PX), 0.0))
         }
         Err(_) => None,
     }
@@ -903,6 +963,10 @@ fn read_by_codeword(
     })
 }
 
+/// Share of a touching candidate's open side covered from which the side is placed by the
+/// inner edge of the border ([`place_open_side`]) instead of by what is left of its outer edge.
+const PLACE_BY_INNER_EDGE_HIDDEN: f64 = 0.5;
+
 /// Share of `min_ground_contrast` a codeword reading ([`read_by_codeword`]) must reach:
 /// [`ground_contrast`] divides the sampled (blurred) step between border and ground by the
 /// reading's contrast, which for a codeword reading is the fitted, unblurred one; on
@@ -996,7 +1060,8 @@ fn plausible_border(
     if wrong > PREFILTER_MAX_BORDER_ERRORS && !small {
         return false;
     }
-    if quad.min_side() / SIDE_CELLS < PREDECODE_MIN_CELL_PX {
+    // A touching candidate's open side may be half a cell off before refinement.
+    if quad.open_side.is_some() || quad.min_side() / SIDE_CELLS < PREDECODE_MIN_CELL_PX {
         return true;
     }
     let options = DecodeOptions {

@@ -1,6 +1,8 @@
-//! Markers with a trace of the border's colour flush against one edge (a gold trace touching a
+//! Markers with a trace or pad of the border's colour flush against one edge (gold touching a
 //! gold marker, a trench along a dark one): their outline is not a quadrilateral, and they
 //! must still be found, with the right ID and corners, through the bright-field microscope.
+//! A pad wider than the marker hides that edge altogether; the inner edge of the border
+//! places it.
 #![allow(clippy::unwrap_used)] // Tests may unwrap.
 
 use microfid_codec::Polarity;
@@ -8,11 +10,15 @@ use microfid_detect::{Detector, DetectorConfig};
 use microfid_synth::presets::{SingleMarker, Touching};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
-/// Marker `k`: 40–90 px, tilt 0–30°, blur 1, noise 3, both printings, a trace 0.15–0.5 sides
-/// wide on a random edge.
-fn spec(rng: &mut StdRng, k: usize) -> SingleMarker {
-    let width = rng.random_range(0.15..0.5);
-    let slack = 0.5 - width / 2.0;
+/// Marker `k`: 40–90 px, tilt 0–30°, blur 1, noise 3, both printings, on a random edge a trace
+/// 0.15–0.5 sides wide or (`pad`) a pad 1.2–1.8 sides wide.
+fn spec(rng: &mut StdRng, k: usize, pad: bool) -> SingleMarker {
+    let (width, slack) = if pad {
+        (rng.random_range(1.2..1.8), 0.1)
+    } else {
+        let w = rng.random_range(0.15..0.5);
+        (w, 0.5 - w / 2.0)
+    };
     SingleMarker {
         id: rng.random_range(0..=2047),
         side_px: rng.random_range(40.0..90.0),
@@ -38,12 +44,12 @@ fn spec(rng: &mut StdRng, k: usize) -> SingleMarker {
 }
 
 /// Per marker: `Some(largest corner error, px)` when its ID was found, and any other ID.
-fn run(config: DetectorConfig) -> (Vec<Option<f64>>, Vec<String>) {
+fn run(config: DetectorConfig, pad: bool) -> (Vec<Option<f64>>, Vec<String>) {
     let mut rng = StdRng::seed_from_u64(21);
     let mut detector = Detector::new(config).unwrap();
     let (mut errors, mut wrong) = (Vec::new(), Vec::new());
     for k in 0..24 {
-        let spec = spec(&mut rng, k);
+        let spec = spec(&mut rng, k, pad);
         let rendered = spec.scene().unwrap().render().unwrap();
         let truth = &rendered.truth.markers[0];
         let found = detector.detect(&rendered.image.to_gray8());
@@ -62,10 +68,10 @@ fn run(config: DetectorConfig) -> (Vec<Option<f64>>, Vec<String>) {
 
 #[test]
 fn markers_touching_a_trace_are_found_with_their_corners() {
-    let (errors, wrong) = run(DetectorConfig::default());
+    let (errors, wrong) = run(DetectorConfig::default(), false);
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     let found: Vec<f64> = errors.iter().flatten().copied().collect();
-    // 23 of 24 when this test was written (worst corners 0.017–0.108 px, median 0.039).
+    // 21 of 24 when this test was written (worst corners 0.017–0.110 px, median 0.041).
     assert!(found.len() >= 20, "found {} of 24: {errors:?}", found.len());
     let mut sorted = found.clone();
     sorted.sort_by(f64::total_cmp);
@@ -86,15 +92,44 @@ fn markers_touching_a_trace_are_found_with_their_corners() {
 
 #[test]
 fn without_touching_candidates_the_same_markers_are_missed() {
-    let (errors, wrong) = run(DetectorConfig {
-        touching_candidates: false,
-        ..DetectorConfig::default()
-    });
+    let (errors, wrong) = run(
+        DetectorConfig {
+            touching_candidates: false,
+            ..DetectorConfig::default()
+        },
+        false,
+    );
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     let found = errors.iter().flatten().count();
     eprintln!("without touching candidates: found {found} of 24");
     assert!(
         found <= 2,
         "found {found} of 24 without touching candidates (0 when written)"
+    );
+}
+
+#[test]
+fn markers_against_a_pad_are_placed_by_the_inner_edge_of_their_border() {
+    let (errors, wrong) = run(DetectorConfig::default(), true);
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    let mut found: Vec<f64> = errors.iter().flatten().copied().collect();
+    found.sort_by(f64::total_cmp);
+    eprintln!(
+        "pads: found {} of 24, worst-corner errors {found:.3?}",
+        found.len()
+    );
+    // 7 of 24 when this test was written (worst corners 0.045–0.110 px): a side whose cells
+    // of the other colour lie within less than 2.4 cells is not placed, and most of the
+    // misses are candidates that fail the border check or the placement's first round
+    // (docs/accuracy.md). What is reported must be right.
+    assert!(found.len() >= 6, "found {} of 24: {errors:?}", found.len());
+    let median = found[found.len() / 2];
+    assert!(
+        median < 0.15,
+        "median worst-corner error {median:.3} px: {found:?}"
+    );
+    assert!(
+        found.iter().all(|&e| e < 0.5),
+        "a corner off by more than 0.5 px: {found:?}"
     );
 }

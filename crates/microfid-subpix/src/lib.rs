@@ -34,5 +34,5 @@ pub use line::{Line, fit_line_tls};
 pub use normal::{MAX_RHO, Wedge, bivariate_cdf, normal_cdf, normal_pdf_and_cdf};
 pub use quad::{
     EdgeFit, LEVEL_SEGMENT_PX, MIN_CELL_FOR_LEVEL_SEGMENTS_PX, Polarity, QuadRefineParams,
-    RefinedQuad, refine_quad,
+    RefinedQuad, locate_step, refine_quad, refine_quad_with_fixed_side,
 };

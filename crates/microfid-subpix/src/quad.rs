@@ -326,6 +326,62 @@ pub fn refine_quad(
         Some(k) => covered_span(image, &edge_geometry(quad, orientation)?, k, params)?,
         None => None,
     };
+    refine(image, quad, params, orientation, covered, false)
+}
+
+/// Refines a quad one of whose edges cannot be seen: edge `k` (from `quad[k]` to
+/// `quad[k + 1]`), covered along its whole length by something of the quad's own colour (a
+/// pad wider than a marker, flush against it), keeps the line the input puts it on; the other
+/// three edges are fitted as by [`refine_quad`] (its corner regions, which the fixed line
+/// bounds, included), and none of edge `k`'s pixels enter the fit. Edge `k`'s
+/// [`EdgeFit::hidden`] is 1 and its quality fields are those of the other edges (contrast,
+/// gradient) or empty. The two corners on edge `k` are only as good as its input line: the
+/// caller places it otherwise (the marker detector from the inner edge of the border) and may
+/// call this again with the placed line.
+///
+/// Errors: as [`refine_quad`], and [`SubpixError::InvalidParameter`] for `k > 3`.
+pub fn refine_quad_with_fixed_side(
+    image: &GrayImage,
+    quad: &[Point2<f64>; 4],
+    k: usize,
+    params: &QuadRefineParams,
+) -> Result<RefinedQuad, SubpixError> {
+    params.validate()?;
+    if k > 3 {
+        return Err(SubpixError::InvalidParameter {
+            name: "k",
+            reason: "must be an edge index, 0 to 3".into(),
+        });
+    }
+    for (index, p) in quad.iter().enumerate() {
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            return Err(SubpixError::NonFinite {
+                index,
+                x: p.x,
+                y: p.y,
+            });
+        }
+    }
+    let orientation = check_convex(quad)?;
+    let covered = Covered {
+        edge: k,
+        from: f64::NEG_INFINITY,
+        to: f64::INFINITY,
+        hidden: 1.0,
+    };
+    refine(image, quad, params, orientation, Some(covered), true)
+}
+
+/// The profile passes and the edge model of [`refine_quad`] with `covered` left out; with
+/// `fixed`, the covered edge keeps its input line throughout.
+fn refine(
+    image: &GrayImage,
+    quad: &[Point2<f64>; 4],
+    params: &QuadRefineParams,
+    orientation: f64,
+    covered: Option<Covered>,
+    fixed: bool,
+) -> Result<RefinedQuad, SubpixError> {
     let mut corners = *quad;
     let mut polarity = params.polarity;
     let mut last = None;
@@ -337,7 +393,19 @@ pub fn refine_quad(
             profiles.sample(image, edge, g, params, skip)?;
         }
         let pol = *polarity.get_or_insert_with(|| profiles.polarity());
-        let fit = |edge: usize| match (profiles.fit(edge, &geometry[edge], pol, params), covered) {
+        let fit = |edge: usize| match (
+            profiles
+                .fit(edge, &geometry[edge], pol, params)
+                .and_then(|f| match covered {
+                    // A fixed edge keeps its line, whatever a stray profile found.
+                    Some(c) if fixed && c.edge == edge => Err(SubpixError::HiddenEdge {
+                        edge,
+                        visible_px: 0.0,
+                    }),
+                    _ => Ok(f),
+                }),
+            covered,
+        ) {
             // The open side's few visible profiles only start the model: its line through
             // the current corners does as well.
             (Err(_), Some(c)) if c.edge == edge => Ok(EdgeFit {
@@ -387,6 +455,7 @@ pub fn refine_quad(
             orientation,
             params,
             covered,
+            fixed,
         )?;
     }
     Ok(RefinedQuad {
@@ -409,6 +478,7 @@ fn refine_with_edge_model(
     orientation: f64,
     params: &QuadRefineParams,
     covered: Option<Covered>,
+    fixed: bool,
 ) -> Result<[Point2<f64>; 4], SubpixError> {
     let lines = edges.map(|e| e.line);
     // The starting levels from the profiles of the edges that have them.
@@ -449,6 +519,7 @@ fn refine_with_edge_model(
         outer: params.half_range.min(reach),
         segment_px: params.level_segment_px,
         blocked: covered.map(|c| (c.edge, c.from, c.to)),
+        fixed_line: covered.filter(|_| fixed).map(|c| c.edge),
     };
     let m = fit_quad_model(image, &lines, corners, ring, sigma0, inner, outer).ok_or(
         SubpixError::TooFewEdgeSamples {
@@ -842,7 +913,14 @@ impl EdgeProfiles {
         let mut contrasts = Vec::with_capacity(points.capacity());
         let mut deriv = vec![0.0; self.len];
         for (base, prof) in self.bases[edge].iter().zip(profiles) {
-            if let Some((t, peak)) = locate_edge(prof, sign, self.step, params, &mut deriv) {
+            if let Some((t, peak)) = locate_step(
+                prof,
+                sign,
+                self.step,
+                params.lobe_fraction,
+                params.min_gradient,
+                &mut deriv,
+            ) {
                 let t = t - self.half_range;
                 points.push(base + g.normal * t);
                 weights.push(peak);
@@ -889,19 +967,35 @@ impl EdgeProfiles {
     }
 }
 
-/// Locates the edge on one profile (values at `step` spacing, index 0 innermost).
+/// Locates a step edge on one intensity profile: values `prof` sampled every `step` pixels
+/// along a line, `sign` +1 for an edge that rises along it, −1 for one that falls.
 ///
-/// Returns the position in pixels from the profile start and the peak derivative (grey levels
-/// per pixel), or `None` if the profile has no derivative lobe of the expected `sign` at
-/// least `params.min_gradient` high.
-fn locate_edge(
+/// The position is the centroid of the derivative lobe of that sign around its peak, above
+/// `lobe_fraction` (0–1) of the peak (the part below is subtracted). Returns the position in
+/// pixels from the first sample and the peak derivative (grey levels per pixel), or `None` if
+/// the profile (of at least 3 samples) has no lobe of that sign at least `min_gradient` high.
+/// `deriv` is scratch space of the profile's length.
+///
+/// ```
+/// use microfid_subpix::locate_step;
+/// // A ramp from 10 to 90 between samples 4 and 6 (step 0.5 px): the edge at 2.5 px.
+/// let prof = [10.0, 10.0, 10.0, 10.0, 10.0, 50.0, 90.0, 90.0, 90.0, 90.0, 90.0];
+/// let mut deriv = [0.0; 11];
+/// let (at, peak) = locate_step(&prof, 1.0, 0.5, 0.2, 2.0, &mut deriv).unwrap();
+/// assert!((at - 2.5).abs() < 1e-9 && peak > 0.0);
+/// ```
+pub fn locate_step(
     prof: &[f64],
     sign: f64,
     step: f64,
-    params: &QuadRefineParams,
+    lobe_fraction: f64,
+    min_gradient: f64,
     deriv: &mut [f64],
 ) -> Option<(f64, f64)> {
     let n = prof.len();
+    if n < 3 || deriv.len() < n {
+        return None;
+    }
     let inv = sign / (2.0 * step);
     let mut peak_k = 0;
     let mut peak = f64::NEG_INFINITY;
@@ -913,10 +1007,10 @@ fn locate_edge(
             peak_k = k;
         }
     }
-    if peak.is_nan() || peak < params.min_gradient || peak <= 0.0 {
+    if peak.is_nan() || peak < min_gradient || peak <= 0.0 {
         return None;
     }
-    let thr = params.lobe_fraction * peak;
+    let thr = lobe_fraction * peak;
     let mut lo = peak_k;
     while lo > 1 && deriv[lo - 1] > thr {
         lo -= 1;

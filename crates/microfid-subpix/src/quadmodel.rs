@@ -119,6 +119,8 @@ pub(crate) struct Ring {
     /// from its start corner) is within `from..=to` are left out (something of the quad's
     /// colour covers the edge there).
     pub blocked: Option<(usize, f64, f64)>,
+    /// A line (edge index) that keeps its starting position.
+    pub fixed_line: Option<usize>,
 }
 
 /// The ring's pixels relative to their centroid, with their values and level segments
@@ -249,6 +251,7 @@ pub(crate) fn fit_quad_model(
             .map(|i| 0.5 * (corners[(i + 1) % 4] - corners[i]).norm())
             .fold(0.0, f64::max),
         sigma_max: ring.inner.iter().fold(ring.outer, |m, &r| m.max(r)),
+        fixed_line: ring.fixed_line,
     };
     let global = Levels::new(1, inner0, outer0, true);
     // Large rings start on every other pixel (a checkerboard, so every edge keeps its
@@ -281,6 +284,8 @@ struct Problem<'a> {
     half_length: f64,
     /// Largest sane blur σ (pixels): the ring's reach.
     sigma_max: f64,
+    /// A line (index) that keeps its starting position: its two parameters take no step.
+    fixed_line: Option<usize>,
 }
 
 /// The edge model's Levenberg–Marquardt on the geometry (the levels eliminated,
@@ -381,7 +386,18 @@ impl lm::Problem<G> for Descent<'_, '_> {
     type Error = SingularLevels;
 
     fn normal_equations(&mut self) -> Result<NormalEquations<G>, SingularLevels> {
-        self.solver.reduce(&self.here).ok_or(SingularLevels)
+        let mut ne = self.solver.reduce(&self.here).ok_or(SingularLevels)?;
+        if let Some(k) = self.problem.fixed_line {
+            // Decoupled with a unit diagonal and no gradient: a zero step for that line.
+            for i in [2 * k, 2 * k + 1] {
+                ne.jtj.row_mut(i).fill(0.0);
+                ne.jtj.column_mut(i).fill(0.0);
+                ne.jtj[(i, i)] = 1.0;
+                ne.jtr[i] = 0.0;
+                ne.damping_scale[i] = 1.0;
+            }
+        }
+        Ok(ne)
     }
 
     /// Negligible on the full ring when no line moves by [`STEP_TOLERANCE_PX`]: a step this

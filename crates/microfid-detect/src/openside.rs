@@ -1,0 +1,252 @@
+//! Placing a marker's side that a touching structure hides.
+//!
+//! A gold pad flush against a gold marker (a trench along a dark one) has the border's colour:
+//! the marker's outer edge is not there to be seen along that side, and a trace covering most
+//! of it leaves too little to fix the edge's direction. The side is still where the pattern
+//! says: one cell outside the **inner** edge of the border, the boundary between the border
+//! cells and the interior cells of the other colour along it (at least one of the two interior
+//! corner cells next to every side is of the other colour, `marker-spec.md`). [`place_open_side`]
+//! locates that inner edge on short profiles and slides the side's two corners along their
+//! neighbouring edges until the homography through the four corners puts its inner line
+//! through those points.
+
+use image::GrayImage;
+use microfid_codec::{GRID_SIZE, ImageCells};
+use microfid_subpix::{bilinear, locate_step};
+use nalgebra::{Matrix3, Point2, Vector2, Vector3};
+
+use crate::Polarity;
+use crate::cells::CELL_SQUARE;
+use microfid_pose::homography_dlt;
+
+/// Positions along each interior cell (fractions of the cell) where the inner edge is
+/// profiled: away from the cell's corners, which the neighbouring cells blur.
+const ALONG: [f64; 5] = [0.2, 0.35, 0.5, 0.65, 0.8];
+/// Profile half length, in cells across the inner edge: inside the interior cell and the
+/// border cell.
+const HALF_CELLS: f64 = 0.42;
+/// Profile sampling step, pixels.
+const STEP_PX: f64 = 0.25;
+/// Weakest derivative peak (grey levels per pixel) of a usable profile.
+const MIN_GRADIENT: f64 = 2.0;
+/// Largest RMS distance (pixels) of the inner-edge points from the placed inner line; a
+/// worse fit means the points are not one straight edge, and the side is not placed.
+const MAX_RMS_PX: f64 = 0.35;
+/// Shortest stretch of the side (cells) over which inner-edge points must be found: the
+/// side's direction comes from them, and a short baseline extrapolates its error to the far
+/// corner (two adjacent cells gave corners 1–2 px off on rendered 60 px markers).
+const MIN_SPAN_CELLS: f64 = 2.4;
+/// Rounds of measuring and sliding, and the corner movement (pixels) under which a round ends
+/// them.
+const ROUNDS: usize = 4;
+const SETTLED_PX: f64 = 0.02;
+/// Largest slide of a corner along its neighbouring edge, in cells of the side.
+const MAX_SLIDE_CELLS: f64 = 0.5;
+
+/// The corners (candidate frame: corner `i` is `CELL_SQUARE[i]`) with the two on `side`
+/// (from corner `side` to corner `side + 1`) moved along their neighbouring edges so that
+/// the inner edge of the border along `side` passes through the points located on it
+/// (measured again through the moved corners, up to [`ROUNDS`] times).
+///
+/// `bright` is the decoded reading in the candidate frame (`[row][col]`, row along `v`),
+/// `polarity` the border's colour. `None` when fewer than four points over at least
+/// [`MIN_SPAN_CELLS`] are found, when they do not lie on one line within [`MAX_RMS_PX`], or when a corner would
+/// move by more than half a cell.
+pub fn place_open_side(
+    image: &GrayImage,
+    corners: &[Point2<f64>; 4],
+    side: usize,
+    bright: &ImageCells<bool>,
+    polarity: Polarity,
+) -> Option<[Point2<f64>; 4]> {
+    let geometry = SideGeometry::of(side)?;
+    let cell = 0.5
+        * ((corners[side] - corners[(side + 3) % 4]).norm()
+            + (corners[(side + 1) % 4] - corners[(side + 2) % 4]).norm())
+        / 6.0;
+    // The profiles are placed through the current corners, which may start half a cell off:
+    // measured again from each placement until it settles.
+    let mut placed = *corners;
+    for _ in 0..ROUNDS {
+        let next = place_once(image, &placed, &geometry, bright, polarity)?;
+        let moved = [side, (side + 1) % 4]
+            .iter()
+            .map(|&k| (next[k] - placed[k]).norm())
+            .fold(0.0, f64::max);
+        placed = next;
+        if moved < SETTLED_PX {
+            break;
+        }
+    }
+    let moved = [side, (side + 1) % 4]
+        .iter()
+        .map(|&k| (placed[k] - corners[k]).norm())
+        .fold(0.0, f64::max);
+    (moved <= MAX_SLIDE_CELLS * cell).then_some(placed)
+}
+
+/// One placement: the inner-edge points through the current `corners`, and the corners slid
+/// to fit them.
+fn place_once(
+    image: &GrayImage,
+    corners: &[Point2<f64>; 4],
+    geometry: &SideGeometry,
+    bright: &ImageCells<bool>,
+    polarity: Polarity,
+) -> Option<[Point2<f64>; 4]> {
+    let h = homography_dlt(&CELL_SQUARE, corners).ok()?;
+    let border_bright = polarity.is_bright(true);
+    // From the interior cell (the other colour) out into the border: rising for a bright
+    // border.
+    let sign = if border_bright { 1.0 } else { -1.0 };
+    let mut points = Vec::new();
+    let mut span = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut prof = Vec::new();
+    let mut deriv = Vec::new();
+    for i in 1..GRID_SIZE - 1 {
+        let (r, c) = geometry.cell(i);
+        if bright[r][c] == border_bright {
+            continue;
+        }
+        for t in ALONG {
+            let q = geometry.inner_point(i as f64 + t);
+            let (a, b) = (
+                project(&h, q - geometry.outward * HALF_CELLS)?,
+                project(&h, q + geometry.outward * HALF_CELLS)?,
+            );
+            let len = (b - a).norm();
+            let n = (len / STEP_PX).floor() as usize + 1;
+            if n < 5 {
+                continue;
+            }
+            let dir = (b - a) / len;
+            prof.clear();
+            prof.extend((0..n).map(|j| {
+                let p = a + dir * (j as f64 * STEP_PX);
+                bilinear(image, p.x, p.y)
+            }));
+            deriv.clear();
+            deriv.resize(n, 0.0);
+            if let Some((at, _)) = locate_step(&prof, sign, STEP_PX, 0.2, MIN_GRADIENT, &mut deriv)
+            {
+                points.push(a + dir * at);
+                let s = i as f64 + t;
+                span = (span.0.min(s), span.1.max(s));
+            }
+        }
+    }
+    if points.len() < 4 || span.1 - span.0 < MIN_SPAN_CELLS {
+        return None;
+    }
+    slide_corners(corners, geometry.side, geometry, &points)
+}
+
+/// Gauss–Newton over the two corners' slides (pixels along their neighbouring edges): the
+/// residuals are the distances of `points` from the image of the inner line.
+fn slide_corners(
+    corners: &[Point2<f64>; 4],
+    side: usize,
+    geometry: &SideGeometry,
+    points: &[Point2<f64>],
+) -> Option<[Point2<f64>; 4]> {
+    let (k0, k1) = (side, (side + 1) % 4);
+    // Corner k0 slides along the edge from corner k0 − 1, corner k1 along the edge from k1 + 1.
+    let unit = |v: Vector2<f64>| (v.norm() > 1e-9).then(|| v / v.norm());
+    let d0 = unit(corners[k0] - corners[(side + 3) % 4])?;
+    let d1 = unit(corners[k1] - corners[(side + 2) % 4])?;
+    let at = |s: [f64; 2]| {
+        let mut c = *corners;
+        c[k0] += d0 * s[0];
+        c[k1] += d1 * s[1];
+        c
+    };
+    let residuals = |s: [f64; 2]| -> Option<Vec<f64>> {
+        let c = at(s);
+        let h = homography_dlt(&CELL_SQUARE, &c).ok()?;
+        let (p, q) = (
+            project(&h, geometry.inner_point(0.0))?,
+            project(&h, geometry.inner_point(6.0))?,
+        );
+        let dir = (q - p).normalize();
+        let normal = Vector2::new(-dir.y, dir.x);
+        Some(points.iter().map(|x| normal.dot(&(x - p))).collect())
+    };
+    let mut s = [0.0, 0.0];
+    let mut r = residuals(s)?;
+    for _ in 0..8 {
+        const D: f64 = 1e-3;
+        let rx = residuals([s[0] + D, s[1]])?;
+        let ry = residuals([s[0], s[1] + D])?;
+        let (mut a, mut b, mut c, mut g0, mut g1) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for ((&r0, &x), &y) in r.iter().zip(&rx).zip(&ry) {
+            let (jx, jy) = ((x - r0) / D, (y - r0) / D);
+            a += jx * jx;
+            b += jx * jy;
+            c += jy * jy;
+            g0 += jx * r0;
+            g1 += jy * r0;
+        }
+        let det = a * c - b * b;
+        if det.abs() < 1e-12 {
+            return None;
+        }
+        let step = [(-c * g0 + b * g1) / det, (b * g0 - a * g1) / det];
+        s = [s[0] + step[0], s[1] + step[1]];
+        r = residuals(s)?;
+        if step[0].abs().max(step[1].abs()) < 1e-4 {
+            break;
+        }
+    }
+    let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();
+    (rms <= MAX_RMS_PX).then(|| at(s))
+}
+
+/// One side of the candidate frame (cell units `(u, v)`, corner `i` at `CELL_SQUARE[i]`): its
+/// inner edge, the interior cells along it and which way is out.
+struct SideGeometry {
+    /// Point of the inner edge at `along = 0` and its direction (the side's own direction).
+    origin: Point2<f64>,
+    dir: Vector2<f64>,
+    /// Unit vector from the inner edge towards the side.
+    outward: Vector2<f64>,
+    side: usize,
+}
+
+impl SideGeometry {
+    fn of(side: usize) -> Option<Self> {
+        let (origin, dir, outward) = match side {
+            0 => ((0.0, 1.0), (1.0, 0.0), (0.0, -1.0)),
+            1 => ((5.0, 0.0), (0.0, 1.0), (1.0, 0.0)),
+            2 => ((0.0, 5.0), (1.0, 0.0), (0.0, 1.0)),
+            3 => ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0)),
+            _ => return None,
+        };
+        Some(Self {
+            origin: Point2::new(origin.0, origin.1),
+            dir: Vector2::new(dir.0, dir.1),
+            outward: Vector2::new(outward.0, outward.1),
+            side,
+        })
+    }
+
+    /// The point of the inner edge at `along` cells (0–6, along `u` or `v`).
+    fn inner_point(&self, along: f64) -> Point2<f64> {
+        self.origin + self.dir * along
+    }
+
+    /// `[row][col]` of the `i`-th interior cell (1–4) along the inner edge.
+    fn cell(&self, i: usize) -> (usize, usize) {
+        match self.side {
+            0 => (1, i),
+            1 => (i, 4),
+            2 => (4, i),
+            _ => (i, 1),
+        }
+    }
+}
+
+/// The image of a candidate-frame point through `h`; `None` at infinity.
+fn project(h: &Matrix3<f64>, q: Point2<f64>) -> Option<Point2<f64>> {
+    let p = h * Vector3::new(q.x, q.y, 1.0);
+    (p.z.abs() > 1e-12).then(|| Point2::new(p.x / p.z, p.y / p.z))
+}
