@@ -311,17 +311,7 @@ pub fn refine_quad(
     quad: &[Point2<f64>; 4],
     params: &QuadRefineParams,
 ) -> Result<RefinedQuad, SubpixError> {
-    params.validate()?;
-    for (index, p) in quad.iter().enumerate() {
-        if !(p.x.is_finite() && p.y.is_finite()) {
-            return Err(SubpixError::NonFinite {
-                index,
-                x: p.x,
-                y: p.y,
-            });
-        }
-    }
-    let orientation = check_convex(quad)?;
+    let orientation = check_input(quad, params)?;
     let covered = match params.open_side {
         Some(k) => covered_span(image, &edge_geometry(quad, orientation)?, k, params)?,
         None => None,
@@ -346,13 +336,25 @@ pub fn refine_quad_with_fixed_side(
     k: usize,
     params: &QuadRefineParams,
 ) -> Result<RefinedQuad, SubpixError> {
-    params.validate()?;
     if k > 3 {
         return Err(SubpixError::InvalidParameter {
             name: "k",
             reason: "must be an edge index, 0 to 3".into(),
         });
     }
+    let orientation = check_input(quad, params)?;
+    let covered = Covered {
+        edge: k,
+        from: f64::NEG_INFINITY,
+        to: f64::INFINITY,
+        hidden: 1.0,
+    };
+    refine(image, quad, params, orientation, Some(covered), true)
+}
+
+/// Checks the parameters and the input quad (finite, convex); its orientation.
+fn check_input(quad: &[Point2<f64>; 4], params: &QuadRefineParams) -> Result<f64, SubpixError> {
+    params.validate()?;
     for (index, p) in quad.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite()) {
             return Err(SubpixError::NonFinite {
@@ -362,14 +364,7 @@ pub fn refine_quad_with_fixed_side(
             });
         }
     }
-    let orientation = check_convex(quad)?;
-    let covered = Covered {
-        edge: k,
-        from: f64::NEG_INFINITY,
-        to: f64::INFINITY,
-        hidden: 1.0,
-    };
-    refine(image, quad, params, orientation, Some(covered), true)
+    check_convex(quad)
 }
 
 /// The profile passes and the edge model of [`refine_quad`] with `covered` left out; with
