@@ -113,7 +113,8 @@ impl Region {
 pub struct FrameStats {
     /// Outer contours traced (both polarities).
     pub contours: usize,
-    /// Contours that passed the quad checks.
+    /// Candidates: contours that passed the quad checks, and the candidates closed from three
+    /// sides of outlines that did not ([`DetectorConfig::touching_candidates`]).
     pub quads: usize,
     /// Quads that passed the cheap border check and had their corners refined.
     pub refined: usize,
