@@ -46,12 +46,12 @@ const MAX_SLIDE_CELLS: f64 = 0.5;
 /// The corners (candidate frame: corner `i` is `CELL_SQUARE[i]`) with the two on `side`
 /// (from corner `side` to corner `side + 1`) moved along their neighbouring edges so that
 /// the inner edge of the border along `side` passes through the points located on it
-/// (measured again through the moved corners, up to [`ROUNDS`] times).
+/// (measured again through the moved corners, up to four times).
 ///
 /// `bright` is the decoded reading in the candidate frame (`[row][col]`, row along `v`),
 /// `polarity` the border's colour. `None` when fewer than four points over at least
-/// [`MIN_SPAN_CELLS`] are found, when they do not lie on one line within [`MAX_RMS_PX`], or when a corner would
-/// move by more than half a cell.
+/// 2.4 cells are found, when they do not lie on one line within 0.35 px RMS, or when a corner
+/// would move by more than half a cell.
 pub fn place_open_side(
     image: &GrayImage,
     corners: &[Point2<f64>; 4],
