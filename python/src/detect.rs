@@ -18,7 +18,7 @@ use crate::{MicrofidError, to_py_err};
 
 /// The detector's parameter names, as `Detector(**config)` takes them (the fields of
 /// `DetectorConfig`).
-pub const CONFIG_KEYS: [&str; 17] = [
+pub const CONFIG_KEYS: [&str; 18] = [
     "polarity",
     "smoothing",
     "threshold_block_size",
@@ -30,6 +30,7 @@ pub const CONFIG_KEYS: [&str; 17] = [
     "min_border_distance_px",
     "max_area_mismatch",
     "max_center_offset",
+    "touching_candidates",
     "refine_corners",
     "min_cell_contrast",
     "border_tolerance",
@@ -151,6 +152,7 @@ pub fn config_from_kwargs(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Detect
                 "min_border_distance_px" => c.min_border_distance_px = get!(f64),
                 "max_area_mismatch" => c.max_area_mismatch = get!(f64),
                 "max_center_offset" => c.max_center_offset = get!(f64),
+                "touching_candidates" => c.touching_candidates = get!(bool),
                 "refine_corners" => c.refine_corners = get!(bool),
                 "min_cell_contrast" => c.min_cell_contrast = get!(f64),
                 "border_tolerance" => c.border_tolerance = get!(u8),
@@ -184,6 +186,7 @@ pub fn config_to_dict<'py>(py: Python<'py>, c: &DetectorConfig) -> PyResult<Boun
     d.set_item("min_border_distance_px", c.min_border_distance_px)?;
     d.set_item("max_area_mismatch", c.max_area_mismatch)?;
     d.set_item("max_center_offset", c.max_center_offset)?;
+    d.set_item("touching_candidates", c.touching_candidates)?;
     d.set_item("refine_corners", c.refine_corners)?;
     d.set_item("min_cell_contrast", c.min_cell_contrast)?;
     d.set_item("border_tolerance", c.border_tolerance)?;
@@ -359,6 +362,23 @@ impl PyMarker {
         matrix3_array(py, &self.inner.homography)
     }
 
+    /// The side a structure of the border's colour touches, as a dict (`side`: 0–3 in the
+    /// corner order, side `k` from corner `k` to `k + 1`; `covered`: the share of it left out
+    /// of the fit; `placed_by_inner_edge`), or `None` for a marker standing free.
+    #[getter]
+    fn touching<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.inner
+            .touching
+            .map(|t| {
+                let d = PyDict::new(py);
+                d.set_item("side", t.side)?;
+                d.set_item("covered", t.covered)?;
+                d.set_item("placed_by_inner_edge", t.placed_by_inner_edge)?;
+                Ok(d)
+            })
+            .transpose()
+    }
+
     /// Mean side length on the image, pixels.
     #[getter]
     fn side_px(&self) -> f64 {
@@ -371,7 +391,7 @@ impl PyMarker {
     }
 
     /// The contract's JSON object (`id`, `corners`, `center`, `rotation`, `confidence`,
-    /// `polarity`) at full precision.
+    /// `polarity`, and `touching` for a marker touching a structure) at full precision.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let c: Vec<[f64; 2]> = self.inner.corners.iter().map(|p| [p.x, p.y]).collect();
@@ -381,6 +401,9 @@ impl PyMarker {
         d.set_item("rotation", self.inner.rotation)?;
         d.set_item("confidence", self.inner.confidence)?;
         d.set_item("polarity", self.polarity())?;
+        if let Some(t) = self.touching(py)? {
+            d.set_item("touching", t)?;
+        }
         Ok(d)
     }
 

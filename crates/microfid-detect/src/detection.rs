@@ -34,6 +34,28 @@ pub struct Detection {
     /// both 0..=6 over the outer square) to homogeneous image pixels, normalised so that
     /// `H[(2, 2)] = 1`.
     pub homography: Matrix3<f64>,
+    /// The side a structure of the border's colour touches (a gold trace or pad against a
+    /// gold marker), when the marker was found through its outline's other three sides
+    /// ([`DetectorConfig::touching_candidates`](crate::DetectorConfig)); `None` when its
+    /// outline was a quadrilateral (a marker standing free, or one that a thin trace touches
+    /// without changing the outline's shape much).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub touching: Option<TouchingSide>,
+}
+
+/// How a marker touching a structure on one side was fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TouchingSide {
+    /// The side, in the spec's corner order: side `k` runs from `corners[k]` to
+    /// `corners[k + 1]`.
+    pub side: u8,
+    /// Share (0–1) of that side's outer edge covered by the structure and left out of the
+    /// corner fit.
+    pub covered: f64,
+    /// Whether the side was placed by the inner edge of the border (more than half of it
+    /// covered) instead of by what is left of its outer edge. The two corners on it are then
+    /// less precise than the others (`docs/accuracy.md`).
+    pub placed_by_inner_edge: bool,
 }
 
 impl Detection {
@@ -58,6 +80,7 @@ impl Detection {
             confidence,
             polarity,
             homography,
+            touching: None,
         }
     }
 

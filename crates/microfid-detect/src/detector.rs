@@ -30,6 +30,7 @@ use crate::outline::touching_quads;
 use crate::quad::{Quad, quad_candidate};
 use crate::{
     DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing, ThresholdMean,
+    TouchingSide,
 };
 
 /// A rectangle of pixels `[x, x + width) × [y, y + height)`: where region-limited detection
@@ -534,14 +535,19 @@ fn quads_of(
         {
             continue;
         }
-        match quad_candidate(&contour.points, &poly, size, config) {
-            Some(q) => quads.push((q, polarity)),
-            None if config.touching_candidates && poly.len() >= 4 => quads.extend(
-                touching_quads(&contour.points, size, config, &mut poly)
+        let quad = quad_candidate(&contour.points, &poly, size, config);
+        // A structure touching a marker can also hide in a coarse quad that passes the
+        // checks (a pad as wide as the marker fills the quad around both): such an outline is
+        // searched too, but only if it is not convex.
+        let touching = config.touching_candidates && poly.len() >= 4;
+        let concave_only = quad.is_some();
+        quads.extend(quad.map(|q| (q, polarity)));
+        if touching {
+            quads.extend(
+                touching_quads(&contour.points, size, config, concave_only, &mut poly)
                     .into_iter()
                     .map(|q| (q, polarity)),
-            ),
-            None => {}
+            );
         }
     }
     quads
@@ -607,7 +613,12 @@ fn refine_and_decode(
         let bright = read.reading.bright;
         read.corners = place_hidden_side(image, quad, &read.corners, k, Some(&bright), polarity)?;
     }
-    let corners = if config.pattern_fit && !read.by_codeword && quad.cell_px() >= SMALL_CELL_PX {
+    // The pattern fit uses the outer edges too, which a touching structure is not.
+    let corners = if config.pattern_fit
+        && !read.by_codeword
+        && quad.cell_px() >= SMALL_CELL_PX
+        && quad.open_side.is_none()
+    {
         pattern_corners(image, &read, blur, polarity).unwrap_or(read.corners)
     } else {
         read.corners
@@ -616,6 +627,22 @@ fn refine_and_decode(
     // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
     let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
     let center = apply_homography(&hm, &Point2::new(3.0, 3.0)).ok()?;
+    // Reported where the structure covers some of the side: an open side left whole is a
+    // free edge.
+    let touching = quad.open_side.filter(|_| hidden > 0.0).and_then(|k| {
+        let k = usize::from(k);
+        let (a, b) = (corners[k], corners[(k + 1) % 4]);
+        // Either way round: the codec's order may run the candidate's corners backwards.
+        let side = (0..4).find(|&i| {
+            let (p, q) = (ordered[i], ordered[(i + 1) % 4]);
+            (p == a && q == b) || (p == b && q == a)
+        })?;
+        Some(TouchingSide {
+            side: side as u8,
+            covered: hidden,
+            placed_by_inner_edge: hidden_side.is_some(),
+        })
+    });
     Some(Detection {
         id: read.decoded.id,
         corners: ordered,
@@ -624,6 +651,7 @@ fn refine_and_decode(
         confidence: read.reading.confidence,
         polarity,
         homography: hm,
+        touching,
     })
 }
 
@@ -852,10 +880,18 @@ fn accept_reading(
         else {
             return false;
         };
-        // A touching structure has the border's colour: its side has no ground step.
-        let step = (0..4)
-            .filter(|&k| quad.open_side != Some(k))
-            .map(|k| steps[usize::from(k)])
+        // A touching structure has the border's colour: its side has no ground step. (Matched
+        // rather than compared: a comparison with the `Option` compiles to a branch-free read
+        // of the unset byte of a `None`, which valgrind reports.)
+        let mut kept = [true; 4];
+        if let Some(open) = quad.open_side {
+            kept[usize::from(open) % 4] = false;
+        }
+        let step = steps
+            .iter()
+            .zip(kept)
+            .filter(|&(_, keep)| keep)
+            .map(|(&s, _)| s)
             .fold(f64::INFINITY, f64::min);
         // A codeword reading's contrast is the unblurred one, the sampled step a blurred one.
         let share = if read.by_codeword {

@@ -24,5 +24,5 @@ pub mod quad;
 pub use detector::{Detector, FrameStats, Region};
 
 pub use config::{DetectorConfig, PolarityMode, Smoothing, ThresholdMean};
-pub use detection::{Detection, Polarity};
+pub use detection::{Detection, Polarity, TouchingSide};
 pub use error::DetectError;

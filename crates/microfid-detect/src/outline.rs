@@ -41,11 +41,14 @@ const MAX_OPPOSITE_RATIO: f64 = 1.1;
 /// of three long sides turning the same way, closed at the ends of the outer two, that
 /// passes the size and border checks of [`crate::quad::quad_candidate`] and lies inside the
 /// outline (the outline's area is at least the quad's, within `max_area_mismatch`). `poly`
-/// is scratch space. Corners are clockwise on the image; side 2 → 3 is open.
+/// is scratch space. Corners are clockwise on the image; side 2 → 3 is open. With
+/// `concave_only` (for an outline that already gave a quad), only an outline with a concave
+/// vertex is searched: a free marker's is convex.
 pub fn touching_quads(
     contour: &[Point],
     image_size: (u32, u32),
     config: &DetectorConfig,
+    concave_only: bool,
     poly: &mut Vec<Point>,
 ) -> Vec<Quad> {
     let mut quads = Vec::new();
@@ -62,6 +65,9 @@ pub fn touching_quads(
     }
     // Turning direction of a convex corner: the sign of the outline's area.
     let orientation = signed_area(contour).signum();
+    if concave_only && !has_concave_vertex(&vertices, orientation) {
+        return quads;
+    }
     let contour_area = signed_area(contour).abs();
     let long = 0.8 * config.min_side_px;
     let side = |i: usize| (vertices[i % n], vertices[(i + 1) % n]);
@@ -187,6 +193,18 @@ fn shoelace(p: &[Point2<f64>; 4]) -> f64 {
         .sum::<f64>()
 }
 
+/// Whether the closed polygon turns against `orientation` (the sign of its area) at a vertex
+/// by more than [`MERGE_TURN_RAD`].
+fn has_concave_vertex(v: &[Point2<f64>], orientation: f64) -> bool {
+    let n = v.len();
+    (0..n).any(|i| {
+        let (p, q, r) = (v[(i + n - 1) % n], v[i], v[(i + 1) % n]);
+        let (u, w) = (q - p, r - q);
+        let turn = (u.x * w.y - u.y * w.x).atan2(u.dot(&w));
+        turn * orientation < -MERGE_TURN_RAD
+    })
+}
+
 /// The polygon's vertices without those where it turns by less than [`MERGE_TURN_RAD`],
 /// repeated until none is left (a side split into nearly collinear pieces becomes one).
 fn merge_collinear(poly: &[Point]) -> Vec<Point2<f64>> {
@@ -259,6 +277,7 @@ mod tests {
             &contour,
             (200, 200),
             &DetectorConfig::default(),
+            false,
             &mut Vec::new(),
         );
         let square = [(50.0, 50.0), (109.0, 50.0), (109.0, 109.0), (50.0, 109.0)];
@@ -274,6 +293,7 @@ mod tests {
             &contour,
             (200, 200),
             &DetectorConfig::default(),
+            false,
             &mut Vec::new(),
         );
         let square = [(60.0, 40.0), (109.0, 40.0), (109.0, 89.0), (60.0, 89.0)];
@@ -285,9 +305,9 @@ mod tests {
         let cfg = DetectorConfig::default();
         // A long thin bar: no run of three long sides of comparable length.
         let bar = outline_of(&[(20, 90, 180, 96)]);
-        assert!(touching_quads(&bar, (200, 200), &cfg, &mut Vec::new()).is_empty());
+        assert!(touching_quads(&bar, (200, 200), &cfg, false, &mut Vec::new()).is_empty());
         // A plain square simplifies to four vertices: not searched.
         let square = outline_of(&[(50, 50, 100, 100)]);
-        assert!(touching_quads(&square, (200, 200), &cfg, &mut Vec::new()).is_empty());
+        assert!(touching_quads(&square, (200, 200), &cfg, false, &mut Vec::new()).is_empty());
     }
 }

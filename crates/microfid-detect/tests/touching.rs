@@ -43,11 +43,14 @@ fn spec(rng: &mut StdRng, k: usize, pad: bool) -> SingleMarker {
     }
 }
 
-/// Per marker: `Some(largest corner error, px)` when its ID was found, and any other ID.
-fn run(config: DetectorConfig, pad: bool) -> (Vec<Option<f64>>, Vec<String>) {
+/// Per marker: `Some(largest corner error, px)` when its ID was found, and any other ID; with
+/// the touching candidates on, checks the touched side of each found marker that reports one,
+/// and counts them.
+fn run(config: DetectorConfig, pad: bool) -> (Vec<Option<f64>>, Vec<String>, usize) {
     let mut rng = StdRng::seed_from_u64(21);
+    let config_touching = config.touching_candidates;
     let mut detector = Detector::new(config).unwrap();
-    let (mut errors, mut wrong) = (Vec::new(), Vec::new());
+    let (mut errors, mut wrong, mut reported) = (Vec::new(), Vec::new(), 0);
     for k in 0..24 {
         let spec = spec(&mut rng, k, pad);
         let rendered = spec.scene().unwrap().render().unwrap();
@@ -57,27 +60,49 @@ fn run(config: DetectorConfig, pad: bool) -> (Vec<Option<f64>>, Vec<String>) {
             wrong.push(format!("marker #{k} (ID {}) read as ID {}", spec.id, d.id));
         }
         errors.push(found.iter().find(|d| d.id == spec.id).map(|d| {
+            // The detection says which side is touched, and how it was fitted.
+            let touched = spec.touching.unwrap();
+            // (A thin trace can leave a quadrilateral outline: found as a free marker.)
+            if let Some(t) = d.touching.filter(|_| config_touching) {
+                reported += 1;
+                assert_eq!(t.side, touched.edge, "marker #{k}: {t:?}");
+                assert!(t.covered > 0.0 && t.covered <= 1.0, "marker #{k}: {t:?}");
+                assert_eq!(
+                    t.placed_by_inner_edge,
+                    t.covered >= 0.5,
+                    "marker #{k}: {t:?}"
+                );
+                if pad {
+                    assert!(t.placed_by_inner_edge, "marker #{k}: {t:?}");
+                }
+            }
             let t = truth.corner_points();
             (0..4)
                 .map(|i| (d.corners[i] - t[i]).norm())
                 .fold(0.0, f64::max)
         }));
     }
-    (errors, wrong)
+    (errors, wrong, reported)
 }
 
 #[test]
 fn markers_touching_a_trace_are_found_with_their_corners() {
-    let (errors, wrong) = run(DetectorConfig::default(), false);
+    let (errors, wrong, reported) = run(DetectorConfig::default(), false);
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     let found: Vec<f64> = errors.iter().flatten().copied().collect();
     // 21 of 24 when this test was written (worst corners 0.017–0.110 px, median 0.041).
     assert!(found.len() >= 20, "found {} of 24: {errors:?}", found.len());
+    // Every one reported its side when this test was written.
+    assert!(
+        reported + 2 >= found.len(),
+        "{reported} of {} report the side",
+        found.len()
+    );
     let mut sorted = found.clone();
     sorted.sort_by(f64::total_cmp);
     let median = sorted[sorted.len() / 2];
     eprintln!(
-        "found {} of 24, worst-corner errors {sorted:.3?}",
+        "found {} of 24 ({reported} reporting the touched side), worst-corner errors {sorted:.3?}",
         found.len()
     );
     assert!(
@@ -92,7 +117,7 @@ fn markers_touching_a_trace_are_found_with_their_corners() {
 
 #[test]
 fn without_touching_candidates_the_same_markers_are_missed() {
-    let (errors, wrong) = run(
+    let (errors, wrong, _) = run(
         DetectorConfig {
             touching_candidates: false,
             ..DetectorConfig::default()
@@ -110,19 +135,25 @@ fn without_touching_candidates_the_same_markers_are_missed() {
 
 #[test]
 fn markers_against_a_pad_are_placed_by_the_inner_edge_of_their_border() {
-    let (errors, wrong) = run(DetectorConfig::default(), true);
+    let (errors, wrong, reported) = run(DetectorConfig::default(), true);
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     let mut found: Vec<f64> = errors.iter().flatten().copied().collect();
     found.sort_by(f64::total_cmp);
     eprintln!(
-        "pads: found {} of 24, worst-corner errors {found:.3?}",
+        "pads: found {} of 24 ({reported} reporting the touched side), worst-corner errors \
+         {found:.3?}",
         found.len()
     );
-    // 7 of 24 when this test was written (worst corners 0.045–0.110 px): a side whose cells
-    // of the other colour lie within less than 2.4 cells is not placed, and most of the
-    // misses are candidates that fail the border check or the placement's first round
-    // (docs/accuracy.md). What is reported must be right.
-    assert!(found.len() >= 6, "found {} of 24: {errors:?}", found.len());
+    // 15 of 24 when this test was written (worst corners 0.045–0.151 px): a side whose
+    // cells of the other colour lie within less than 2.4 cells is not placed, and the
+    // other misses fail the placement's first round or the decoding (docs/accuracy.md).
+    // What is reported must be right.
+    assert!(found.len() >= 13, "found {} of 24: {errors:?}", found.len());
+    assert_eq!(
+        reported,
+        found.len(),
+        "every pad-placed marker reports its side"
+    );
     let median = found[found.len() / 2];
     assert!(
         median < 0.15,

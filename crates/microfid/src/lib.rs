@@ -11,7 +11,7 @@ pub use image::GrayImage;
 
 pub use microfid_detect::{
     DetectError, Detection, Detector, DetectorConfig, FrameStats, Polarity, PolarityMode, Region,
-    Smoothing, ThresholdMean,
+    Smoothing, ThresholdMean, TouchingSide,
 };
 pub use microfid_threshold::{
     FrameError, FrameLoader, Gray16Scaling, decode_frame, effective_bit_depth, load_frame, to_gray,

@@ -13,7 +13,7 @@
 use microfid_calib::{CalibError, Calibration};
 use microfid_camera::frame::{Camera, Marker};
 use microfid_camera::{CameraModel, Pose};
-use microfid_detect::{Detection, Polarity};
+use microfid_detect::{Detection, Polarity, TouchingSide};
 use microfid_pose::{
     CornerNoise, PlanarPose, PoseError, assess_square_marker, relative_pose, solve_square_marker,
 };
@@ -122,6 +122,18 @@ impl ImageRecord {
                 "\n  id {:>4}  centre ({:>9.3}, {:>9.3})  rotation {}  confidence {:.2}",
                 m.id, m.center[0], m.center[1], m.rotation, m.confidence,
             ));
+            if let Some(t) = &m.touching {
+                out.push_str(&format!(
+                    "  touching on side {} ({:.0} % covered{})",
+                    t.side,
+                    100.0 * t.covered,
+                    if t.placed_by_inner_edge {
+                        ", placed by the border's inner edge"
+                    } else {
+                        ""
+                    }
+                ));
+            }
             if let Some(p) = &m.pose {
                 let t = p.best.tvec;
                 out.push_str(&format!(
@@ -162,6 +174,10 @@ pub struct MarkerRecord {
     /// The marker's pose in a reference marker's frame (with `--reference`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub relative_to_reference: Option<RelativeRecord>,
+    /// The side a structure of the border's colour touches, and how it was fitted (only for
+    /// such markers).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub touching: Option<TouchingSide>,
 }
 
 impl From<&Detection> for MarkerRecord {
@@ -175,6 +191,10 @@ impl From<&Detection> for MarkerRecord {
             polarity: d.polarity,
             pose: None,
             relative_to_reference: None,
+            touching: d.touching.map(|t| TouchingSide {
+                covered: round_to(t.covered, 3),
+                ..t
+            }),
         }
     }
 }

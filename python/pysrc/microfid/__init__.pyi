@@ -38,6 +38,10 @@ class Marker:
     def homography(self) -> F64Array:
         """(3, 3) float64: cell units (0..6) → pixels."""
     @property
+    def touching(self) -> Optional[dict[str, Any]]:
+        """The side a structure of the border's colour touches (`side`, `covered`,
+        `placed_by_inner_edge`), or None for a marker standing free."""
+    @property
     def side_px(self) -> float: ...
     def cell_to_image(self, u: float, v: float) -> Optional[Tuple[float, float]]: ...
     def to_dict(self) -> dict[str, Any]: ...
@@ -58,6 +62,7 @@ class Detector:
         min_border_distance_px: float = ...,
         max_area_mismatch: float = ...,
         max_center_offset: float = ...,
+        touching_candidates: bool = ...,
         refine_corners: bool = ...,
         min_cell_contrast: float = ...,
         border_tolerance: int = ...,
