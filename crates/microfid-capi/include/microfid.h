@@ -106,6 +106,16 @@ typedef struct MicrofidMarker {
   uint8_t rotation;
   // How clearly the cells separated, in [0, 1].
   double confidence;
+  // The side (0..=3; side `k` runs from `corners[k]` to `corners[k + 1]`) that a structure
+  // of the border's colour touches (a gold trace or pad against a gold marker), or -1 when
+  // the marker's outline was a quadrilateral (`touching` of `microfid detect --json`).
+  int32_t touching_side;
+  // Share (0–1) of that side covered by the structure and left out of the corner fit; 0
+  // without one.
+  double touching_covered;
+  // 1 when that side was placed by the inner edge of the border (more than half of it
+  // covered; its two corners are less precise), 0 otherwise.
+  bool touching_placed_by_inner_edge;
 } MicrofidMarker;
 
 // One frame's displacement measurement (the paper's self-calibrated sensor).

@@ -119,6 +119,16 @@ pub struct MicrofidMarker {
     pub rotation: u8,
     /// How clearly the cells separated, in [0, 1].
     pub confidence: f64,
+    /// The side (0..=3; side `k` runs from `corners[k]` to `corners[k + 1]`) that a structure
+    /// of the border's colour touches (a gold trace or pad against a gold marker), or -1 when
+    /// the marker's outline was a quadrilateral (`touching` of `microfid detect --json`).
+    pub touching_side: i32,
+    /// Share (0–1) of that side covered by the structure and left out of the corner fit; 0
+    /// without one.
+    pub touching_covered: f64,
+    /// 1 when that side was placed by the inner edge of the border (more than half of it
+    /// covered; its two corners are less precise), 0 otherwise.
+    pub touching_placed_by_inner_edge: bool,
 }
 
 /// One frame's displacement measurement (the paper's self-calibrated sensor).
@@ -406,6 +416,9 @@ fn marker_of(d: &Detection) -> MicrofidMarker {
         center: [d.center.x, d.center.y],
         rotation: d.rotation,
         confidence: d.confidence,
+        touching_side: d.touching.map_or(-1, |t| i32::from(t.side)),
+        touching_covered: d.touching.map_or(0.0, |t| t.covered),
+        touching_placed_by_inner_edge: d.touching.is_some_and(|t| t.placed_by_inner_edge),
     }
 }
 
@@ -907,6 +920,24 @@ pub unsafe extern "C" fn microfid_image_data(image: *const MicrofidImage) -> *co
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_marker_carries_its_touching_side_or_minus_one() {
+        let corners = [0.0, 1.0, 2.0, 3.0].map(|x| nalgebra::Point2::new(10.0 * x, 5.0));
+        let h = nalgebra::Matrix3::identity();
+        let mut d = Detection::new(7, corners, corners[0], 1, 0.9, Polarity::Bright, h);
+        let free = marker_of(&d);
+        assert_eq!((free.touching_side, free.touching_covered), (-1, 0.0));
+        assert!(!free.touching_placed_by_inner_edge);
+        d.touching = Some(microfid_detect::TouchingSide {
+            side: 2,
+            covered: 0.75,
+            placed_by_inner_edge: true,
+        });
+        let touched = marker_of(&d);
+        assert_eq!((touched.touching_side, touched.touching_covered), (2, 0.75));
+        assert!(touched.touching_placed_by_inner_edge);
+    }
 
     fn last_error() -> String {
         // SAFETY: the library's message is a valid NUL-terminated string.

@@ -442,6 +442,24 @@ mod tests {
     }
 
     #[test]
+    fn a_touching_marker_says_so_and_a_free_one_has_no_touching_field() {
+        let corners = [0.0, 1.0, 2.0, 3.0].map(|x| Point2::new(10.0 * x, 5.0));
+        let h = nalgebra::Matrix3::identity();
+        let mut d = Detection::new(7, corners, corners[0], 1, 0.9, Polarity::Bright, h);
+        let free = serde_json::to_value(MarkerRecord::from(&d)).unwrap();
+        assert!(free.get("touching").is_none(), "{free}");
+        d.touching = Some(TouchingSide {
+            side: 3,
+            covered: 0.123_456,
+            placed_by_inner_edge: false,
+        });
+        let touched = serde_json::to_value(MarkerRecord::from(&d)).unwrap();
+        assert_eq!(touched["touching"]["side"], 3);
+        assert_eq!(touched["touching"]["covered"], 0.123);
+        assert_eq!(touched["touching"]["placed_by_inner_edge"], false);
+    }
+
+    #[test]
     fn rounding_keeps_the_printed_digits() {
         assert_eq!(round_to(1.234_56, 4), 1.2346);
         assert_eq!(round_to(-0.000_04, 4), -0.0);

@@ -47,9 +47,15 @@ static void print_marker(const MicrofidMarker *m) {
     for (int k = 0; k < 4; k++) {
         printf("%s[%.4f,%.4f]", k ? "," : "", round4(m->corners[k][0]), round4(m->corners[k][1]));
     }
-    printf("],\"center\":[%.4f,%.4f],\"rotation\":%u,\"confidence\":%.4f,\"polarity\":\"%s\"}",
+    printf("],\"center\":[%.4f,%.4f],\"rotation\":%u,\"confidence\":%.4f,\"polarity\":\"%s\"",
            round4(m->center[0]), round4(m->center[1]), (unsigned)m->rotation, round4(m->confidence),
            m->polarity == MICROFID_POLARITY_BRIGHT ? "bright" : "dark");
+    if (m->touching_side >= 0) {
+        printf(",\"touching\":{\"side\":%d,\"covered\":%.3f,\"placed_by_inner_edge\":%s}",
+               (int)m->touching_side, m->touching_covered,
+               m->touching_placed_by_inner_edge ? "true" : "false");
+    }
+    putchar('}');
 }
 
 static int same_marker(const MicrofidMarker *a, const MicrofidMarker *b) {
@@ -57,7 +63,9 @@ static int same_marker(const MicrofidMarker *a, const MicrofidMarker *b) {
      * reads them, which valgrind reports). */
     return (a->id == b->id && a->rotation == b->rotation && a->polarity == b->polarity &&
             a->confidence == b->confidence && a->center[0] == b->center[0] &&
-            a->center[1] == b->center[1] && memcmp(a->corners, b->corners, sizeof a->corners) == 0);
+            a->center[1] == b->center[1] && memcmp(a->corners, b->corners, sizeof a->corners) == 0 &&
+            a->touching_side == b->touching_side && a->touching_covered == b->touching_covered &&
+            a->touching_placed_by_inner_edge == b->touching_placed_by_inner_edge);
 }
 
 /* Detects on `image` three ways (8-bit, padded 8-bit, padded 16-bit) and prints the JSON line. */
