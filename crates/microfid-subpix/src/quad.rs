@@ -388,47 +388,19 @@ fn refine(
             profiles.sample(image, edge, g, params, skip)?;
         }
         let pol = *polarity.get_or_insert_with(|| profiles.polarity());
-        let fit = |edge: usize| match (
-            profiles
-                .fit(edge, &geometry[edge], pol, params)
-                .and_then(|f| match covered {
-                    // A fixed edge keeps its line, whatever a stray profile found.
-                    Some(c) if fixed && c.edge == edge => Err(SubpixError::HiddenEdge {
-                        edge,
-                        visible_px: 0.0,
-                    }),
-                    _ => Ok(f),
-                }),
-            covered,
-        ) {
-            // The open side's few visible profiles only start the model: its line through
-            // the current corners does as well.
-            (Err(_), Some(c)) if c.edge == edge => Ok(EdgeFit {
-                line: line_through(&geometry[edge]),
-                hidden: 0.0,
-                rms_residual: 0.0,
-                samples: 0,
-                rejected: 0,
-                contrast: 0.0,
-                gradient: 0.0,
-                blur_sigma: None,
-                model_rms: None,
-                level_segments: None,
-            }),
-            (fit, _) => fit,
+        let fit = |edge: usize| {
+            let profiled = profiles.fit(edge, &geometry[edge], pol, params);
+            match covered.filter(|c| c.edge == edge) {
+                // A fixed edge keeps its line, whatever a stray profile found; the open side's
+                // few visible profiles only start the model, and its line through the current
+                // corners does as well.
+                Some(_) if fixed || profiled.is_err() => Ok(unprofiled_fit(&geometry[edge])),
+                _ => profiled,
+            }
         };
         let mut fits = [fit(0)?, fit(1)?, fit(2)?, fit(3)?];
         if let Some(c) = covered {
-            // The others' mean contrast and gradient for the blur's first guess.
-            let others = fits.iter().enumerate().filter(|(i, _)| *i != c.edge);
-            let (sc, sg) = others.fold((0.0, 0.0), |(a, b), (_, f)| {
-                (a + f.contrast, b + f.gradient)
-            });
-            let fit = &mut fits[c.edge];
-            if fit.samples == 0 {
-                (fit.contrast, fit.gradient) = (sc / 3.0, sg / 3.0);
-            }
-            fit.hidden = c.hidden;
+            share_quality(&mut fits, c);
         }
         let next = intersect_all(&fits, quad, params)?;
         check_convex(&next)?;
@@ -755,6 +727,36 @@ const COVER_MARGIN_PX: f64 = 3.0;
 
 /// Smallest share of the open side that must be left uncovered for it to be fitted.
 const MIN_VISIBLE_SHARE: f64 = 0.2;
+
+/// The fit of an edge without profiles: its line where the geometry puts it, no quality.
+fn unprofiled_fit(g: &EdgeGeometry) -> EdgeFit {
+    EdgeFit {
+        line: line_through(g),
+        hidden: 0.0,
+        rms_residual: 0.0,
+        samples: 0,
+        rejected: 0,
+        contrast: 0.0,
+        gradient: 0.0,
+        blur_sigma: None,
+        model_rms: None,
+        level_segments: None,
+    }
+}
+
+/// The covered edge's share hidden, and (when it had no profiles) the other edges' mean
+/// contrast and gradient, which start the model's blur.
+fn share_quality(fits: &mut [EdgeFit; 4], c: Covered) {
+    let others = fits.iter().enumerate().filter(|(i, _)| *i != c.edge);
+    let (sc, sg) = others.fold((0.0, 0.0), |(a, b), (_, f)| {
+        (a + f.contrast, b + f.gradient)
+    });
+    let fit = &mut fits[c.edge];
+    if fit.samples == 0 {
+        (fit.contrast, fit.gradient) = (sc / 3.0, sg / 3.0);
+    }
+    fit.hidden = c.hidden;
+}
 
 /// The line along an edge's geometry, its normal pointing out of the quad.
 fn line_through(g: &EdgeGeometry) -> Line {
