@@ -52,8 +52,9 @@ pub struct TouchingSide {
     /// Share (0–1) of that side's outer edge covered by the structure and left out of the
     /// corner fit.
     pub covered: f64,
-    /// Whether the side was placed by the inner edge of the border (more than half of it
-    /// covered) instead of by what is left of its outer edge. The two corners on it are then
+    /// Whether the side was placed by the cell boundaries inside it (the inner edge of the
+    /// border and the next one in; more than half of the side covered) instead of by what is
+    /// left of its outer edge. The two corners on it are then
     /// less precise than the others (`docs/accuracy.md`).
     pub placed_by_inner_edge: bool,
 }

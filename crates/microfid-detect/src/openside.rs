@@ -5,10 +5,11 @@
 //! of it leaves too little to fix the edge's direction. The side is still where the pattern
 //! says: one cell outside the **inner** edge of the border, the boundary between the border
 //! cells and the interior cells of the other colour along it (at least one of the two interior
-//! corner cells next to every side is of the other colour, `marker-spec.md`). [`place_open_side`]
-//! locates that inner edge on short profiles and slides the side's two corners along their
-//! neighbouring edges until the homography through the four corners puts its inner line
-//! through those points.
+//! corner cells next to every side is of the other colour, `marker-spec.md`), and two cells
+//! outside the boundaries between that row of interior cells and the next row in, where their
+//! colours differ. [`place_open_side`] locates those boundaries on short profiles and slides
+//! the side's two corners along their neighbouring edges until the homography through the four
+//! corners puts each boundary's line through its points.
 
 use image::GrayImage;
 use microfid_codec::{GRID_SIZE, ImageCells};
@@ -32,9 +33,9 @@ const MIN_GRADIENT: f64 = 2.0;
 /// Largest RMS distance (pixels) of the inner-edge points from the placed inner line; a
 /// worse fit means the points are not one straight edge, and the side is not placed.
 const MAX_RMS_PX: f64 = 0.35;
-/// Shortest stretch of the side (cells) over which inner-edge points must be found: the
-/// side's direction comes from them, and a short baseline extrapolates its error to the far
-/// corner (two adjacent cells gave corners 1–2 px off on rendered 60 px markers).
+/// Shortest stretch of the side (cells) over which boundary points must be found: the side's
+/// direction comes from them, and a short baseline extrapolates its error to the far corner
+/// (two adjacent cells gave corners 1–2 px off on rendered 60 px markers).
 const MIN_SPAN_CELLS: f64 = 2.4;
 /// Rounds of measuring and sliding, and the corner movement (pixels) under which a round ends
 /// them.
@@ -45,7 +46,8 @@ const MAX_SLIDE_CELLS: f64 = 0.5;
 
 /// The corners (candidate frame: corner `i` is `CELL_SQUARE[i]`) with the two on `side`
 /// (from corner `side` to corner `side + 1`) moved along their neighbouring edges so that
-/// the inner edge of the border along `side` passes through the points located on it
+/// the cell boundaries one and two cells in from `side` (the inner edge of the border, and
+/// the next boundary in where the cells differ) pass through the points located on them
 /// (measured again through the moved corners, up to four times).
 ///
 /// `bright` is the decoded reading in the candidate frame (`[row][col]`, row along `v`),
@@ -85,8 +87,8 @@ pub fn place_open_side(
     (moved <= MAX_SLIDE_CELLS * cell).then_some(placed)
 }
 
-/// One placement: the inner-edge points through the current `corners`, and the corners slid
-/// to fit them.
+/// One placement: the boundary points through the current `corners` (with their depth, 1 or
+/// 2 cells in from the side), and the corners slid to fit them.
 fn place_once(
     image: &GrayImage,
     corners: &[Point2<f64>; 4],
@@ -96,42 +98,51 @@ fn place_once(
 ) -> Option<[Point2<f64>; 4]> {
     let h = homography_dlt(&CELL_SQUARE, corners).ok()?;
     let border_bright = polarity.is_bright(true);
-    // From the interior cell (the other colour) out into the border: rising for a bright
-    // border.
-    let sign = if border_bright { 1.0 } else { -1.0 };
     let mut points = Vec::new();
     let mut span = (f64::INFINITY, f64::NEG_INFINITY);
     let mut prof = Vec::new();
     let mut deriv = Vec::new();
     for i in 1..GRID_SIZE - 1 {
-        let (r, c) = geometry.cell(i);
-        if bright[r][c] == border_bright {
-            continue;
-        }
-        for t in ALONG {
-            let q = geometry.inner_point(i as f64 + t);
-            let (a, b) = (
-                project(&h, q - geometry.outward * HALF_CELLS)?,
-                project(&h, q + geometry.outward * HALF_CELLS)?,
-            );
-            let len = (b - a).norm();
-            let n = (len / STEP_PX).floor() as usize + 1;
-            if n < 5 {
+        // Depth 1: the border against the interior cell next to it; depth 2: that cell
+        // against the next one in. An edge where the two differ, rising outwards when the
+        // outer one is bright.
+        let (r1, c1) = geometry.cell(1, i);
+        let (r2, c2) = geometry.cell(2, i);
+        let pairs = [
+            (1, border_bright, bright[r1][c1]),
+            (2, bright[r1][c1], bright[r2][c2]),
+        ];
+        for (depth, outer, inner) in pairs {
+            if outer == inner {
                 continue;
             }
-            let dir = (b - a) / len;
-            prof.clear();
-            prof.extend((0..n).map(|j| {
-                let p = a + dir * (j as f64 * STEP_PX);
-                bilinear(image, p.x, p.y)
-            }));
-            deriv.clear();
-            deriv.resize(n, 0.0);
-            if let Some((at, _)) = locate_step(&prof, sign, STEP_PX, 0.2, MIN_GRADIENT, &mut deriv)
-            {
-                points.push(a + dir * at);
-                let s = i as f64 + t;
-                span = (span.0.min(s), span.1.max(s));
+            let sign = if outer { 1.0 } else { -1.0 };
+            for t in ALONG {
+                let q = geometry.line_point(depth, i as f64 + t);
+                let (a, b) = (
+                    project(&h, q - geometry.outward * HALF_CELLS)?,
+                    project(&h, q + geometry.outward * HALF_CELLS)?,
+                );
+                let len = (b - a).norm();
+                let n = (len / STEP_PX).floor() as usize + 1;
+                if n < 5 {
+                    continue;
+                }
+                let dir = (b - a) / len;
+                prof.clear();
+                prof.extend((0..n).map(|j| {
+                    let p = a + dir * (j as f64 * STEP_PX);
+                    bilinear(image, p.x, p.y)
+                }));
+                deriv.clear();
+                deriv.resize(n, 0.0);
+                if let Some((at, _)) =
+                    locate_step(&prof, sign, STEP_PX, 0.2, MIN_GRADIENT, &mut deriv)
+                {
+                    points.push((a + dir * at, depth));
+                    let s = i as f64 + t;
+                    span = (span.0.min(s), span.1.max(s));
+                }
             }
         }
     }
@@ -142,12 +153,12 @@ fn place_once(
 }
 
 /// Gauss–Newton over the two corners' slides (pixels along their neighbouring edges): the
-/// residuals are the distances of `points` from the image of the inner line.
+/// residuals are the distances of `points` from the image of their boundary's line.
 fn slide_corners(
     corners: &[Point2<f64>; 4],
     side: usize,
     geometry: &SideGeometry,
-    points: &[Point2<f64>],
+    points: &[(Point2<f64>, usize)],
 ) -> Option<[Point2<f64>; 4]> {
     let (k0, k1) = (side, (side + 1) % 4);
     // Corner k0 slides along the edge from corner k0 − 1, corner k1 along the edge from k1 + 1.
@@ -163,13 +174,24 @@ fn slide_corners(
     let residuals = |s: [f64; 2]| -> Option<Vec<f64>> {
         let c = at(s);
         let h = homography_dlt(&CELL_SQUARE, &c).ok()?;
-        let (p, q) = (
-            project(&h, geometry.inner_point(0.0))?,
-            project(&h, geometry.inner_point(6.0))?,
-        );
-        let dir = (q - p).normalize();
-        let normal = Vector2::new(-dir.y, dir.x);
-        Some(points.iter().map(|x| normal.dot(&(x - p))).collect())
+        let mut lines = [(Point2::origin(), Vector2::zeros()); 2];
+        for (depth, line) in lines.iter_mut().enumerate() {
+            let (p, q) = (
+                project(&h, geometry.line_point(depth + 1, 0.0))?,
+                project(&h, geometry.line_point(depth + 1, 6.0))?,
+            );
+            let dir = (q - p).normalize();
+            *line = (p, Vector2::new(-dir.y, dir.x));
+        }
+        Some(
+            points
+                .iter()
+                .map(|&(x, depth)| {
+                    let (p, normal) = lines[depth - 1];
+                    normal.dot(&(x - p))
+                })
+                .collect(),
+        )
     };
     let mut s = [0.0, 0.0];
     let mut r = residuals(s)?;
@@ -201,8 +223,8 @@ fn slide_corners(
     (rms <= MAX_RMS_PX).then(|| at(s))
 }
 
-/// One side of the candidate frame (cell units `(u, v)`, corner `i` at `CELL_SQUARE[i]`): its
-/// inner edge, the interior cells along it and which way is out.
+/// One side of the candidate frame (cell units `(u, v)`, corner `i` at `CELL_SQUARE[i]`): the
+/// cell boundaries parallel to it, the interior cells along it and which way is out.
 struct SideGeometry {
     /// Point of the inner edge at `along = 0` and its direction (the side's own direction).
     origin: Point2<f64>,
@@ -229,18 +251,20 @@ impl SideGeometry {
         })
     }
 
-    /// The point of the inner edge at `along` cells (0–6, along `u` or `v`).
-    fn inner_point(&self, along: f64) -> Point2<f64> {
-        self.origin + self.dir * along
+    /// The point at `along` cells (0–6, along `u` or `v`) of the cell boundary `depth` cells
+    /// in from the side (1: the inner edge of the border).
+    fn line_point(&self, depth: usize, along: f64) -> Point2<f64> {
+        self.origin - self.outward * (depth as f64 - 1.0) + self.dir * along
     }
 
-    /// `[row][col]` of the `i`-th interior cell (1–4) along the inner edge.
-    fn cell(&self, i: usize) -> (usize, usize) {
+    /// `[row][col]` of the `i`-th interior cell (1–4) along the side, in the row `depth`
+    /// (1 or 2) cells in from the border.
+    fn cell(&self, depth: usize, i: usize) -> (usize, usize) {
         match self.side {
-            0 => (1, i),
-            1 => (i, 4),
-            2 => (4, i),
-            _ => (i, 1),
+            0 => (depth, i),
+            1 => (i, 5 - depth),
+            2 => (5 - depth, i),
+            _ => (i, depth),
         }
     }
 }

@@ -90,8 +90,8 @@ fn markers_touching_a_trace_are_found_with_their_corners() {
     let (errors, wrong, reported) = run(DetectorConfig::default(), false);
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     let found: Vec<f64> = errors.iter().flatten().copied().collect();
-    // 21 of 24 when this test was written (worst corners 0.017–0.110 px, median 0.041).
-    assert!(found.len() >= 20, "found {} of 24: {errors:?}", found.len());
+    // 23 of 24 when this test was written (worst corners 0.017–0.108 px, median 0.041).
+    assert!(found.len() >= 21, "found {} of 24: {errors:?}", found.len());
     // Every one reported its side when this test was written.
     assert!(
         reported + 2 >= found.len(),
@@ -144,11 +144,11 @@ fn markers_against_a_pad_are_placed_by_the_inner_edge_of_their_border() {
          {found:.3?}",
         found.len()
     );
-    // 15 of 24 when this test was written (worst corners 0.045–0.151 px): a side whose
-    // cells of the other colour lie within less than 2.4 cells is not placed, and the
-    // other misses fail the placement's first round or the decoding (docs/accuracy.md).
-    // What is reported must be right.
-    assert!(found.len() >= 13, "found {} of 24: {errors:?}", found.len());
+    // 19 of 24 when this test was written (worst corners 0.027–0.111 px): a side whose
+    // cell boundaries are found over less than 2.4 cells is not placed, and the other misses
+    // fail the placement's first round or the decoding (docs/accuracy.md). What is reported
+    // must be right.
+    assert!(found.len() >= 17, "found {} of 24: {errors:?}", found.len());
     assert_eq!(
         reported,
         found.len(),
