@@ -23,6 +23,7 @@
 
 #![allow(missing_docs)] // criterion_group! generates undocumented functions.
 
+use criterion::measurement::Measurement;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::GrayImage;
 use microfid_benches::{
@@ -149,71 +150,46 @@ fn bench_detect(c: &mut Criterion<ThreadCpuTime>) {
     }
     g.finish();
 
-    // Small, blurred, noisy markers: the candidates that reach the codeword reader.
-    let mut g = c.benchmark_group("detect/small/1-thread");
-    let small = small_marker_frame().expect("the benchmark scene renders");
-    let mut detector = Detector::new(DetectorConfig {
+    let one_thread = DetectorConfig {
         parallel: false,
-        ..config.clone()
-    })
-    .expect("default config is valid");
-    g.bench_with_input(
-        BenchmarkId::from_parameter("800x600/12"),
-        &small,
-        |b, img| {
-            b.iter(|| detector.detect(img).len());
-        },
-    );
-    g.finish();
-
+        ..config
+    };
+    // Small, blurred, noisy markers: the candidates that reach the codeword reader.
+    let small = small_marker_frame().expect("the benchmark scene renders");
+    let small = [("800x600/12".to_string(), small)];
+    bench_detector(c, "detect/small/1-thread", &small, &one_thread);
     // The worst case: 1600 × 1200 of marker-like squares (7 400 candidates), bounded by the
     // per-frame budget (`docs/reliability.md`).
-    let mut g = c.benchmark_group("detect/adversarial/1-thread");
-    let field = square_field_frame(1600, 1200, 7);
-    let mut detector = Detector::new(DetectorConfig {
-        parallel: false,
-        ..config.clone()
-    })
-    .expect("default config is valid");
-    g.bench_with_input(
-        BenchmarkId::from_parameter("1600x1200/squares"),
-        &field,
-        |b, img| {
-            b.iter(|| detector.detect(img).len());
-        },
+    let field = [(
+        "1600x1200/squares".to_string(),
+        square_field_frame(1600, 1200, 7),
+    )];
+    bench_detector(c, "detect/adversarial/1-thread", &field, &one_thread);
+    bench_detector(c, "detect/full/1-thread", &frames, &one_thread);
+    // The same frames and the squares field with `DetectorConfig::touching_candidates` off:
+    // what the candidates of markers touching a structure cost, measured in the same run.
+    let no_touching = DetectorConfig {
+        touching_candidates: false,
+        ..one_thread
+    };
+    bench_detector(
+        c,
+        "detect/no-touching/1-thread",
+        frames.iter().chain(&field),
+        &no_touching,
     );
-    g.finish();
-
-    let mut g = c.benchmark_group("detect/full/1-thread");
-    for (name, img) in &frames {
-        let cfg = DetectorConfig {
-            parallel: false,
-            ..config.clone()
-        };
-        let mut detector = Detector::new(cfg).expect("default config is valid");
-        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
-            b.iter(|| detector.detect(img).len());
-        });
-    }
-    g.finish();
 }
 
-/// The same frames and the squares field with [`DetectorConfig::touching_candidates`] off: what
-/// the candidates of markers touching a structure cost, measured in the same run.
-fn bench_detect_without_touching(c: &mut Criterion<ThreadCpuTime>) {
-    let mut frames = frames();
-    frames.push((
-        "1600x1200/squares".into(),
-        square_field_frame(1600, 1200, 7),
-    ));
-    let mut g = c.benchmark_group("detect/no-touching/1-thread");
-    for (name, img) in &frames {
-        let mut detector = Detector::new(DetectorConfig {
-            parallel: false,
-            touching_candidates: false,
-            ..DetectorConfig::default()
-        })
-        .expect("the config is valid");
+/// One bench group timing `Detector::detect` with `config` on each of `frames`.
+fn bench_detector<'a, M: Measurement>(
+    c: &mut Criterion<M>,
+    group: &str,
+    frames: impl IntoIterator<Item = &'a (String, GrayImage)>,
+    config: &DetectorConfig,
+) {
+    let mut g = c.benchmark_group(group);
+    for (name, img) in frames {
+        let mut detector = Detector::new(config.clone()).expect("the config is valid");
         g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
             b.iter(|| detector.detect(img).len());
         });
@@ -222,21 +198,18 @@ fn bench_detect_without_touching(c: &mut Criterion<ThreadCpuTime>) {
 }
 
 fn bench_detect_parallel(c: &mut Criterion) {
-    let mut g = c.benchmark_group("detect/full/rayon");
-    for (name, img) in &frames() {
-        let mut detector =
-            Detector::new(DetectorConfig::default()).expect("default config is valid");
-        g.bench_with_input(BenchmarkId::from_parameter(name), img, |b, img| {
-            b.iter(|| detector.detect(img).len());
-        });
-    }
-    g.finish();
+    bench_detector(
+        c,
+        "detect/full/rayon",
+        &frames(),
+        &DetectorConfig::default(),
+    );
 }
 
 criterion_group! {
     name = single_thread;
     config = Criterion::default().with_measurement(ThreadCpuTime::default()).sample_size(20);
-    targets = bench_detect, bench_detect_without_touching
+    targets = bench_detect
 }
 criterion_group! {
     name = parallel;

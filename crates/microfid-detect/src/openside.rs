@@ -14,11 +14,11 @@
 use image::GrayImage;
 use microfid_codec::{GRID_SIZE, ImageCells};
 use microfid_subpix::{bilinear, locate_step};
-use nalgebra::{Matrix3, Point2, Vector2, Vector3};
+use nalgebra::{Point2, Vector2};
 
 use crate::Polarity;
 use crate::cells::CELL_SQUARE;
-use microfid_pose::homography_dlt;
+use microfid_pose::{apply_homography, homography_dlt};
 
 /// Positions along each interior cell (fractions of the cell) where the inner edge is
 /// profiled: away from the cell's corners, which the neighbouring cells blur.
@@ -120,8 +120,8 @@ fn place_once(
             for t in ALONG {
                 let q = geometry.line_point(depth, i as f64 + t);
                 let (a, b) = (
-                    project(&h, q - geometry.outward * HALF_CELLS)?,
-                    project(&h, q + geometry.outward * HALF_CELLS)?,
+                    apply_homography(&h, &(q - geometry.outward * HALF_CELLS)).ok()?,
+                    apply_homography(&h, &(q + geometry.outward * HALF_CELLS)).ok()?,
                 );
                 let len = (b - a).norm();
                 let n = (len / STEP_PX).floor() as usize + 1;
@@ -149,17 +149,17 @@ fn place_once(
     if points.len() < 4 || span.1 - span.0 < MIN_SPAN_CELLS {
         return None;
     }
-    slide_corners(corners, geometry.side, geometry, &points)
+    slide_corners(corners, geometry, &points)
 }
 
 /// Gauss–Newton over the two corners' slides (pixels along their neighbouring edges): the
 /// residuals are the distances of `points` from the image of their boundary's line.
 fn slide_corners(
     corners: &[Point2<f64>; 4],
-    side: usize,
     geometry: &SideGeometry,
     points: &[(Point2<f64>, usize)],
 ) -> Option<[Point2<f64>; 4]> {
+    let side = geometry.side;
     let (k0, k1) = (side, (side + 1) % 4);
     // Corner k0 slides along the edge from corner k0 − 1, corner k1 along the edge from k1 + 1.
     let unit = |v: Vector2<f64>| (v.norm() > 1e-9).then(|| v / v.norm());
@@ -177,8 +177,8 @@ fn slide_corners(
         let mut lines = [(Point2::origin(), Vector2::zeros()); 2];
         for (depth, line) in lines.iter_mut().enumerate() {
             let (p, q) = (
-                project(&h, geometry.line_point(depth + 1, 0.0))?,
-                project(&h, geometry.line_point(depth + 1, 6.0))?,
+                apply_homography(&h, &geometry.line_point(depth + 1, 0.0)).ok()?,
+                apply_homography(&h, &geometry.line_point(depth + 1, 6.0)).ok()?,
             );
             let dir = (q - p).normalize();
             *line = (p, Vector2::new(-dir.y, dir.x));
@@ -267,10 +267,4 @@ impl SideGeometry {
             _ => (i, depth),
         }
     }
-}
-
-/// The image of a candidate-frame point through `h`; `None` at infinity.
-fn project(h: &Matrix3<f64>, q: Point2<f64>) -> Option<Point2<f64>> {
-    let p = h * Vector3::new(q.x, q.y, 1.0);
-    (p.z.abs() > 1e-12).then(|| Point2::new(p.x / p.z, p.y / p.z))
 }

@@ -64,11 +64,11 @@ pub fn touching_quads(
         return quads;
     }
     // Turning direction of a convex corner: the sign of the outline's area.
-    let orientation = signed_area(contour).signum();
+    let area = signed_area(contour);
+    let (orientation, contour_area) = (area.signum(), area.abs());
     if concave_only && !has_concave_vertex(&vertices, orientation) {
         return quads;
     }
-    let contour_area = signed_area(contour).abs();
     let long = 0.8 * config.min_side_px;
     let side = |i: usize| (vertices[i % n], vertices[(i + 1) % n]);
     let len = |i: usize| {
@@ -259,6 +259,13 @@ mod tests {
         contours[0].points.clone()
     }
 
+    /// The touching candidates of the outline of `rects` in a 200 × 200 frame.
+    fn candidates_of(rects: &[(i32, i32, i32, i32)]) -> Vec<Quad> {
+        let contour = outline_of(rects);
+        let config = DetectorConfig::default();
+        touching_quads(&contour, (200, 200), &config, false, &mut Vec::new())
+    }
+
     fn has_square(quads: &[Quad], corners: [(f64, f64); 4], tol: f64) -> bool {
         quads.iter().any(|q| {
             corners.iter().all(|&(x, y)| {
@@ -272,14 +279,7 @@ mod tests {
     #[test]
     fn a_square_with_a_trace_on_one_side_gives_the_square() {
         // A 60 px square with a 16 px wide trace leaving its right side.
-        let contour = outline_of(&[(50, 50, 109, 109), (110, 70, 160, 85)]);
-        let quads = touching_quads(
-            &contour,
-            (200, 200),
-            &DetectorConfig::default(),
-            false,
-            &mut Vec::new(),
-        );
+        let quads = candidates_of(&[(50, 50, 109, 109), (110, 70, 160, 85)]);
         let square = [(50.0, 50.0), (109.0, 50.0), (109.0, 109.0), (50.0, 109.0)];
         assert!(has_square(&quads, square, 2.0), "{quads:?}");
         assert!(quads.iter().all(|q| q.open_side == Some(2)));
@@ -288,26 +288,16 @@ mod tests {
 
     #[test]
     fn a_square_against_a_wider_pad_gives_the_square() {
-        let contour = outline_of(&[(60, 40, 109, 89), (40, 90, 130, 140)]);
-        let quads = touching_quads(
-            &contour,
-            (200, 200),
-            &DetectorConfig::default(),
-            false,
-            &mut Vec::new(),
-        );
+        let quads = candidates_of(&[(60, 40, 109, 89), (40, 90, 130, 140)]);
         let square = [(60.0, 40.0), (109.0, 40.0), (109.0, 89.0), (60.0, 89.0)];
         assert!(has_square(&quads, square, 2.5), "{quads:?}");
     }
 
     #[test]
     fn a_plain_square_or_a_thin_line_gives_nothing_odd() {
-        let cfg = DetectorConfig::default();
         // A long thin bar: no run of three long sides of comparable length.
-        let bar = outline_of(&[(20, 90, 180, 96)]);
-        assert!(touching_quads(&bar, (200, 200), &cfg, false, &mut Vec::new()).is_empty());
+        assert!(candidates_of(&[(20, 90, 180, 96)]).is_empty());
         // A plain square simplifies to four vertices: not searched.
-        let square = outline_of(&[(50, 50, 100, 100)]);
-        assert!(touching_quads(&square, (200, 200), &cfg, false, &mut Vec::new()).is_empty());
+        assert!(candidates_of(&[(50, 50, 100, 100)]).is_empty());
     }
 }

@@ -98,20 +98,30 @@ fn markers_touching_a_trace_are_found_with_their_corners() {
         "{reported} of {} report the side",
         found.len()
     );
-    let mut sorted = found.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
     eprintln!(
-        "found {} of 24 ({reported} reporting the touched side), worst-corner errors {sorted:.3?}",
+        "traces: {reported} of {} reporting the touched side",
         found.len()
     );
+    corners_within(&found, 0.1, 0.3);
+}
+
+/// Asserts that the median of the found markers' worst-corner errors (px) is under `median`
+/// and every one under `worst`.
+fn corners_within(found: &[f64], median: f64, worst: f64) {
+    let mut sorted = found.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    eprintln!(
+        "found {} of 24, worst-corner errors {sorted:.3?}",
+        sorted.len()
+    );
+    let m = sorted[sorted.len() / 2];
     assert!(
-        median < 0.1,
-        "median worst-corner error {median:.3} px: {sorted:?}"
+        m < median,
+        "median worst-corner error {m:.3} px: {sorted:?}"
     );
     assert!(
-        sorted.iter().all(|&e| e < 0.3),
-        "a corner off by more than 0.3 px: {sorted:?}"
+        sorted.iter().all(|&e| e < worst),
+        "a corner off by more than {worst} px: {sorted:?}"
     );
 }
 
@@ -134,16 +144,10 @@ fn without_touching_candidates_the_same_markers_are_missed() {
 }
 
 #[test]
-fn markers_against_a_pad_are_placed_by_the_inner_edge_of_their_border() {
+fn markers_against_a_pad_are_placed_by_their_cell_boundaries() {
     let (errors, wrong, reported) = run(DetectorConfig::default(), true);
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
-    let mut found: Vec<f64> = errors.iter().flatten().copied().collect();
-    found.sort_by(f64::total_cmp);
-    eprintln!(
-        "pads: found {} of 24 ({reported} reporting the touched side), worst-corner errors \
-         {found:.3?}",
-        found.len()
-    );
+    let found: Vec<f64> = errors.iter().flatten().copied().collect();
     // 19 of 24 when this test was written (worst corners 0.027–0.111 px): a side whose
     // cell boundaries are found over less than 2.4 cells is not placed, and the other misses
     // fail the placement's first round or the decoding (docs/accuracy.md). What is reported
@@ -154,13 +158,5 @@ fn markers_against_a_pad_are_placed_by_the_inner_edge_of_their_border() {
         found.len(),
         "every pad-placed marker reports its side"
     );
-    let median = found[found.len() / 2];
-    assert!(
-        median < 0.15,
-        "median worst-corner error {median:.3} px: {found:?}"
-    );
-    assert!(
-        found.iter().all(|&e| e < 0.5),
-        "a corner off by more than 0.5 px: {found:?}"
-    );
+    corners_within(&found, 0.15, 0.5);
 }

@@ -448,13 +448,15 @@ fn refine_with_edge_model(
     fixed: bool,
 ) -> Result<[Point2<f64>; 4], SubpixError> {
     let lines = edges.map(|e| e.line);
-    // The starting levels from the profiles of the edges that have them.
-    let with_levels: Vec<usize> = (0..4).filter(|&e| profiles.count(e) > 0).collect();
-    let share = 1.0 / with_levels.len().max(1) as f64;
-    let (inner, outer) = with_levels.iter().fold((0.0, 0.0), |(a, b), &edge| {
-        let (i, o) = profiles.levels(edge);
-        (a + share * i, b + share * o)
-    });
+    // The starting levels: the mean over the edges that have profiles.
+    let (inner, outer, n) =
+        (0..4)
+            .filter(|&e| profiles.count(e) > 0)
+            .fold((0.0, 0.0, 0.0), |(a, b, n), edge| {
+                let (i, o) = profiles.levels(edge);
+                (a + i, b + o, n + 1.0)
+            });
+    let (inner, outer) = (inner / f64::max(n, 1.0), outer / f64::max(n, 1.0));
     let (contrast, gradient) = edges.iter().fold((0.0, 0.0), |(c, g), e| {
         (c + 0.25 * e.contrast, g + 0.25 * e.gradient)
     });

@@ -646,19 +646,21 @@ fn collect_ring(
             {
                 continue;
             }
-            if let Some((edge, from, to)) = ring.blocked {
+            // The nearest edge and the position along it, when the segments or a blocked
+            // stretch need them.
+            let nearest = (segments > 1 || ring.blocked.is_some()).then(|| {
                 let p = Point2::new(xf, yf);
                 let dist = lines.each_ref().map(|l| l.signed_distance(&p));
                 let e = (0..4).fold(0, |best, i| if dist[i] > dist[best] { i } else { best });
-                if e == edge && (from..=to).contains(&dirs[e].dot(&(p - corners[e]))) {
-                    continue;
-                }
+                (e, dirs[e].dot(&(p - corners[e])))
+            });
+            if let (Some((edge, from, to)), Some((e, along))) = (ring.blocked, nearest)
+                && e == edge
+                && (from..=to).contains(&along)
+            {
+                continue;
             }
-            let (seg, t) = if segments > 1 {
-                let p = Point2::new(xf, yf);
-                let dist = lines.each_ref().map(|l| l.signed_distance(&p));
-                let e = (0..4).fold(0, |best, i| if dist[i] > dist[best] { i } else { best });
-                let along = dirs[e].dot(&(p - corners[e]));
+            let (seg, t) = if let Some((e, along)) = nearest.filter(|_| segments > 1) {
                 // Truncation is the floor here (the value is clamped to ≥ 0 first), without
                 // the libm call `f64::floor` is on baseline x86-64.
                 let k = ((along / seg_len[e]).max(0.0) as usize).min(counts[e] - 1);
