@@ -45,6 +45,7 @@
 //! assert_eq!(image.dimensions(), (scene.camera.width, scene.camera.height));
 //! ```
 
+mod die;
 mod error;
 mod post;
 mod prim;

@@ -1,5 +1,5 @@
 //! Ready-made scenes: a single marker, the paper's nanopositioner sequence, many markers,
-//! marker-free clutter and chessboard views for calibration.
+//! marker-free clutter, chessboard views for calibration and a MEMS die ([`MemsDie`]).
 //!
 //! Every preset is a plain struct with public fields and a `Default`, plus a method building
 //! the [`Scene`]; change any field, or edit the returned scene, before rendering.
@@ -16,6 +16,10 @@ use crate::scene::{
     Materials, Object, Placement, RectObject, Scene,
 };
 use crate::texture::Texture;
+
+pub use crate::die::{
+    DieFrame, DieMarker, DieTruth, Lookalike, LookalikeKind, MemsDie, Situation, Situations,
+};
 
 /// A placement on a plane: the object's centre `center_obj` (object frame) goes to `(x, y)` on
 /// the plane, turned by `rotation_deg` counter-clockwise seen face-on.
@@ -270,7 +274,7 @@ impl Touching {
 
     /// The rectangle of a marker of side `side`, in the plane frame centred on the marker
     /// (marker frame minus `side / 2`): its centre and its (width, height) along X and Y.
-    fn rect(&self, side: f64) -> ([f64; 2], [f64; 2]) {
+    pub(crate) fn rect(&self, side: f64) -> ([f64; 2], [f64; 2]) {
         let h = side / 2.0;
         let (along, out) = (self.offset * side, h + self.length * side / 2.0);
         let (w, l) = (self.width * side, self.length * side);

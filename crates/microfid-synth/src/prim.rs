@@ -89,6 +89,30 @@ pub(crate) struct Prim {
     pub bounds: Option<[f64; 4]>,
 }
 
+/// Where the ray through ideal normalised coordinates `q` meets the plane of rotation `r` and
+/// translation `t` (plane → camera), with `n = r·ẑ` its normal and `nt = n·t`: the plane
+/// coordinates `(u, v)`, or `None` if the hit is not in front of the camera.
+#[inline]
+pub(crate) fn ray_hit(
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    n: &Vector3<f64>,
+    nt: f64,
+    q: [f64; 2],
+) -> Option<[f64; 2]> {
+    let d = Vector3::new(q[0], q[1], 1.0);
+    let denom = n.dot(&d);
+    if denom.abs() < 1e-300 {
+        return None;
+    }
+    let lambda = nt / denom;
+    if lambda.is_nan() || lambda <= 0.0 || lambda.is_infinite() {
+        return None;
+    }
+    let l = r.tr_mul(&(d * lambda - t));
+    Some([l.x, l.y])
+}
+
 /// Material label: 0 = ground (or dark), 1 = metal (or bright).
 pub(crate) type Label = u8;
 
@@ -160,18 +184,7 @@ impl Prim {
     /// plane coordinates `(u, v)` if the hit is in front of the camera.
     #[inline]
     pub fn intersect(&self, q: [f64; 2]) -> Option<[f64; 2]> {
-        let d = Vector3::new(q[0], q[1], 1.0);
-        let denom = self.n.dot(&d);
-        if denom.abs() < 1e-300 {
-            return None;
-        }
-        let lambda = self.nt / denom;
-        if lambda.is_nan() || lambda <= 0.0 || lambda.is_infinite() {
-            return None;
-        }
-        let p = d * lambda - self.t;
-        let l = self.r.tr_mul(&p);
-        Some([l.x, l.y])
+        ray_hit(&self.r, &self.t, &self.n, self.nt, q)
     }
 
     /// Maps plane coordinates to ideal normalised image coordinates (exact homography).
