@@ -20,6 +20,18 @@ const DEGENERACY_EPS: f64 = 1e-9;
 /// Similarity transform that moves the centroid to the origin and scales the mean distance to
 /// √2 (Hartley's normalisation). Returns `T` and the transformed points.
 fn hartley(points: &[Point2<f64>]) -> Result<(Matrix3<f64>, Vec<Point2<f64>>), PoseError> {
+    let (c, s) = hartley_centre_and_scale(points)?;
+    let t = Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0);
+    let pts = points
+        .iter()
+        .map(|p| Point2::new(s * (p.x - c.x), s * (p.y - c.y)))
+        .collect();
+    Ok((t, pts))
+}
+
+/// [`hartley`]'s centroid and scale: the points' centroid and √2 over their mean distance
+/// from it.
+fn hartley_centre_and_scale(points: &[Point2<f64>]) -> Result<(Point2<f64>, f64), PoseError> {
     let n = points.len() as f64;
     let c = points
         .iter()
@@ -35,13 +47,7 @@ fn hartley(points: &[Point2<f64>]) -> Result<(Matrix3<f64>, Vec<Point2<f64>>), P
             reason: "all points coincide",
         });
     }
-    let s = std::f64::consts::SQRT_2 / mean_dist;
-    let t = Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0);
-    let pts = points
-        .iter()
-        .map(|p| Point2::new(s * (p.x - c.x), s * (p.y - c.y)))
-        .collect();
-    Ok((t, pts))
+    Ok((Point2::new(c.x, c.y), std::f64::consts::SQRT_2 / mean_dist))
 }
 
 /// Twice the signed area of the triangle `a, b, c`.
@@ -234,6 +240,75 @@ pub fn homography_dlt(src: &[Point2<f64>], dst: &[Point2<f64>]) -> Result<Matrix
         reason: "normalisation",
     })?;
     normalize(t_dst_inv * h_norm * t_src)
+}
+
+/// The homography that maps the square `(0, 0), (side, 0), (side, side), (0, side)` onto
+/// `quad`, corner for corner: what [`homography_dlt`] gives for those four correspondences
+/// (to rounding), in closed form (Heckbert's projective mapping of the unit square) and
+/// without allocating. The detector maps its 6 × 6 cell square onto every candidate with it.
+/// Normalised so that `H[(2, 2)] = 1`.
+///
+/// # Errors
+/// [`PoseError::NonFinite`] for a non-finite corner or side, [`PoseError::Degenerate`] for a
+/// side that is not positive, repeated corners or three collinear ones (the thresholds of
+/// [`homography_dlt`]), or a result that is not finite.
+///
+/// ```
+/// use microfid_pose::{homography_dlt, homography_from_square};
+/// use nalgebra::Point2;
+/// let quad = [Point2::new(10.0, 20.0), Point2::new(70.0, 22.0), Point2::new(68.0, 80.0), Point2::new(9.0, 77.0)];
+/// let square = [Point2::new(0.0, 0.0), Point2::new(6.0, 0.0), Point2::new(6.0, 6.0), Point2::new(0.0, 6.0)];
+/// let h = homography_from_square(6.0, &quad).unwrap();
+/// assert!((h - homography_dlt(&square, &quad).unwrap()).norm() < 1e-9);
+/// ```
+pub fn homography_from_square(
+    side: f64,
+    quad: &[Point2<f64>; 4],
+) -> Result<Matrix3<f64>, PoseError> {
+    if !side.is_finite() || !quad.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
+        return Err(PoseError::NonFinite {
+            what: "square side or quad corners",
+        });
+    }
+    if side <= 0.0 {
+        return Err(PoseError::Degenerate {
+            reason: "square side not positive",
+        });
+    }
+    check_configuration(&hartley_four(quad)?)?;
+    let [p0, p1, p2, p3] = quad;
+    // Unit square → quad: x = (a·u + b·v + c) / (g·u + h·v + 1), likewise y.
+    let (sx, sy) = (p0.x - p1.x + p2.x - p3.x, p0.y - p1.y + p2.y - p3.y);
+    let (dx1, dy1) = (p1.x - p2.x, p1.y - p2.y);
+    let (dx2, dy2) = (p3.x - p2.x, p3.y - p2.y);
+    let det = dx1 * dy2 - dx2 * dy1;
+    let g = (sx * dy2 - dx2 * sy) / det;
+    let h = (dx1 * sy - sx * dy1) / det;
+    let inv = 1.0 / side;
+    let m = Matrix3::new(
+        (p1.x - p0.x + g * p1.x) * inv,
+        (p3.x - p0.x + h * p3.x) * inv,
+        p0.x,
+        (p1.y - p0.y + g * p1.y) * inv,
+        (p3.y - p0.y + h * p3.y) * inv,
+        p0.y,
+        g * inv,
+        h * inv,
+        1.0,
+    );
+    if m.iter().all(|v| v.is_finite()) {
+        Ok(m)
+    } else {
+        Err(PoseError::Degenerate {
+            reason: "non-finite homography",
+        })
+    }
+}
+
+/// [`hartley`]'s normalised points for four points, without allocating.
+fn hartley_four(points: &[Point2<f64>; 4]) -> Result<[Point2<f64>; 4], PoseError> {
+    let (c, s) = hartley_centre_and_scale(points)?;
+    Ok(points.map(|p| Point2::new(s * (p.x - c.x), s * (p.y - c.y))))
 }
 
 /// Maps a point through a homography. Errors when the point maps to infinity or on

@@ -54,7 +54,9 @@ pub use covariance::{
     PoseWithCovariance, RelativeMarkerPose, pose_covariance, relative_marker_pose, relative_pose,
 };
 pub use error::PoseError;
-pub use homography::{apply_homography, homography_dlt, invert_homography, refine_homography};
+pub use homography::{
+    apply_homography, homography_dlt, homography_from_square, invert_homography, refine_homography,
+};
 /// The one homogeneous divide (from `microfid-camera`), for the crates that map points through
 /// homographies.
 pub use microfid_camera::dehomogenize;

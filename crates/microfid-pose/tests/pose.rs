@@ -801,3 +801,58 @@ fn ambiguity_errors_are_typed() {
         Err(PoseError::Degenerate { .. })
     ));
 }
+
+/// The closed-form square-to-quad homography agrees with the DLT on convex and non-convex
+/// quads, and refuses the degenerate ones the DLT refuses.
+#[test]
+fn homography_from_square_matches_the_dlt() {
+    use microfid_pose::homography_from_square;
+    let side = 6.0;
+    let square = [
+        Point2::new(0.0, 0.0),
+        Point2::new(side, 0.0),
+        Point2::new(side, side),
+        Point2::new(0.0, side),
+    ];
+    let mut state = 12345u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut compared = 0;
+    for _ in 0..500 {
+        let quad: [Point2<f64>; 4] =
+            std::array::from_fn(|_| Point2::new(2000.0 * next() - 500.0, 1500.0 * next() - 400.0));
+        let dlt = homography_dlt(&square, &quad);
+        let closed = homography_from_square(side, &quad);
+        match (dlt, closed) {
+            (Ok(a), Ok(b)) => {
+                // Compare where it matters: the images of the square's points.
+                for (u, v) in [(0.5, 0.5), (3.0, 3.0), (5.5, 1.0), (6.0, 6.0)] {
+                    let pa = apply_homography(&a, &Point2::new(u, v));
+                    let pb = apply_homography(&b, &Point2::new(u, v));
+                    if let (Ok(pa), Ok(pb)) = (pa, pb) {
+                        let scale = 1.0 + pa.coords.norm();
+                        assert!((pa - pb).norm() < 1e-7 * scale, "{quad:?}: {pa} vs {pb}");
+                        compared += 1;
+                    }
+                }
+            }
+            (Err(_), Err(_)) => {}
+            (a, b) => panic!("{quad:?}: DLT {a:?}, closed form {b:?}"),
+        }
+    }
+    // Most random quads have a homography (convex or not): the comparison above ran.
+    assert!(compared > 1000, "only {compared} points compared");
+    let collinear = [
+        Point2::new(0.0, 0.0),
+        Point2::new(5.0, 0.0),
+        Point2::new(10.0, 0.0),
+        Point2::new(3.0, 7.0),
+    ];
+    assert!(homography_from_square(side, &collinear).is_err());
+    assert!(homography_from_square(0.0, &square).is_err());
+    assert!(homography_from_square(f64::NAN, &square).is_err());
+}
