@@ -11,8 +11,32 @@ use image::GrayImage;
 ///
 /// `x` and `y` must be finite; the caller checks that (non-finite inputs are rejected with
 /// typed errors before any sampling).
-#[inline]
+#[inline(always)]
 pub fn bilinear(image: &GrayImage, x: f64, y: f64) -> f64 {
+    let (w, h) = image.dimensions();
+    let fx = floor(x);
+    let fy = floor(y);
+    // Inside the image the four neighbours are one slice of a row and a half: one bounds
+    // check instead of four clamps and four checks.
+    if fx >= 0.0 && fy >= 0.0 && fx < f64::from(w) - 1.0 && fy < f64::from(h) - 1.0 {
+        let stride = w as usize;
+        let i = fy as usize * stride + fx as usize;
+        if let Some(q) = image.as_raw().get(i..i + stride + 2) {
+            let (a, b) = (x - fx, y - fy);
+            let (p00, p10) = (f64::from(q[0]), f64::from(q[1]));
+            let (p01, p11) = (f64::from(q[stride]), f64::from(q[stride + 1]));
+            let top = p00 + a * (p10 - p00);
+            let bottom = p01 + a * (p11 - p01);
+            return top + b * (bottom - top);
+        }
+    }
+    bilinear_clamped(image, x, y)
+}
+
+/// [`bilinear`] near and beyond the image's edge: every neighbour clamped to the image.
+#[cold]
+#[inline(never)]
+fn bilinear_clamped(image: &GrayImage, x: f64, y: f64) -> f64 {
     let (w, h) = image.dimensions();
     let data = image.as_raw();
     let fx = floor(x);
@@ -150,6 +174,21 @@ mod tests {
         for &(x, y) in &[(0.0, 0.0), (2.25, 3.5), (6.9, 4.99), (1.0, 1.0)] {
             let v = bilinear(&img, x, y);
             assert!((v - (10.0 * x + 3.0 * y)).abs() < 1e-9, "{x},{y}: {v}");
+        }
+    }
+
+    #[test]
+    fn the_interior_path_agrees_with_the_clamped_one_up_to_the_edges() {
+        let img = GrayImage::from_fn(7, 5, |x, y| image::Luma([((x * 37 + y * 91) % 251) as u8]));
+        for j in -8..=48 {
+            for i in -8..=64 {
+                let (x, y) = (f64::from(i) * 0.125, f64::from(j) * 0.125);
+                assert_eq!(
+                    bilinear(&img, x, y),
+                    bilinear_clamped(&img, x, y),
+                    "{x},{y}"
+                );
+            }
         }
     }
 

@@ -31,7 +31,7 @@ pub use corner::{
 pub use error::SubpixError;
 pub use interp::{bilinear, rect_sub_pix};
 pub use line::{Line, fit_line_tls};
-pub use normal::{MAX_RHO, Wedge, bivariate_cdf, normal_cdf, normal_pdf_and_cdf};
+pub use normal::{MAX_RHO, NormalGrid, Wedge, bivariate_cdf, normal_cdf, normal_pdf_and_cdf};
 pub use quad::{
     EdgeFit, LEVEL_SEGMENT_PX, MIN_CELL_FOR_LEVEL_SEGMENTS_PX, Polarity, QuadRefineParams,
     RefinedQuad, locate_step, refine_quad, refine_quad_with_fixed_side,

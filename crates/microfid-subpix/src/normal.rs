@@ -26,6 +26,95 @@ pub fn normal_pdf_and_cdf(z: f64) -> (f64, f64) {
     (INV_SQRT_TAU * g, cdf)
 }
 
+/// `φ` and `Φ` at the evenly spaced points `z_k = (k − t) / σ`, `k = 0..N`, for one `σ`: the
+/// blurred responses of the `N` boundaries of a row of cells of unit width, at `t` cells from
+/// the first, under a Gaussian blur of `σ` cells.
+///
+/// [`NormalGrid::eval`] costs two exponentials instead of `N`: `exp(−z_k²/2)` follows from
+/// its value at the boundary nearest to `t` by the recurrence `g_{k±1} = g_k · r_k`,
+/// `r_{k±1} = r_k · e^{−1/σ²}` (the ratio of neighbouring Gaussians changes by a constant
+/// factor), run outwards so that every factor is at most 1 and nothing overflows. Each step
+/// adds about one rounding error, far below the CDF's own 1.5e-7.
+///
+/// ```
+/// use microfid_subpix::{NormalGrid, normal_pdf_and_cdf};
+/// let grid = NormalGrid::new(0.6).unwrap();
+/// for t in [-1.0, 0.0, 2.3, 2.5, 6.2, 7.0] {
+///     let (pdf, cdf) = grid.eval::<7>(t);
+///     for k in 0..7 {
+///         let (p, c) = normal_pdf_and_cdf((k as f64 - t) / 0.6);
+///         assert!((pdf[k] - p).abs() < 1e-12 && (cdf[k] - c).abs() < 1e-12);
+///     }
+/// }
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalGrid {
+    inv_sigma: f64,
+    inv_var: f64,
+    /// `e^{−1/σ²}`, the factor between neighbouring ratios.
+    step: f64,
+    /// `e^{1/σ²}` where finite (else infinite): turns an upward ratio into the downward one.
+    inv_step: f64,
+}
+
+impl NormalGrid {
+    /// The grid for a blur of `sigma` cells; `None` unless `sigma` is positive and finite.
+    #[must_use]
+    pub fn new(sigma: f64) -> Option<Self> {
+        if !(sigma.is_finite() && sigma > 0.0) {
+            return None;
+        }
+        let inv_var = 1.0 / (sigma * sigma);
+        Some(Self {
+            inv_sigma: 1.0 / sigma,
+            inv_var,
+            step: (-inv_var).exp(),
+            inv_step: inv_var.exp(),
+        })
+    }
+
+    /// `(φ(z_k), Φ(z_k))` for `k = 0..N` at the position `t` (cells; finite).
+    #[must_use]
+    #[inline(always)]
+    pub fn eval<const N: usize>(&self, t: f64) -> ([f64; N], [f64; N]) {
+        let mut g = [0.0; N];
+        let mut pdf = [0.0; N];
+        let mut cdf = [0.0; N];
+        if N == 0 {
+            return (pdf, cdf);
+        }
+        // The boundary nearest to t (clamped into the grid) has the largest Gaussian
+        // (`floor(t + 0.5)` by truncation: `f64::round` is a libm call on baseline x86-64).
+        let near = crate::interp::floor(t + 0.5).clamp(0.0, (N - 1) as f64);
+        let k0 = near as usize;
+        let d = near - t;
+        g[k0] = (-0.5 * d * d * self.inv_var).exp();
+        // Upwards: g(d + 1) / g(d) = exp(−(d + ½)/σ²), the ratio shrinking by e^{−1/σ²} a step;
+        // downwards: g(d − 1) / g(d) = exp((d − ½)/σ²) = e^{−1/σ²} / (upward ratio).
+        let up = (-(d + 0.5) * self.inv_var).exp();
+        let mut ratio = up;
+        for k in k0 + 1..N {
+            g[k] = g[k - 1] * ratio;
+            ratio *= self.step;
+        }
+        let mut ratio = if up > 1e-300 && self.inv_step.is_finite() {
+            1.0 / (up * self.inv_step)
+        } else {
+            ((d - 0.5) * self.inv_var).exp()
+        };
+        for k in (0..k0).rev() {
+            g[k] = g[k + 1] * ratio;
+            ratio *= self.step;
+        }
+        for k in 0..N {
+            let z = (k as f64 - t) * self.inv_sigma;
+            pdf[k] = INV_SQRT_TAU * g[k];
+            cdf[k] = cdf_from_gauss(z, g[k]);
+        }
+        (pdf, cdf)
+    }
+}
+
 /// `1/√(2π)`: turns [`gauss_and_cdf`]'s `exp(−z²/2)` into the density `φ(z)`.
 pub(crate) const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
 
@@ -35,6 +124,12 @@ pub(crate) const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
 #[inline(always)]
 pub(crate) fn gauss_and_cdf(z: f64) -> (f64, f64) {
     let g = (-0.5 * z * z).exp();
+    (g, cdf_from_gauss(z, g))
+}
+
+/// `Φ(z)` by Abramowitz–Stegun 7.1.26 given `g = exp(−z²/2)` (see [`gauss_and_cdf`]).
+#[inline(always)]
+fn cdf_from_gauss(z: f64, g: f64) -> f64 {
     let x = z.abs() * std::f64::consts::FRAC_1_SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * x);
     let poly = t
@@ -42,12 +137,11 @@ pub(crate) fn gauss_and_cdf(z: f64) -> (f64, f64) {
             + t * (-0.284_496_736
                 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     let erf = 1.0 - poly * g;
-    let cdf = if z >= 0.0 {
+    if z >= 0.0 {
         0.5 * (1.0 + erf)
     } else {
         0.5 * (1.0 - erf)
-    };
-    (g, cdf)
+    }
 }
 
 /// One correlation `ρ` of [`bivariate_cdf`], with its quadrature prepared: per Gauss–Legendre
@@ -128,6 +222,31 @@ pub fn bivariate_cdf(h: f64, k: f64, wedge: &Wedge) -> (f64, f64, f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_grid_matches_the_pointwise_functions_for_any_blur() {
+        for sigma in [0.02, 0.1, 0.35, 0.6, 1.7, 3.0, 50.0] {
+            let grid = NormalGrid::new(sigma).expect("a positive sigma");
+            for i in -30..=100 {
+                let t = f64::from(i) * 0.1 + 0.013;
+                let (pdf, cdf) = grid.eval::<7>(t);
+                for k in 0..7 {
+                    let (p, c) = normal_pdf_and_cdf((k as f64 - t) / sigma);
+                    assert!(
+                        (pdf[k] - p).abs() < 1e-12,
+                        "σ {sigma} t {t} k {k}: {} {p}",
+                        pdf[k]
+                    );
+                    assert!(
+                        (cdf[k] - c).abs() < 1e-12,
+                        "σ {sigma} t {t} k {k}: {} {c}",
+                        cdf[k]
+                    );
+                }
+            }
+        }
+        assert!(NormalGrid::new(0.0).is_none() && NormalGrid::new(f64::NAN).is_none());
+    }
 
     #[test]
     fn bivariate_cdf_matches_closed_forms_and_its_derivatives() {
