@@ -10,6 +10,7 @@
 //! cargo run --release -p microfid-detect --example accuracy -- --seed-offset 1000 # hold-out
 //! cargo run --release -p microfid-detect --example accuracy -- --pattern-fit      # gridfit on
 //! cargo run --release -p microfid-detect --example accuracy -- --exact-mean       # ThresholdMean::Exact
+//! cargo run --release -p microfid-detect --example accuracy -- --only small,clutter --min-side 8
 //! ```
 //!
 //! Prints the markdown tables of `docs/accuracy.md`. Every condition draws random IDs,
@@ -191,8 +192,8 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(7_000);
-    // `--only a,b`: run only these sections (realistic, touching, nominal, size, blur, noise,
-    // tilt, hardest, crowded, clutter); default all.
+    // `--only a,b`: run only these sections (realistic, small, touching, nominal, size, blur,
+    // noise, tilt, hardest, crowded, clutter); default all.
     let only: Option<Vec<String>> = args
         .iter()
         .position(|a| a == "--only")
@@ -212,7 +213,15 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(0);
     let _ = SEED_OFFSET.set(offset);
+    // `--min-side PX`: the detector's `min_side_px` (default the detector's).
+    let min_side_px = args
+        .iter()
+        .position(|a| a == "--min-side")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(DetectorConfig::default().min_side_px);
     let config = DetectorConfig {
+        min_side_px,
         pattern_fit: args.iter().any(|a| a == "--pattern-fit"),
         threshold_mean: if args.iter().any(|a| a == "--exact-mean") {
             ThresholdMean::Exact
@@ -271,6 +280,26 @@ fn main() {
                 ..Condition::realistic()
             };
             println!("{}", run_condition(c, n, 13).row(&format!("{tilt}°")));
+        }
+    }
+
+    if want("small") {
+        header(
+            "Small markers, face-on: bright-field microscope, blur σ 0.8 (±15 % across the frame), noise σ 2",
+        );
+        for side in [10.0, 12.0, 14.0] {
+            for p in [CodecPolarity::Bright, CodecPolarity::Dark] {
+                let c = Condition {
+                    side_px: side,
+                    polarity: p,
+                    tilt_max: 0.0,
+                    blur: 0.8,
+                    noise: 2.0,
+                    ..Condition::realistic()
+                };
+                let label = format!("{side} px, {} border", polarity_name(p));
+                println!("{}", run_condition(c, n, 15).row(&label));
+            }
         }
     }
 

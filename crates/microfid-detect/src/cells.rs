@@ -6,9 +6,9 @@
 //! uses a per-marker threshold between the two cell classes.
 
 use image::GrayImage;
-use microfid_codec::{CELL_COUNT, GRID_SIZE, ImageCells, Polarity};
-use microfid_pose::dehomogenize;
-use microfid_subpix::{bilinear, normal_cdf, normal_pdf_and_cdf};
+use microfid_codec::{CELL_COUNT, GRID_SIZE, ImageCells, Polarity, SIDE_CELLS};
+use microfid_pose::{PoseError, dehomogenize, homography_from_square};
+use microfid_subpix::{NormalGrid, bilinear};
 use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
 /// The marker's outer corners in cell units, in the detector's candidate order (clockwise on
@@ -20,6 +20,16 @@ pub const CELL_SQUARE: [Point2<f64>; 4] = [
     Point2::new(6.0, 6.0),
     Point2::new(0.0, 6.0),
 ];
+
+/// The homography from cell coordinates (`(u, v)`, 0..=6 over the outer square,
+/// [`CELL_SQUARE`]) to the pixels of a candidate whose corners are `corners` in the same
+/// order ([`homography_from_square`]: the DLT's result in closed form).
+///
+/// # Errors
+/// [`PoseError`] for non-finite, repeated or collinear corners.
+pub fn cell_homography(corners: &[Point2<f64>; 4]) -> Result<Matrix3<f64>, PoseError> {
+    homography_from_square(SIDE_CELLS, corners)
+}
 
 /// Fraction of a cell's side, centred, that is averaged when reading the cell.
 pub const INNER_FRACTION: f64 = 0.6;
@@ -51,13 +61,15 @@ pub struct CellReading {
 ///
 /// `h` maps cell coordinates `(u, v, 1)` (0..=6 over the outer square, `u` along the first edge,
 /// `v` along the last) to homogeneous image pixels. `samples_per_axis` bilinear samples per
-/// cell and axis are taken (≥ 1). Returns `None` when a sample maps to infinity.
+/// cell and axis are taken (≥ 1). Returns `None` when the outer square does not map to finite
+/// pixels throughout (a corner at infinity, or the square across the horizon line).
 pub fn sample_cells(
     image: &GrayImage,
     h: &Matrix3<f64>,
     samples_per_axis: usize,
 ) -> Option<CellMeans> {
     let n = samples_per_axis.max(1);
+    let map = CellMap::new(h)?;
     let mut means = [[0.0; GRID_SIZE]; GRID_SIZE];
     let step = INNER_FRACTION / n as f64;
     let start = 0.5 - INNER_FRACTION / 2.0 + step / 2.0;
@@ -68,14 +80,54 @@ pub fn sample_cells(
                 let v = row as f64 + start + step * sy as f64;
                 for sx in 0..n {
                     let u = col as f64 + start + step * sx as f64;
-                    let p = dehomogenize(&(h * Vector3::new(u, v, 1.0)))?;
-                    sum += bilinear(image, p.x, p.y);
+                    let (x, y) = map.apply(u, v);
+                    sum += bilinear(image, x, y);
                 }
             }
             *mean = sum / (n * n) as f64;
         }
     }
     Some(CellMeans { means })
+}
+
+/// A homography from cell coordinates to pixels that is known to be finite over the whole
+/// outer square (`0..=6` on both axes), so that points inside it map without a check each.
+#[derive(Debug, Clone, Copy)]
+struct CellMap {
+    h: [[f64; 3]; 3],
+}
+
+impl CellMap {
+    /// `None` unless every entry is finite and the four outer corners map to finite points
+    /// with the homogeneous `w` of one sign: `w` is affine in `(u, v)`, so it then keeps that
+    /// sign, away from 0, over the whole square.
+    fn new(h: &Matrix3<f64>) -> Option<Self> {
+        if !h.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let mut sign = 0.0;
+        for c in &CELL_SQUARE {
+            let q = h * Vector3::new(c.x, c.y, 1.0);
+            dehomogenize(&q)?;
+            if sign * q.z < 0.0 {
+                return None;
+            }
+            sign = q.z;
+        }
+        let h = std::array::from_fn(|r| std::array::from_fn(|c| h[(r, c)]));
+        Some(Self { h })
+    }
+
+    /// The pixel of cell coordinates `(u, v)` inside the outer square.
+    #[inline]
+    fn apply(&self, u: f64, v: f64) -> (f64, f64) {
+        let [r0, r1, r2] = &self.h;
+        let inv_w = 1.0 / (r2[0] * u + r2[1] * v + r2[2]);
+        (
+            (r0[0] * u + r0[1] * v + r0[2]) * inv_w,
+            (r1[0] * u + r1[1] * v + r1[2]) * inv_w,
+        )
+    }
 }
 
 /// Grid sizes [`grid_fit_errors`] compares: the marker's 6 and its neighbours that are not
@@ -92,7 +144,7 @@ const GRID_CHECK_SAMPLES: usize = 30;
 /// `GRID_CHECK_SAMPLES`² lattice of bilinear samples over the outer square (cell coordinates
 /// 0..=6 through `h`, as for [`sample_cells`]). A marker is best explained by its own 6 × 6
 /// grid; a bordered 5 × 5, 7 × 7 or 8 × 8 structure (test patterns, perforated plates) by its
-/// own. `None` when a sample maps to infinity.
+/// own. `None` as for [`sample_cells`].
 pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID_SIZES.len()]> {
     let m = GRID_CHECK_SAMPLES;
     // Per grid size: Σv and Σv² and the count of every cell.
@@ -101,12 +153,13 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
     // The cell column (and row) of every sample index, per grid size: no division per sample.
     let cell_of: [[usize; GRID_CHECK_SAMPLES]; GRID_SIZES.len()] =
         std::array::from_fn(|g| std::array::from_fn(|i| i * GRID_SIZES[g] / m));
+    let map = CellMap::new(h)?;
     for j in 0..m {
         let v = 6.0 * (j as f64 + 0.5) / m as f64;
         for i in 0..m {
             let u = 6.0 * (i as f64 + 0.5) / m as f64;
-            let p = dehomogenize(&(h * Vector3::new(u, v, 1.0)))?;
-            let value = bilinear(image, p.x, p.y);
+            let (x, y) = map.apply(u, v);
+            let value = bilinear(image, x, y);
             for (g, &n) in GRID_SIZES.iter().enumerate() {
                 let cell = cell_of[g][j] * n + cell_of[g][i];
                 let s = &mut sums[g][cell];
@@ -133,7 +186,7 @@ pub fn classify(cells: &CellMeans) -> CellReading {
     for (k, v) in cells.means.iter().flatten().enumerate() {
         values[k] = *v;
     }
-    values.sort_by(f64::total_cmp);
+    values.sort_unstable_by(f64::total_cmp);
     let total: f64 = values.iter().sum();
     let mut best = (f64::NEG_INFINITY, 18usize);
     let mut low_sum = 0.0;
@@ -329,6 +382,9 @@ pub struct CellPsf {
     hinv: Matrix3<f64>,
     sigma_u: f64,
     sigma_v: f64,
+    /// The boundaries' responses along u and v (σ_u and σ_v).
+    grid_u: NormalGrid,
+    grid_v: NormalGrid,
 }
 
 /// The pixels of a marker and of a margin of ground around it (see [`CellPsf::region`]).
@@ -379,6 +435,8 @@ impl CellPsf {
             hinv,
             sigma_u: 1.0,
             sigma_v: 1.0,
+            grid_u: NormalGrid::new(1.0)?,
+            grid_v: NormalGrid::new(1.0)?,
         };
         // Blur in cell units along u and v: the image blur times the length of the gradient of
         // u (resp. v) with respect to the pixel position, at the centre.
@@ -389,13 +447,25 @@ impl CellPsf {
         let (uy1, vy1) = psf.to_cells(cx, cy + 0.5)?;
         psf.sigma_u = blur_sigma_px * (ux1 - ux0).hypot(uy1 - uy0);
         psf.sigma_v = blur_sigma_px * (vx1 - vx0).hypot(vy1 - vy0);
-        (psf.sigma_u > 1e-6 && psf.sigma_v > 1e-6).then_some(psf)
+        if !(psf.sigma_u > 1e-6 && psf.sigma_v > 1e-6) {
+            return None;
+        }
+        psf.grid_u = NormalGrid::new(psf.sigma_u)?;
+        psf.grid_v = NormalGrid::new(psf.sigma_v)?;
+        Some(psf)
     }
 
     /// Cell coordinates of image point `(x, y)`.
     #[must_use]
     pub fn to_cells(&self, x: f64, y: f64) -> Option<(f64, f64)> {
         dehomogenize(&(self.hinv * Vector3::new(x, y, 1.0))).map(|w| (w.x, w.y))
+    }
+
+    /// The homography from image pixels to cell coordinates (homogeneous, not normalised):
+    /// the inverse of the one given to [`CellPsf::new`].
+    #[must_use]
+    pub fn image_to_cells(&self) -> &Matrix3<f64> {
+        &self.hinv
     }
 
     /// Image point of cell coordinates `(u, v)`.
@@ -460,21 +530,19 @@ impl CellPsf {
         outside_bright: bool,
     ) -> (f64, [f64; 4]) {
         // Φ at each boundary k and its derivatives: dΦ/du = −φ/σ_u, dΦ/dσ_u = −φ·z/σ_u.
-        let axis = |t: f64, sigma: f64| {
-            let mut cdf = [0.0; 7];
+        let axis = |t: f64, sigma: f64, grid: &NormalGrid| {
+            let (pdf, cdf) = grid.eval::<7>(t);
             let mut d_t = [0.0; 7];
             let mut d_sigma = [0.0; 7];
             for k in 0..7 {
                 let z = (k as f64 - t) / sigma;
-                let (pdf, c) = normal_pdf_and_cdf(z);
-                cdf[k] = c;
-                d_t[k] = -pdf / sigma;
-                d_sigma[k] = -pdf * z / sigma;
+                d_t[k] = -pdf[k] / sigma;
+                d_sigma[k] = -pdf[k] * z / sigma;
             }
             (cdf, d_t, d_sigma)
         };
-        let (cu, du, dsu) = axis(u, self.sigma_u);
-        let (cv, dv, dsv) = axis(v, self.sigma_v);
+        let (cu, du, dsu) = axis(u, self.sigma_u, &self.grid_u);
+        let (cv, dv, dsv) = axis(v, self.sigma_v, &self.grid_v);
         let (mut s, mut s_u, mut s_v, mut s_su, mut s_sv) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (j, row) in bright.iter().enumerate() {
             // The row's bright width along u and its derivatives.
@@ -508,10 +576,7 @@ impl CellPsf {
     /// [`CellPsf::shares`] of the point at cell coordinates `(u, v)`.
     #[must_use]
     pub fn shares_at_cells(&self, u: f64, v: f64) -> ([f64; 7], [f64; 7]) {
-        (
-            std::array::from_fn(|k| normal_cdf((k as f64 - u) / self.sigma_u)),
-            std::array::from_fn(|k| normal_cdf((k as f64 - v) / self.sigma_v)),
-        )
+        (self.grid_u.eval::<7>(u).1, self.grid_v.eval::<7>(v).1)
     }
 }
 
@@ -731,6 +796,23 @@ mod tests {
         }
         assert!((reading.contrast - 160.0).abs() < 1e-9);
         assert!((reading.confidence - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_square_across_the_horizon_or_at_infinity_is_not_sampled() {
+        let img = GrayImage::from_pixel(60, 60, image::Luma([100]));
+        // w = 1 − u/3 vanishes at u = 3, inside the square.
+        let across = Matrix3::new(10.0, 0.0, 0.0, 0.0, 10.0, 0.0, -1.0 / 3.0, 0.0, 1.0);
+        assert!(sample_cells(&img, &across, 2).is_none());
+        assert!(grid_fit_errors(&img, &across).is_none());
+        // w = 1 − u/6 vanishes at the corner u = 6.
+        let corner = Matrix3::new(10.0, 0.0, 0.0, 0.0, 10.0, 0.0, -1.0 / 6.0, 0.0, 1.0);
+        assert!(sample_cells(&img, &corner, 1).is_none());
+        let nan = Matrix3::new(f64::NAN, 0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0.0, 1.0);
+        assert!(sample_cells(&img, &nan, 1).is_none());
+        // w = 1 − u/12 stays positive: sampled.
+        let tilted = Matrix3::new(5.0, 0.0, 0.0, 0.0, 5.0, 0.0, -1.0 / 12.0, 0.0, 1.0);
+        assert!(sample_cells(&img, &tilted, 2).is_some());
     }
 
     /// Cell means of a blurred marker: each cell's mean is its own colour plus a share of its

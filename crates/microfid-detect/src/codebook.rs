@@ -196,11 +196,11 @@ pub fn match_codeword(system: &CellSystem, polarity: Polarity) -> Option<Codewor
         let (lo, hi) = ((cw.interior & 0xff) as usize, (cw.interior >> 8) as usize);
         let (ql, wl, tl) = low[lo];
         let (qh, wh, th) = high[hi];
+        // Without a branch per bit: the bits are random, and mispredicted branches cost more
+        // than the eight multiplications.
         let mut coupled = 0.0;
         for (i, table) in coupling.iter().enumerate() {
-            if lo >> i & 1 == 1 {
-                coupled += table[hi];
-            }
+            coupled += f64::from((lo >> i & 1) as u8) * table[hi];
         }
         let q = q_border + ql + qh + 2.0 * coupled;
         let w = w_border + wl + wh;

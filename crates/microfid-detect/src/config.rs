@@ -109,8 +109,12 @@ pub struct DetectorConfig {
     pub threshold_offset: f64,
     /// Polygon simplification tolerance as a fraction of the contour's perimeter.
     pub polygon_epsilon_rate: f64,
-    /// Smallest outer side length, in pixels, of a marker worth decoding. The paper's lower
-    /// limit is 12 px (2 × 2 pixels per cell).
+    /// Smallest outer side length, in pixels, of a marker worth decoding (compared with the
+    /// traced outline, which runs through the outermost pixel centres and so is about a pixel
+    /// short of the marker's outer side). The paper's limit is 12 px (2 × 2 pixels per cell);
+    /// the default of 8 px reads face-on 10 px markers (`docs/accuracy.md`, small markers)
+    /// with no false positive on the clutter and MEMS-die frames there. Markers touching a
+    /// structure are searched from 12 px ([`crate::outline::TOUCHING_MIN_SIDE_PX`]).
     pub min_side_px: f64,
     /// Largest perimeter of a candidate relative to the image's perimeter `2 (w + h)`.
     pub max_perimeter_rate: f64,
@@ -177,7 +181,7 @@ impl Default for DetectorConfig {
             threshold_mean: ThresholdMean::Binned,
             threshold_offset: 7.0,
             polygon_epsilon_rate: 0.05,
-            min_side_px: 12.0,
+            min_side_px: 8.0,
             max_perimeter_rate: 1.0,
             min_border_distance_px: 2.0,
             max_area_mismatch: 0.2,

@@ -9,7 +9,7 @@ use microfid_codec::{
 use microfid_contour::{
     ApproxMethod, Contour, ContourError, ContourTracer, RetrievalMode, approx_poly_dp_into,
 };
-use microfid_pose::{apply_homography, homography_dlt};
+use microfid_pose::apply_homography;
 use microfid_subpix::{QuadRefineParams, SubpixError, refine_quad, refine_quad_with_fixed_side};
 use microfid_threshold::{
     AdaptiveParams, AdaptiveThreshold, BinnedPolarityMasks, BoxFilter, GaussianBlur, MaskSide,
@@ -19,7 +19,7 @@ use nalgebra::{Matrix3, Point2};
 use serde::{Deserialize, Serialize};
 
 use crate::cells::{
-    CELL_SQUARE, CellMeans, CellReading, CellSystem, GRID_SIZES, classify, equalize,
+    CellMeans, CellReading, CellSystem, GRID_SIZES, cell_homography, classify, equalize,
     grid_fit_errors, ground_contrast_per_edge, sample_cells, samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
@@ -625,7 +625,7 @@ fn refine_and_decode(
     };
     let ordered = read.decoded.order_corners(corners);
     // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
-    let hm = homography_dlt(&CELL_SQUARE, &ordered).ok()?;
+    let hm = cell_homography(&ordered).ok()?;
     let center = apply_homography(&hm, &Point2::new(3.0, 3.0)).ok()?;
     // Reported where the structure covers some of the side: an open side left whole is a
     // free edge.
@@ -698,7 +698,7 @@ fn place_hidden_side(
     let bright = match bright {
         Some(b) => b,
         None => {
-            let h = homography_dlt(&CELL_SQUARE, corners).ok()?;
+            let h = cell_homography(corners).ok()?;
             read = classify(&sample_cells(image, &h, samples_for_cell(quad.cell_px()))?).bright;
             &read
         }
@@ -788,7 +788,7 @@ fn read_candidate(
 ) -> Option<CandidateRead> {
     let cell_px = quad.cell_px();
     // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
-    let h = homography_dlt(&CELL_SQUARE, &corners).ok()?;
+    let h = cell_homography(&corners).ok()?;
     let cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
     let reading = classify(&cells);
     let options = DecodeOptions {
@@ -846,7 +846,7 @@ fn read_candidate(
         &options,
         config,
     )?;
-    let h = homography_dlt(&CELL_SQUARE, &read.corners).ok()?;
+    let h = cell_homography(&read.corners).ok()?;
     Some(CandidateRead {
         decoded: read.decoded,
         reading: read.reading,
@@ -866,7 +866,10 @@ fn accept_reading(
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> bool {
-    let min_confidence = if quad.mean_side() < SMALL_MARKER_SIDE_PX {
+    let side = quad.mean_side();
+    let min_confidence = if side < TINY_MARKER_SIDE_PX {
+        config.min_confidence.max(TINY_MARKER_MIN_CONFIDENCE)
+    } else if side < SMALL_MARKER_SIDE_PX {
         config.min_confidence.max(SMALL_MARKER_MIN_CONFIDENCE)
     } else {
         config.min_confidence
@@ -970,7 +973,7 @@ fn read_by_codeword(
         ) else {
             break;
         };
-        let h = homography_dlt(&CELL_SQUARE, &fit.corners).ok()?;
+        let h = cell_homography(&fit.corners).ok()?;
         let Some(next) =
             CellSystem::build(image, &h, fit.blur_sigma).and_then(|s| match_codeword(&s, polarity))
         else {
@@ -1029,6 +1032,15 @@ const SMALL_MARKER_SIDE_PX: f64 = 21.0;
 /// markers was under 0.1; the hold-out frames (seed 17000) confirm it.
 const SMALL_MARKER_MIN_CONFIDENCE: f64 = 0.1;
 
+/// Markers (mean traced side, pixels) under which a reading needs at least
+/// [`TINY_MARKER_MIN_CONFIDENCE`]: cells under 2 px, where blur leaves the least margin.
+const TINY_MARKER_SIDE_PX: f64 = 12.0;
+/// Smallest confidence of a marker under [`TINY_MARKER_SIDE_PX`]: in the realistic and small
+/// rows of `docs/accuracy.md` (12 px markers tilted 0–60°, and 10–12 px face-on; 200 a row,
+/// seeds 11 and 15) the one wrong ID had 0.245 and the 1325 correct markers traced under
+/// 13 px at least 0.35.
+const TINY_MARKER_MIN_CONFIDENCE: f64 = 0.3;
+
 /// Cells (mean side, pixels) below which a candidate that the sampled cells cannot read
 /// confidently goes to [`read_by_codeword`], and whose failed edge refinement is not final.
 const SMALL_CELL_PX: f64 = 5.0;
@@ -1073,7 +1085,7 @@ fn plausible_border(
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> bool {
-    let Ok(h) = homography_dlt(&CELL_SQUARE, &quad.corners) else {
+    let Ok(h) = cell_homography(&quad.corners) else {
         return false;
     };
     let Some(cells) = sample_cells(image, &h, 2) else {

@@ -58,10 +58,9 @@
 
 use image::GrayImage;
 use microfid_codec::ImageCells;
-use microfid_pose::homography_dlt;
 use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
-use crate::cells::CELL_SQUARE;
+use crate::cells::{CELL_SQUARE, cell_homography};
 
 /// Geometry parameters: `g₁₁, g₁₂, g₁₃, g₂₁, g₂₂, g₂₃, g₃₁, g₃₂` of `G`, then the blur σ.
 const NG: usize = 9;
@@ -139,7 +138,7 @@ pub fn refine_by_pattern(
         return None;
     }
     let frame = Frame::of(corners)?;
-    let mut theta0 = frame.theta_of(&homography_dlt(&CELL_SQUARE, corners).ok()?)?;
+    let mut theta0 = frame.theta_of(&cell_homography(corners).ok()?)?;
     theta0[SIGMA] = blur_sigma;
     let pattern = Pattern::new(bright, ground_bright);
     let layout = Layout::new(&frame, &theta0, &pattern, blur_sigma)?;

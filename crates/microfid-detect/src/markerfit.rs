@@ -15,10 +15,10 @@
 use image::GrayImage;
 use microfid_codec::ImageCells;
 use microfid_lm::{Damping, LmOptions, NormalEquations, Problem, StepSize, minimize};
-use microfid_pose::homography_dlt;
-use nalgebra::{Point2, SMatrix, SVector};
+use microfid_pose::dehomogenize;
+use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
-use crate::cells::{CELL_SQUARE, CellPsf};
+use crate::cells::{CellPsf, cell_homography};
 
 /// Fitted parameters: the eight corner coordinates and the blur.
 const PARAMS: usize = 9;
@@ -68,7 +68,7 @@ impl Samples {
 fn psf_of(theta: &SVector<f64, PARAMS>) -> Option<CellPsf> {
     let corners: [Point2<f64>; 4] =
         std::array::from_fn(|i| Point2::new(theta[2 * i], theta[2 * i + 1]));
-    CellPsf::new(&homography_dlt(&CELL_SQUARE, &corners).ok()?, theta[8])
+    CellPsf::new(&cell_homography(&corners).ok()?, theta[8])
 }
 
 /// The model's bright share of every sample for corners + blur `theta`, or `None` where the
@@ -169,36 +169,36 @@ fn residuals_and_jacobian(
     jac: &mut [[f64; PARAMS]],
 ) -> Option<f64> {
     let psf = psf_of(theta)?;
-    // The geometry moved by each corner coordinate.
-    let mut moved = Vec::with_capacity(8);
+    let (su, sv) = psf.sigmas();
+    let hinv = *psf.image_to_cells();
+    // Per corner coordinate: the derivative of the image-to-cells homography (differenced:
+    // it involves no pixel) and of the blur in cell units; the blur's own column has only the
+    // latter (σ_u and σ_v are the image blur times geometry).
+    let mut d_hinv = [Matrix3::zeros(); PARAMS];
+    let mut d_sigmas = [(su / theta[8], sv / theta[8]); PARAMS];
     for k in 0..8 {
         let mut t = *theta;
         t[k] += GEOMETRY_STEP;
-        moved.push(psf_of(&t)?);
+        let moved = psf_of(&t)?;
+        let (a, b) = moved.sigmas();
+        d_sigmas[k] = ((a - su) / GEOMETRY_STEP, (b - sv) / GEOMETRY_STEP);
+        d_hinv[k] = (moved.image_to_cells() - hinv) / GEOMETRY_STEP;
     }
-    let (su, sv) = psf.sigmas();
-    let d_sigmas: [(f64, f64); PARAMS] = std::array::from_fn(|k| match moved.get(k) {
-        Some(p) => {
-            let (a, b) = p.sigmas();
-            ((a - su) / GEOMETRY_STEP, (b - sv) / GEOMETRY_STEP)
-        }
-        // σ_u and σ_v are the image blur times geometry.
-        None => (su / theta[8], sv / theta[8]),
-    });
-    // The shares and their derivatives, sample by sample.
+    // The shares and their derivatives, sample by sample. With q = H⁻¹·(x, y, 1) and
+    // (u, v) = (q₀, q₁)/q₂, a change dq moves u by (dq₀ − u·dq₂)/q₂ (likewise v); a change of
+    // H⁻¹'s scale alone moves nothing, so the two homographies need no common normalisation.
     shares.clear();
     for (&(x, y), row) in samples.xy.iter().zip(jac.iter_mut()) {
-        let (u, v) = psf.to_cells(x, y)?;
+        let p = Vector3::new(x, y, 1.0);
+        let q = hinv * p;
+        let (u, v) = dehomogenize(&q).map(|c| (c.x, c.y))?;
         let (s, [s_u, s_v, s_su, s_sv]) = psf.share_with_partials(u, v, bright, outside_bright);
         shares.push(s);
+        let inv_w = 1.0 / q.z;
         for (k, d) in row.iter_mut().enumerate() {
-            let (du, dv) = match moved.get(k) {
-                Some(p) => {
-                    let (uk, vk) = p.to_cells(x, y)?;
-                    ((uk - u) / GEOMETRY_STEP, (vk - v) / GEOMETRY_STEP)
-                }
-                None => (0.0, 0.0),
-            };
+            let dq = d_hinv[k] * p;
+            let du = (dq.x - u * dq.z) * inv_w;
+            let dv = (dq.y - v * dq.z) * inv_w;
             *d = s_u * du + s_v * dv + s_su * d_sigmas[k].0 + s_sv * d_sigmas[k].1;
         }
     }
@@ -348,7 +348,7 @@ pub fn refine_with_pattern(
     bright: &ImageCells<bool>,
     outside_bright: bool,
 ) -> Option<PatternFit> {
-    let h = homography_dlt(&CELL_SQUARE, corners).ok()?;
+    let h = cell_homography(corners).ok()?;
     let psf = CellPsf::new(&h, blur_sigma)?;
     let samples = Samples::of(image, &psf)?;
     let mut theta = SVector::<f64, PARAMS>::zeros();
@@ -406,7 +406,7 @@ mod tests {
         let truth = rendered.truth.markers[0]
             .corners
             .map(|p| Point2::new(p[0], p[1]));
-        let h = homography_dlt(&CELL_SQUARE, &truth).unwrap();
+        let h = cell_homography(&truth).unwrap();
         let pattern = classify(&sample_cells(&image, &h, 3).unwrap()).bright;
         let region = CellPsf::new(&h, 1.3).unwrap().region(&image).unwrap();
         let mut samples = Samples {
@@ -496,7 +496,7 @@ mod tests {
                 .unwrap()
                 .image
                 .to_gray8();
-            let h = homography_dlt(&CELL_SQUARE, &truth).unwrap();
+            let h = cell_homography(&truth).unwrap();
             let pattern = classify(&sample_cells(&sharp_img, &h, 3).unwrap()).bright;
             let offsets = [(0.3, -0.2), (-0.25, 0.3), (0.2, 0.35), (-0.3, -0.25)];
             let start: [Point2<f64>; 4] = std::array::from_fn(|i| {

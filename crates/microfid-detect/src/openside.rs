@@ -17,8 +17,8 @@ use microfid_subpix::{bilinear, locate_step};
 use nalgebra::{Point2, Vector2};
 
 use crate::Polarity;
-use crate::cells::CELL_SQUARE;
-use microfid_pose::{apply_homography, homography_dlt};
+use crate::cells::cell_homography;
+use microfid_pose::apply_homography;
 
 /// Positions along each interior cell (fractions of the cell) where the inner edge is
 /// profiled: away from the cell's corners, which the neighbouring cells blur.
@@ -96,7 +96,7 @@ fn place_once(
     bright: &ImageCells<bool>,
     polarity: Polarity,
 ) -> Option<[Point2<f64>; 4]> {
-    let h = homography_dlt(&CELL_SQUARE, corners).ok()?;
+    let h = cell_homography(corners).ok()?;
     let border_bright = polarity.is_bright(true);
     let mut points = Vec::new();
     let mut span = (f64::INFINITY, f64::NEG_INFINITY);
@@ -173,7 +173,7 @@ fn slide_corners(
     };
     let residuals = |s: [f64; 2]| -> Option<Vec<f64>> {
         let c = at(s);
-        let h = homography_dlt(&CELL_SQUARE, &c).ok()?;
+        let h = cell_homography(&c).ok()?;
         let mut lines = [(Point2::origin(), Vector2::zeros()); 2];
         for (depth, line) in lines.iter_mut().enumerate() {
             let (p, q) = (

@@ -69,7 +69,7 @@ pub fn touching_quads(
     if concave_only && !has_concave_vertex(&vertices, orientation) {
         return quads;
     }
-    let long = 0.8 * config.min_side_px;
+    let long = 0.8 * min_side_px(config);
     let side = |i: usize| (vertices[i % n], vertices[(i + 1) % n]);
     let len = |i: usize| {
         let (a, b) = side(i);
@@ -162,13 +162,25 @@ fn close_run(
     })
 }
 
+/// Smallest marker side (pixels) searched for an open side, whatever
+/// `DetectorConfig::min_side_px` says: an open-side candidate is read only with cells of at
+/// least 5 px, and runs of sides shorter than this are mostly texture.
+pub const TOUCHING_MIN_SIDE_PX: f64 = 12.0;
+
+/// The side under which no open-side candidate is made: `min_side_px`, at least
+/// [`TOUCHING_MIN_SIDE_PX`].
+fn min_side_px(config: &DetectorConfig) -> f64 {
+    config.min_side_px.max(TOUCHING_MIN_SIDE_PX)
+}
+
 /// The size and border checks of a traced quad, and that the quad fits inside an outline of
 /// area `contour_area`.
 fn plausible(q: &Quad, contour_area: f64, image_size: (u32, u32), config: &DetectorConfig) -> bool {
     let (w, h) = (f64::from(image_size.0), f64::from(image_size.1));
-    if q.perimeter < 4.0 * config.min_side_px
+    let min_side = min_side_px(config);
+    if q.perimeter < 4.0 * min_side
         || q.perimeter > config.max_perimeter_rate * 2.0 * (w + h)
-        || q.min_side() < 0.5 * config.min_side_px
+        || q.min_side() < 0.5 * min_side
     {
         return false;
     }

@@ -206,7 +206,8 @@ mod tests {
     #[test]
     fn rejects_small_concave_border_touching_and_unfilled() {
         let cfg = DetectorConfig::default();
-        let small = square(10, 10, 8);
+        // Under the smallest side: a perimeter under 4 × `min_side_px`.
+        let small = square(10, 10, cfg.min_side_px as i32 - 2);
         assert!(quad_candidate(&small, &small, (100, 100), &cfg).is_none());
         let border = square(0, 10, 40);
         assert!(quad_candidate(&border, &border, (100, 100), &cfg).is_none());

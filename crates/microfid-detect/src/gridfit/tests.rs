@@ -13,7 +13,7 @@ fn geometry() -> (Frame, GVec, Pattern) {
         Point2::new(37.6, 84.2),
     ];
     let frame = Frame::of(&corners).expect("a quad");
-    let h = homography_dlt(&CELL_SQUARE, &corners).expect("a homography");
+    let h = cell_homography(&corners).expect("a homography");
     let mut theta = frame.theta_of(&h).expect("invertible");
     theta[SIGMA] = 1.3;
     let mut bright = [[true; 6]; 6];

@@ -1,0 +1,218 @@
+//! Detection on rendered MEMS dies (`microfid_synth::presets::MemsDie`): markers that stand
+//! free, touch a structure or are partly hidden by an occluder, among pads, traces, springs,
+//! comb drives, perforated plates, dust, scratches and lookalike grids, through a bright-field
+//! microscope. Prints the markdown table of `docs/accuracy.md`'s die section.
+//!
+//! ```sh
+//! cargo run --release -p microfid-detect --example die_frames                  # 40 frames
+//! cargo run --release -p microfid-detect --example die_frames -- --frames 100 --min-side 12
+//! cargo run --release -p microfid-detect --example die_frames -- --sides 8,20  # small markers
+//! cargo run --release -p microfid-detect --example die_frames -- --save /tmp/die.png
+//! ```
+//!
+//! Frames alternate 1024 × 768 and 1280 × 960, seeds 50 000 + k, the preset's defaults
+//! otherwise (12 markers of 16–80 px, half of each printing; die tilt ≤ 8°, blur σ 0.8,
+//! noise σ 2). A marker counts as found when a detection of its ID lies within half a side of
+//! its centre. Every other detection is a false positive: a wrong ID on a marker, a reading of
+//! a lookalike grid or chessboard, or one on nothing; all of them are printed on stderr.
+
+use microfid_codec::Polarity;
+use microfid_detect::{Detection, Detector, DetectorConfig};
+use microfid_synth::presets::{MemsDie, Situation};
+use rayon::prelude::*;
+
+/// Counts and corner errors of one class of markers.
+#[derive(Debug, Default, Clone)]
+struct Row {
+    markers: usize,
+    found: usize,
+    corner_sq: Vec<f64>,
+}
+
+impl Row {
+    fn add(&mut self, other: &Row) {
+        self.markers += other.markers;
+        self.found += other.found;
+        self.corner_sq.extend(&other.corner_sq);
+    }
+
+    fn line(&self, label: &str) -> String {
+        let rms = if self.corner_sq.is_empty() {
+            f64::NAN
+        } else {
+            (self.corner_sq.iter().sum::<f64>() / self.corner_sq.len() as f64).sqrt()
+        };
+        format!(
+            "| {label} | {} | {:.2} % | {rms:.4} |",
+            self.markers,
+            100.0 * self.found as f64 / self.markers.max(1) as f64,
+        )
+    }
+}
+
+/// The classes of the table: situation (hidden split at 25 %) × printing.
+const CLASSES: [&str; 4] = ["free", "touching", "hidden < 25 %", "hidden ≥ 25 %"];
+
+/// What one frame measured: rows per class and printing, false positives of each kind.
+#[derive(Debug, Default, Clone)]
+struct Tally {
+    rows: [[Row; 2]; 4],
+    wrong_id: usize,
+    on_lookalike: usize,
+    on_nothing: usize,
+}
+
+impl Tally {
+    fn merge(mut self, other: Tally) -> Tally {
+        for (a, b) in self.rows.iter_mut().zip(&other.rows) {
+            for (x, y) in a.iter_mut().zip(b) {
+                x.add(y);
+            }
+        }
+        self.wrong_id += other.wrong_id;
+        self.on_lookalike += other.on_lookalike;
+        self.on_nothing += other.on_nothing;
+        self
+    }
+}
+
+fn arg<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+}
+
+/// The preset's marker sides on the image, pixels (`--sides A,B`; default the preset's).
+static SIDES: std::sync::OnceLock<[f64; 2]> = std::sync::OnceLock::new();
+
+fn frame_spec(k: usize) -> MemsDie {
+    let (width, height) = if k.is_multiple_of(2) {
+        (1024, 768)
+    } else {
+        (1280, 960)
+    };
+    let default = MemsDie::default();
+    MemsDie {
+        width,
+        height,
+        seed: 50_000 + k as u64,
+        side_px: SIDES.get().copied().unwrap_or(default.side_px),
+        ..default
+    }
+}
+
+fn measure(k: usize, detector: &mut Detector) -> Tally {
+    let mut tally = Tally::default();
+    let Ok(frame) = frame_spec(k).render() else {
+        eprintln!("frame {k}: the preset did not render");
+        return tally;
+    };
+    let found: Vec<Detection> = detector.detect(&frame.image.to_gray8());
+    let mut used = vec![false; found.len()];
+    for (truth, die) in frame.truth.markers.iter().zip(&frame.die.markers) {
+        let class = match die.situation {
+            Situation::Free => 0,
+            Situation::Touching => 1,
+            Situation::Occluded if die.hidden < 0.25 => 2,
+            Situation::Occluded => 3,
+        };
+        let printing = usize::from(die.polarity == Polarity::Dark);
+        let row = &mut tally.rows[class][printing];
+        row.markers += 1;
+        let tc = truth.center_point();
+        let corners = truth.corner_points();
+        let side = (corners[1] - corners[0]).norm().max(1.0);
+        for (i, d) in found.iter().enumerate() {
+            if (d.center - tc).norm() >= 0.5 * side {
+                continue;
+            }
+            used[i] = true;
+            if d.id == truth.id {
+                row.found += 1;
+                for (c, t) in d.corners.iter().zip(&corners) {
+                    row.corner_sq.push((c - t).norm_squared());
+                }
+            } else {
+                tally.wrong_id += 1;
+                eprintln!(
+                    "frame {k}: wrong ID {} (confidence {:.3}) on the {:?} ID-{} marker at ({:.1}, {:.1})",
+                    d.id, d.confidence, die.situation, truth.id, tc.x, tc.y
+                );
+            }
+        }
+    }
+    for (d, _) in found.iter().zip(&used).filter(|(_, u)| !**u) {
+        let lookalike = frame.die.lookalikes.iter().find(|l| {
+            let c = nalgebra::Point2::new(l.center[0], l.center[1]);
+            let side = ((l.corners[1][0] - l.corners[0][0])
+                .hypot(l.corners[1][1] - l.corners[0][1]))
+            .max(1.0);
+            (d.center - c).norm() < 0.75 * side
+        });
+        match lookalike {
+            Some(l) => {
+                tally.on_lookalike += 1;
+                eprintln!(
+                    "frame {k}: ID {} read on a {:?} lookalike at ({:.1}, {:.1})",
+                    d.id, l.kind, d.center.x, d.center.y
+                );
+            }
+            None => {
+                tally.on_nothing += 1;
+                eprintln!(
+                    "frame {k}: ID {} (confidence {:.3}, side {:.1} px) on nothing at ({:.1}, {:.1})",
+                    d.id,
+                    d.confidence,
+                    d.side_px(),
+                    d.center.x,
+                    d.center.y
+                );
+            }
+        }
+    }
+    tally
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let frames: usize = arg(&args, "--frames").unwrap_or(40);
+    let config = DetectorConfig {
+        min_side_px: arg(&args, "--min-side").unwrap_or(DetectorConfig::default().min_side_px),
+        ..DetectorConfig::default()
+    };
+    if let Some(sides) = arg::<String>(&args, "--sides") {
+        let v: Vec<f64> = sides.split(',').filter_map(|s| s.parse().ok()).collect();
+        if let [a, b] = v[..] {
+            let _ = SIDES.set([a, b]);
+        }
+    }
+    if let Some(path) = arg::<String>(&args, "--save") {
+        frame_spec(0).render()?.image.to_gray8().save(&path)?;
+        eprintln!("frame 0 saved to {path}");
+    }
+    let tally = (0..frames)
+        .into_par_iter()
+        .map_init(
+            || Detector::new(config.clone()).expect("the config is valid"),
+            |detector, k| measure(k, detector),
+        )
+        .reduce(Tally::default, Tally::merge);
+    let [lo, hi] = frame_spec(0).side_px;
+    println!(
+        "\n### MEMS die frames: {frames} frames (1024 × 768 and 1280 × 960), markers of {lo}–{hi} px, die tilt ≤ 8°, blur σ 0.8, noise σ 2, bright-field\n"
+    );
+    println!("| markers | count | detected | corner RMS (px) |");
+    println!("|---|---|---|---|");
+    for (class, rows) in CLASSES.iter().zip(&tally.rows) {
+        for (printing, row) in ["bright", "dark"].iter().zip(rows) {
+            println!("{}", row.line(&format!("{class}, {printing} border")));
+        }
+    }
+    let markers: usize = tally.rows.iter().flatten().map(|r| r.markers).sum();
+    println!(
+        "\nFalse positives over {frames} frames ({markers} markers): {} wrong IDs on markers, {} readings of lookalikes, {} detections on nothing.",
+        tally.wrong_id, tally.on_lookalike, tally.on_nothing
+    );
+    Ok(())
+}
