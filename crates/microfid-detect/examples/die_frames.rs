@@ -154,8 +154,13 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
             Some(l) => {
                 tally.on_lookalike += 1;
                 eprintln!(
-                    "frame {k}: ID {} read on a {:?} lookalike at ({:.1}, {:.1})",
-                    d.id, l.kind, d.center.x, d.center.y
+                    "frame {k}: ID {} (confidence {:.3}, side {:.1} px) read on a {:?} lookalike at ({:.1}, {:.1})",
+                    d.id,
+                    d.confidence,
+                    d.side_px(),
+                    l.kind,
+                    d.center.x,
+                    d.center.y
                 );
             }
             None => {

@@ -146,13 +146,53 @@ const GRID_CHECK_SAMPLES: usize = 30;
 /// grid; a bordered 5 × 5, 7 × 7 or 8 × 8 structure (test patterns, perforated plates) by its
 /// own. `None` as for [`sample_cells`].
 pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID_SIZES.len()]> {
+    Some(grid_residuals(image, h, 1.0)?.map(|(rss, _)| rss))
+}
+
+/// As [`grid_fit_errors`], on each grid's cell cores only: the samples within the central
+/// `core` fraction (0 to 1) of their cell on both axes, as a mean squared residual per
+/// sample used (grey levels²). Blur spreads every boundary over its neighbours, and on small
+/// cells the samples near the boundaries dominate the whole-cell residual, whatever the
+/// grid; away from them the right grid's cells are flat and a wrong grid's cores still
+/// straddle the pattern's real boundaries. `None` as for [`sample_cells`].
+pub fn grid_core_errors(
+    image: &GrayImage,
+    h: &Matrix3<f64>,
+    core: f64,
+) -> Option<[f64; GRID_SIZES.len()]> {
+    Some(grid_residuals(image, h, core)?.map(|(rss, count)| {
+        if count > 0 {
+            rss / f64::from(count)
+        } else {
+            f64::INFINITY
+        }
+    }))
+}
+
+/// The piecewise-constant fits of [`grid_fit_errors`] over the samples within the central
+/// `core` fraction of their cell: per grid size, the residual sum of squares and the number
+/// of samples used.
+fn grid_residuals(
+    image: &GrayImage,
+    h: &Matrix3<f64>,
+    core: f64,
+) -> Option<[(f64, u32); GRID_SIZES.len()]> {
     let m = GRID_CHECK_SAMPLES;
     // Per grid size: Σv and Σv² and the count of every cell.
     let mut sums: [Vec<(f64, f64, u32)>; GRID_SIZES.len()] =
         std::array::from_fn(|g| vec![(0.0, 0.0, 0); GRID_SIZES[g] * GRID_SIZES[g]]);
-    // The cell column (and row) of every sample index, per grid size: no division per sample.
-    let cell_of: [[usize; GRID_CHECK_SAMPLES]; GRID_SIZES.len()] =
-        std::array::from_fn(|g| std::array::from_fn(|i| i * GRID_SIZES[g] / m));
+    // The cell column (and row) of every sample index per grid size, or `None` outside the
+    // cell's core: no division per sample.
+    let half = 0.5 * core.clamp(0.0, 1.0);
+    let cell_of: [[Option<usize>; GRID_CHECK_SAMPLES]; GRID_SIZES.len()] =
+        std::array::from_fn(|g| {
+            std::array::from_fn(|i| {
+                let n = GRID_SIZES[g];
+                let at = (i as f64 + 0.5) * n as f64 / m as f64;
+                let cell = i * n / m;
+                ((at - cell as f64 - 0.5).abs() <= half + 1e-9).then_some(cell)
+            })
+        });
     let map = CellMap::new(h)?;
     for j in 0..m {
         let v = 6.0 * (j as f64 + 0.5) / m as f64;
@@ -161,8 +201,10 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
             let (x, y) = map.apply(u, v);
             let value = bilinear(image, x, y);
             for (g, &n) in GRID_SIZES.iter().enumerate() {
-                let cell = cell_of[g][j] * n + cell_of[g][i];
-                let s = &mut sums[g][cell];
+                let (Some(row), Some(col)) = (cell_of[g][j], cell_of[g][i]) else {
+                    continue;
+                };
+                let s = &mut sums[g][row * n + col];
                 s.0 += value;
                 s.1 += value * value;
                 s.2 += 1;
@@ -173,8 +215,9 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
         sums[g]
             .iter()
             .filter(|s| s.2 > 0)
-            .map(|&(sum, sq, count)| sq - sum * sum / f64::from(count))
-            .sum()
+            .fold((0.0, 0), |(rss, used), &(sum, sq, count)| {
+                (rss + sq - sum * sum / f64::from(count), used + count)
+            })
     }))
 }
 

@@ -20,11 +20,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::cells::{
     CellMeans, CellReading, CellSystem, GRID_SIZES, cell_homography, classify, equalize,
-    grid_fit_errors, ground_contrast_per_edge, sample_cells, samples_for_cell,
+    grid_core_errors, grid_fit_errors, ground_contrast_per_edge, sample_cells, samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
 use crate::gridfit::refine_by_pattern;
 use crate::markerfit::refine_with_pattern;
+use crate::nested;
 use crate::openside::place_open_side;
 use crate::outline::touching_quads;
 use crate::quad::{Quad, quad_candidate};
@@ -77,6 +78,16 @@ impl Region {
             width: bx - ax,
             height: by - ay,
         })
+    }
+
+    /// Whether the centre of `o` lies inside this box.
+    pub fn contains_centre_of(&self, o: &Self) -> bool {
+        let (cx, cy) = (
+            u64::from(o.x) * 2 + u64::from(o.width),
+            u64::from(o.y) * 2 + u64::from(o.height),
+        );
+        (u64::from(self.x) * 2..u64::from(self.x + self.width) * 2).contains(&cx)
+            && (u64::from(self.y) * 2..u64::from(self.y + self.height) * 2).contains(&cy)
     }
 
     /// Whether two boxes overlap.
@@ -139,6 +150,9 @@ pub struct FrameStats {
     /// [`DetectorConfig::max_pattern_fits_per_frame`]); 0 on ordinary frames. When it is not
     /// 0, markers among the skipped candidates were not looked at.
     pub budget_skipped: usize,
+    /// Candidates that read as nothing and were searched again inside for a marker of the
+    /// other printing (a dark marker on a gold pad: [`crate::nested`]).
+    pub nested_searches: usize,
 }
 
 /// The masks' local mean ([`ThresholdMean`]).
@@ -179,6 +193,8 @@ enum Smoother {
 /// contour tracer are kept and reused, so steady-state detection does not allocate per pixel.
 pub struct Detector {
     config: DetectorConfig,
+    /// `config` for the candidates inside a host's box ([`nested::nested_config`]).
+    nested_config: DetectorConfig,
     smoother: Smoother,
     threshold: Threshold,
     /// One tracer per polarity (bright, dark), so both masks can be traced at once.
@@ -187,6 +203,8 @@ pub struct Detector {
     bright_mask: GrayImage,
     dark_mask: GrayImage,
     region: GrayImage,
+    /// The box of a host searched for a nested marker ([`nested`]).
+    nested: GrayImage,
     stats: FrameStats,
 }
 
@@ -230,6 +248,7 @@ impl Detector {
         };
         let threshold = Threshold::new(&config).map_err(|e| stage(&e))?;
         Ok(Self {
+            nested_config: nested::nested_config(&config),
             config,
             smoother,
             threshold,
@@ -238,6 +257,7 @@ impl Detector {
             bright_mask: GrayImage::new(0, 0),
             dark_mask: GrayImage::new(0, 0),
             region: GrayImage::new(0, 0),
+            nested: GrayImage::new(0, 0),
             stats: FrameStats::default(),
         })
     }
@@ -310,15 +330,42 @@ impl Detector {
     /// if the threshold rejects the frame); records the counts and the stages' times.
     fn candidates(&mut self, image: &GrayImage) -> Option<Vec<(Quad, Polarity)>> {
         let t0 = Instant::now();
-        let (w, h) = image.dimensions();
         let smoothed_ok = self.smooth(image);
         self.stats.smoothed = smoothed_ok;
-        let src = if smoothed_ok { &self.smoothed } else { image };
-        let want_bright = self.config.polarity != PolarityMode::Dark;
-        let want_dark = self.config.polarity != PolarityMode::Bright;
+        let smoothed = std::mem::take(&mut self.smoothed);
+        let src = if smoothed_ok { &smoothed } else { image };
+        let wanted = [
+            self.config.polarity != PolarityMode::Dark,
+            self.config.polarity != PolarityMode::Bright,
+        ];
+        let traced = self.trace_candidates(src, wanted, false);
+        self.smoothed = smoothed;
+        let (t1, quads) = traced?;
+        self.stats.threshold_time = t1 - t0;
+        self.stats.quads = quads.len();
+        self.stats.contour_time = t1.elapsed();
+        Some(quads)
+    }
+
+    /// Threshold and contours of `src` (already smoothed) for the `wanted` printings (bright,
+    /// dark): the quad candidates, bright first, and when the masks' local mean was ready
+    /// (`None` if the threshold rejects the image). Adds the contours traced to the stats.
+    /// `nested`: `src` is a host's box, whose candidates may come closer to its edge.
+    fn trace_candidates(
+        &mut self,
+        src: &GrayImage,
+        wanted: [bool; 2],
+        nested: bool,
+    ) -> Option<(Instant, Vec<(Quad, Polarity)>)> {
+        let (w, h) = src.dimensions();
+        let [want_bright, want_dark] = wanted;
         let offset = self.config.threshold_offset;
-        let (config, tracers) = (&self.config, &mut self.tracers);
-        let wanted = [want_bright, want_dark];
+        let config = if nested {
+            &self.nested_config
+        } else {
+            &self.config
+        };
+        let tracers = &mut self.tracers;
         let t1;
         let traced = match &mut self.threshold {
             Threshold::Binned(masks) => {
@@ -362,15 +409,12 @@ impl Detector {
                 })
             }
         };
-        self.stats.threshold_time = t1 - t0;
         let mut quads = Vec::new();
         for (contours, q) in traced {
             self.stats.contours += contours;
             quads.extend(q);
         }
-        self.stats.quads = quads.len();
-        self.stats.contour_time = t1.elapsed();
-        Some(quads)
+        Some((t1, quads))
     }
 
     fn run(&mut self, image: &GrayImage, out: &mut Vec<Detection>) {
@@ -378,25 +422,115 @@ impl Detector {
             return;
         };
         let t2 = Instant::now();
+        let mut spent = (0, 0);
+        let failed = self.refine_and_decode_all(image, &quads, &mut spent, out);
+        // Candidates that read as nothing may hold a marker of the other printing.
+        let hosts: Vec<&(Quad, Polarity)> = quads
+            .iter()
+            .zip(&failed)
+            .filter(|&(_, &f)| f)
+            .map(|(q, _)| q)
+            .collect();
+        if !hosts.is_empty() {
+            let nested = self.nested_candidates(image, &hosts);
+            self.stats.quads += nested.len();
+            self.refine_and_decode_all(image, &nested, &mut spent, out);
+        }
+        self.stats.decode_time = t2.elapsed();
+    }
+
+    /// The cheap rejections (the border check) on every candidate, then refinement and
+    /// decoding of those that pass within the frame's budget (`spent`: refinements and
+    /// pattern fits so far), appending the detections. Returns, per candidate, whether it was
+    /// looked at and read as nothing (rejected by the border check or not decoded).
+    fn refine_and_decode_all(
+        &mut self,
+        image: &GrayImage,
+        quads: &[(Quad, Polarity)],
+        spent: &mut (usize, usize),
+        out: &mut Vec<Detection>,
+    ) -> Vec<bool> {
         let config = &self.config;
-        // Cheap rejections first (the border check), on every candidate.
-        let plausible = map_maybe_parallel(&quads, config.parallel, |(quad, polarity)| {
+        let plausible = map_maybe_parallel(quads, config.parallel, |(quad, polarity)| {
             !config.refine_corners || plausible_border(image, quad, *polarity, config)
         });
-        let work = self.schedule(&quads, &plausible);
+        let mut failed: Vec<bool> = plausible.iter().map(|&p| !p).collect();
+        let work = self.schedule(quads, &plausible, spent);
         let config = &self.config;
         let decoded = map_maybe_parallel(&work, config.parallel, |&(i, _)| {
             let (quad, polarity) = &quads[i];
             refine_and_decode(image, quad, *polarity, config)
         });
-        for outcome in decoded {
+        for (&(i, _), outcome) in work.iter().zip(decoded) {
             self.stats.refined += 1;
-            if let Some(det) = outcome {
-                self.stats.decoded += 1;
-                out.push(det);
+            match outcome {
+                Some(det) => {
+                    self.stats.decoded += 1;
+                    out.push(det);
+                }
+                None => failed[i] = true,
             }
         }
-        self.stats.decode_time = t2.elapsed();
+        failed
+    }
+
+    /// The candidates of the other printing inside the `hosts` that look like one
+    /// ([`nested::looks_like_host`], checked on the [`nested::MAX_HOST_CHECKS`] largest),
+    /// larger first, within [`nested::MAX_NESTED_SEARCHES`] and the frame's area: each host's box ([`nested::search_region`]) cut out of the frame as
+    /// thresholded (smoothed if it was) and traced on its own. In frame coordinates.
+    fn nested_candidates(
+        &mut self,
+        image: &GrayImage,
+        hosts: &[&(Quad, Polarity)],
+    ) -> Vec<(Quad, Polarity)> {
+        let (w, h) = image.dimensions();
+        let mut order: Vec<&(Quad, Polarity)> = hosts.to_vec();
+        order.sort_by(|a, b| b.0.mean_side().total_cmp(&a.0.mean_side()));
+        // The host check itself is bounded too: a frame of marker-like squares has thousands.
+        order.truncate(nested::MAX_HOST_CHECKS);
+        let config = &self.config;
+        order.retain(|(q, p)| nested::looks_like_host(image, q, *p, config));
+        let smoothed = std::mem::take(&mut self.smoothed);
+        let mut crop = std::mem::take(&mut self.nested);
+        let src = if self.stats.smoothed {
+            &smoothed
+        } else {
+            image
+        };
+        let mut area_left = u64::from(w) * u64::from(h);
+        let mut searched: Vec<Region> = Vec::new();
+        let mut found = Vec::new();
+        for (quad, polarity) in order {
+            let Some(r) = nested::search_region(quad, w, h) else {
+                continue;
+            };
+            // The same host traced twice (a quad and a touching candidate of one outline).
+            if searched.iter().any(|s| s.contains_centre_of(&r)) {
+                continue;
+            }
+            if searched.len() >= nested::MAX_NESTED_SEARCHES || r.area() > area_left {
+                self.stats.budget_skipped += 1;
+                continue;
+            }
+            area_left -= r.area();
+            searched.push(r);
+            copy_region(src, r, &mut crop);
+            let inner = polarity.inverted();
+            let wanted = [inner == Polarity::Bright, inner == Polarity::Dark];
+            if let Some((_, quads)) = self.trace_candidates(&crop, wanted, true) {
+                let (dx, dy) = (f64::from(r.x), f64::from(r.y));
+                found.extend(
+                    quads
+                        .into_iter()
+                        .filter(|(q, _)| q.cell_px() >= nested::NESTED_MIN_CELL_PX)
+                        .map(|(q, p)| (q.translated(dx, dy), p)),
+                );
+            }
+        }
+        self.stats.nested_searches += searched.len();
+        self.smoothed = smoothed;
+        self.nested = crop;
+        found
     }
 
     /// Smooths `image` into `self.smoothed` as configured; false when the frame is used as it
@@ -418,15 +552,21 @@ impl Detector {
     /// The per-frame budget of expensive work: the plausible candidates to refine and decode,
     /// larger first (deterministic: ties keep the tracing order), within
     /// `max_refined_per_frame` and, for small ones (pattern fits), `max_pattern_fits_per_frame`;
-    /// the others are counted in `budget_skipped`. Returns (candidate index, small), in index
-    /// order.
-    fn schedule(&mut self, quads: &[(Quad, Polarity)], plausible: &[bool]) -> Vec<(usize, bool)> {
+    /// the others are counted in `budget_skipped`. `spent` holds the refinements and pattern
+    /// fits the frame has already had and is updated. Returns (candidate index, small), in
+    /// index order.
+    fn schedule(
+        &mut self,
+        quads: &[(Quad, Polarity)],
+        plausible: &[bool],
+        spent: &mut (usize, usize),
+    ) -> Vec<(usize, bool)> {
         let config = &self.config;
         let mut order: Vec<usize> = (0..quads.len()).filter(|&i| plausible[i]).collect();
         order.sort_by(|&a, &b| quads[b].0.mean_side().total_cmp(&quads[a].0.mean_side()));
         let (mut refined_left, mut fits_left) = (
-            config.max_refined_per_frame,
-            config.max_pattern_fits_per_frame,
+            config.max_refined_per_frame.saturating_sub(spent.0),
+            config.max_pattern_fits_per_frame.saturating_sub(spent.1),
         );
         let mut work: Vec<(usize, bool)> = Vec::with_capacity(order.len());
         for i in order {
@@ -436,8 +576,10 @@ impl Detector {
                 continue;
             }
             refined_left -= 1;
+            spent.0 += 1;
             if small {
                 fits_left -= 1;
+                spent.1 += 1;
             }
             work.push((i, small));
         }
@@ -906,8 +1048,35 @@ fn accept_reading(
             return false;
         }
     }
-    quad.cell_px() < SMALL_CELL_PX || six_by_six(image, &read.h)
+    let cell = quad.cell_px();
+    if cell >= SMALL_CELL_PX {
+        six_by_six(image, &read.h)
+    } else {
+        cell < COARSER_GRID_CHECK_MIN_CELL_PX || six_by_six_at_the_cores(image, &read.h)
+    }
 }
+
+/// The central share of each cell (both axes) that [`six_by_six_at_the_cores`] compares.
+const GRID_CORE: f64 = 0.5;
+
+/// [`six_by_six`] for cells of [`COARSER_GRID_CHECK_MIN_CELL_PX`] to [`SMALL_CELL_PX`], where
+/// blur makes the whole-cell residuals meaningless: the 6 × 6 grid must explain the cell
+/// cores ([`grid_core_errors`]) at least as well as the coarser 5 × 5 one. (A finer grid's
+/// cores are smaller than a pixel or two here and can win by their extra levels.)
+fn six_by_six_at_the_cores(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> bool {
+    let Some(errors) = grid_core_errors(image, h, GRID_CORE) else {
+        return false;
+    };
+    let of = |n: usize| GRID_SIZES.iter().position(|&g| g == n).map(|i| errors[i]);
+    matches!((of(6), of(5)), (Some(six), Some(five)) if six <= five)
+}
+
+/// Cells (mean side, pixels) from which a candidate whose cells are too small for the full
+/// grid check ([`SMALL_CELL_PX`]) is still compared with the coarser 5 × 5 grid at the cell
+/// cores ([`six_by_six_at_the_cores`]). From 3 px (18 px candidates) the 5 × 5 grid's cells
+/// are 3.6 px or more; bordered 5 × 5 grids of 23–30 px read as markers without it
+/// (`tests/lookalike_grids.rs`, `examples/die_frames.rs`).
+const COARSER_GRID_CHECK_MIN_CELL_PX: f64 = 3.0;
 
 /// Whether the candidate's pixels are explained better by the marker's 6 × 6 cells than by a
 /// 5 × 5, 7 × 7 or 8 × 8 grid over the same square ([`grid_fit_errors`]): a bordered grid of

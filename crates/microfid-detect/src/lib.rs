@@ -17,6 +17,7 @@ mod detector;
 mod error;
 pub mod gridfit;
 pub mod markerfit;
+pub mod nested;
 pub mod openside;
 pub mod outline;
 pub mod quad;

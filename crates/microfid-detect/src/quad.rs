@@ -33,6 +33,15 @@ pub struct Quad {
 }
 
 impl Quad {
+    /// The same quad moved by `(dx, dy)` pixels.
+    #[must_use]
+    pub fn translated(&self, dx: f64, dy: f64) -> Self {
+        Self {
+            corners: self.corners.map(|c| Point2::new(c.x + dx, c.y + dy)),
+            ..*self
+        }
+    }
+
     /// Mean side length in pixels.
     pub fn mean_side(&self) -> f64 {
         self.perimeter / 4.0

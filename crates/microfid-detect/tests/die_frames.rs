@@ -1,14 +1,18 @@
 //! Regression test on rendered MEMS dies (`presets::MemsDie`, see `examples/die_frames.rs` and
-//! docs/accuracy.md): every free gold marker is found with its corners, and nothing is read
+//! docs/accuracy.md): every free marker is found with its corners, gold on silicon and dark on
+//! a gold pad (nested in the pad's outline: `microfid_detect::nested`), and nothing is read
 //! anywhere else — not on the lookalike grids and chessboards, not on the structures.
 
 use microfid_codec::Polarity;
 use microfid_detect::{Detector, DetectorConfig};
 use microfid_synth::presets::{MemsDie, Situation};
 
+/// Smallest dark marker (on a gold pad) the test requires to be found, pixels.
+const DARK_MIN_SIDE_PX: f64 = 20.0;
+
 /// Renders frame `seed` of `width × height` with markers of `side_px` and checks it; returns
-/// the number of free gold markers it found.
-fn check_frame(width: u32, height: u32, seed: u64, side_px: [f64; 2]) -> usize {
+/// the number of free markers it found of each printing (bright, dark).
+fn check_frame(width: u32, height: u32, seed: u64, side_px: [f64; 2]) -> [usize; 2] {
     let spec = MemsDie {
         width,
         height,
@@ -20,7 +24,7 @@ fn check_frame(width: u32, height: u32, seed: u64, side_px: [f64; 2]) -> usize {
     let mut detector = Detector::new(DetectorConfig::default()).expect("default config");
     let found = detector.detect(&frame.image.to_gray8());
     let mut explained = vec![false; found.len()];
-    let mut free_bright = 0;
+    let mut free = [0; 2];
     for (truth, die) in frame.truth.markers.iter().zip(&frame.die.markers) {
         let corners = truth.corner_points();
         let center = truth.center_point();
@@ -36,12 +40,16 @@ fn check_frame(width: u32, height: u32, seed: u64, side_px: [f64; 2]) -> usize {
             );
             explained[i] = true;
         }
-        if die.situation == Situation::Free && die.polarity == Polarity::Bright {
-            free_bright += 1;
-            let d = near
-                .first()
-                .map(|&i| &found[i])
-                .unwrap_or_else(|| panic!("seed {seed}: free marker {} not found", truth.id));
+        // Dark markers on pads are searched from 18 px (`nested::NESTED_MIN_CELL_PX`).
+        let dark = die.polarity == Polarity::Dark;
+        if die.situation == Situation::Free && !(dark && die.side_px < DARK_MIN_SIDE_PX) {
+            free[usize::from(dark)] += 1;
+            let d = near.first().map(|&i| &found[i]).unwrap_or_else(|| {
+                panic!(
+                    "seed {seed}: free {:?} marker {} of {:.1} px not found",
+                    die.polarity, truth.id, die.side_px
+                )
+            });
             for (c, t) in d.corners.iter().zip(&corners) {
                 assert!(
                     (c - t).norm() < 0.3,
@@ -60,19 +68,25 @@ fn check_frame(width: u32, height: u32, seed: u64, side_px: [f64; 2]) -> usize {
             d.side_px()
         );
     }
-    free_bright
+    free
 }
 
 #[test]
 fn free_markers_are_found_and_nothing_else_is_read() {
     // The example's first frames: markers of 16–80 px.
     let sides = MemsDie::default().side_px;
-    let mut free = check_frame(1024, 768, 50_000, sides);
-    free += check_frame(1280, 960, 50_001, sides);
-    // Small markers and lookalikes (9–20 px), down to the default `min_side_px`.
-    free += check_frame(1024, 768, 50_002, [9.0, 20.0]);
+    let frames = [
+        check_frame(1024, 768, 50_000, sides),
+        check_frame(1280, 960, 50_001, sides),
+        // Small markers and lookalikes (9–20 px), down to the default `min_side_px`.
+        check_frame(1024, 768, 50_002, [9.0, 20.0]),
+        // A dark 5 × 5 grid of 30 px on a pad (cells of 4.9 px as a 6 × 6 candidate) that
+        // read as a marker before the coarser-grid check covered cells of 3–5 px.
+        check_frame(1280, 960, 50_027, sides),
+    ];
+    let [bright, dark] = frames.iter().fold([0, 0], |[b, d], f| [b + f[0], d + f[1]]);
     assert!(
-        free >= 3,
-        "only {free} free gold markers in the three frames"
+        bright >= 3 && dark >= 3,
+        "only {bright} gold and {dark} dark free markers in the frames"
     );
 }

@@ -49,9 +49,14 @@ fn grid_frame(n: usize, spec: &SingleMarker, rng: &mut StdRng) -> image::GrayIma
 }
 
 fn spec(rng: &mut StdRng, k: usize) -> SingleMarker {
+    spec_of_side(rng, k, 30.0..90.0)
+}
+
+/// A marker of `side` px (tilt ≤ 30°, blur 0.8, noise 2), bright for even `k`, dark for odd.
+fn spec_of_side(rng: &mut StdRng, k: usize, side: std::ops::Range<f64>) -> SingleMarker {
     SingleMarker {
         id: rng.random_range(0..=2047),
-        side_px: rng.random_range(30.0..90.0),
+        side_px: rng.random_range(side),
         rotation_deg: rng.random_range(0.0..360.0),
         tilt_deg: rng.random_range(0.0..30.0),
         offset_px: [rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5)],
@@ -81,6 +86,29 @@ fn grids_of_other_sizes_are_not_markers() {
         }
     }
     assert!(read.is_empty(), "{}", read.join("\n"));
+}
+
+/// Under 30 px (cells under 5 px as a 6 × 6 candidate) only the coarser 5 × 5 grid is
+/// compared, at the cell cores. Without that comparison 2 of these 60 grids (23 and 29 px)
+/// read as markers; with it 1 still does (#47, 29 px, an interior of two bright blobs: its
+/// refined quad is a trapezoid 27 px wide at the top and 31 px at the bottom, through which
+/// neither grid fits). Not yet zero: the limit is documented in docs/accuracy.md.
+#[test]
+fn small_five_by_five_grids_are_not_markers() {
+    let mut rng = StdRng::seed_from_u64(16);
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    let mut read = Vec::new();
+    for k in 0..60 {
+        let spec = spec_of_side(&mut rng, k, 19.0..30.0);
+        let image = grid_frame(5, &spec, &mut rng);
+        for d in detector.detect(&image) {
+            read.push(format!(
+                "5 x 5 grid #{k} ({:.0} px) read as ID {}",
+                spec.side_px, d.id
+            ));
+        }
+    }
+    assert!(read.len() <= 1, "{}", read.join("\n"));
 }
 
 #[test]
