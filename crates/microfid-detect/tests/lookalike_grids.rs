@@ -72,19 +72,34 @@ fn spec_of_side(rng: &mut StdRng, k: usize, side: std::ops::Range<f64>) -> Singl
     }
 }
 
-#[test]
-fn grids_of_other_sizes_are_not_markers() {
-    let mut rng = StdRng::seed_from_u64(14);
+/// Renders `count` grids (grid `k` of `cells(k)` × `cells(k)` cells, `sides` px, the rest
+/// as [`spec_of_side`]) from `seed` and lists every reading of one as a marker.
+fn grids_read(
+    seed: u64,
+    count: usize,
+    cells: impl Fn(usize) -> usize,
+    sides: std::ops::Range<f64>,
+) -> Vec<String> {
+    let mut rng = StdRng::seed_from_u64(seed);
     let mut detector = Detector::new(DetectorConfig::default()).unwrap();
     let mut read = Vec::new();
-    for k in 0..45 {
-        let n = [5, 7, 8][k % 3];
-        let spec = spec(&mut rng, k);
+    for k in 0..count {
+        let n = cells(k);
+        let spec = spec_of_side(&mut rng, k, sides.clone());
         let image = grid_frame(n, &spec, &mut rng);
         for d in detector.detect(&image) {
-            read.push(format!("{n} x {n} grid #{k} read as ID {}", d.id));
+            read.push(format!(
+                "{n} x {n} grid #{k} ({:.0} px) read as ID {}",
+                spec.side_px, d.id
+            ));
         }
     }
+    read
+}
+
+#[test]
+fn grids_of_other_sizes_are_not_markers() {
+    let read = grids_read(14, 45, |k| [5, 7, 8][k % 3], 30.0..90.0);
     assert!(read.is_empty(), "{}", read.join("\n"));
 }
 
@@ -95,19 +110,7 @@ fn grids_of_other_sizes_are_not_markers() {
 /// neither grid fits). Not yet zero: the limit is documented in docs/accuracy.md.
 #[test]
 fn small_five_by_five_grids_are_not_markers() {
-    let mut rng = StdRng::seed_from_u64(16);
-    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
-    let mut read = Vec::new();
-    for k in 0..60 {
-        let spec = spec_of_side(&mut rng, k, 19.0..30.0);
-        let image = grid_frame(5, &spec, &mut rng);
-        for d in detector.detect(&image) {
-            read.push(format!(
-                "5 x 5 grid #{k} ({:.0} px) read as ID {}",
-                spec.side_px, d.id
-            ));
-        }
-    }
+    let read = grids_read(16, 60, |_| 5, 19.0..30.0);
     assert!(read.len() <= 1, "{}", read.join("\n"));
 }
 
