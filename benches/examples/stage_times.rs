@@ -52,7 +52,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         ..DetectorConfig::default()
     })?;
     println!(
-        "{:>13} | {:>9} {:>9} {:>9} {:>9} | {:>8} {:>5} {:>7} {:>7} {:>5} {:>8} {:>7}",
+        "{:>13} | {:>9} {:>9} {:>9} {:>9} | {:>8} {:>5} {:>7} {:>7} {:>6} {:>5} {:>8} {:>7}",
         "frame",
         "threshold",
         "contours",
@@ -62,6 +62,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         "quads",
         "refined",
         "decoded",
+        "nested",
         "found",
         "smoothed",
         "noise σ"
@@ -81,7 +82,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         let pick = |f: fn(&FrameStats) -> Duration| median_ms(stats.iter().map(f).collect());
         let last = stats.last().copied().unwrap_or_default();
         println!(
-            "{name:>13} | {:>6.2} ms {:>6.2} ms {:>6.2} ms {:>6.2} ms | {:>8} {:>5} {:>7} {:>7} {:>5} {:>8} {:>7.2}",
+            "{name:>13} | {:>6.2} ms {:>6.2} ms {:>6.2} ms {:>6.2} ms | {:>8} {:>5} {:>7} {:>7} {:>6} {:>5} {:>8} {:>7.2}",
             pick(|s| s.threshold_time),
             pick(|s| s.contour_time),
             pick(|s| s.decode_time),
@@ -90,6 +91,7 @@ fn main() -> Result<(), Box<dyn Error>> {
             last.quads,
             last.refined,
             last.decoded,
+            last.nested_searches,
             found,
             last.smoothed,
             noise_sigma(img).unwrap_or(f64::NAN),
