@@ -130,6 +130,13 @@ impl CellMap {
     }
 }
 
+/// Smallest mean cell (pixels; 18 px candidates) at which a decoded candidate is checked to
+/// be a 6 × 6 grid: from 5 px with [`grid_fit_errors`] against 5 × 5, 7 × 7 and 8 × 8, from
+/// this floor with [`grid_core_errors`] against the coarser 5 × 5 only (whose cells are then
+/// 3.6 px or more). Bordered 5 × 5 grids of 23–30 px read as markers without the latter
+/// (`tests/lookalike_grids.rs`, `examples/die_frames.rs`, measured with it disabled).
+pub const GRID_CHECK_MIN_CELL_PX: f64 = 3.0;
+
 /// Grid sizes [`grid_fit_errors`] compares: the marker's 6 and its neighbours that are not
 /// divisors or multiples of it (a 3 × 3 or 12 × 12 model also explains a 6 × 6 pattern).
 pub const GRID_SIZES: [usize; 4] = [5, 6, 7, 8];

@@ -19,8 +19,9 @@ use nalgebra::{Matrix3, Point2};
 use serde::{Deserialize, Serialize};
 
 use crate::cells::{
-    CellMeans, CellReading, CellSystem, GRID_SIZES, cell_homography, classify, equalize,
-    grid_core_errors, grid_fit_errors, ground_contrast_per_edge, sample_cells, samples_for_cell,
+    CellMeans, CellReading, CellSystem, GRID_CHECK_MIN_CELL_PX, GRID_SIZES, cell_homography,
+    classify, equalize, grid_core_errors, grid_fit_errors, ground_contrast_per_edge, sample_cells,
+    samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
 use crate::gridfit::refine_by_pattern;
@@ -432,7 +433,7 @@ impl Detector {
             .map(|(q, _)| q)
             .collect();
         if !hosts.is_empty() {
-            let nested = self.nested_candidates(image, &hosts);
+            let nested = self.nested_candidates(image, hosts);
             self.stats.quads += nested.len();
             self.refine_and_decode_all(image, &nested, &mut spent, out);
         }
@@ -474,17 +475,18 @@ impl Detector {
         failed
     }
 
-    /// The candidates of the other printing inside the `hosts` that look like one
-    /// ([`nested::looks_like_host`], checked on the [`nested::MAX_HOST_CHECKS`] largest),
-    /// larger first, within [`nested::MAX_NESTED_SEARCHES`] and the frame's area: each host's box ([`nested::search_region`]) cut out of the frame as
-    /// thresholded (smoothed if it was) and traced on its own. In frame coordinates.
+    /// The candidates of the other printing inside those of the failed candidates `order`
+    /// that look like a host ([`nested::looks_like_host`], checked on the
+    /// [`nested::MAX_HOST_CHECKS`] largest), larger first, within
+    /// [`nested::MAX_NESTED_SEARCHES`] and the frame's area: each host's box
+    /// ([`nested::search_region`]) cut out of the frame as thresholded (smoothed if it was)
+    /// and traced on its own. In frame coordinates.
     fn nested_candidates(
         &mut self,
         image: &GrayImage,
-        hosts: &[&(Quad, Polarity)],
+        mut order: Vec<&(Quad, Polarity)>,
     ) -> Vec<(Quad, Polarity)> {
         let (w, h) = image.dimensions();
-        let mut order: Vec<&(Quad, Polarity)> = hosts.to_vec();
         order.sort_by(|a, b| b.0.mean_side().total_cmp(&a.0.mean_side()));
         // The host check itself is bounded too: a frame of marker-like squares has thousands.
         order.truncate(nested::MAX_HOST_CHECKS);
@@ -1052,31 +1054,20 @@ fn accept_reading(
     if cell >= SMALL_CELL_PX {
         six_by_six(image, &read.h)
     } else {
-        cell < COARSER_GRID_CHECK_MIN_CELL_PX || six_by_six_at_the_cores(image, &read.h)
+        cell < GRID_CHECK_MIN_CELL_PX || six_by_six_at_the_cores(image, &read.h)
     }
 }
 
 /// The central share of each cell (both axes) that [`six_by_six_at_the_cores`] compares.
 const GRID_CORE: f64 = 0.5;
 
-/// [`six_by_six`] for cells of [`COARSER_GRID_CHECK_MIN_CELL_PX`] to [`SMALL_CELL_PX`], where
+/// [`six_by_six`] for cells of [`GRID_CHECK_MIN_CELL_PX`] to [`SMALL_CELL_PX`], where
 /// blur makes the whole-cell residuals meaningless: the 6 × 6 grid must explain the cell
 /// cores ([`grid_core_errors`]) at least as well as the coarser 5 × 5 one. (A finer grid's
 /// cores are smaller than a pixel or two here and can win by their extra levels.)
 fn six_by_six_at_the_cores(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> bool {
-    let Some(errors) = grid_core_errors(image, h, GRID_CORE) else {
-        return false;
-    };
-    let of = |n: usize| GRID_SIZES.iter().position(|&g| g == n).map(|i| errors[i]);
-    matches!((of(6), of(5)), (Some(six), Some(five)) if six <= five)
+    grid_core_errors(image, h, GRID_CORE).is_some_and(|errors| six_fits_best(&errors, &[5]))
 }
-
-/// Cells (mean side, pixels) from which a candidate whose cells are too small for the full
-/// grid check ([`SMALL_CELL_PX`]) is still compared with the coarser 5 × 5 grid at the cell
-/// cores ([`six_by_six_at_the_cores`]). From 3 px (18 px candidates) the 5 × 5 grid's cells
-/// are 3.6 px or more; bordered 5 × 5 grids of 23–30 px read as markers without it
-/// (`tests/lookalike_grids.rs`, `examples/die_frames.rs`).
-const COARSER_GRID_CHECK_MIN_CELL_PX: f64 = 3.0;
 
 /// Whether the candidate's pixels are explained better by the marker's 6 × 6 cells than by a
 /// 5 × 5, 7 × 7 or 8 × 8 grid over the same square ([`grid_fit_errors`]): a bordered grid of
@@ -1088,17 +1079,14 @@ const COARSER_GRID_CHECK_MIN_CELL_PX: f64 = 3.0;
 /// cell over its neighbours, a piecewise-constant grid explains nothing well, and the finer
 /// 7 × 7 and 8 × 8 grids (more levels) win on real markers.
 fn six_by_six(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> bool {
-    let Some(errors) = grid_fit_errors(image, h) else {
-        return false;
-    };
-    let six = GRID_SIZES.iter().position(|&n| n == 6).map(|i| errors[i]);
-    let best_other = GRID_SIZES
-        .iter()
-        .zip(errors)
-        .filter(|&(&n, _)| n != 6)
-        .map(|(_, e)| e)
-        .fold(f64::INFINITY, f64::min);
-    six.is_some_and(|six| six <= best_other)
+    grid_fit_errors(image, h).is_some_and(|errors| six_fits_best(&errors, &[5, 7, 8]))
+}
+
+/// Whether the 6 × 6 grid's error (of `errors`, per [`GRID_SIZES`]) is at most that of every
+/// grid size in `others`.
+fn six_fits_best(errors: &[f64; GRID_SIZES.len()], others: &[usize]) -> bool {
+    let of = |n: usize| GRID_SIZES.iter().position(|&g| g == n).map(|i| errors[i]);
+    of(6).is_some_and(|six| others.iter().all(|&n| of(n).is_some_and(|e| six <= e)))
 }
 
 /// Whether two readings agree on the 16 interior cells.

@@ -16,7 +16,7 @@ use microfid_pose::apply_homography;
 use microfid_subpix::bilinear;
 use nalgebra::Point2;
 
-use crate::cells::cell_homography;
+use crate::cells::{GRID_CHECK_MIN_CELL_PX, cell_homography};
 use crate::quad::Quad;
 use crate::{DetectorConfig, Polarity, Region};
 
@@ -67,9 +67,9 @@ pub fn looks_like_host(
     let Ok(h) = cell_homography(&quad.corners) else {
         return false;
     };
+    let (w, ht) = (f64::from(image.width()), f64::from(image.height()));
     let sample = |u: f64, v: f64| {
         let p = apply_homography(&h, &Point2::new(u, v)).ok()?;
-        let (w, ht) = (f64::from(image.width()), f64::from(image.height()));
         (p.x >= 0.0 && p.y >= 0.0 && p.x <= w - 1.0 && p.y <= ht - 1.0)
             .then(|| bilinear(image, p.x, p.y))
     };
@@ -111,11 +111,12 @@ pub fn looks_like_host(
     other as f64 >= NESTED_MIN_INTERIOR_SHARE * (INTERIOR_SAMPLES * INTERIOR_SAMPLES) as f64
 }
 
-/// Smallest mean cell (pixels; 18 px markers) of a candidate found inside a host. Smaller
-/// nested candidates are dropped: below 3 px cells no grid check tells a marker from a
-/// bordered 5 × 5 or 7 × 7 grid, and on the MEMS-die frames with 9–20 px markers 3 dark
-/// lookalike grids of 12–16 px on pads (of 40 frames) read as markers without this floor.
-pub const NESTED_MIN_CELL_PX: f64 = 3.0;
+/// Smallest mean cell (pixels; 18 px markers) of a candidate found inside a host: the grid
+/// check's floor ([`GRID_CHECK_MIN_CELL_PX`]). Smaller nested candidates are dropped, since
+/// nothing there tells a marker from a bordered 5 × 5 or 7 × 7 grid: on the MEMS-die frames
+/// with 9–20 px markers, 3 dark lookalike grids of 12–16 px on pads (of 40 frames) read as
+/// markers with this floor set to 0.
+pub const NESTED_MIN_CELL_PX: f64 = GRID_CHECK_MIN_CELL_PX;
 
 /// Smallest distance (pixels) of a nested candidate's corner from its host's box: the box
 /// is pulled in from the host's edge ([`search_region`]), and a 10 px marker on a pad of 1.5

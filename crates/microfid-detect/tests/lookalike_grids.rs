@@ -104,8 +104,8 @@ fn grids_of_other_sizes_are_not_markers() {
 }
 
 /// Under 30 px (cells under 5 px as a 6 × 6 candidate) only the coarser 5 × 5 grid is
-/// compared, at the cell cores. Without that comparison 2 of these 60 grids (23 and 29 px)
-/// read as markers; with it 1 still does (#47, 29 px, an interior of two bright blobs: its
+/// compared, at the cell cores. With that comparison disabled (`GRID_CHECK_MIN_CELL_PX` set
+/// above 5) 2 of these 60 grids (23 and 29 px) read as markers; with it 1 still does (#47, 29 px, an interior of two bright blobs: its
 /// refined quad is a trapezoid 27 px wide at the top and 31 px at the bottom, through which
 /// neither grid fits). Not yet zero: the limit is documented in docs/accuracy.md.
 #[test]
