@@ -2,17 +2,19 @@
 # Interleaved A/B of the detection bench: a baseline commit against the working tree.
 #
 #   tools/bench_ab.sh BASE_REV [ROUNDS]        # e.g. tools/bench_ab.sh dbc06b7 3
+#   FILTER='detect/(full|adversarial)/1-thread' tools/bench_ab.sh BASE_REV 5
 #
 # Builds BASE_REV in its own worktree and target directory (never share a target directory
 # between two checkouts: cargo's freshness check mixes their crates), builds this tree's bench,
-# then runs `detect/full` of base and new alternately ROUNDS times (default 3) and the
-# `detect/stage` groups once each, and prints per bench the rounds and the median of each side
+# then runs `detect/full` (or the criterion filter $FILTER) of base and new alternately ROUNDS
+# times (default 3) and the `detect/stage` groups once each, and prints per bench the rounds and the median of each side
 # with their ratio. On these shared machines single runs vary by ±15 %; only interleaved
 # medians are quoted in docs/performance.md. Writes raw criterion output to $OUT
 # (default out/bench-ab). Never run by CI.
 set -euo pipefail
 base_rev=${1:?usage: tools/bench_ab.sh BASE_REV [ROUNDS]}
 rounds=${2:-3}
+filter=${FILTER:-detect/full}
 root=$(git rev-parse --show-toplevel)
 out=${OUT:-$root/out/bench-ab}
 wt=${BASE_WORKTREE:-$root/out/bench-ab-base}
@@ -47,8 +49,8 @@ run() { # $1: side, $2: binary, $3: dir, $4: filter, $5: file
 }
 for r in $(seq 1 "$rounds"); do
     echo "round $r/$rounds ($(uptime | sed 's/.*load/load/'))"
-    run base "$base_bin" "$wt" detect/full "base_full_$r.txt"
-    run new "$new_bin" "$root" detect/full "new_full_$r.txt"
+    run base "$base_bin" "$wt" "$filter" "base_full_$r.txt"
+    run new "$new_bin" "$root" "$filter" "new_full_$r.txt"
 done
 run base "$base_bin" "$wt" detect/stage base_stage.txt
 run new "$new_bin" "$root" detect/stage new_stage.txt
