@@ -430,6 +430,14 @@ pub enum DecodeError {
     },
     /// The number of D cells is odd.
     Parity,
+    /// The visible cells fit more than one marker ([`decode_with_erasures`]): too many cells
+    /// are unknown for the code to tell them apart, or the visible border is split evenly
+    /// between the two colours and no polarity was given.
+    Ambiguous {
+        /// How many (ID, rotation) pairs fit the visible cells (0 when the polarity could not
+        /// be told).
+        matches: u16,
+    },
 }
 
 impl fmt::Display for DecodeError {
@@ -446,6 +454,12 @@ impl fmt::Display for DecodeError {
                 "{s_corners} interior corner cells have the border colour (exactly 1 expected)"
             ),
             Self::Parity => f.write_str("parity check failed"),
+            Self::Ambiguous { matches: 0 } => {
+                f.write_str("the visible border does not tell the polarity")
+            }
+            Self::Ambiguous { matches } => {
+                write!(f, "the visible cells fit {matches} markers")
+            }
         }
     }
 }
@@ -483,6 +497,9 @@ pub struct Decoded {
     /// code (positive when the cell reads as the code says; negative for a tolerated border
     /// error), in the caller's margin units. `None` from [`decode`].
     pub min_margin: Option<f32>,
+    /// Cells that were unknown (hidden or unreadable) and follow from the others: 0 except
+    /// from [`decode_with_erasures`].
+    pub erased_cells: u8,
 }
 
 impl Decoded {
@@ -653,6 +670,149 @@ pub fn decode(cells: &ImageCells<bool>, options: &DecodeOptions) -> Result<Decod
         corner_order: rotation.corner_order(),
         border_errors: bad_cells,
         min_margin: None,
+        erased_cells: 0,
+    })
+}
+
+/// Decodes a candidate some of whose cells are unknown (`None`: hidden by an occluder, or
+/// unreadable), in image order (`Some(true)` = bright).
+///
+/// The known cells must fit exactly one marker. The visible border cells fix the polarity (or
+/// must match the forced one, with at most [`DecodeOptions::max_border_errors`] of them
+/// wrong); every rotation whose visible interior corners follow the orientation rule is tried,
+/// and the unknown ID and parity cells of each take every value that keeps the parity. The
+/// code has distance 2, so one unknown data cell (of the 11 bits and the parity cell) is
+/// recovered and two are not; unknown border cells cost nothing, and unknown interior corners
+/// cost nothing while the visible ones fix the rotation. With no unknown cell this is
+/// [`decode`], except that a visible border split evenly between the colours is refused
+/// rather than read as bright.
+///
+/// [`Decoded::erased_cells`] counts the unknown cells.
+///
+/// # Errors
+///
+/// [`DecodeError::Border`] when too many visible border cells are wrong;
+/// [`DecodeError::Orientation`] when no rotation fits the visible interior corners (with the
+/// count of those that are S); [`DecodeError::Parity`] when one does but the visible cells
+/// break the parity; [`DecodeError::Ambiguous`] when more than one marker fits.
+///
+/// # Example
+///
+/// ```
+/// use microfid_codec::{
+///     DecodeError, DecodeOptions, Polarity, Rotation, decode_with_erasures, encode, image_cells,
+/// };
+///
+/// let cells = image_cells(&encode(1234).unwrap(), Rotation::R0, Polarity::Bright);
+/// let mut seen = cells.map(|row| row.map(Some));
+/// // A jaw over the top border row and one data cell below it: still one marker.
+/// seen[0] = [None; 6];
+/// seen[1][2] = None;
+/// let d = decode_with_erasures(&seen, &DecodeOptions::default()).unwrap();
+/// assert_eq!((d.id, d.erased_cells), (1234, 7));
+/// // A second unknown data cell leaves two markers.
+/// seen[1][3] = None;
+/// assert_eq!(
+///     decode_with_erasures(&seen, &DecodeOptions::default()),
+///     Err(DecodeError::Ambiguous { matches: 2 })
+/// );
+/// ```
+pub fn decode_with_erasures(
+    cells: &ImageCells<Option<bool>>,
+    options: &DecodeOptions,
+) -> Result<Decoded, DecodeError> {
+    let (mut bright_border, mut dark_border) = (0u8, 0u8);
+    for (c, r) in border_cells() {
+        match cells[r][c] {
+            Some(true) => bright_border += 1,
+            Some(false) => dark_border += 1,
+            None => {}
+        }
+    }
+    let polarity = match options.polarity {
+        Some(p) => p,
+        None if bright_border > dark_border => Polarity::Bright,
+        None if dark_border > bright_border => Polarity::Dark,
+        None => return Err(DecodeError::Ambiguous { matches: 0 }),
+    };
+    let bad_cells = match polarity {
+        Polarity::Bright => dark_border,
+        Polarity::Dark => bright_border,
+    };
+    if bad_cells > options.max_border_errors {
+        return Err(DecodeError::Border { bad_cells });
+    }
+    // `Some(true)` where the cell is S, `None` where it is unknown.
+    let s = |col: usize, row: usize| cells[row][col].map(|b| b == polarity.is_bright(true));
+    let mut matches = 0u16;
+    let mut found = None;
+    let mut corners_fit_somewhere = false;
+    for rotation in Rotation::ALL {
+        let at = |(i, j): (usize, usize)| {
+            let (col, row) = rotation.image_cell(i, j);
+            s(col, row)
+        };
+        // A must be S (or unknown); B, C and D must be D (or unknown).
+        let corners_fit = [CORNER_A, CORNER_B, CORNER_C, CORNER_D]
+            .iter()
+            .enumerate()
+            .all(|(n, &cell)| at(cell) != Some(n != 0));
+        if !corners_fit {
+            continue;
+        }
+        corners_fit_somewhere = true;
+        // The 12 data cells: the known ID bits, the unknown cells, the known D cells.
+        let (mut id, mut unknown, mut unknown_cell, mut d_known) = (0u16, 0u32, 0usize, 0u32);
+        for (k, cell) in BIT_CELLS.iter().copied().chain([PARITY_CELL]).enumerate() {
+            match at(cell) {
+                Some(true) if k < BIT_CELLS.len() => id |= 1 << k,
+                Some(true) => {}
+                Some(false) => d_known += 1,
+                None => {
+                    unknown += 1;
+                    unknown_cell = k;
+                }
+            }
+        }
+        // B, C and D are three D cells, so the 12 data cells hold an odd number of D cells:
+        // with none unknown the parity must hold; one unknown cell is D exactly when the known
+        // ones hold an even number; each further unknown cell doubles the markers that fit.
+        match unknown {
+            0 if d_known.is_multiple_of(2) => continue,
+            1 if !d_known.is_multiple_of(2) && unknown_cell < BIT_CELLS.len() => {
+                id |= 1 << unknown_cell;
+            }
+            _ => {}
+        }
+        matches = matches.saturating_add(1 << unknown.saturating_sub(1).min(15));
+        found = Some((id, rotation));
+    }
+    let Some((id, rotation)) = found else {
+        return Err(if corners_fit_somewhere {
+            DecodeError::Parity
+        } else {
+            let s_corners = Rotation::ALL
+                .iter()
+                .filter(|r| {
+                    let (col, row) = r.image_cell(CORNER_A.0, CORNER_A.1);
+                    s(col, row) == Some(true)
+                })
+                .count() as u8;
+            DecodeError::Orientation { s_corners }
+        });
+    };
+    if matches > 1 {
+        return Err(DecodeError::Ambiguous { matches });
+    }
+    let erased_cells = cells.iter().flatten().filter(|c| c.is_none()).count() as u8;
+    Ok(Decoded {
+        id,
+        rotation,
+        polarity,
+        corner_order: rotation.corner_order(),
+        border_errors: bad_cells,
+        min_margin: None,
+        erased_cells,
     })
 }
 
