@@ -379,6 +379,22 @@ impl PyMarker {
             .transpose()
     }
 
+    /// The side an occluder hides, as a dict (`side`: 0–3 as for `touching`, its two corners
+    /// extrapolated; `cells`: how many cells were hidden and recovered by the code), or
+    /// `None` for a marker whose cells were all read.
+    #[getter]
+    fn hidden<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.inner
+            .hidden
+            .map(|h| {
+                let d = PyDict::new(py);
+                d.set_item("side", h.side)?;
+                d.set_item("cells", h.cells)?;
+                Ok(d)
+            })
+            .transpose()
+    }
+
     /// Mean side length on the image, pixels.
     #[getter]
     fn side_px(&self) -> f64 {
@@ -391,7 +407,8 @@ impl PyMarker {
     }
 
     /// The contract's JSON object (`id`, `corners`, `center`, `rotation`, `confidence`,
-    /// `polarity`, and `touching` for a marker touching a structure) at full precision.
+    /// `polarity`, `touching` for a marker touching a structure, `hidden` for one partly
+    /// hidden) at full precision.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let c: Vec<[f64; 2]> = self.inner.corners.iter().map(|p| [p.x, p.y]).collect();
@@ -403,6 +420,9 @@ impl PyMarker {
         d.set_item("polarity", self.polarity())?;
         if let Some(t) = self.touching(py)? {
             d.set_item("touching", t)?;
+        }
+        if let Some(h) = self.hidden(py)? {
+            d.set_item("hidden", h)?;
         }
         Ok(d)
     }

@@ -85,6 +85,7 @@ def test_marker_object() -> None:
     np.testing.assert_allclose(m.cell_to_image(0, 0), m.corners[0], atol=1e-6)
     assert 50 < m.side_px < 70
     assert m.touching is None  # a marker standing free
+    assert m.hidden is None  # every cell read
     d = m.to_dict()
     assert set(d) == {"id", "corners", "center", "rotation", "confidence", "polarity"}
     assert d["corners"] == m.corners.tolist()

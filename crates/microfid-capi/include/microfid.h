@@ -116,6 +116,12 @@ typedef struct MicrofidMarker {
   // 1 when that side was placed by the inner edge of the border (more than half of it
   // covered; its two corners are less precise), 0 otherwise.
   bool touching_placed_by_inner_edge;
+  // The side (0..=3, as `touching_side`) an occluder hides (a probe tip or gripper jaw),
+  // when the marker was read from its visible cells (its two corners on that side are
+  // extrapolated, `hidden` of `microfid detect --json`), or -1.
+  int32_t hidden_side;
+  // How many of the 36 cells were hidden and recovered by the code; 0 without an occluder.
+  uint8_t hidden_cells;
 } MicrofidMarker;
 
 // One frame's displacement measurement (the paper's self-calibrated sensor).

@@ -129,6 +129,12 @@ pub struct MicrofidMarker {
     /// 1 when that side was placed by the inner edge of the border (more than half of it
     /// covered; its two corners are less precise), 0 otherwise.
     pub touching_placed_by_inner_edge: bool,
+    /// The side (0..=3, as `touching_side`) an occluder hides (a probe tip or gripper jaw),
+    /// when the marker was read from its visible cells (its two corners on that side are
+    /// extrapolated, `hidden` of `microfid detect --json`), or -1.
+    pub hidden_side: i32,
+    /// How many of the 36 cells were hidden and recovered by the code; 0 without an occluder.
+    pub hidden_cells: u8,
 }
 
 /// One frame's displacement measurement (the paper's self-calibrated sensor).
@@ -419,6 +425,8 @@ fn marker_of(d: &Detection) -> MicrofidMarker {
         touching_side: d.touching.map_or(-1, |t| i32::from(t.side)),
         touching_covered: d.touching.map_or(0.0, |t| t.covered),
         touching_placed_by_inner_edge: d.touching.is_some_and(|t| t.placed_by_inner_edge),
+        hidden_side: d.hidden.map_or(-1, |h| i32::from(h.side)),
+        hidden_cells: d.hidden.map_or(0, |h| h.cells),
     }
 }
 
@@ -937,6 +945,10 @@ mod tests {
         let touched = marker_of(&d);
         assert_eq!((touched.touching_side, touched.touching_covered), (2, 0.75));
         assert!(touched.touching_placed_by_inner_edge);
+        assert_eq!((touched.hidden_side, touched.hidden_cells), (-1, 0));
+        d.hidden = Some(microfid_detect::HiddenSide { side: 3, cells: 7 });
+        let hidden = marker_of(&d);
+        assert_eq!((hidden.hidden_side, hidden.hidden_cells), (3, 7));
     }
 
     fn last_error() -> String {

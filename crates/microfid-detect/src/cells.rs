@@ -153,7 +153,18 @@ const GRID_CHECK_SAMPLES: usize = 30;
 /// grid; a bordered 5 × 5, 7 × 7 or 8 × 8 structure (test patterns, perforated plates) by its
 /// own. `None` as for [`sample_cells`].
 pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID_SIZES.len()]> {
-    Some(grid_residuals(image, h, 1.0)?.map(|(rss, _)| rss))
+    grid_fit_errors_visible(image, h, None)
+}
+
+/// [`grid_fit_errors`] without the samples an occluder hides: with `hidden = Some((side,
+/// depth))`, those within `depth` cells of candidate side `side` (side 0 is `v = 0`, side 1
+/// `u = 6`, side 2 `v = 6`, side 3 `u = 0`), for every grid alike.
+pub fn grid_fit_errors_visible(
+    image: &GrayImage,
+    h: &Matrix3<f64>,
+    hidden: Option<(usize, f64)>,
+) -> Option<[f64; GRID_SIZES.len()]> {
+    Some(grid_residuals(image, h, 1.0, hidden)?.map(|(rss, _)| rss))
 }
 
 /// As [`grid_fit_errors`], on each grid's cell cores only: the samples within the central
@@ -167,7 +178,7 @@ pub fn grid_core_errors(
     h: &Matrix3<f64>,
     core: f64,
 ) -> Option<[f64; GRID_SIZES.len()]> {
-    Some(grid_residuals(image, h, core)?.map(|(rss, count)| {
+    Some(grid_residuals(image, h, core, None)?.map(|(rss, count)| {
         if count > 0 {
             rss / f64::from(count)
         } else {
@@ -177,12 +188,13 @@ pub fn grid_core_errors(
 }
 
 /// The piecewise-constant fits of [`grid_fit_errors`] over the samples within the central
-/// `core` fraction of their cell: per grid size, the residual sum of squares and the number
-/// of samples used.
+/// `core` fraction of their cell and not `hidden` ([`grid_fit_errors_visible`]): per grid
+/// size, the residual sum of squares and the number of samples used.
 fn grid_residuals(
     image: &GrayImage,
     h: &Matrix3<f64>,
     core: f64,
+    hidden: Option<(usize, f64)>,
 ) -> Option<[(f64, u32); GRID_SIZES.len()]> {
     let m = GRID_CHECK_SAMPLES;
     // Per grid size: Σv and Σv² and the count of every cell.
@@ -205,6 +217,17 @@ fn grid_residuals(
         let v = 6.0 * (j as f64 + 0.5) / m as f64;
         for i in 0..m {
             let u = 6.0 * (i as f64 + 0.5) / m as f64;
+            if let Some((side, depth)) = hidden {
+                let from_side = match side % 4 {
+                    0 => v,
+                    1 => 6.0 - u,
+                    2 => 6.0 - v,
+                    _ => u,
+                };
+                if from_side < depth {
+                    continue;
+                }
+            }
             let (x, y) = map.apply(u, v);
             let value = bilinear(image, x, y);
             for (g, &n) in GRID_SIZES.iter().enumerate() {
@@ -232,18 +255,35 @@ fn grid_residuals(
 /// the sorted values that maximises the between-class variance) and places the threshold midway
 /// between the class means.
 pub fn classify(cells: &CellMeans) -> CellReading {
+    classify_known(cells, &[[true; GRID_SIZE]; GRID_SIZE])
+}
+
+/// [`classify`] over the cells that are `known` only (those not hidden by an occluder): the
+/// classes, the threshold and the confidence come from them; an unknown cell is labelled by the
+/// threshold all the same. With fewer than two known cells the contrast and the confidence are
+/// 0.
+pub fn classify_known(cells: &CellMeans, known: &ImageCells<bool>) -> CellReading {
     let mut values = [0.0f64; CELL_COUNT];
-    for (k, v) in cells.means.iter().flatten().enumerate() {
-        values[k] = *v;
+    let mut n = 0;
+    for (v, _) in cells
+        .means
+        .iter()
+        .flatten()
+        .zip(known.iter().flatten())
+        .filter(|(_, k)| **k)
+    {
+        values[n] = *v;
+        n += 1;
     }
+    let values = &mut values[..n];
     values.sort_unstable_by(f64::total_cmp);
     let total: f64 = values.iter().sum();
-    let mut best = (f64::NEG_INFINITY, 18usize);
+    let mut best = (f64::NEG_INFINITY, n / 2);
     let mut low_sum = 0.0;
-    for split in 1..CELL_COUNT {
+    for split in 1..n {
         low_sum += values[split - 1];
         let n_low = split as f64;
-        let n_high = (CELL_COUNT - split) as f64;
+        let n_high = (n - split) as f64;
         let m_low = low_sum / n_low;
         let m_high = (total - low_sum) / n_high;
         let between = n_low * n_high * (m_high - m_low) * (m_high - m_low);
@@ -252,18 +292,27 @@ pub fn classify(cells: &CellMeans) -> CellReading {
         }
     }
     let split = best.1;
-    let m_low = values[..split].iter().sum::<f64>() / split as f64;
-    let m_high = values[split..].iter().sum::<f64>() / (CELL_COUNT - split) as f64;
+    let (m_low, m_high) = if n < 2 {
+        let m = values.first().copied().unwrap_or(0.0);
+        (m, m)
+    } else {
+        (
+            values[..split].iter().sum::<f64>() / split as f64,
+            values[split..].iter().sum::<f64>() / (n - split) as f64,
+        )
+    };
     let threshold = 0.5 * (m_low + m_high);
     let contrast = m_high - m_low;
     let half = (0.5 * contrast).max(1e-9);
     let mut bright = [[false; GRID_SIZE]; GRID_SIZE];
-    let mut confidence = 1.0f64;
+    let mut confidence = if n < 2 { 0.0 } else { 1.0f64 };
     for (row, bright_row) in bright.iter_mut().enumerate() {
         for (col, b) in bright_row.iter_mut().enumerate() {
             let v = cells.means[row][col];
             *b = v > threshold;
-            confidence = confidence.min((v - threshold).abs() / half);
+            if known[row][col] {
+                confidence = confidence.min((v - threshold).abs() / half);
+            }
         }
     }
     CellReading {

@@ -41,6 +41,25 @@ pub struct Detection {
     /// without changing the outline's shape much).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub touching: Option<TouchingSide>,
+    /// The side an occluder (a probe tip or gripper jaw, darker than the ground) covers, when
+    /// the marker was read from its visible cells alone ([`crate::occluded`]); `None` when
+    /// every cell was read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hidden: Option<HiddenSide>,
+}
+
+/// How a marker partly hidden by an occluder was read.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HiddenSide {
+    /// The side the occluder covers, in the spec's corner order: side `k` runs from
+    /// `corners[k]` to `corners[k + 1]`. Its two corners are extrapolated from the visible
+    /// sides (the neighbouring sides made as long as the opposite one), not fitted: they are
+    /// less precise than the others.
+    pub side: u8,
+    /// How many of the 36 cells were hidden and left to the code
+    /// (`microfid_codec::decode_with_erasures`): the visible cells fit this marker and no
+    /// other.
+    pub cells: u8,
 }
 
 /// How a marker touching a structure on one side was fitted.
@@ -82,6 +101,7 @@ impl Detection {
             polarity,
             homography,
             touching: None,
+            hidden: None,
         }
     }
 

@@ -4,7 +4,8 @@ use std::time::{Duration, Instant};
 
 use image::GrayImage;
 use microfid_codec::{
-    DecodeOptions, Decoded, GRID_SIZE, ImageCells, SIDE_CELLS, decode, is_border,
+    DecodeOptions, Decoded, GRID_SIZE, ImageCells, SIDE_CELLS, decode, decode_with_erasures,
+    is_border,
 };
 use microfid_contour::{
     ApproxMethod, Contour, ContourError, ContourTracer, RetrievalMode, approx_poly_dp_into,
@@ -20,19 +21,20 @@ use serde::{Deserialize, Serialize};
 
 use crate::cells::{
     CellMeans, CellReading, CellSystem, GRID_CHECK_MIN_CELL_PX, GRID_SIZES, cell_homography,
-    classify, equalize, grid_core_errors, grid_fit_errors, ground_contrast_per_edge, sample_cells,
-    samples_for_cell,
+    classify, classify_known, equalize, grid_core_errors, grid_fit_errors_visible,
+    ground_contrast_per_edge, sample_cells, samples_for_cell,
 };
 use crate::codebook::{CodewordMatch, match_codeword};
 use crate::gridfit::refine_by_pattern;
 use crate::markerfit::refine_with_pattern;
 use crate::nested;
+use crate::occluded::{self, known_cells};
 use crate::openside::place_open_side;
 use crate::outline::touching_quads;
 use crate::quad::{Quad, quad_candidate};
 use crate::{
-    DetectError, Detection, DetectorConfig, Polarity, PolarityMode, Smoothing, ThresholdMean,
-    TouchingSide,
+    DetectError, Detection, DetectorConfig, HiddenSide, Polarity, PolarityMode, Smoothing,
+    ThresholdMean, TouchingSide,
 };
 
 /// A rectangle of pixels `[x, x + width) × [y, y + height)`: where region-limited detection
@@ -154,6 +156,9 @@ pub struct FrameStats {
     /// Candidates that read as nothing and were searched again inside for a marker of the
     /// other printing (a dark marker on a gold pad: [`crate::nested`]).
     pub nested_searches: usize,
+    /// Squares tried for candidates that read as nothing and may be the visible part of a
+    /// marker an occluder hides ([`crate::occluded`]).
+    pub occlusion_hypotheses: usize,
 }
 
 /// The masks' local mean ([`ThresholdMean`]).
@@ -432,10 +437,15 @@ impl Detector {
             .filter(|&(_, &f)| f)
             .map(|(q, _)| q)
             .collect();
+        // … or be what an occluder leaves of one.
+        let extended = self.occlusion_hypotheses(&hosts);
         if !hosts.is_empty() {
             let nested = self.nested_candidates(image, hosts);
             self.stats.quads += nested.len();
             self.refine_and_decode_all(image, &nested, &mut spent, out);
+        }
+        if !extended.is_empty() {
+            self.refine_and_decode_all(image, &extended, &mut spent, out);
         }
         self.stats.decode_time = t2.elapsed();
     }
@@ -473,6 +483,31 @@ impl Detector {
             }
         }
         failed
+    }
+
+    /// The squares that the traced quads among the failed candidates `failed` may be the
+    /// visible part of ([`occluded::extended_quads`]; cells of at least
+    /// [`occluded::MIN_CELL_PX`]), larger first, at most [`occluded::MAX_HYPOTHESES`] (the
+    /// rest counted in `budget_skipped`).
+    fn occlusion_hypotheses(&mut self, failed: &[&(Quad, Polarity)]) -> Vec<(Quad, Polarity)> {
+        let mut out: Vec<(Quad, Polarity)> = failed
+            .iter()
+            .filter(|(q, _)| q.open_side.is_none())
+            .flat_map(|&&(q, p)| {
+                occluded::extended_quads(&q)
+                    .into_iter()
+                    .map(move |e| (e, p))
+            })
+            .filter(|(q, _)| q.cell_px() >= occluded::MIN_CELL_PX)
+            .collect();
+        out.sort_by(|a, b| b.0.mean_side().total_cmp(&a.0.mean_side()));
+        if out.len() > occluded::MAX_HYPOTHESES {
+            self.stats.budget_skipped += out.len() - occluded::MAX_HYPOTHESES;
+            out.truncate(occluded::MAX_HYPOTHESES);
+        }
+        self.stats.occlusion_hypotheses += out.len();
+        self.stats.quads += out.len();
+        out
     }
 
     /// The candidates of the other printing inside those of the failed candidates `order`
@@ -742,10 +777,11 @@ fn refine_and_decode(
     // Too little of the open side is seen to fix it: the inner edge of the border places it
     // (first from the cells as they read through the outline's corners, then from the decoded
     // pattern), and the other three edges are refit against it. Not placed: not reported.
+    // (An occluder hides the inner edge too: its side stays where it was extrapolated.)
     let hidden_side = quad
         .open_side
         .map(usize::from)
-        .filter(|_| hidden >= PLACE_BY_INNER_EDGE_HIDDEN);
+        .filter(|_| hidden >= PLACE_BY_INNER_EDGE_HIDDEN && quad.hidden_cells == 0.0);
     if let Some(k) = hidden_side {
         corners = place_hidden_side(image, quad, &corners, k, None, polarity)?;
     }
@@ -771,21 +807,29 @@ fn refine_and_decode(
     // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
     let hm = cell_homography(&ordered).ok()?;
     let center = apply_homography(&hm, &Point2::new(3.0, 3.0)).ok()?;
-    // Reported where the structure covers some of the side: an open side left whole is a
-    // free edge.
-    let touching = quad.open_side.filter(|_| hidden > 0.0).and_then(|k| {
+    // The open side in the spec's order, either way round (the codec's order may run the
+    // candidate's corners backwards).
+    let open_side = quad.open_side.and_then(|k| {
         let k = usize::from(k);
         let (a, b) = (corners[k], corners[(k + 1) % 4]);
-        // Either way round: the codec's order may run the candidate's corners backwards.
-        let side = (0..4).find(|&i| {
+        (0..4).find(|&i| {
             let (p, q) = (ordered[i], ordered[(i + 1) % 4]);
             (p == a && q == b) || (p == b && q == a)
-        })?;
-        Some(TouchingSide {
+        })
+    });
+    let occluded = quad.hidden_cells > 0.0;
+    // Reported where the structure covers some of the side: an open side left whole is a
+    // free edge.
+    let touching = open_side
+        .filter(|_| hidden > 0.0 && !occluded)
+        .map(|side| TouchingSide {
             side: side as u8,
             covered: hidden,
             placed_by_inner_edge: hidden_side.is_some(),
-        })
+        });
+    let hidden = open_side.filter(|_| occluded).map(|side| HiddenSide {
+        side: side as u8,
+        cells: read.decoded.erased_cells,
     });
     Some(Detection {
         id: read.decoded.id,
@@ -796,6 +840,7 @@ fn refine_and_decode(
         polarity,
         homography: hm,
         touching,
+        hidden,
     })
 }
 
@@ -858,7 +903,11 @@ fn place_hidden_side(
 fn refine_params(quad: &Quad, polarity: Polarity) -> QuadRefineParams {
     let mut params = QuadRefineParams::for_cell_size(quad.cell_px());
     params.polarity = Some(polarity);
-    params.open_side = quad.open_side.map(usize::from);
+    // (An occluded candidate's open side is the occluder's edge, traced and fitted.)
+    params.open_side = quad
+        .open_side
+        .filter(|_| quad.hidden_cells == 0.0)
+        .map(usize::from);
     params
 }
 
@@ -877,6 +926,16 @@ fn refine_candidate(
     }
     let cell_px = quad.cell_px();
     let params = refine_params(quad, polarity);
+    // What an occluder leaves of a marker: its traced outline, the occluder's edge included,
+    // is refined as a quad, and the hidden side placed from the other three.
+    if let Some(k) = quad.open_side.filter(|_| quad.hidden_cells > 0.0) {
+        let refined = refine_quad(image, &quad.corners, &params).ok()?;
+        return Some((
+            occluded::squared_up(&refined.corners, usize::from(k)),
+            None,
+            0.0,
+        ));
+    }
     let refined = match (refine_quad(image, &quad.corners, &params), quad.open_side) {
         // The open side is covered all along: fit the other three against where the outline
         // put it; the inner edge of the border places it after decoding.
@@ -934,6 +993,9 @@ fn read_candidate(
     // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
     let h = cell_homography(&corners).ok()?;
     let cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
+    if quad.hidden_cells > 0.0 {
+        return read_visible_cells(quad, corners, h, cells, polarity, config);
+    }
     let reading = classify(&cells);
     let options = DecodeOptions {
         polarity: Some(polarity),
@@ -1001,6 +1063,46 @@ fn read_candidate(
     })
 }
 
+/// The reading of a candidate an occluder partly hides ([`occluded::known_cells`]): the
+/// visible cells classified among themselves, the hidden ones left to the code
+/// ([`decode_with_erasures`]), which must find one marker and only one.
+fn read_visible_cells(
+    quad: &Quad,
+    corners: [Point2<f64>; 4],
+    h: Matrix3<f64>,
+    cells: CellMeans,
+    polarity: Polarity,
+    config: &DetectorConfig,
+) -> Option<CandidateRead> {
+    let known = known_cells(quad);
+    let reading = classify_known(&cells, &known);
+    if reading.contrast < config.min_cell_contrast {
+        return None;
+    }
+    let mut seen = [[None; GRID_SIZE]; GRID_SIZE];
+    for ((s, b), k) in seen
+        .iter_mut()
+        .flatten()
+        .zip(reading.bright.iter().flatten())
+        .zip(known.iter().flatten())
+    {
+        *s = k.then_some(*b);
+    }
+    let options = DecodeOptions {
+        polarity: Some(polarity),
+        max_border_errors: config.border_tolerance,
+    };
+    let decoded = decode_with_erasures(&seen, &options).ok()?;
+    Some(CandidateRead {
+        decoded,
+        reading,
+        corners,
+        h,
+        cells,
+        by_codeword: false,
+    })
+}
+
 /// Whether a decoded candidate is a marker: confident enough for its size, standing out from
 /// its ground, and (cells of [`SMALL_CELL_PX`] and more) a 6 × 6 grid rather than another.
 fn accept_reading(
@@ -1052,7 +1154,12 @@ fn accept_reading(
     }
     let cell = quad.cell_px();
     if cell >= SMALL_CELL_PX {
-        six_by_six(image, &read.h)
+        // What an occluder hides is left out.
+        let hidden = quad
+            .open_side
+            .filter(|_| quad.hidden_cells > 0.0)
+            .map(|k| (usize::from(k), quad.hidden_cells));
+        six_by_six(image, &read.h, hidden)
     } else {
         cell < GRID_CHECK_MIN_CELL_PX || six_by_six_at_the_cores(image, &read.h)
     }
@@ -1077,9 +1184,11 @@ fn six_by_six_at_the_cores(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> boo
 /// 5 × 5, 7 × 7 and 8 × 8 grids 0.04–0.46 times it (`tests/lookalike_grids.rs`).
 /// Applied to cells of at least [`SMALL_CELL_PX`]: on smaller ones the blur spreads every
 /// cell over its neighbours, a piecewise-constant grid explains nothing well, and the finer
-/// 7 × 7 and 8 × 8 grids (more levels) win on real markers.
-fn six_by_six(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> bool {
-    grid_fit_errors(image, h).is_some_and(|errors| six_fits_best(&errors, &[5, 7, 8]))
+/// 7 × 7 and 8 × 8 grids (more levels) win on real markers. `hidden`: the side and depth
+/// (cells) an occluder hides, left out of every grid's fit ([`grid_fit_errors_visible`]).
+fn six_by_six(image: &GrayImage, h: &nalgebra::Matrix3<f64>, hidden: Option<(usize, f64)>) -> bool {
+    grid_fit_errors_visible(image, h, hidden)
+        .is_some_and(|errors| six_fits_best(&errors, &[5, 7, 8]))
 }
 
 /// Whether the 6 × 6 grid's error (of `errors`, per [`GRID_SIZES`]) is at most that of every
@@ -1242,13 +1351,15 @@ fn plausible_border(
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> bool {
-    let Ok(h) = cell_homography(&quad.corners) else {
+    let Ok(h) = cell_homography(&occluded::square_of(quad)) else {
         return false;
     };
     let Some(cells) = sample_cells(image, &h, 2) else {
         return false;
     };
-    let reading = classify(&cells);
+    // An occluder's cells say nothing (all cells of other candidates are known).
+    let known = known_cells(quad);
+    let reading = classify_known(&cells, &known);
     let small = quad.cell_px() < PREFILTER_BORDER_MIN_CELL_PX;
     let min_contrast = if small {
         SMALL_PREFILTER_CONTRAST_SHARE * config.min_cell_contrast
@@ -1260,10 +1371,16 @@ fn plausible_border(
     }
     let wrong = (0..GRID_SIZE)
         .flat_map(|r| (0..GRID_SIZE).map(move |c| (r, c)))
-        .filter(|&(r, c)| is_border(r, c))
+        .filter(|&(r, c)| is_border(r, c) && known[r][c])
         .filter(|&(r, c)| reading.bright[r][c] != polarity.is_bright(true))
         .count();
     if wrong > PREFILTER_MAX_BORDER_ERRORS && !small {
+        return false;
+    }
+    // A square extended over what an occluder hides: the occluder must be there.
+    if quad.hidden_cells > 0.0
+        && !occluded::occluder_in_strip(image, quad, &cells, &reading, &known, polarity)
+    {
         return false;
     }
     // A touching candidate's open side may be half a cell off before refinement.

@@ -18,6 +18,7 @@ mod error;
 pub mod gridfit;
 pub mod markerfit;
 pub mod nested;
+pub mod occluded;
 pub mod openside;
 pub mod outline;
 pub mod quad;
@@ -25,5 +26,5 @@ pub mod quad;
 pub use detector::{Detector, FrameStats, Region};
 
 pub use config::{DetectorConfig, PolarityMode, Smoothing, ThresholdMean};
-pub use detection::{Detection, Polarity, TouchingSide};
+pub use detection::{Detection, HiddenSide, Polarity, TouchingSide};
 pub use error::DetectError;

@@ -30,6 +30,11 @@ pub struct Quad {
     /// structure made non-quadrilateral ([`crate::outline::touching_quads`]); `None` for a
     /// traced quadrilateral.
     pub open_side: Option<u8>,
+    /// For a candidate that may be the visible part of a marker an occluder hides
+    /// ([`crate::occluded::extended_quads`]): how far (cells) the occluder reaches in from the
+    /// open side. The corners are then the traced ones, the perimeter the square's
+    /// ([`crate::occluded::square_of`]). 0 for every other candidate.
+    pub hidden_cells: f64,
 }
 
 impl Quad {
@@ -174,6 +179,7 @@ pub fn quad_candidate(
         corners,
         perimeter,
         open_side: None,
+        hidden_cells: 0.0,
     };
     let centre = quad.diagonal_center()?;
     let centroid = polygon_centroid(contour)?;

@@ -10,8 +10,8 @@ pub use nalgebra;
 pub use image::GrayImage;
 
 pub use microfid_detect::{
-    DetectError, Detection, Detector, DetectorConfig, FrameStats, Polarity, PolarityMode, Region,
-    Smoothing, ThresholdMean, TouchingSide,
+    DetectError, Detection, Detector, DetectorConfig, FrameStats, HiddenSide, Polarity,
+    PolarityMode, Region, Smoothing, ThresholdMean, TouchingSide,
 };
 pub use microfid_threshold::{
     FrameError, FrameLoader, Gray16Scaling, decode_frame, effective_bit_depth, load_frame, to_gray,

@@ -13,7 +13,7 @@
 use microfid_calib::{CalibError, Calibration};
 use microfid_camera::frame::{Camera, Marker};
 use microfid_camera::{CameraModel, Pose};
-use microfid_detect::{Detection, Polarity, TouchingSide};
+use microfid_detect::{Detection, HiddenSide, Polarity, TouchingSide};
 use microfid_pose::{
     CornerNoise, PlanarPose, PoseError, assess_square_marker, relative_pose, solve_square_marker,
 };
@@ -134,6 +134,12 @@ impl ImageRecord {
                     }
                 ));
             }
+            if let Some(h) = &m.hidden {
+                out.push_str(&format!(
+                    "  side {} hidden ({} cells recovered, its corners extrapolated)",
+                    h.side, h.cells
+                ));
+            }
             if let Some(p) = &m.pose {
                 let t = p.best.tvec;
                 out.push_str(&format!(
@@ -178,6 +184,11 @@ pub struct MarkerRecord {
     /// such markers).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub touching: Option<TouchingSide>,
+    /// The side an occluder (a probe tip, a gripper jaw) hides and how many cells the code
+    /// recovered (only for markers read from their visible cells; the two corners on that
+    /// side are extrapolated).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hidden: Option<HiddenSide>,
 }
 
 impl From<&Detection> for MarkerRecord {
@@ -195,6 +206,7 @@ impl From<&Detection> for MarkerRecord {
                 covered: round_to(t.covered, 3),
                 ..t
             }),
+            hidden: d.hidden,
         }
     }
 }
@@ -457,6 +469,19 @@ mod tests {
         assert_eq!(touched["touching"]["side"], 3);
         assert_eq!(touched["touching"]["covered"], 0.123);
         assert_eq!(touched["touching"]["placed_by_inner_edge"], false);
+    }
+
+    #[test]
+    fn a_partly_hidden_marker_says_which_side_and_a_whole_one_has_no_hidden_field() {
+        let corners = [0.0, 1.0, 2.0, 3.0].map(|x| Point2::new(10.0 * x, 5.0));
+        let h = nalgebra::Matrix3::identity();
+        let mut d = Detection::new(7, corners, corners[0], 1, 0.9, Polarity::Bright, h);
+        let whole = serde_json::to_value(MarkerRecord::from(&d)).unwrap();
+        assert!(whole.get("hidden").is_none(), "{whole}");
+        d.hidden = Some(HiddenSide { side: 1, cells: 6 });
+        let hidden = serde_json::to_value(MarkerRecord::from(&d)).unwrap();
+        assert_eq!(hidden["hidden"]["side"], 1);
+        assert_eq!(hidden["hidden"]["cells"], 6);
     }
 
     #[test]

@@ -42,6 +42,10 @@ class Marker:
         """The side a structure of the border's colour touches (`side`, `covered`,
         `placed_by_inner_edge`), or None for a marker standing free."""
     @property
+    def hidden(self) -> Optional[dict[str, Any]]:
+        """The side an occluder hides (`side`, its corners extrapolated; `cells`, the
+        cells the code recovered), or None when every cell was read."""
+    @property
     def side_px(self) -> float: ...
     def cell_to_image(self, u: float, v: float) -> Optional[Tuple[float, float]]: ...
     def to_dict(self) -> dict[str, Any]: ...
