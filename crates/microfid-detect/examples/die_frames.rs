@@ -8,6 +8,8 @@
 //! cargo run --release -p microfid-detect --example die_frames -- --frames 100 --min-side 12
 //! cargo run --release -p microfid-detect --example die_frames -- --sides 8,20  # small markers
 //! cargo run --release -p microfid-detect --example die_frames -- --save /tmp/die.png
+//! cargo run --release -p microfid-detect --example die_frames -- --misses  # list the missed
+//! cargo run --release -p microfid-detect --example die_frames -- --first 7 --frames 1
 //! ```
 //!
 //! Frames alternate 1024 × 768 and 1280 × 960, seeds 50 000 + k, the preset's defaults
@@ -85,6 +87,8 @@ fn arg<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {
 
 /// The preset's marker sides on the image, pixels (`--sides A,B`; default the preset's).
 static SIDES: std::sync::OnceLock<[f64; 2]> = std::sync::OnceLock::new();
+/// Whether every missed marker is printed on stderr (`--misses`).
+static MISSES: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 fn frame_spec(k: usize) -> MemsDie {
     let (width, height) = if k.is_multiple_of(2) {
@@ -99,6 +103,16 @@ fn frame_spec(k: usize) -> MemsDie {
         seed: 50_000 + k as u64,
         side_px: SIDES.get().copied().unwrap_or(default.side_px),
         ..default
+    }
+}
+
+/// How a detection was read, when not from a whole outline: `", touching side k"` or
+/// `", side k hidden (n cells)"`.
+fn how_read(d: &Detection) -> String {
+    match (d.touching, d.hidden) {
+        (_, Some(h)) => format!(", side {} hidden ({} cells)", h.side, h.cells),
+        (Some(t), None) => format!(", touching side {}", t.side),
+        (None, None) => String::new(),
     }
 }
 
@@ -120,6 +134,7 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
         let printing = usize::from(die.polarity == Polarity::Dark);
         let row = &mut tally.rows[class][printing];
         row.markers += 1;
+        let found_before = row.found;
         let tc = truth.center_point();
         let corners = truth.corner_points();
         let side = (corners[1] - corners[0]).norm().max(1.0);
@@ -136,10 +151,29 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
             } else {
                 tally.wrong_id += 1;
                 eprintln!(
-                    "frame {k}: wrong ID {} (confidence {:.3}) on the {:?} ID-{} marker at ({:.1}, {:.1})",
-                    d.id, d.confidence, die.situation, truth.id, tc.x, tc.y
+                    "frame {k}: wrong ID {} (confidence {:.3}{}) on the {:?} ID-{} marker at ({:.1}, {:.1})",
+                    d.id,
+                    d.confidence,
+                    how_read(d),
+                    die.situation,
+                    truth.id,
+                    tc.x,
+                    tc.y
                 );
             }
+        }
+        if row.found == found_before && MISSES.load(std::sync::atomic::Ordering::Relaxed) {
+            eprintln!(
+                "frame {k}: missed the {:?} {:?} ID-{} marker of {:.1} px at ({:.1}, {:.1}) (touched edge {:?}, hidden {:.2})",
+                die.situation,
+                die.polarity,
+                truth.id,
+                die.side_px,
+                tc.x,
+                tc.y,
+                die.touching,
+                die.hidden
+            );
         }
     }
     for (d, _) in found.iter().zip(&used).filter(|(_, u)| !**u) {
@@ -154,10 +188,11 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
             Some(l) => {
                 tally.on_lookalike += 1;
                 eprintln!(
-                    "frame {k}: ID {} (confidence {:.3}, side {:.1} px) read on a {:?} lookalike at ({:.1}, {:.1})",
+                    "frame {k}: ID {} (confidence {:.3}, side {:.1} px{}) read on a {:?} lookalike at ({:.1}, {:.1})",
                     d.id,
                     d.confidence,
                     d.side_px(),
+                    how_read(d),
                     l.kind,
                     d.center.x,
                     d.center.y
@@ -166,10 +201,11 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
             None => {
                 tally.on_nothing += 1;
                 eprintln!(
-                    "frame {k}: ID {} (confidence {:.3}, side {:.1} px) on nothing at ({:.1}, {:.1})",
+                    "frame {k}: ID {} (confidence {:.3}, side {:.1} px{}) on nothing at ({:.1}, {:.1})",
                     d.id,
                     d.confidence,
                     d.side_px(),
+                    how_read(d),
                     d.center.x,
                     d.center.y
                 );
@@ -192,11 +228,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let _ = SIDES.set([a, b]);
         }
     }
+    MISSES.store(
+        args.iter().any(|a| a == "--misses"),
+        std::sync::atomic::Ordering::Relaxed,
+    );
     if let Some(path) = arg::<String>(&args, "--save") {
         frame_spec(0).render()?.image.to_gray8().save(&path)?;
         eprintln!("frame 0 saved to {path}");
     }
-    let tally = (0..frames)
+    let first: usize = arg(&args, "--first").unwrap_or(0);
+    let tally = (first..first + frames)
         .into_par_iter()
         .map_init(
             || Detector::new(config.clone()).expect("the config is valid"),
