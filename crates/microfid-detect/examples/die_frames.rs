@@ -23,12 +23,23 @@ use microfid_detect::{Detection, Detector, DetectorConfig};
 use microfid_synth::presets::{MemsDie, Situation};
 use rayon::prelude::*;
 
-/// Counts and corner errors of one class of markers.
+/// Counts and corner errors of one class of markers: the squared errors of the corners that
+/// were fitted, and of those extrapolated on a side an occluder hides (`Detection::hidden`).
 #[derive(Debug, Default, Clone)]
 struct Row {
     markers: usize,
     found: usize,
     corner_sq: Vec<f64>,
+    extrapolated_sq: Vec<f64>,
+}
+
+/// Root mean of squared errors (NaN for none).
+fn rms(sq: &[f64]) -> f64 {
+    if sq.is_empty() {
+        f64::NAN
+    } else {
+        (sq.iter().sum::<f64>() / sq.len() as f64).sqrt()
+    }
 }
 
 impl Row {
@@ -36,18 +47,24 @@ impl Row {
         self.markers += other.markers;
         self.found += other.found;
         self.corner_sq.extend(&other.corner_sq);
+        self.extrapolated_sq.extend(&other.extrapolated_sq);
     }
 
     fn line(&self, label: &str) -> String {
-        let rms = if self.corner_sq.is_empty() {
-            f64::NAN
+        let extrapolated = if self.extrapolated_sq.is_empty() {
+            "–".to_string()
         } else {
-            (self.corner_sq.iter().sum::<f64>() / self.corner_sq.len() as f64).sqrt()
+            format!(
+                "{:.3} ({} corners)",
+                rms(&self.extrapolated_sq),
+                self.extrapolated_sq.len()
+            )
         };
         format!(
-            "| {label} | {} | {:.2} % | {rms:.4} |",
+            "| {label} | {} | {:.2} % | {:.4} | {extrapolated} |",
             self.markers,
             100.0 * self.found as f64 / self.markers.max(1) as f64,
+            rms(&self.corner_sq),
         )
     }
 }
@@ -145,8 +162,16 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
             used[i] = true;
             if d.id == truth.id {
                 row.found += 1;
-                for (c, t) in d.corners.iter().zip(&corners) {
-                    row.corner_sq.push((c - t).norm_squared());
+                // The two corners on a side an occluder hides are extrapolated.
+                let hidden_side = d.hidden.map(|h| usize::from(h.side));
+                for (i, (c, t)) in d.corners.iter().zip(&corners).enumerate() {
+                    let extrapolated = hidden_side.is_some_and(|s| i == s || i == (s + 1) % 4);
+                    let sq = (c - t).norm_squared();
+                    if extrapolated {
+                        row.extrapolated_sq.push(sq);
+                    } else {
+                        row.corner_sq.push(sq);
+                    }
                 }
             } else {
                 tally.wrong_id += 1;
@@ -248,8 +273,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "\n### MEMS die frames: {frames} frames (1024 × 768 and 1280 × 960), markers of {lo}–{hi} px, die tilt ≤ 8°, blur σ 0.8, noise σ 2, bright-field\n"
     );
-    println!("| markers | count | detected | corner RMS (px) |");
-    println!("|---|---|---|---|");
+    println!("| markers | count | detected | corner RMS (px) | extrapolated corner RMS (px) |");
+    println!("|---|---|---|---|---|");
     for (class, rows) in CLASSES.iter().zip(&tally.rows) {
         for (printing, row) in ["bright", "dark"].iter().zip(rows) {
             println!("{}", row.line(&format!("{class}, {printing} border")));

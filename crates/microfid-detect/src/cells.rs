@@ -156,13 +156,13 @@ pub fn grid_fit_errors(image: &GrayImage, h: &Matrix3<f64>) -> Option<[f64; GRID
     grid_fit_errors_visible(image, h, None)
 }
 
-/// [`grid_fit_errors`] without the samples an occluder hides: with `hidden = Some((side,
-/// depth))`, those within `depth` cells of candidate side `side` (side 0 is `v = 0`, side 1
-/// `u = 6`, side 2 `v = 6`, side 3 `u = 0`), for every grid alike.
+/// [`grid_fit_errors`] without the samples an occluder hides, for every grid alike: with
+/// `hidden = Some((side, depths))`, those within `depths[c]` cells of candidate side `side`
+/// in column `c` along it ([`crate::occluded::along_and_depth`]).
 pub fn grid_fit_errors_visible(
     image: &GrayImage,
     h: &Matrix3<f64>,
-    hidden: Option<(usize, f64)>,
+    hidden: Option<(usize, [f32; 6])>,
 ) -> Option<[f64; GRID_SIZES.len()]> {
     Some(grid_residuals(image, h, 1.0, hidden)?.map(|(rss, _)| rss))
 }
@@ -194,7 +194,7 @@ fn grid_residuals(
     image: &GrayImage,
     h: &Matrix3<f64>,
     core: f64,
-    hidden: Option<(usize, f64)>,
+    hidden: Option<(usize, [f32; 6])>,
 ) -> Option<[(f64, u32); GRID_SIZES.len()]> {
     let m = GRID_CHECK_SAMPLES;
     // Per grid size: Σv and Σv² and the count of every cell.
@@ -217,14 +217,10 @@ fn grid_residuals(
         let v = 6.0 * (j as f64 + 0.5) / m as f64;
         for i in 0..m {
             let u = 6.0 * (i as f64 + 0.5) / m as f64;
-            if let Some((side, depth)) = hidden {
-                let from_side = match side % 4 {
-                    0 => v,
-                    1 => 6.0 - u,
-                    2 => 6.0 - v,
-                    _ => u,
-                };
-                if from_side < depth {
+            if let Some((side, depths)) = hidden {
+                let (along, depth) = crate::occluded::along_and_depth(side, u, v);
+                let column = (along.max(0.0) as usize).min(GRID_SIZE - 1);
+                if depth < f64::from(depths[column]) {
                     continue;
                 }
             }

@@ -437,8 +437,10 @@ impl Detector {
             .filter(|&(_, &f)| f)
             .map(|(q, _)| q)
             .collect();
-        // … or be what an occluder leaves of one.
-        let extended = self.occlusion_hypotheses(&hosts);
+        // … or be what an occluder leaves of one; so may those that read, through the cells an
+        // occluder leaves whole, as a marker squeezed onto the occluder's edge.
+        let all: Vec<&(Quad, Polarity)> = quads.iter().collect();
+        let extended = self.occlusion_hypotheses(image, &all);
         if !hosts.is_empty() {
             let nested = self.nested_candidates(image, hosts);
             self.stats.quads += nested.len();
@@ -485,16 +487,18 @@ impl Detector {
         failed
     }
 
-    /// The squares that the traced quads among the failed candidates `failed` may be the
-    /// visible part of ([`occluded::extended_quads`]; cells of at least
-    /// [`occluded::MIN_CELL_PX`]), larger first, at most [`occluded::MAX_HYPOTHESES`] (the
-    /// rest counted in `budget_skipped`).
-    fn occlusion_hypotheses(&mut self, failed: &[&(Quad, Polarity)]) -> Vec<(Quad, Polarity)> {
-        let mut out: Vec<(Quad, Polarity)> = failed
+    /// The squares that the candidates `quads` may be the visible part of
+    /// ([`occluded::extended_quads`]; cells of at least [`occluded::MIN_CELL_PX`]), larger
+    /// first, at most [`occluded::MAX_HYPOTHESES`] (the rest counted in `budget_skipped`).
+    fn occlusion_hypotheses(
+        &mut self,
+        image: &GrayImage,
+        quads: &[&(Quad, Polarity)],
+    ) -> Vec<(Quad, Polarity)> {
+        let mut out: Vec<(Quad, Polarity)> = quads
             .iter()
-            .filter(|(q, _)| q.open_side.is_none())
             .flat_map(|&&(q, p)| {
-                occluded::extended_quads(&q)
+                occluded::extended_quads(image, &q)
                     .into_iter()
                     .map(move |e| (e, p))
             })
@@ -781,7 +785,7 @@ fn refine_and_decode(
     let hidden_side = quad
         .open_side
         .map(usize::from)
-        .filter(|_| hidden >= PLACE_BY_INNER_EDGE_HIDDEN && quad.hidden_cells == 0.0);
+        .filter(|_| hidden >= PLACE_BY_INNER_EDGE_HIDDEN && quad.hidden_depths.is_none());
     if let Some(k) = hidden_side {
         corners = place_hidden_side(image, quad, &corners, k, None, polarity)?;
     }
@@ -817,7 +821,7 @@ fn refine_and_decode(
             (p == a && q == b) || (p == b && q == a)
         })
     });
-    let occluded = quad.hidden_cells > 0.0;
+    let occluded = quad.hidden_depths.is_some();
     // Reported where the structure covers some of the side: an open side left whole is a
     // free edge.
     let touching = open_side
@@ -906,7 +910,7 @@ fn refine_params(quad: &Quad, polarity: Polarity) -> QuadRefineParams {
     // (An occluded candidate's open side is the occluder's edge, traced and fitted.)
     params.open_side = quad
         .open_side
-        .filter(|_| quad.hidden_cells == 0.0)
+        .filter(|_| quad.hidden_depths.is_none())
         .map(usize::from);
     params
 }
@@ -926,15 +930,14 @@ fn refine_candidate(
     }
     let cell_px = quad.cell_px();
     let params = refine_params(quad, polarity);
-    // What an occluder leaves of a marker: its traced outline, the occluder's edge included,
-    // is refined as a quad, and the hidden side placed from the other three.
-    if let Some(k) = quad.open_side.filter(|_| quad.hidden_cells > 0.0) {
-        let refined = refine_quad(image, &quad.corners, &params).ok()?;
-        return Some((
-            occluded::squared_up(&refined.corners, usize::from(k)),
-            None,
-            0.0,
-        ));
+    // What an occluder leaves of a marker: the three sides it does not cut are fitted against
+    // its edge where the outline put it (the cells there, D cells joined to the occluder, do
+    // not make one edge), and the hidden side placed from them.
+    if let Some((k, depths)) = quad.occluded_side() {
+        let refined = refine_quad_with_fixed_side(image, &quad.corners, k, &params).ok()?;
+        let square = occluded::squared_up(&refined.corners, k);
+        let square = occluded::fit_hidden_side(image, &square, k, &depths).unwrap_or(square);
+        return Some((square, None, 0.0));
     }
     let refined = match (refine_quad(image, &quad.corners, &params), quad.open_side) {
         // The open side is covered all along: fit the other three against where the outline
@@ -993,8 +996,8 @@ fn read_candidate(
     // Candidate frame: (u, v) = (col, row), c0 → c1 along u, c0 → c3 along v.
     let h = cell_homography(&corners).ok()?;
     let cells = sample_cells(image, &h, samples_for_cell(cell_px))?;
-    if quad.hidden_cells > 0.0 {
-        return read_visible_cells(quad, corners, h, cells, polarity, config);
+    if quad.hidden_depths.is_some() {
+        return read_visible_cells(image, quad, corners, h, cells, polarity, config);
     }
     let reading = classify(&cells);
     let options = DecodeOptions {
@@ -1067,14 +1070,18 @@ fn read_candidate(
 /// visible cells classified among themselves, the hidden ones left to the code
 /// ([`decode_with_erasures`]), which must find one marker and only one.
 fn read_visible_cells(
+    image: &GrayImage,
     quad: &Quad,
     corners: [Point2<f64>; 4],
     h: Matrix3<f64>,
-    cells: CellMeans,
+    mut cells: CellMeans,
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> Option<CandidateRead> {
-    let known = known_cells(quad);
+    let (k, depths) = quad.occluded_side()?;
+    // The occluder's edge measured again on the refined square.
+    let depths = occluded::occluder_depth(image, &corners, k).unwrap_or(depths);
+    let known = occluded::visible_cells(image, &h, k, &depths, &mut cells)?;
     let reading = classify_known(&cells, &known);
     if reading.contrast < config.min_cell_contrast {
         return None;
@@ -1155,11 +1162,7 @@ fn accept_reading(
     let cell = quad.cell_px();
     if cell >= SMALL_CELL_PX {
         // What an occluder hides is left out.
-        let hidden = quad
-            .open_side
-            .filter(|_| quad.hidden_cells > 0.0)
-            .map(|k| (usize::from(k), quad.hidden_cells));
-        six_by_six(image, &read.h, hidden)
+        six_by_six(image, &read.h, quad.occluded_side())
     } else {
         cell < GRID_CHECK_MIN_CELL_PX || six_by_six_at_the_cores(image, &read.h)
     }
@@ -1184,9 +1187,14 @@ fn six_by_six_at_the_cores(image: &GrayImage, h: &nalgebra::Matrix3<f64>) -> boo
 /// 5 × 5, 7 × 7 and 8 × 8 grids 0.04–0.46 times it (`tests/lookalike_grids.rs`).
 /// Applied to cells of at least [`SMALL_CELL_PX`]: on smaller ones the blur spreads every
 /// cell over its neighbours, a piecewise-constant grid explains nothing well, and the finer
-/// 7 × 7 and 8 × 8 grids (more levels) win on real markers. `hidden`: the side and depth
-/// (cells) an occluder hides, left out of every grid's fit ([`grid_fit_errors_visible`]).
-fn six_by_six(image: &GrayImage, h: &nalgebra::Matrix3<f64>, hidden: Option<(usize, f64)>) -> bool {
+/// 7 × 7 and 8 × 8 grids (more levels) win on real markers. `hidden`: the side and the depths
+/// (cells, per column along it) an occluder hides, left out of every grid's fit
+/// ([`grid_fit_errors_visible`]).
+fn six_by_six(
+    image: &GrayImage,
+    h: &nalgebra::Matrix3<f64>,
+    hidden: Option<(usize, [f32; 6])>,
+) -> bool {
     grid_fit_errors_visible(image, h, hidden)
         .is_some_and(|errors| six_fits_best(&errors, &[5, 7, 8]))
 }
@@ -1377,12 +1385,6 @@ fn plausible_border(
     if wrong > PREFILTER_MAX_BORDER_ERRORS && !small {
         return false;
     }
-    // A square extended over what an occluder hides: the occluder must be there.
-    if quad.hidden_cells > 0.0
-        && !occluded::occluder_in_strip(image, quad, &cells, &reading, &known, polarity)
-    {
-        return false;
-    }
     // A touching candidate's open side may be half a cell off before refinement.
     if quad.open_side.is_some() || quad.min_side() / SIDE_CELLS < PREDECODE_MIN_CELL_PX {
         return true;
@@ -1406,9 +1408,16 @@ fn quarter_turns_on_screen(ordered: &[Point2<f64>; 4]) -> u8 {
 }
 
 /// Removes duplicates (the same ID found twice at the same place, e.g. from two nested
-/// contours) keeping the most confident, and sorts by ID then x.
+/// contours) keeping one read as partly hidden, else the most confident, and sorts by ID
+/// then x.
 fn finish(out: &mut Vec<Detection>) {
-    out.sort_by(|a, b| a.id.cmp(&b.id).then(b.confidence.total_cmp(&a.confidence)));
+    // Of two detections of one marker, the one read as partly hidden is kept: its square goes
+    // under the occluder, where the other's stops at the occluder's edge.
+    out.sort_by(|a, b| {
+        a.id.cmp(&b.id)
+            .then(b.hidden.is_some().cmp(&a.hidden.is_some()))
+            .then(b.confidence.total_cmp(&a.confidence))
+    });
     let mut kept: Vec<Detection> = Vec::with_capacity(out.len());
     for d in out.drain(..) {
         let dup = kept.iter().any(|k| {

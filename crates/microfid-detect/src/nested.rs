@@ -169,7 +169,7 @@ mod tests {
             corners,
             perimeter: 4.0 * s,
             open_side: None,
-            hidden_cells: 0.0,
+            hidden_depths: None,
         }
     }
 

@@ -159,7 +159,7 @@ fn close_run(
         corners,
         perimeter,
         open_side: Some(2),
-        hidden_cells: 0.0,
+        hidden_depths: None,
     })
 }
 

@@ -32,12 +32,19 @@ pub struct Quad {
     pub open_side: Option<u8>,
     /// For a candidate that may be the visible part of a marker an occluder hides
     /// ([`crate::occluded::extended_quads`]): how far (cells) the occluder reaches in from the
-    /// open side. The corners are then the traced ones, the perimeter the square's
-    /// ([`crate::occluded::square_of`]). 0 for every other candidate.
-    pub hidden_cells: f64,
+    /// open side, per column of cells along it (column 0 at corner `open_side`). The corners
+    /// are then the traced ones, the perimeter the square's
+    /// ([`crate::occluded::square_of`]). `None` for every other candidate.
+    pub hidden_depths: Option<[f32; 6]>,
 }
 
 impl Quad {
+    /// The open side and the depths an occluder hides along it, for a candidate that may be
+    /// the visible part of a hidden marker ([`Quad::hidden_depths`]).
+    pub fn occluded_side(&self) -> Option<(usize, [f32; 6])> {
+        Some((usize::from(self.open_side?) % 4, self.hidden_depths?))
+    }
+
     /// The same quad moved by `(dx, dy)` pixels.
     #[must_use]
     pub fn translated(&self, dx: f64, dy: f64) -> Self {
@@ -179,7 +186,7 @@ pub fn quad_candidate(
         corners,
         perimeter,
         open_side: None,
-        hidden_cells: 0.0,
+        hidden_depths: None,
     };
     let centre = quad.diagonal_center()?;
     let centroid = polygon_centroid(contour)?;
