@@ -16,7 +16,9 @@
 //! otherwise (12 markers of 16–80 px, half of each printing; die tilt ≤ 8°, blur σ 0.8,
 //! noise σ 2). A marker counts as found when a detection of its ID lies within half a side of
 //! its centre. Every other detection is a false positive: a wrong ID on a marker, a reading of
-//! a lookalike grid or chessboard, or one on nothing; all of them are printed on stderr.
+//! a lookalike grid or chessboard, or one on nothing; all of them are printed on stderr, as is
+//! every found marker with a fitted corner more than 0.5 px off and every marker read as
+//! hidden that no occluder hides.
 
 use microfid_codec::Polarity;
 use microfid_detect::{Detection, Detector, DetectorConfig};
@@ -33,12 +35,12 @@ struct Row {
     extrapolated_sq: Vec<f64>,
 }
 
-/// Root mean of squared errors (NaN for none).
-fn rms(sq: &[f64]) -> f64 {
+/// Root mean of squared errors, four decimals ("–" for none).
+fn rms(sq: &[f64]) -> String {
     if sq.is_empty() {
-        f64::NAN
+        "–".to_string()
     } else {
-        (sq.iter().sum::<f64>() / sq.len() as f64).sqrt()
+        format!("{:.4}", (sq.iter().sum::<f64>() / sq.len() as f64).sqrt())
     }
 }
 
@@ -55,13 +57,13 @@ impl Row {
             "–".to_string()
         } else {
             format!(
-                "{:.3} ({} corners)",
+                "{} ({} corners)",
                 rms(&self.extrapolated_sq),
                 self.extrapolated_sq.len()
             )
         };
         format!(
-            "| {label} | {} | {:.2} % | {:.4} | {extrapolated} |",
+            "| {label} | {} | {:.2} % | {} | {extrapolated} |",
             self.markers,
             100.0 * self.found as f64 / self.markers.max(1) as f64,
             rms(&self.corner_sq),
@@ -102,6 +104,9 @@ fn arg<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {
         .and_then(|v| v.parse().ok())
 }
 
+/// A found marker with a fitted corner farther than this from the truth is printed on
+/// stderr, pixels.
+const FAR_CORNER_PX: f64 = 0.5;
 /// The preset's marker sides on the image, pixels (`--sides A,B`; default the preset's).
 static SIDES: std::sync::OnceLock<[f64; 2]> = std::sync::OnceLock::new();
 /// Whether every missed marker is printed on stderr (`--misses`).
@@ -164,6 +169,7 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
                 row.found += 1;
                 // The two corners on a side an occluder hides are extrapolated.
                 let hidden_side = d.hidden.map(|h| usize::from(h.side));
+                let mut worst: f64 = 0.0;
                 for (i, (c, t)) in d.corners.iter().zip(&corners).enumerate() {
                     let extrapolated = hidden_side.is_some_and(|s| i == s || i == (s + 1) % 4);
                     let sq = (c - t).norm_squared();
@@ -171,7 +177,27 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
                         row.extrapolated_sq.push(sq);
                     } else {
                         row.corner_sq.push(sq);
+                        worst = worst.max(sq.sqrt());
                     }
+                }
+                if d.hidden.is_some() && die.situation != Situation::Occluded {
+                    eprintln!(
+                        "frame {k}: the {:?} ID-{} marker of {:.1} px read as hidden{}",
+                        die.situation,
+                        truth.id,
+                        die.side_px,
+                        how_read(d)
+                    );
+                }
+                if worst > FAR_CORNER_PX {
+                    eprintln!(
+                        "frame {k}: the {:?} ID-{} marker of {:.1} px found{} with a fitted corner {worst:.2} px off (hidden {:.2})",
+                        die.situation,
+                        truth.id,
+                        die.side_px,
+                        how_read(d),
+                        die.hidden
+                    );
                 }
             } else {
                 tally.wrong_id += 1;

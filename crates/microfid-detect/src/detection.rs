@@ -52,9 +52,10 @@ pub struct Detection {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct HiddenSide {
     /// The side the occluder covers, in the spec's corner order: side `k` runs from
-    /// `corners[k]` to `corners[k + 1]`. Its two corners are extrapolated from the visible
-    /// sides (the neighbouring sides made as long as the opposite one), not fitted: they are
-    /// less precise than the others.
+    /// `corners[k]` to `corners[k + 1]`. Its two corners are extrapolated, not fitted: the
+    /// neighbouring sides are fitted to the image and made as long as the visible cells' pitch
+    /// says (`occluded::fit_hidden_side`); they are less precise than the others (0.5–0.6 px
+    /// RMS on the die frames of docs/accuracy.md, against a few hundredths).
     pub side: u8,
     /// How many of the 36 cells were hidden and left to the code
     /// (`microfid_codec::decode_with_erasures`): the visible cells fit this marker and no

@@ -807,21 +807,27 @@ fn refine_and_decode(
     } else {
         read.corners
     };
+    // A small marker read whole from what a thin occluder left of it (cells under the occluded
+    // path's floor, whose hypotheses would otherwise be kept instead): its side on the
+    // occluder's edge is moved out to where the square's is, and reported as hidden.
+    let squeezed = (quad.open_side.is_none() && quad.cell_px() < occluded::MIN_CELL_PX)
+        .then(|| occluded::squeezed_side(image, &corners))
+        .flatten();
+    let corners = squeezed.map_or(corners, |k| occluded::squared_up(&corners, k));
     let ordered = read.decoded.order_corners(corners);
     // Marker frame: (x, y) in cell units, origin first, counter-clockwise seen face-on.
     let hm = cell_homography(&ordered).ok()?;
     let center = apply_homography(&hm, &Point2::new(3.0, 3.0)).ok()?;
     // The open side in the spec's order, either way round (the codec's order may run the
     // candidate's corners backwards).
-    let open_side = quad.open_side.and_then(|k| {
-        let k = usize::from(k);
+    let open_side = quad.open_side.map(usize::from).or(squeezed).and_then(|k| {
         let (a, b) = (corners[k], corners[(k + 1) % 4]);
         (0..4).find(|&i| {
             let (p, q) = (ordered[i], ordered[(i + 1) % 4]);
             (p == a && q == b) || (p == b && q == a)
         })
     });
-    let occluded = quad.hidden_depths.is_some();
+    let occluded = quad.hidden_depths.is_some() || squeezed.is_some();
     // Reported where the structure covers some of the side: an open side left whole is a
     // free edge.
     let touching = open_side

@@ -117,6 +117,25 @@ pub fn extended_quads(image: &GrayImage, quad: &Quad) -> Vec<Quad> {
     out
 }
 
+/// The side `k` of a decoded marker's `corners` (clockwise on the image) that an occluder
+/// cuts, for a marker read whole from what the occluder left of it: a thin occluder (part of
+/// the border ring) leaves a rectangle that still decodes, its cells squeezed, with the corners
+/// of side `k` on the occluder's edge. Found as [`extended_quads`] finds it on a failed
+/// candidate (one side only: an occluder on two sides is not told from a tilt); the square is
+/// then [`squared_up`] on side `k`.
+pub fn squeezed_side(image: &GrayImage, corners: &[Point2<f64>; 4]) -> Option<usize> {
+    let quad = Quad {
+        corners: *corners,
+        perimeter: 0.0,
+        open_side: None,
+        hidden_depths: None,
+    };
+    match extended_quads(image, &quad).as_slice() {
+        [one] => one.open_side.map(usize::from),
+        _ => None,
+    }
+}
+
 /// Candidate-frame cell coordinates `(u, v)` (0..=6, as for [`crate::cells::sample_cells`]) as
 /// `(along, depth)` from side `k`: `depth` cells in from the side, `along` cells along it from
 /// corner `k`. Side 0 is `v = 0`, side 1 `u = 6`, side 2 `v = 6`, side 3 `u = 0`.
@@ -144,13 +163,13 @@ fn cell_coordinates(k: usize, along: f64, depth: f64) -> (f64, f64) {
 /// How deep (cells) an occluder darker than the ground reaches into `square` (clockwise on the
 /// image) from its side `k`, in each of the six columns of cells along the side (from corner
 /// `k`), for a bright marker on a darker ground; `None` when fewer than
-/// [`MIN_COVERED_COLUMNS`] columns start under an occluder or one of them does not leave it
-/// within [`MAX_DEPTH_CELLS`].
+/// `MIN_COVERED_COLUMNS` columns start under an occluder or one of them does not leave it
+/// within `MAX_DEPTH_CELLS`.
 ///
 /// One profile runs down the middle of each column from the side inwards. The ground's level is
 /// the mean half a cell outside the opposite side, the border's the middle of the opposite
 /// border row. A column starts under an occluder when its first sample lies below the ground by
-/// at least [`MIN_OCCLUDER_STEP`] of the span from there to the border; its depth is then where
+/// at least `MIN_OCCLUDER_STEP` of the span from there to the border; its depth is then where
 /// the profile first rises through halfway between that sample and the ground (D cells have the
 /// ground's colour, so the first rise is the occluder's edge whatever lies behind it); other
 /// columns have depth 0.
@@ -228,7 +247,7 @@ pub fn squared_up(corners: &[Point2<f64>; 4], k: usize) -> [Point2<f64>; 4] {
 
 /// `corners` (a square from [`squared_up`] whose side `k` an occluder hides to `depths`) with
 /// that side moved along its neighbours to where the visible cells put it: the length of the
-/// neighbours (the share of the opposite side's, [`PITCH_SEARCH`]) whose 6 × 6 grid explains
+/// neighbours (the share of the opposite side's, `PITCH_SEARCH`) whose 6 × 6 grid explains
 /// the visible pixels best ([`grid_fit_errors_visible`]), refined by a parabola through the
 /// best three. The affine guess assumes a face-on square; the cells see its tilt and
 /// perspective. `None` when no length fits (the square maps to infinity).
@@ -295,7 +314,7 @@ pub fn square_of(quad: &Quad) -> [Point2<f64>; 4] {
 
 /// Which cells of `quad` can be read (in the candidate frame, `[row][col]`): all of them but
 /// those an occluder ([`Quad::hidden_depths`]) reaches into by more than
-/// [`HIDDEN_CELL_MARGIN`] in their column.
+/// `HIDDEN_CELL_MARGIN` in their column.
 pub fn known_cells(quad: &Quad) -> ImageCells<bool> {
     let mut known = [[true; GRID_SIZE]; GRID_SIZE];
     let Some((side, depths)) = quad.occluded_side() else {
@@ -315,8 +334,8 @@ pub fn known_cells(quad: &Quad) -> ImageCells<bool> {
 /// The cell means of a square an occluder hides along side `k` to `depths` (cells, per column;
 /// [`occluder_depth`]), and which cells are known. `cells` holds the means over each cell's
 /// central 60 % ([`crate::cells::sample_cells`] through `h`); a cell the occluder reaches
-/// into is sampled again over what it leaves of that part, from [`EDGE_MARGIN_CELLS`] past
-/// the occluder's edge, and is known when at least [`MIN_VISIBLE_BAND_CELLS`] of it is left.
+/// into is sampled again over what it leaves of that part, from `EDGE_MARGIN_CELLS` past
+/// the occluder's edge, and is known when at least `MIN_VISIBLE_BAND_CELLS` of it is left.
 pub fn visible_cells(
     image: &GrayImage,
     h: &Matrix3<f64>,

@@ -5,18 +5,17 @@
 //! hidden side extrapolated from the other three sides.
 #![allow(clippy::unwrap_used)] // Tests may unwrap.
 
-use microfid_detect::{Detector, DetectorConfig};
-use microfid_synth::presets::{MemsDie, Situation};
+use microfid_detect::{Detection, Detector, DetectorConfig};
+use microfid_synth::presets::{DieFrame, MemsDie, Situation};
 
 /// Visible corners of a hidden-side detection lie this close to the truth, pixels (they
-/// measure 0.01–0.06 px on these frames).
+/// measure 0.01–0.05 px on these frames).
 const VISIBLE_CORNER_PX: f64 = 0.15;
-/// Extrapolated corners lie this close, pixels (they measure 0.1–1.1 px on these frames).
+/// Extrapolated corners lie this close, pixels (they measure 0.1–0.8 px on these frames).
 const EXTRAPOLATED_CORNER_PX: f64 = 1.5;
 
-/// Renders frame `k` of the die example and returns, for every occluded marker found there,
-/// its ID; checks every detection on an occluded marker on the way.
-fn hidden_found(k: u64) -> Vec<u16> {
+/// Frame `k` of the die example (`examples/die_frames.rs`) and what the detector finds on it.
+fn die_frame(k: u64) -> (DieFrame, Vec<Detection>) {
     let (width, height) = if k.is_multiple_of(2) {
         (1024, 768)
     } else {
@@ -32,6 +31,13 @@ fn hidden_found(k: u64) -> Vec<u16> {
     let found = Detector::new(DetectorConfig::default())
         .unwrap()
         .detect(&frame.image.to_gray8());
+    (frame, found)
+}
+
+/// Renders frame `k` of the die example and returns, for every occluded marker found there,
+/// its ID; checks every detection on an occluded marker on the way.
+fn hidden_found(k: u64) -> Vec<u16> {
+    let (frame, found) = die_frame(k);
     let mut ids = Vec::new();
     for (truth, die) in frame.truth.markers.iter().zip(&frame.die.markers) {
         if die.situation != Situation::Occluded {
@@ -79,4 +85,26 @@ fn markers_partly_hidden_along_a_side_are_read_from_their_visible_cells() {
     seven.sort_unstable();
     assert_eq!(seven, [1227, 1916]);
     assert_eq!(hidden_found(20), [21]);
+}
+
+#[test]
+fn a_small_marker_read_whole_past_a_thin_occluder_is_flagged_hidden() {
+    // Frame 62: a 23.6 px marker (cells under the occluded path's 5 px) with 6 % of its square
+    // under a jaw still decodes from the squeezed rectangle left of it. Its corners are the
+    // rectangle's, squared up on the cut side: 0.7 px (fitted) and 1.6 px (extrapolated) off,
+    // so it must say that a side is hidden.
+    let (frame, found) = die_frame(62);
+    let marker = frame
+        .die
+        .markers
+        .iter()
+        .find(|m| m.id == 1508)
+        .expect("frame 62 has marker 1508");
+    assert_eq!(marker.situation, Situation::Occluded);
+    let d = found
+        .iter()
+        .find(|d| d.id == 1508)
+        .expect("marker 1508 found");
+    let hidden = d.hidden.expect("marker 1508 flagged hidden");
+    assert_eq!(hidden.cells, 0, "read whole: no cell left to the code");
 }
