@@ -7,7 +7,7 @@
 //! cargo run --release -p microfid-detect --example die_frames                  # 40 frames
 //! cargo run --release -p microfid-detect --example die_frames -- --frames 100 --min-side 12
 //! cargo run --release -p microfid-detect --example die_frames -- --sides 8,20  # small markers
-//! cargo run --release -p microfid-detect --example die_frames -- --save /tmp/die.png
+//! cargo run --release -p microfid-detect --example die_frames -- --save /tmp/die.png  # first frame
 //! cargo run --release -p microfid-detect --example die_frames -- --misses  # list the missed
 //! cargo run --release -p microfid-detect --example die_frames -- --first 7 --frames 1
 //! ```
@@ -191,10 +191,13 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
                 }
                 if worst > FAR_CORNER_PX {
                     eprintln!(
-                        "frame {k}: the {:?} ID-{} marker of {:.1} px found{} with a fitted corner {worst:.2} px off (hidden {:.2})",
+                        "frame {k}: the {:?} {:?} ID-{} marker of {:.1} px at ({:.1}, {:.1}) found{} with a fitted corner {worst:.2} px off (hidden {:.2})",
                         die.situation,
+                        die.polarity,
                         truth.id,
                         die.side_px,
+                        tc.x,
+                        tc.y,
                         how_read(d),
                         die.hidden
                     );
@@ -283,11 +286,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args.iter().any(|a| a == "--misses"),
         std::sync::atomic::Ordering::Relaxed,
     );
-    if let Some(path) = arg::<String>(&args, "--save") {
-        frame_spec(0).render()?.image.to_gray8().save(&path)?;
-        eprintln!("frame 0 saved to {path}");
-    }
     let first: usize = arg(&args, "--first").unwrap_or(0);
+    if let Some(path) = arg::<String>(&args, "--save") {
+        frame_spec(first).render()?.image.to_gray8().save(&path)?;
+        eprintln!("frame {first} saved to {path}");
+    }
     let tally = (first..first + frames)
         .into_par_iter()
         .map_init(

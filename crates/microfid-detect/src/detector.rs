@@ -30,7 +30,7 @@ use crate::markerfit::refine_with_pattern;
 use crate::nested;
 use crate::occluded::{self, known_cells};
 use crate::openside::place_open_side;
-use crate::outline::touching_quads;
+use crate::outline::outline_quads;
 use crate::quad::{Quad, quad_candidate};
 use crate::{
     DetectError, Detection, DetectorConfig, HiddenSide, Polarity, PolarityMode, Smoothing,
@@ -497,6 +497,9 @@ impl Detector {
     ) -> Vec<(Quad, Polarity)> {
         let mut out: Vec<(Quad, Polarity)> = quads
             .iter()
+            // Under bright-field light an occluder is dark: over a dark marker it joins the
+            // marker's own mask, so only a bright candidate is what an occluder left of one.
+            .filter(|(_, p)| *p == Polarity::Bright)
             .flat_map(|&&(q, p)| {
                 occluded::extended_quads(image, &q)
                     .into_iter()
@@ -697,6 +700,8 @@ fn quads_of(
     polarity: Polarity,
 ) -> Vec<(Quad, Polarity)> {
     let mut quads = Vec::new();
+    // Markers of the other printing in the outline's pockets, when that printing is wanted.
+    let pockets = config.polarity == PolarityMode::Auto;
     let min_points = (4.0 * config.min_side_px * 0.7) as usize;
     let max_points = (config.max_perimeter_rate * 2.0 * f64::from(size.0 + size.1) * 1.5) as usize;
     let mut poly = Vec::new();
@@ -726,11 +731,17 @@ fn quads_of(
         let concave_only = quad.is_some();
         quads.extend(quad.map(|q| (q, polarity)));
         if touching {
-            quads.extend(
-                touching_quads(&contour.points, size, config, concave_only, &mut poly)
-                    .into_iter()
-                    .map(|q| (q, polarity)),
+            let found = outline_quads(
+                &contour.points,
+                size,
+                config,
+                concave_only,
+                pockets,
+                &mut poly,
             );
+            quads.extend(found.touching.into_iter().map(|q| (q, polarity)));
+            let other = polarity.inverted();
+            quads.extend(found.pockets.into_iter().map(|q| (q, other)));
         }
     }
     quads
@@ -777,12 +788,12 @@ fn refine_and_decode(
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> Option<Detection> {
-    let (mut corners, blur, hidden) = refine_candidate(image, quad, polarity, config)?;
+    let (mut corners, blur, mut hidden) = refine_candidate(image, quad, polarity, config)?;
     // Too little of the open side is seen to fix it: the inner edge of the border places it
     // (first from the cells as they read through the outline's corners, then from the decoded
     // pattern), and the other three edges are refit against it. Not placed: not reported.
     // (An occluder hides the inner edge too: its side stays where it was extrapolated.)
-    let hidden_side = quad
+    let mut hidden_side = quad
         .open_side
         .map(usize::from)
         .filter(|_| hidden >= PLACE_BY_INNER_EDGE_HIDDEN && quad.hidden_depths.is_none());
@@ -791,7 +802,23 @@ fn refine_and_decode(
     }
     let mut read = read_candidate(image, quad, corners, blur, polarity, config)?;
     if !accept_reading(image, quad, &read, polarity, config) {
-        return None;
+        // The run of sides may have taken a free side for the open one: tried once more
+        // with the side the structure is on open.
+        let retry = misplaced_open_side(image, quad, &read, polarity)?;
+        return refine_and_decode(image, &retry, polarity, config);
+    }
+    // An open side the refinement took for seen while the band outside it has the border's
+    // colour (a trench as wide as the marker in a pocket of a pad, its walls continuing the
+    // marker's sides): the edge it fitted is another one. It is covered all along, and the
+    // inner edge of the border places it.
+    if hidden_side.is_none()
+        && quad.hidden_depths.is_none()
+        && let Some(k) = quad.open_side.map(usize::from)
+        && ground_contrast_per_edge(image, &read.h, &read.cells, &read.reading, polarity)
+            .is_some_and(|steps| steps[k % 4] < OPEN_SIDE_MIN_GROUND_STEP)
+    {
+        hidden_side = Some(k);
+        hidden = 1.0;
     }
     if let Some(k) = hidden_side {
         let bright = read.reading.bright;
@@ -852,6 +879,35 @@ fn refine_and_decode(
         touching,
         hidden,
     })
+}
+
+/// `quad` with its open side moved, when the reading through it shows the structure on one
+/// of its closed sides instead: the open side has a free side's ground step outside it and
+/// exactly one closed side has under [`CLOSED_SIDE_MIN_GROUND_STEP`] (a trace narrower than
+/// the side leaves two pieces of it on the outline, and a run of three sides can take one of
+/// those for a whole side). `None` otherwise, and for any other candidate.
+fn misplaced_open_side(
+    image: &GrayImage,
+    quad: &Quad,
+    read: &CandidateRead,
+    polarity: Polarity,
+) -> Option<Quad> {
+    let open = usize::from(quad.open_side?) % 4;
+    if quad.hidden_depths.is_some() {
+        return None;
+    }
+    let steps = ground_contrast_per_edge(image, &read.h, &read.cells, &read.reading, polarity)?;
+    if steps[open] < CLOSED_SIDE_MIN_GROUND_STEP {
+        return None;
+    }
+    let mut low = (0..4).filter(|&k| k != open && steps[k] < CLOSED_SIDE_MIN_GROUND_STEP);
+    match (low.next(), low.next()) {
+        (Some(k), None) => Some(Quad {
+            open_side: Some(k as u8),
+            ..*quad
+        }),
+        _ => None,
+    }
 }
 
 /// The corners of a decoded candidate refit to every edge of its pattern
@@ -1161,7 +1217,15 @@ fn accept_reading(
         } else {
             1.0
         };
-        if step < share * config.min_ground_contrast {
+        // The three closed sides of a candidate with an open side stand free: a structure
+        // over part of one of them (a run of sides that took the wrong one for open) leaves
+        // about half the step there.
+        let least = if quad.open_side.is_some() && quad.hidden_depths.is_none() {
+            config.min_ground_contrast.max(CLOSED_SIDE_MIN_GROUND_STEP)
+        } else {
+            config.min_ground_contrast
+        };
+        if step < share * least {
             return false;
         }
     }
@@ -1286,6 +1350,14 @@ fn read_by_codeword(
 /// Share of a touching candidate's open side covered from which the side is placed by the
 /// inner edge of the border ([`place_open_side`]) instead of by what is left of its outer edge.
 const PLACE_BY_INNER_EDGE_HIDDEN: f64 = 0.5;
+/// The least ground step ([`ground_contrast_per_edge`], about 1 for a free side) on each of
+/// the three closed sides of a candidate with an open side.
+const CLOSED_SIDE_MIN_GROUND_STEP: f64 = 0.7;
+/// The least ground step (a share of the cell contrast, [`ground_contrast_per_edge`]) outside
+/// an open side that the refinement fitted for it to count as seen; under it the side is
+/// placed by the inner edge of the border. A trace over half of the side's middle leaves about
+/// half the step of a free side (about 1).
+const OPEN_SIDE_MIN_GROUND_STEP: f64 = 0.25;
 
 /// Share of `min_ground_contrast` a codeword reading ([`read_by_codeword`]) must reach:
 /// [`ground_contrast`] divides the sampled (blurred) step between border and ground by the

@@ -51,24 +51,77 @@ pub fn touching_quads(
     concave_only: bool,
     poly: &mut Vec<Point>,
 ) -> Vec<Quad> {
-    let mut quads = Vec::new();
+    outline_quads(contour, image_size, config, concave_only, false, poly).touching
+}
+
+/// What [`outline_quads`] finds on one outline.
+#[derive(Debug, Default)]
+pub struct OutlineQuads {
+    /// Runs of three sides turning the outline's way: a marker of the outline's colour with a
+    /// structure of that colour on its open side ([`touching_quads`]).
+    pub touching: Vec<Quad>,
+    /// Runs turning against it: a marker of the other colour in a pocket of the outline, the
+    /// structure on its open side joining it to the ground around the outline (a dark marker
+    /// on a gold pad with a trench from it across the pad's edge: the pad's outline runs
+    /// round three of the marker's sides).
+    pub pockets: Vec<Quad>,
+}
+
+/// The runs of three long sides of `contour` (see [`touching_quads`]) closed into candidates,
+/// and with `pockets` those that turn against the outline ([`OutlineQuads::pockets`]; an
+/// outline without a concave vertex has none). Pocket candidates lie outside the outline,
+/// so only the size and border checks apply to them.
+pub fn outline_quads(
+    contour: &[Point],
+    image_size: (u32, u32),
+    config: &DetectorConfig,
+    concave_only: bool,
+    pockets: bool,
+    poly: &mut Vec<Point>,
+) -> OutlineQuads {
+    let mut out = OutlineQuads::default();
     if approx_poly_dp_into(contour, FINE_EPSILON_PX, true, poly).is_err()
         || poly.len() < 5
         || poly.len() > MAX_VERTICES
     {
-        return quads;
+        return out;
     }
     let vertices = merge_collinear(poly);
-    let n = vertices.len();
-    if n < 4 {
-        return quads;
+    if vertices.len() < 4 {
+        return out;
     }
     // Turning direction of a convex corner: the sign of the outline's area.
     let area = signed_area(contour);
     let (orientation, contour_area) = (area.signum(), area.abs());
-    if concave_only && !has_concave_vertex(&vertices, orientation) {
-        return quads;
+    let concave = has_concave_vertex(&vertices, orientation);
+    if !concave_only || concave {
+        out.touching = runs(
+            &vertices,
+            orientation,
+            Some(contour_area),
+            image_size,
+            config,
+        );
     }
+    if pockets && concave {
+        out.pockets = runs(&vertices, -orientation, None, image_size, config);
+        out.pockets.retain(|q| q.cell_px() >= POCKET_MIN_CELL_PX);
+    }
+    out
+}
+
+/// The runs of three long sides of the closed polygon `vertices` turning the way of
+/// `orientation` (the sign of a convex turn), closed by [`close_run`], that pass
+/// [`plausible`] (against the outline's area when given).
+fn runs(
+    vertices: &[Point2<f64>],
+    orientation: f64,
+    contour_area: Option<f64>,
+    image_size: (u32, u32),
+    config: &DetectorConfig,
+) -> Vec<Quad> {
+    let n = vertices.len();
+    let mut quads = Vec::new();
     let long = 0.8 * min_side_px(config);
     let side = |i: usize| (vertices[i % n], vertices[(i + 1) % n]);
     let len = |i: usize| {
@@ -163,6 +216,11 @@ fn close_run(
     })
 }
 
+/// Smallest cell (pixels; 30 px markers) of a pocket candidate ([`OutlineQuads::pockets`]):
+/// smaller ones decoded through the plain cell reading with corners 1–4 px off on the MEMS-die
+/// frames (`examples/die_frames.rs`), the pocket's closing sides cut at the wrong length.
+pub const POCKET_MIN_CELL_PX: f64 = 5.0;
+
 /// Smallest marker side (pixels) searched for an open side, whatever
 /// `DetectorConfig::min_side_px` says: an open-side candidate is read only with cells of at
 /// least 5 px, and runs of sides shorter than this are mostly texture.
@@ -175,8 +233,13 @@ fn min_side_px(config: &DetectorConfig) -> f64 {
 }
 
 /// The size and border checks of a traced quad, and that the quad fits inside an outline of
-/// area `contour_area`.
-fn plausible(q: &Quad, contour_area: f64, image_size: (u32, u32), config: &DetectorConfig) -> bool {
+/// area `contour_area` (when given).
+fn plausible(
+    q: &Quad,
+    contour_area: Option<f64>,
+    image_size: (u32, u32),
+    config: &DetectorConfig,
+) -> bool {
     let (w, h) = (f64::from(image_size.0), f64::from(image_size.1));
     let min_side = min_side_px(config);
     if q.perimeter < 4.0 * min_side
@@ -193,7 +256,7 @@ fn plausible(q: &Quad, contour_area: f64, image_size: (u32, u32), config: &Detec
         return false;
     }
     let area = shoelace(&q.corners);
-    area > 0.0 && contour_area >= (1.0 - config.max_area_mismatch) * area
+    area > 0.0 && contour_area.is_none_or(|a| a >= (1.0 - config.max_area_mismatch) * area)
 }
 
 /// Twice-halved shoelace area of a polygon (positive when clockwise on the y-down image).
@@ -304,6 +367,36 @@ mod tests {
         let quads = candidates_of(&[(60, 40, 109, 89), (40, 90, 130, 140)]);
         let square = [(60.0, 40.0), (109.0, 40.0), (109.0, 89.0), (60.0, 89.0)];
         assert!(has_square(&quads, square, 2.5), "{quads:?}");
+    }
+
+    #[test]
+    fn a_pad_with_a_trench_from_a_pocket_gives_the_pocket_as_the_other_printing() {
+        // A 140 px pad round a 60 px pocket (the dark marker), a 20 px trench from the
+        // pocket's right side across the pad's edge.
+        let pad = [
+            (30, 30, 69, 169),
+            (70, 30, 169, 69),
+            (70, 130, 169, 169),
+            (130, 70, 169, 89),
+            (130, 110, 169, 129),
+        ];
+        let contour = outline_of(&pad);
+        let config = DetectorConfig::default();
+        let found = outline_quads(&contour, (200, 200), &config, false, true, &mut Vec::new());
+        let pocket = [(69.5, 69.5), (129.5, 69.5), (129.5, 129.5), (69.5, 129.5)];
+        assert!(
+            has_square(&found.pockets, pocket, 2.5),
+            "{:?}",
+            found.pockets
+        );
+        assert!(found.pockets.iter().all(|q| q.open_side == Some(2)));
+        assert!(found.pockets.iter().all(|q| shoelace(&q.corners) > 0.0));
+        // Not asked for, none; and a square with a trace on it has none.
+        let without = outline_quads(&contour, (200, 200), &config, false, false, &mut Vec::new());
+        assert!(without.pockets.is_empty());
+        let square = outline_of(&[(40, 40, 150, 150), (151, 80, 180, 100)]);
+        let plain = outline_quads(&square, (200, 200), &config, false, true, &mut Vec::new());
+        assert!(plain.pockets.is_empty(), "{:?}", plain.pockets);
     }
 
     #[test]

@@ -90,3 +90,51 @@ fn free_markers_are_found_and_nothing_else_is_read() {
         "only {bright} gold and {dark} dark free markers in the frames"
     );
 }
+
+/// The touching dark markers found on frame `k` of the die example (1024 × 768 for even `k`),
+/// each checked for its corners.
+fn touching_dark_found(k: u64) -> Vec<u16> {
+    let (width, height) = if k.is_multiple_of(2) {
+        (1024, 768)
+    } else {
+        (1280, 960)
+    };
+    let spec = MemsDie {
+        width,
+        height,
+        seed: 50_000 + k,
+        ..MemsDie::default()
+    };
+    let frame = spec.render().expect("the die renders");
+    let found = Detector::new(DetectorConfig::default())
+        .expect("default config")
+        .detect(&frame.image.to_gray8());
+    let mut ids = Vec::new();
+    for (truth, die) in frame.truth.markers.iter().zip(&frame.die.markers) {
+        if die.situation != Situation::Touching || die.polarity != Polarity::Dark {
+            continue;
+        }
+        let corners = truth.corner_points();
+        for d in found.iter().filter(|d| d.id == truth.id) {
+            for (c, t) in d.corners.iter().zip(&corners) {
+                assert!(
+                    (c - t).norm() < 0.1,
+                    "frame {k}: marker {} corner {c} vs {t}",
+                    truth.id
+                );
+            }
+            ids.push(d.id);
+        }
+    }
+    ids
+}
+
+#[test]
+fn dark_markers_with_a_trench_across_their_pad_are_read_from_the_pads_outline() {
+    // The trench joins the marker to the silicon round the pad, so its outline is a pocket of
+    // the pad's (`outline::OutlineQuads::pockets`). Frame 0: a 73.6 px marker; frame 186: a
+    // 76.6 px one whose first run of sides took a free side for the open one (read with a
+    // corner 7.5 px off before `misplaced_open_side`).
+    assert_eq!(touching_dark_found(0), [1724]);
+    assert_eq!(touching_dark_found(186), [703]);
+}
