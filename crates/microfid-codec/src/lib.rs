@@ -503,6 +503,26 @@ pub struct Decoded {
 }
 
 impl Decoded {
+    /// A decoding of `id` turned by `rotation`, without a margin: `border_errors` border cells
+    /// read wrong, `erased_cells` cells unknown.
+    fn read(
+        id: u16,
+        rotation: Rotation,
+        polarity: Polarity,
+        border_errors: u8,
+        erased_cells: u8,
+    ) -> Self {
+        Decoded {
+            id,
+            rotation,
+            polarity,
+            corner_order: rotation.corner_order(),
+            border_errors,
+            min_margin: None,
+            erased_cells,
+        }
+    }
+
     /// Re-orders the detector's corners `[c0, c1, c2, c3]` origin first, counter-clockwise seen
     /// face-on (the order used everywhere else in microfid).
     pub fn order_corners<T: Copy>(&self, corners: [T; 4]) -> [T; 4] {
@@ -663,15 +683,7 @@ pub fn decode(cells: &ImageCells<bool>, options: &DecodeOptions) -> Result<Decod
         let (col, row) = rotation.image_cell(i, j);
         is_s(col, row)
     })?;
-    Ok(Decoded {
-        id,
-        rotation,
-        polarity,
-        corner_order: rotation.corner_order(),
-        border_errors: bad_cells,
-        min_margin: None,
-        erased_cells: 0,
-    })
+    Ok(Decoded::read(id, rotation, polarity, bad_cells, 0))
 }
 
 /// Decodes a candidate some of whose cells are unknown (`None`: hidden by an occluder, or
@@ -805,15 +817,13 @@ pub fn decode_with_erasures(
         return Err(DecodeError::Ambiguous { matches });
     }
     let erased_cells = cells.iter().flatten().filter(|c| c.is_none()).count() as u8;
-    Ok(Decoded {
+    Ok(Decoded::read(
         id,
         rotation,
         polarity,
-        corner_order: rotation.corner_order(),
-        border_errors: bad_cells,
-        min_margin: None,
+        bad_cells,
         erased_cells,
-    })
+    ))
 }
 
 /// Decodes a candidate from signed per-cell margins in image order (positive = bright, e.g.

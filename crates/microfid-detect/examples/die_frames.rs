@@ -22,7 +22,7 @@
 
 use microfid_codec::Polarity;
 use microfid_detect::{Detection, Detector, DetectorConfig};
-use microfid_synth::presets::{MemsDie, Situation};
+use microfid_synth::presets::{DieMarker, MemsDie, Situation};
 use rayon::prelude::*;
 
 /// Counts and corner errors of one class of markers: the squared errors of the corners that
@@ -113,19 +113,19 @@ static SIDES: std::sync::OnceLock<[f64; 2]> = std::sync::OnceLock::new();
 static MISSES: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 fn frame_spec(k: usize) -> MemsDie {
-    let (width, height) = if k.is_multiple_of(2) {
-        (1024, 768)
-    } else {
-        (1280, 960)
-    };
-    let default = MemsDie::default();
+    let numbered = MemsDie::numbered(k as u64);
     MemsDie {
-        width,
-        height,
-        seed: 50_000 + k as u64,
-        side_px: SIDES.get().copied().unwrap_or(default.side_px),
-        ..default
+        side_px: SIDES.get().copied().unwrap_or(numbered.side_px),
+        ..numbered
     }
+}
+
+/// `"the Touching Dark ID-7 marker of 40.0 px at (x, y)"`: marker `die` centred on `centre`.
+fn described(die: &DieMarker, centre: nalgebra::Point2<f64>) -> String {
+    format!(
+        "the {:?} {:?} ID-{} marker of {:.1} px at ({:.1}, {:.1})",
+        die.situation, die.polarity, die.id, die.side_px, centre.x, centre.y
+    )
 }
 
 /// How a detection was read, when not from a whole outline: `", touching side k"` or
@@ -182,22 +182,15 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
                 }
                 if d.hidden.is_some() && die.situation != Situation::Occluded {
                     eprintln!(
-                        "frame {k}: the {:?} ID-{} marker of {:.1} px read as hidden{}",
-                        die.situation,
-                        truth.id,
-                        die.side_px,
+                        "frame {k}: {} read as hidden{}",
+                        described(die, tc),
                         how_read(d)
                     );
                 }
                 if worst > FAR_CORNER_PX {
                     eprintln!(
-                        "frame {k}: the {:?} {:?} ID-{} marker of {:.1} px at ({:.1}, {:.1}) found{} with a fitted corner {worst:.2} px off (hidden {:.2})",
-                        die.situation,
-                        die.polarity,
-                        truth.id,
-                        die.side_px,
-                        tc.x,
-                        tc.y,
+                        "frame {k}: {} found{} with a fitted corner {worst:.2} px off (hidden {:.2})",
+                        described(die, tc),
                         how_read(d),
                         die.hidden
                     );
@@ -218,13 +211,8 @@ fn measure(k: usize, detector: &mut Detector) -> Tally {
         }
         if row.found == found_before && MISSES.load(std::sync::atomic::Ordering::Relaxed) {
             eprintln!(
-                "frame {k}: missed the {:?} {:?} ID-{} marker of {:.1} px at ({:.1}, {:.1}) (touched edge {:?}, hidden {:.2})",
-                die.situation,
-                die.polarity,
-                truth.id,
-                die.side_px,
-                tc.x,
-                tc.y,
+                "frame {k}: missed {} (touched edge {:?}, hidden {:.2})",
+                described(die, tc),
                 die.touching,
                 die.hidden
             );

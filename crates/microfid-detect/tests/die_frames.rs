@@ -94,17 +94,7 @@ fn free_markers_are_found_and_nothing_else_is_read() {
 /// The touching dark markers found on frame `k` of the die example (1024 × 768 for even `k`),
 /// each checked for its corners.
 fn touching_dark_found(k: u64) -> Vec<u16> {
-    let (width, height) = if k.is_multiple_of(2) {
-        (1024, 768)
-    } else {
-        (1280, 960)
-    };
-    let spec = MemsDie {
-        width,
-        height,
-        seed: 50_000 + k,
-        ..MemsDie::default()
-    };
+    let spec = MemsDie::numbered(k);
     let frame = spec.render().expect("the die renders");
     let found = Detector::new(DetectorConfig::default())
         .expect("default config")

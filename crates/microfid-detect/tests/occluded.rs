@@ -16,17 +16,7 @@ const EXTRAPOLATED_CORNER_PX: f64 = 1.5;
 
 /// Frame `k` of the die example (`examples/die_frames.rs`) and what the detector finds on it.
 fn die_frame(k: u64) -> (DieFrame, Vec<Detection>) {
-    let (width, height) = if k.is_multiple_of(2) {
-        (1024, 768)
-    } else {
-        (1280, 960)
-    };
-    let spec = MemsDie {
-        width,
-        height,
-        seed: 50_000 + k,
-        ..MemsDie::default()
-    };
+    let spec = MemsDie::numbered(k);
     let frame = spec.render().unwrap();
     let found = Detector::new(DetectorConfig::default())
         .unwrap()

@@ -300,6 +300,23 @@ pub struct DieFrame {
 }
 
 impl MemsDie {
+    /// Frame `k` of the numbered die series that `microfid-detect`'s `die_frames` example,
+    /// its tests and docs/accuracy.md use: 1024 × 768 for even `k`, 1280 × 960 for odd, seed
+    /// 50 000 + `k`, the defaults otherwise.
+    pub fn numbered(k: u64) -> MemsDie {
+        let (width, height) = if k.is_multiple_of(2) {
+            (1024, 768)
+        } else {
+            (1280, 960)
+        };
+        MemsDie {
+            width,
+            height,
+            seed: 50_000 + k,
+            ..MemsDie::default()
+        }
+    }
+
     /// Checks every parameter.
     ///
     /// # Errors
