@@ -897,7 +897,7 @@ fn misplaced_open_side(
         return None;
     }
     let steps = ground_contrast_per_edge(image, &read.h, &read.cells, &read.reading, polarity)?;
-    if quad.cell_px() < CLOSED_SIDE_CHECK_MIN_CELL_PX || steps[open] < CLOSED_SIDE_MIN_GROUND_STEP {
+    if steps[open] < CLOSED_SIDE_MIN_GROUND_STEP {
         return None;
     }
     let mut low = (0..4).filter(|&k| k != open && steps[k] < CLOSED_SIDE_MIN_GROUND_STEP);
@@ -1220,10 +1220,7 @@ fn accept_reading(
         // The three closed sides of a candidate with an open side stand free: a structure
         // over part of one of them (a run of sides that took the wrong one for open) leaves
         // about half the step there.
-        let least = if quad.open_side.is_some()
-            && quad.hidden_depths.is_none()
-            && quad.cell_px() >= CLOSED_SIDE_CHECK_MIN_CELL_PX
-        {
+        let least = if quad.open_side.is_some() && quad.hidden_depths.is_none() {
             config.min_ground_contrast.max(CLOSED_SIDE_MIN_GROUND_STEP)
         } else {
             config.min_ground_contrast
@@ -1356,10 +1353,6 @@ const PLACE_BY_INNER_EDGE_HIDDEN: f64 = 0.5;
 /// The least ground step ([`ground_contrast_per_edge`], about 1 for a free side) on each of
 /// the three closed sides of a candidate with an open side.
 const CLOSED_SIDE_MIN_GROUND_STEP: f64 = 0.7;
-/// Smallest cell (pixels; 48 px markers) for which [`CLOSED_SIDE_MIN_GROUND_STEP`] applies:
-/// blur lowers the step of smaller markers' free sides (the touching rows of
-/// docs/accuracy.md lost 4 of 100 32 px markers with it).
-const CLOSED_SIDE_CHECK_MIN_CELL_PX: f64 = 8.0;
 /// The least ground step (a share of the cell contrast, [`ground_contrast_per_edge`]) outside
 /// an open side that the refinement fitted for it to count as seen; under it the side is
 /// placed by the inner edge of the border. A trace over half of the side's middle leaves about
