@@ -439,8 +439,7 @@ impl Detector {
             .collect();
         // … or be what an occluder leaves of one; so may those that read, through the cells an
         // occluder leaves whole, as a marker squeezed onto the occluder's edge.
-        let all: Vec<&(Quad, Polarity)> = quads.iter().collect();
-        let extended = self.occlusion_hypotheses(image, &all);
+        let extended = self.occlusion_hypotheses(image, &quads);
         if !hosts.is_empty() {
             let nested = self.nested_candidates(image, hosts);
             self.stats.quads += nested.len();
@@ -493,14 +492,14 @@ impl Detector {
     fn occlusion_hypotheses(
         &mut self,
         image: &GrayImage,
-        quads: &[&(Quad, Polarity)],
+        quads: &[(Quad, Polarity)],
     ) -> Vec<(Quad, Polarity)> {
         let mut out: Vec<(Quad, Polarity)> = quads
             .iter()
             // Under bright-field light an occluder is dark: over a dark marker it joins the
             // marker's own mask, so only a bright candidate is what an occluder left of one.
             .filter(|(_, p)| *p == Polarity::Bright)
-            .flat_map(|&&(q, p)| {
+            .flat_map(|&(q, p)| {
                 occluded::extended_quads(image, &q)
                     .into_iter()
                     .map(move |e| (e, p))
@@ -788,12 +787,12 @@ fn refine_and_decode(
     polarity: Polarity,
     config: &DetectorConfig,
 ) -> Option<Detection> {
-    let (mut corners, blur, mut hidden) = refine_candidate(image, quad, polarity, config)?;
+    let (mut corners, blur, hidden) = refine_candidate(image, quad, polarity, config)?;
     // Too little of the open side is seen to fix it: the inner edge of the border places it
     // (first from the cells as they read through the outline's corners, then from the decoded
     // pattern), and the other three edges are refit against it. Not placed: not reported.
     // (An occluder hides the inner edge too: its side stays where it was extrapolated.)
-    let mut hidden_side = quad
+    let hidden_side = quad
         .open_side
         .map(usize::from)
         .filter(|_| hidden >= PLACE_BY_INNER_EDGE_HIDDEN && quad.hidden_depths.is_none());
@@ -806,19 +805,6 @@ fn refine_and_decode(
         // with the side the structure is on open.
         let retry = misplaced_open_side(image, quad, &read, polarity)?;
         return refine_and_decode(image, &retry, polarity, config);
-    }
-    // An open side the refinement took for seen while the band outside it has the border's
-    // colour (a trench as wide as the marker in a pocket of a pad, its walls continuing the
-    // marker's sides): the edge it fitted is another one. It is covered all along, and the
-    // inner edge of the border places it.
-    if hidden_side.is_none()
-        && quad.hidden_depths.is_none()
-        && let Some(k) = quad.open_side.map(usize::from)
-        && ground_contrast_per_edge(image, &read.h, &read.cells, &read.reading, polarity)
-            .is_some_and(|steps| steps[k % 4] < OPEN_SIDE_MIN_GROUND_STEP)
-    {
-        hidden_side = Some(k);
-        hidden = 1.0;
     }
     if let Some(k) = hidden_side {
         let bright = read.reading.bright;
@@ -1353,11 +1339,6 @@ const PLACE_BY_INNER_EDGE_HIDDEN: f64 = 0.5;
 /// The least ground step ([`ground_contrast_per_edge`], about 1 for a free side) on each of
 /// the three closed sides of a candidate with an open side.
 const CLOSED_SIDE_MIN_GROUND_STEP: f64 = 0.7;
-/// The least ground step (a share of the cell contrast, [`ground_contrast_per_edge`]) outside
-/// an open side that the refinement fitted for it to count as seen; under it the side is
-/// placed by the inner edge of the border. A trace over half of the side's middle leaves about
-/// half the step of a free side (about 1).
-const OPEN_SIDE_MIN_GROUND_STEP: f64 = 0.25;
 
 /// Share of `min_ground_contrast` a codeword reading ([`read_by_codeword`]) must reach:
 /// [`ground_contrast`] divides the sampled (blurred) step between border and ground by the
